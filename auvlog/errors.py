@@ -1,0 +1,50 @@
+"""Errors raised by auvlog.
+
+Every error is a one-line message that names the file, the field and what was expected.
+The CLI catches :class:`AuvlogError`, prints the message and exits with code 2.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class AuvlogError(Exception):
+    """Base class of every error auvlog raises on bad input."""
+
+    def __init__(self, message: str, *, path: str | Path | None = None, field: str | None = None):
+        self.path = None if path is None else str(path)
+        self.field = field
+        parts = [p for p in (self.path, field) if p]
+        super().__init__(": ".join([*parts, message]))
+
+
+class VehicleFileError(AuvlogError, ValueError):
+    """A vehicle file is missing a key, has a wrong type or a non-physical value."""
+
+
+class ScenarioError(AuvlogError, ValueError):
+    """A scenario file is malformed."""
+
+
+class LogFormatError(AuvlogError, ValueError):
+    """A log file cannot be read: truncated, corrupt, wrong delimiter or encoding, empty."""
+
+
+class MappingError(AuvlogError, ValueError):
+    """A channel mapping names a missing column, an unknown unit or a unit of the wrong dimension."""
+
+
+class QualityError(AuvlogError, ValueError):
+    """A data-quality problem found while ``strict`` is set."""
+
+
+class MissingChannelError(AuvlogError, KeyError):
+    """A log lacks channels that a computation needs."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return Exception.__str__(self)
+
+
+class FitError(AuvlogError, ValueError):
+    """Identification failed or the data cannot support it."""

@@ -1,0 +1,1 @@
+"""The auvlog command line (import name ``auvlog_cli``): parse, call the library, print."""
