@@ -1,0 +1,285 @@
+"""Tank (bollard) test files -> a frame ``thruster``, ``n`` (rev/s, signed), ``F`` (N) in SI.
+
+:func:`load_tank` reads CSV or canonical Parquet with the columns and units given by
+arguments or a TOML mapping (flat keys, the same names as the arguments)::
+
+    id_col = "motor"          # thruster id column; absent: the whole file is one thruster
+    rpm_col = "RPM"           # shaft speed column
+    thrust_col = "Force"      # thrust column
+    speed_unit = "rpm"        # any pint unit of frequency (rpm, rev/s, rad/s, Hz)
+    thrust_unit = "kgf"       # any pint unit of force (N, kgf, lbf)
+    sign_col = "PWM"          # optional: speed is unsigned, direction from this column
+    sign_neutral = 1500.0     #   above: forward (+), below: reverse (-)
+    exclude_zeroed = true     # optional: flag rows with speed = 0 and thrust = 0 (a zeroed band)
+
+Column names are matched after stripping surrounding white space. :func:`load_t200` reads
+Blue Robotics' public T200 tables (one CSV per supply voltage, or a folder of them).
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from auvlog.errors import LogFormatError, MappingError
+from auvlog.table import read_table
+from auvlog.units import registry, to_si
+
+REV_PER_S = "revolution / second"
+
+MAPPING_KEYS = (
+    "id_col",
+    "rpm_col",
+    "thrust_col",
+    "speed_unit",
+    "thrust_unit",
+    "sign_col",
+    "sign_neutral",
+    "exclude_zeroed",
+)
+_ID_ALIASES = ("thruster", "thruster_id", "id")
+_SPEED_ALIASES = ("n", "rpm", "speed")
+_THRUST_ALIASES = ("F", "thrust", "force")
+
+T200_MAPPING: dict[str, Any] = {
+    "id_col": "Voltage (V)",
+    "rpm_col": "RPM",
+    "thrust_col": "Force (Kg f)",
+    "speed_unit": "rpm",
+    "thrust_unit": "kgf",
+    "sign_col": "PWM (\u00b5s)",
+    "sign_neutral": 1500.0,
+    "exclude_zeroed": True,
+}
+"""Blue Robotics T200 tables (SOURCE.md): unsigned RPM, PWM > 1500 us forward, kgf, zeroed band."""
+
+
+def load_mapping(path: str | Path) -> dict[str, Any]:
+    """Read a TOML tank mapping (keys: :data:`MAPPING_KEYS`)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise MappingError("file not found", path=path) from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise MappingError(f"not a readable TOML mapping: {err}", path=path) from None
+    for key in data:
+        if key not in MAPPING_KEYS:
+            raise MappingError(
+                f"unknown key (expected one of {', '.join(MAPPING_KEYS)})", path=path, field=key
+            )
+    for key in ("id_col", "rpm_col", "thrust_col", "speed_unit", "thrust_unit", "sign_col"):
+        if key in data and not isinstance(data[key], str):
+            raise MappingError(f"expected a string, got {data[key]!r}", path=path, field=key)
+    if "sign_neutral" in data and (
+        isinstance(data["sign_neutral"], bool) or not isinstance(data["sign_neutral"], int | float)
+    ):
+        raise MappingError(
+            f"expected a number, got {data['sign_neutral']!r}", path=path, field="sign_neutral"
+        )
+    if "exclude_zeroed" in data and not isinstance(data["exclude_zeroed"], bool):
+        raise MappingError(
+            f"expected true or false, got {data['exclude_zeroed']!r}",
+            path=path,
+            field="exclude_zeroed",
+        )
+    return data
+
+
+def _read_raw(path: Path) -> tuple[pd.DataFrame, dict[str, str]]:
+    """Frame with stripped column names, and units from Parquet metadata (if any)."""
+    if not path.exists():
+        raise LogFormatError("file not found", path=path)
+    if path.is_dir():
+        raise LogFormatError("is a folder, expected a CSV or Parquet file", path=path)
+    units: dict[str, str] = {}
+    if path.suffix.lower() in (".parquet", ".pq"):
+        frame, meta = read_table(path)
+        units = {str(k).strip(): v for k, v in (meta.get("units") or {}).items()}
+    else:
+        frame = None
+        for enc in ("utf-8-sig", "latin-1"):
+            try:
+                frame = pd.read_csv(path, encoding=enc, sep=None, engine="python")
+                break
+            except UnicodeDecodeError:
+                continue
+            except (pd.errors.ParserError, pd.errors.EmptyDataError, csv.Error) as err:
+                raise LogFormatError(f"not a readable CSV file ({err})", path=path) from None
+        if frame is None:  # pragma: no cover - latin-1 decodes any byte string
+            raise LogFormatError("cannot decode the file", path=path)
+    frame.columns = [str(c).strip() for c in frame.columns]
+    # trailing commas give empty "Unnamed: k" columns
+    empty = [c for c in frame.columns if c.startswith("Unnamed:") and frame[c].isna().all()]
+    frame = frame.drop(columns=empty)
+    if len(frame) == 0:
+        raise LogFormatError("no data rows", path=path)
+    return frame, units
+
+
+def _pick(
+    frame: pd.DataFrame,
+    given: str | None,
+    aliases: tuple[str, ...],
+    what: str,
+    path: Path,
+    *,
+    required: bool = True,
+) -> str | None:
+    cols = list(frame.columns)
+    if given is not None:
+        name = given.strip()
+        if name not in cols:
+            raise MappingError(
+                f"no such column (have {', '.join(cols)})", path=path, field=f"{what}={given!r}"
+            )
+        return name
+    lower = {c.lower(): c for c in cols}
+    for a in aliases:
+        if a.lower() in lower:
+            return lower[a.lower()]
+    if not required:
+        return None
+    raise MappingError(
+        f"no {what} column found (tried {', '.join(aliases)}; have {', '.join(cols)}): "
+        f"name it with --{what.replace('_', '-')} or a mapping",
+        path=path,
+        field=what,
+    )
+
+
+def _numeric(frame: pd.DataFrame, col: str, path: Path) -> np.ndarray:
+    values = pd.to_numeric(frame[col], errors="coerce")
+    bad = values.isna() & frame[col].notna()
+    if bad.any():
+        first = frame[col][bad].iloc[0]
+        raise LogFormatError(
+            f"{int(bad.sum())} non-numeric value(s), first {first!r}", path=path, field=col
+        )
+    return values.to_numpy(dtype=float)
+
+
+def speed_to_rev_s(
+    values: np.ndarray, unit: str, *, path: str | None = None, field: str | None = None
+) -> np.ndarray:
+    """Shaft speed in ``unit`` -> rev/s. ``rev`` means revolution; a plain frequency (Hz, 1/s)
+    counts revolutions per second (pint alone would read Hz as rad/s)."""
+    unit = re.sub(r"\brev\b", "revolution", unit)
+    values = to_si(values, unit, REV_PER_S, path=path, field=field)  # checks unit and dimension
+    base = registry().get_base_units(registry().Unit(unit))[1]
+    if "radian" not in str(base):
+        values = values * (2.0 * np.pi)
+    return values
+
+
+def load_tank(
+    path: str | Path,
+    *,
+    id_col: str | None = None,
+    rpm_col: str | None = None,
+    thrust_col: str | None = None,
+    mapping: str | Path | dict[str, Any] | None = None,
+    speed_unit: str | None = None,
+    thrust_unit: str | None = None,
+) -> pd.DataFrame:
+    """Read a tank test: columns ``thruster``, ``n`` (rev/s, signed), ``F`` (N), ``excluded``.
+
+    Arguments override the ``mapping`` (a TOML path or a dict, see the module docstring).
+    Units default to the Parquet metadata, else rpm and N. Without an id column the file is
+    one thruster, named by the file stem. ``excluded`` flags zeroed rows when the mapping sets
+    ``exclude_zeroed``; ``frame.attrs["excluded_reason"]`` says why.
+    """
+    path = Path(path)
+    mp = load_mapping(mapping) if isinstance(mapping, str | Path) else dict(mapping or {})
+    given = {
+        "id_col": id_col,
+        "rpm_col": rpm_col,
+        "thrust_col": thrust_col,
+        "speed_unit": speed_unit,
+        "thrust_unit": thrust_unit,
+    }
+    mp.update({k: v for k, v in given.items() if v is not None})
+
+    frame, file_units = _read_raw(path)
+    c_id = _pick(frame, mp.get("id_col"), _ID_ALIASES, "id_col", path, required=False)
+    c_n = _pick(frame, mp.get("rpm_col"), _SPEED_ALIASES, "rpm_col", path)
+    c_F = _pick(frame, mp.get("thrust_col"), _THRUST_ALIASES, "thrust_col", path)
+    assert c_n is not None and c_F is not None
+    s_unit = mp.get("speed_unit") or file_units.get(c_n) or "rpm"
+    f_unit = mp.get("thrust_unit") or file_units.get(c_F) or "N"
+    n = speed_to_rev_s(_numeric(frame, c_n, path), s_unit, path=str(path), field=c_n)
+    F = to_si(_numeric(frame, c_F, path), f_unit, "N", path=str(path), field=c_F)
+
+    sign_col = mp.get("sign_col")
+    if sign_col is not None:
+        c_s = _pick(frame, sign_col, (), "sign_col", path)
+        assert c_s is not None
+        cmd = _numeric(frame, c_s, path)
+        if np.any(n < 0):
+            raise MappingError(
+                "sign_col is set but the speed column has negative values (already signed?)",
+                path=path,
+                field=c_n,
+            )
+        n = np.sign(cmd - float(mp.get("sign_neutral", 0.0))) * n
+
+    if c_id is None:
+        ids: Any = np.full(len(frame), path.stem, dtype=object)
+    else:
+        ids = frame[c_id].to_numpy()
+        if pd.isna(ids).any():
+            raise LogFormatError("missing thruster id", path=path, field=c_id)
+        if np.issubdtype(np.asarray(ids).dtype, np.floating) and np.all(ids == np.round(ids)):
+            ids = ids.astype(int)
+
+    out = pd.DataFrame({"thruster": ids, "n": n, "F": F})
+    out["excluded"] = False
+    out.attrs["source"] = str(path)
+    if mp.get("exclude_zeroed"):
+        zeroed = (n == 0) & (F == 0)
+        out["excluded"] = zeroed
+        out.attrs["excluded_reason"] = (
+            f"{int(zeroed.sum())} zeroed row(s) (speed = 0 and thrust = 0: the data's dead band)"
+        )
+    return out
+
+
+def load_t200(path: str | Path) -> pd.DataFrame:
+    """Blue Robotics T200 bollard CSV(s): a file, or a folder of ``T200-Thrusters-<V>V.csv``.
+
+    RPM is unsigned, the direction is sign(PWM - 1500 us) (1100-1500 reverse, 1500-1900
+    forward); force kgf -> N with pint; rows zeroed by the manufacturer (below 300 RPM) are
+    flagged ``excluded`` and counted. The thruster id is the supply voltage, e.g. ``"16V"``.
+    """
+    path = Path(path)
+    if path.is_dir():
+        files = sorted(path.glob("T200-Thrusters-*V.csv"), key=_volts_of)
+        if not files:
+            raise LogFormatError("no T200-Thrusters-<V>V.csv files in this folder", path=path)
+    else:
+        files = [path]
+    frames = []
+    reasons = []
+    for f in files:
+        part = load_tank(f, mapping=T200_MAPPING)
+        part["thruster"] = [
+            f"{int(v)}V" if float(v).is_integer() else f"{v}V" for v in part["thruster"]
+        ]
+        frames.append(part)
+        reasons.append(f"{f.name}: {part.attrs.get('excluded_reason', '0 zeroed rows')}")
+    out = pd.concat(frames, ignore_index=True)
+    out.attrs["source"] = str(path)
+    out.attrs["sources"] = [str(f) for f in files]
+    out.attrs["excluded_reason"] = "; ".join(reasons)
+    return out
+
+
+def _volts_of(p: Path) -> float:
+    m = re.search(r"(\d+(?:\.\d+)?)V", p.stem)
+    return float(m.group(1)) if m else float("inf")
