@@ -1,0 +1,159 @@
+"""The quality report: what was wrong with a log, and what ingest did about it.
+
+Nothing is dropped or repaired without a count here. ``strict`` turns any problem into a
+:class:`~auvlog.errors.QualityError`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from auvlog.errors import LogFormatError, QualityError
+from auvlog.schema import N_THRUSTERS
+
+THETA_LIMIT_RAD = math.pi / 2
+
+
+@dataclass
+class QualityReport:
+    """Data-quality findings of one ingest. Times are s since the log start."""
+
+    source: str = ""
+    rows_read: int = 0
+    rows_without_time: int = 0
+    duplicate_timestamps_removed: int = 0
+    non_monotonic_time: int = 0  # backward time steps, repaired by a stable sort
+    empty_cells: dict[str, int] = field(default_factory=dict)
+    gap_threshold_s: float = 1.0
+    gaps: list[tuple[float, float]] = field(default_factory=list)
+    clock_jump_threshold_s: float = 60.0
+    clock_jumps: list[tuple[float, float]] = field(default_factory=list)  # (t, step s)
+    out_of_range: dict[str, int] = field(default_factory=dict)
+    range_limits: dict[str, float] = field(default_factory=dict)
+    gap_samples: dict[str, int] = field(default_factory=dict)  # left NaN on the time base
+    streams: dict[str, dict[str, Any]] = field(default_factory=dict)  # per topic: count, rate
+
+    @property
+    def problems(self) -> list[str]:
+        """One short phrase per problem found (empty when the log is clean)."""
+        out = []
+        if self.rows_without_time:
+            out.append(f"{self.rows_without_time} rows without a time removed")
+        if self.duplicate_timestamps_removed:
+            out.append(f"{self.duplicate_timestamps_removed} duplicated timestamps removed")
+        if self.non_monotonic_time:
+            out.append(f"{self.non_monotonic_time} backward time steps (sorted)")
+        empty = sum(self.empty_cells.values())
+        if empty:
+            out.append(f"{empty} empty cells")
+        if self.gaps:
+            out.append(f"{len(self.gaps)} gaps > {self.gap_threshold_s:g} s")
+        if self.clock_jumps:
+            out.append(f"{len(self.clock_jumps)} clock jumps > {self.clock_jump_threshold_s:g} s")
+        for name, n in self.out_of_range.items():
+            if n:
+                out.append(f"{n} values of {name} out of range (|{name}| > "
+                           f"{self.range_limits.get(name, float('nan')):.4g})")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (gaps as [start, end] lists)."""
+        d = asdict(self)
+        d["gaps"] = [list(g) for g in self.gaps]
+        d["clock_jumps"] = [list(j) for j in self.clock_jumps]
+        d["gap_count"] = len(self.gaps)
+        d["problems"] = self.problems
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> QualityReport:
+        """Inverse of :meth:`to_dict`."""
+        names = {f for f in cls.__dataclass_fields__}
+        kw = {k: v for k, v in d.items() if k in names}
+        kw["gaps"] = [tuple(g) for g in kw.get("gaps", [])]
+        kw["clock_jumps"] = [tuple(j) for j in kw.get("clock_jumps", [])]
+        return cls(**kw)
+
+    def enforce(self, strict: bool, path: str) -> None:
+        """Raise :class:`QualityError` if ``strict`` and any problem was found."""
+        if strict and self.problems:
+            raise QualityError("; ".join(self.problems) + " (--strict)", path=path,
+                               field="quality")
+
+
+@dataclass
+class TimeFix:
+    """Result of :func:`clean_time`: the row order to keep and what was found."""
+
+    keep: np.ndarray  # indices into the input, sorted by time, duplicates and NaT removed
+    without_time: int
+    duplicates: int
+    backward: int
+    gaps_ns: list[tuple[int, int]]
+    jumps_ns: list[tuple[int, int]]
+
+
+def clean_time(time_ns: np.ndarray, valid: np.ndarray | None, *, max_gap_s: float,
+               clock_jump_s: float, path: str, field: str) -> TimeFix:
+    """Sort, de-duplicate and survey one time column (int64 ns).
+
+    A backward step longer than ``max_gap_s`` is not a jitter that sorting can repair: it
+    raises :class:`LogFormatError` (time going backwards, e.g. a clock reset).
+    """
+    idx = np.arange(len(time_ns)) if valid is None else np.flatnonzero(valid)
+    without = len(time_ns) - len(idx)
+    t = time_ns[idx]
+    if len(t) == 0:
+        raise LogFormatError("no rows with a valid time", path=path, field=field)
+    step = np.diff(t)
+    back = np.flatnonzero(step < 0)
+    if len(back):
+        worst = back[np.argmin(step[back])]
+        if -step[worst] > max_gap_s * 1e9:
+            raise LogFormatError(
+                f"time goes backwards by {-step[worst] / 1e9:.6g} s at row {idx[worst + 1] + 1} "
+                f"(clock reset?): split the log there",
+                path=path,
+                field=field,
+            )
+        order = np.argsort(t, kind="stable")
+        idx, t = idx[order], t[order]
+        step = np.diff(t)
+    dup = np.flatnonzero(step == 0) + 1
+    if len(dup):
+        mask = np.ones(len(t), dtype=bool)
+        mask[dup] = False
+        idx, t = idx[mask], t[mask]
+        step = np.diff(t)
+    big = np.flatnonzero(step > max_gap_s * 1e9)
+    gaps, jumps = [], []
+    for k in big:
+        if step[k] > clock_jump_s * 1e9:
+            jumps.append((int(t[k]), int(step[k])))
+        else:
+            gaps.append((int(t[k]), int(t[k + 1])))
+    return TimeFix(idx, without, len(dup), len(back), gaps, jumps)
+
+
+def speed_limits(vehicle: Any) -> dict[str, float]:
+    """|n_i| limit, rev/s, per thruster: sqrt(max_thrust_N / C_n)."""
+    th = vehicle.thrusters
+    return {
+        f"n_{i + 1}": math.sqrt(th.max_thrust_N[i] / th.C_n[i]) for i in range(N_THRUSTERS)
+    }
+
+
+def range_check(columns: dict[str, np.ndarray], vehicle: Any) -> tuple[dict[str, int],
+                                                                       dict[str, float]]:
+    """Count values outside physical ranges: |theta| > 90 deg, |n_i| above the vehicle limit."""
+    limits = {"theta": THETA_LIMIT_RAD, **speed_limits(vehicle)}
+    counts = {}
+    for name, lim in limits.items():
+        if name in columns:
+            with np.errstate(invalid="ignore"):
+                counts[name] = int(np.count_nonzero(np.abs(columns[name]) > lim * (1 + 1e-9)))
+    return counts, {k: v for k, v in limits.items() if k in counts}

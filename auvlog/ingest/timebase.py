@@ -1,0 +1,147 @@
+"""Put one or more streams (CSV rows, MCAP topics) on one time base.
+
+Continuous signals are linearly interpolated, command channels (set-points, controller
+outputs, commanded thrust) are held (zero-order hold), angles are interpolated on the
+unwrapped signal and rewrapped to (-pi, pi]. Nothing is interpolated or held across a gap
+longer than the channel's ``max_gap_s``: those samples stay NaN and are counted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from auvlog.errors import LogFormatError
+from auvlog.ingest.mapping import Mapping
+from auvlog.ingest.quality import QualityReport, clean_time
+from auvlog.schema import CHANNELS
+
+
+@dataclass
+class Stream:
+    """Samples of one source (a CSV file or an MCAP topic), already in SI units."""
+
+    name: str
+    time_ns: np.ndarray  # int64, absolute (epoch) or relative ns
+    columns: dict[str, np.ndarray]  # channel -> float64 SI values, NaN where empty
+    time_field: str  # named in errors
+    count: int  # rows or messages read
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Wrap radians to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - a, 2 * np.pi)
+
+
+def _resample(ts: np.ndarray, ys: np.ndarray, grid: np.ndarray, *, hold: bool, angle: bool,
+              max_gap: float) -> tuple[np.ndarray, int]:
+    """Values of one channel on ``grid`` and the number of grid samples lost to gaps."""
+    ok = ~np.isnan(ys)
+    ts, ys = ts[ok], ys[ok]
+    out = np.full(len(grid), np.nan)
+    if len(ts) == 0:
+        return out, 0
+    j = np.searchsorted(ts, grid, side="right")  # ts[j-1] <= grid < ts[j]
+    has_left, has_right = j > 0, j < len(ts)
+    li, ri = np.maximum(j - 1, 0), np.minimum(j, len(ts) - 1)
+    exact = has_left & (grid == ts[li])
+    if hold:
+        span = np.where(has_right, ts[ri] - ts[li], grid - ts[li])
+        valid = (has_left & (span <= max_gap)) | exact
+        out[valid] = ys[li[valid]]
+    else:
+        span = ts[ri] - ts[li]
+        valid = (has_left & has_right & (span <= max_gap)) | exact
+        yv = np.unwrap(ys) if angle else ys
+        out[valid] = np.interp(grid[valid], ts, yv)
+    lost = int(np.count_nonzero(has_left & has_right & ~valid))
+    return out, lost
+
+
+def _rate_of(t_ns: np.ndarray) -> float:
+    step = np.diff(t_ns)
+    step = step[step > 0]
+    if len(step) == 0:
+        return 0.0
+    return float(f"{1e9 / float(np.median(step)):.6g}")
+
+
+def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, path: str,
+             report: QualityReport) -> tuple[pd.DataFrame, int, float | None]:
+    """Clean each stream's time, survey it into ``report`` and build the canonical frame.
+
+    Returns ``(frame, t0_ns, rate_hz)``; ``rate_hz`` is None when a single stream is kept on
+    its own timestamps (no resampling asked for).
+    """
+    cleaned: list[tuple[Stream, np.ndarray]] = []
+    gaps_ns: list[tuple[int, int]] = []
+    jumps_ns: list[tuple[int, int]] = []
+    for s in streams:
+        for name, col in s.columns.items():
+            report.empty_cells[name] = report.empty_cells.get(name, 0) + int(
+                np.count_nonzero(np.isnan(col))
+            )
+        if s.count == 0:
+            report.streams[s.name] = {"messages": 0, "rate_hz": 0.0}
+            continue
+        gap = min((mapping.gap_of(mapping.channels[c]) for c in s.columns), default=np.inf)
+        fix = clean_time(s.time_ns, None, max_gap_s=min(gap, mapping.clock_jump_s),
+                         clock_jump_s=mapping.clock_jump_s, path=path, field=s.time_field)
+        report.duplicate_timestamps_removed += fix.duplicates
+        report.non_monotonic_time += fix.backward
+        gaps_ns += fix.gaps_ns if np.isfinite(gap) else []
+        jumps_ns += fix.jumps_ns
+        t = s.time_ns[fix.keep]
+        cleaned.append((Stream(s.name, t, {c: v[fix.keep] for c, v in s.columns.items()},
+                               s.time_field, s.count), t))
+        report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t)}
+    if not cleaned:
+        raise LogFormatError("no samples in the mapped channels", path=path)
+    t0 = min(int(t[0]) for _, t in cleaned)
+    report.gap_threshold_s = mapping.max_gap_s
+    report.clock_jump_threshold_s = mapping.clock_jump_s
+    report.gaps = sorted(((a - t0) / 1e9, (b - t0) / 1e9) for a, b in gaps_ns)
+    report.clock_jumps = sorted(((a - t0) / 1e9, d / 1e9) for a, d in jumps_ns)
+
+    order = [c for c in CHANNELS if c in mapping.channels] + [
+        c for c in mapping.channels if c not in CHANNELS
+    ]
+    if rate_hz is None and len(cleaned) == 1:
+        s, t = cleaned[0]
+        data = {"t": (t - t0) / 1e9, **{c: s.columns[c] for c in order if c in s.columns}}
+        return _wrap(pd.DataFrame(data), mapping), t0, None
+
+    rate = rate_hz or max(_rate_of(t) for _, t in cleaned)
+    if not rate:
+        raise LogFormatError("cannot infer a rate (one sample per topic): give --rate",
+                             path=path)
+    t_end = max(int(t[-1]) for _, t in cleaned) - t0
+    n = int(np.floor(t_end / 1e9 * rate + 1e-9)) + 1
+    total = sum(len(t) for _, t in cleaned)
+    if n > 10 * total + 1_000_000:
+        raise LogFormatError(
+            f"a {t_end / 1e9:.6g} s time base at {rate:g} Hz needs {n} rows for {total} samples "
+            f"(clock jump?): lower --rate or split the log",
+            path=path,
+            field="time",
+        )
+    grid = np.arange(n) / rate
+    data = {"t": grid}
+    for s, t in cleaned:
+        ts = (t - t0) / 1e9
+        for c, col in s.columns.items():
+            ch = mapping.channels[c]
+            data[c], lost = _resample(ts, col, grid, hold=ch.kind == "command", angle=ch.angle,
+                                      max_gap=mapping.gap_of(ch))
+            report.gap_samples[c] = lost
+    frame = pd.DataFrame({k: data[k] for k in ["t", *order] if k in data})
+    return _wrap(frame, mapping), t0, rate
+
+
+def _wrap(frame: pd.DataFrame, mapping: Mapping) -> pd.DataFrame:
+    for c in frame.columns:
+        if c in mapping.channels and mapping.channels[c].angle:
+            frame[c] = wrap_angle(frame[c].to_numpy())
+    return frame

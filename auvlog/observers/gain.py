@@ -1,0 +1,73 @@
+"""Gain (thrust-loss) observer, eq. (43), one per thruster; output y = n (rev/s).
+
+    2 pi J_m dn_hat/dt = Q_m - K_1 n_hat|n_hat| - K_2 D_hat - 2 pi K_n n_hat + p (y - n_hat)
+    dD_hat/dt          = -D_hat / tau + m (y - n_hat)
+
+State ``xg`` = [n_hat_1..n_hat_4, loss_hat_1..loss_hat_4] (rev/s, N). A loss lowers the
+shaft speed through K_2, so y - n_hat < 0 when the loss is underestimated: m must be
+negative to correct it (Table 2's m = +0.5 feeds the error back with the wrong sign;
+docs/model.md derives the designed gains in the vehicle file).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from auvlog.model.params import J_M, TAU
+from auvlog.model.thruster import TWO_PI, motor_torque, shaft_accel
+from auvlog.vehicle import GainObserverGains
+
+
+def gain_gains(g: GainObserverGains, which: str = "designed") -> np.ndarray:
+    """(2, 4) array [p; m] of the designed (vehicle file) or the paper's (Table 2) gains."""
+    if which == "paper":
+        return np.array([g.p_paper, g.m_paper], dtype=float)
+    if which == "designed":
+        return np.array([g.p, g.m], dtype=float)
+    raise ValueError(f"gain set must be 'designed' or 'paper', got {which!r}")
+
+
+@njit(cache=True)
+def gain_rhs(xg, T_pd, n0, n1, frac, P, TH, K, out):
+    """Right-hand side of eq. (43) for the four thrusters; ``K`` = [p; m] (2, 4).
+
+    The measured speed is interpolated linearly from ``n0`` to ``n1`` (``frac`` in [0, 1]
+    of the interval); Q_m is the motor law's torque for the held command ``T_pd`` at it.
+    """
+    for i in range(4):
+        y = n0[i] + frac * (n1[i] - n0[i])
+        Q_m = motor_torque(T_pd[i], y, P, TH, i)
+        e = y - xg[i]
+        out[i] = shaft_accel(Q_m, xg[i], xg[4 + i], TH, i) + K[0, i] * e / (TWO_PI * TH[J_M, i])
+        out[4 + i] = -xg[4 + i] / TH[TAU, i] + K[1, i] * e
+
+
+@njit(cache=True)
+def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work):
+    """Advance ``xg`` in place over a sample interval ``dt`` (s) by RK4 sub-steps.
+
+    ``T_pd`` (N) is held over the interval; the measured speed goes linearly from ``n0``
+    (start) to ``n1`` (end). ``work`` is a (5, 8) scratch array.
+    """
+    n_sub = max(1, int(math.ceil(dt / h_max)))
+    h = dt / n_sub
+    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
+    for s in range(n_sub):
+        a = s / n_sub
+        b = (s + 0.5) / n_sub
+        c = (s + 1.0) / n_sub
+        gain_rhs(xg, T_pd, n0, n1, a, P, TH, K, k1)
+        for j in range(8):
+            tmp[j] = xg[j] + 0.5 * h * k1[j]
+        gain_rhs(tmp, T_pd, n0, n1, b, P, TH, K, k2)
+        for j in range(8):
+            tmp[j] = xg[j] + 0.5 * h * k2[j]
+        gain_rhs(tmp, T_pd, n0, n1, b, P, TH, K, k3)
+        for j in range(8):
+            tmp[j] = xg[j] + h * k3[j]
+        gain_rhs(tmp, T_pd, n0, n1, c, P, TH, K, k4)
+        for j in range(8):
+            xg[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])

@@ -1,0 +1,165 @@
+"""Closed-loop simulation of the paper's controllers on the 5-DOF model.
+
+``simulate`` returns a :class:`SimResult` whose ``frame`` has one row per control tick,
+with canonical channel names (schema.py) plus truth and estimates; ``units`` gives every
+column's unit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from auvlog import __version__
+from auvlog.closed_loop import COLUMNS, MEASURED, N_COLUMNS, N_STATE, run_closed_loop
+from auvlog.controllers import CONTROLLERS
+from auvlog.controllers.smc import smc_gains
+from auvlog.controllers.ssc import ssc_gains
+from auvlog.errors import ScenarioError
+from auvlog.model.params import pack
+from auvlog.observers.gain import gain_gains
+from auvlog.observers.td import td_gains, td_initial_state
+from auvlog.scenario import Scenario, load_scenario
+from auvlog.schema import CHANNELS
+from auvlog.table import write_table
+from auvlog.vehicle import Vehicle, load_vehicle
+
+H_MAX_OBSERVER = 0.01
+"""Longest observer RK4 sub-step (s); the observers' fastest pole is near -20 1/s."""
+
+_EXTRA_UNITS = {
+    **{f"Q_m_{i}": "N*m" for i in range(1, 5)},
+    **{f"{p}_{i}": "N" for p in ("F", "loss_true", "loss_hat") for i in range(1, 5)},
+    **{f"n_hat_{i}": "rev/s" for i in range(1, 5)},
+    "X_act": "N", "Y_act": "N", "Z_act": "N", "M_act": "N*m", "N_act": "N*m",
+    "d_true_1": "N", "d_true_3": "N", "d_true_4": "N*m", "d_true_5": "N*m",
+    "d_hat_1": "N", "d_hat_3": "N", "d_hat_4": "N*m", "d_hat_5": "N*m",
+}
+UNITS = {c: CHANNELS[c].unit if c in CHANNELS else _EXTRA_UNITS[c] for c in COLUMNS}
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """A simulated run: time series (SI), units and the settings that made it."""
+
+    frame: pd.DataFrame
+    metadata: dict[str, Any]
+
+    @property
+    def units(self) -> dict[str, str]:
+        return {c: UNITS[c] for c in self.frame.columns}
+
+    def to_frame(self) -> pd.DataFrame:
+        return self.frame
+
+    def write(self, path: str | Path) -> Path:
+        """Write the run to Parquet (atomic), units and settings in the metadata."""
+        return write_table(self.frame, path, units=self.units, metadata={"simulation": self.metadata})
+
+
+def plant_vehicle(vehicle: Vehicle, scenario: Scenario) -> Vehicle:
+    """The vehicle the plant simulates: the scenario may override the misalignment."""
+    changes = {}
+    if scenario.gamma_rad is not None:
+        changes["gamma_rad"] = scenario.gamma_rad
+    if scenario.l_m is not None:
+        changes["l_m"] = scenario.l_m
+    return vehicle.with_values(misalignment=changes) if changes else vehicle
+
+
+def resolve_vehicle(scenario: Scenario, vehicle: Vehicle | str | Path | None) -> Vehicle:
+    """Vehicle given, else the scenario's (relative to its file), else the bundled AUV-R."""
+    if isinstance(vehicle, Vehicle):
+        return vehicle
+    if vehicle is None and scenario.vehicle:
+        vehicle = Path(scenario.source).parent / scenario.vehicle
+    return load_vehicle(vehicle)
+
+
+def simulate(
+    scenario: Scenario | str | Path,
+    controller: str = "smc-dob",
+    *,
+    vehicle: Vehicle | str | Path | None = None,
+    uncertainty: bool | None = None,
+    duration_s: float | None = None,
+    noise: bool = False,
+    seed: int | None = None,
+    feedforward: bool | None = None,
+    gain_observer: str | None = None,
+) -> SimResult:
+    """Run ``controller`` (smc, ssc, smc-dob) on ``scenario``.
+
+    ``uncertainty`` (default: the scenario's) switches the plant's misalignment and thrust
+    loss on; the controllers and observers always use the nominal model. ``noise`` adds the
+    scenario's seeded measurement noise. Returns the logged run (one row per control tick).
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if controller not in CONTROLLERS:
+        raise ScenarioError(f"unknown controller {controller!r}, expected one of "
+                            f"{', '.join(CONTROLLERS)}", field="controller")
+    veh = resolve_vehicle(sc, vehicle)
+    unc = sc.uncertainty if uncertainty is None else uncertainty
+    ff = sc.feedforward if feedforward is None else feedforward
+    dur = sc.duration_s if duration_s is None else float(duration_s)
+    if not dur > 0:
+        raise ScenarioError(f"duration must be > 0 s, got {dur}", field="duration")
+    arrays = pack(plant_vehicle(veh, sc), misalignment=unc, loss=unc)
+    nominal = pack(veh, misalignment=False, loss=False)
+    sub = round(1.0 / (sc.control_rate_hz * sc.dt_s))
+    dtc = sub * sc.dt_s
+    n_ticks = int(round(dur / dtc)) + 1
+    t = np.arange(n_ticks) * dtc
+    sp = np.ascontiguousarray(sc.setpoint_table(t))
+
+    s = np.zeros(N_STATE)
+    for j, name in enumerate(MEASURED):
+        s[j] = sc.initial.get(name, 0.0)
+    noise_arr = np.zeros((n_ticks, 14))
+    used_seed = sc.seed if seed is None else seed
+    if noise:
+        rng = np.random.default_rng(used_seed)
+        std = np.array([sc.noise_std.get(c, 0.0) for c in MEASURED] + [sc.noise_std.get("n", 0.0)] * 4)
+        noise_arr = rng.standard_normal((n_ticks, 14)) * std
+    xo = td_initial_state(s[:10])
+    xg = np.zeros(8)
+    out = np.empty((n_ticks, N_COLUMNS))
+    gain_set = gain_observer or sc.gain_observer
+    run_closed_loop(
+        s, xo, xg, sp, noise_arr, sc.dt_s, sub, CONTROLLERS[controller], ff, sc.saturation,
+        arrays.P, nominal.P, arrays.TH, arrays.HD, nominal.pinvH,
+        smc_gains(veh.control.smc), ssc_gains(veh.control.ssc),
+        td_gains(veh.observers.td, sc.td_innovation), gain_gains(veh.observers.gain, gain_set),
+        H_MAX_OBSERVER, out,
+    )
+    frame = pd.DataFrame(out, columns=list(COLUMNS))
+    meta = {
+        "scenario": sc.name,
+        "scenario_file": sc.source,
+        "controller": controller,
+        "uncertainty": bool(unc),
+        "feedforward": bool(ff),
+        "control_law": "set-point derivatives fed forward" if ff else "eq. (20) form",
+        "gain_observer": gain_set,
+        "td_innovation": sc.td_innovation or veh.observers.td.innovation,
+        "saturation": sc.saturation,
+        "duration_s": dur,
+        "dt_s": sc.dt_s,
+        "control_rate_hz": sc.control_rate_hz,
+        "noise": bool(noise),
+        "seed": used_seed,
+        "vehicle": veh.name,
+        "vehicle_file": veh.source,
+        "auvlog_version": __version__,
+    }
+    return SimResult(frame=frame, metadata=meta)
+
+
+def with_duration(scenario: Scenario, duration_s: float) -> Scenario:
+    """A copy of ``scenario`` with another duration."""
+    return dataclasses.replace(scenario, duration_s=duration_s)
