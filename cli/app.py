@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import typer
+from auvlog_cli import fit
 
 app = typer.Typer(
     name="auvlog",
@@ -13,7 +14,7 @@ app = typer.Typer(
 )
 
 # Each command group lives in its own module and registers its commands here.
-for _module in ():
+for _module in (fit,):
     _module.register(app)
 
 

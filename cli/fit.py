@@ -1,0 +1,276 @@
+"""``auvlog fit``: identify thruster constants. ``fit thrust-curve`` fits eq. (38) to tank data."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import math
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from auvlog_cli.common import echo_json, handle_errors
+
+from auvlog import __version__
+from auvlog.errors import MappingError
+from auvlog.fit.tank import load_t200, load_tank
+from auvlog.fit.thrust_curve import ThrustCurveFit, fit_thrust_curve, fits_to_json
+from auvlog.schema import N_THRUSTERS
+
+fit_app = typer.Typer(
+    help="Identify thruster constants from tank tests and lake logs.", no_args_is_help=True
+)
+
+
+class Preset(StrEnum):
+    t200 = "t200"
+
+
+class Criterion(StrEnum):
+    aicc = "aicc"
+    bic = "bic"
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``fit`` group to the main application."""
+    app.add_typer(fit_app, name="fit")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _ci(ci: tuple[float, float] | None) -> str:
+    return "" if ci is None else f"[{ci[0]:.6g}, {ci[1]:.6g}]"
+
+
+def _report(fits: dict[int | str, ThrustCurveFit]) -> str:
+    lines = []
+    for tid, f in fits.items():
+        lines.append(
+            f"thruster {tid}: model {f.model} ({f.criterion.upper()}), {f.n_points} points, "
+            f"{f.n_excluded} excluded, R^2 {f.r2:.5f}, RMSE {f.rmse:.4g} N"
+        )
+        lines.append(f"  C_n     = {f.C_n:.6g} N/(rev/s)^2  95% CI {_ci(f.C_n_ci95)}")
+        if f.asymmetric:
+            lines.append(
+                f"  C_n_fwd = {f.C_n_fwd:.6g}  95% CI {_ci(f.C_n_fwd_ci95)}  R^2 {f.r2_fwd:.5f}"
+            )
+            lines.append(
+                f"  C_n_rev = {f.C_n_rev:.6g}  95% CI {_ci(f.C_n_rev_ci95)}  R^2 {f.r2_rev:.5f}"
+            )
+        if f.dead_zone is not None:
+            lines.append(
+                f"  dead zone n0 = {f.dead_zone:.4g} rev/s  95% CI {_ci(f.dead_zone_ci95)}"
+            )
+        if f.model != "symmetric":
+            lines.append(
+                f"  eq. 38 (one C_n, no dead zone): C_n = {f.C_n_eq38:.6g}  "
+                f"95% CI {_ci(f.C_n_eq38_ci95)}"
+            )
+        ranked = sorted(f.aic.items(), key=lambda kv: kv[1])
+        lines.append(
+            f"  {f.criterion.upper()}: " + ", ".join(f"{name} {val:.1f}" for name, val in ranked)
+        )
+    return "\n".join(lines)
+
+
+def _thruster_index(tid: int | str) -> int | None:
+    s = str(tid).strip()
+    if s.isdigit() and 1 <= int(s) <= N_THRUSTERS:
+        return int(s) - 1
+    return None
+
+
+def _vehicle_update(
+    fits: dict[int | str, ThrustCurveFit],
+    base: Path | None,
+    sources: list[Path],
+    all_thrusters: bool,
+    tank: Path,
+) -> Any:
+    """The vehicle with fitted C_n (eq. 38 values) and provenance; raises before any write."""
+    from auvlog.vehicle import load_vehicle
+
+    if all_thrusters:
+        if len(fits) != 1:
+            raise MappingError(
+                f"--all-thrusters needs a tank file with one thruster, got {len(fits)} "
+                f"({', '.join(map(str, fits))})",
+                path=tank,
+                field="thruster",
+            )
+        (only,) = fits.values()
+        targets = {i: only for i in range(N_THRUSTERS)}
+    else:
+        targets = {}
+        for tid, f in fits.items():
+            idx = _thruster_index(tid)
+            if idx is None:
+                hint = " (or --all-thrusters for a single-thruster file)" if len(fits) == 1 else ""
+                raise MappingError(
+                    f"thruster id {tid!r} is not one of 1..{N_THRUSTERS}: cannot write it to a "
+                    f"vehicle file; rename the ids{hint}",
+                    path=tank,
+                    field="thruster",
+                )
+            targets[idx] = f
+    vehicle = load_vehicle(base)
+    C_n = list(vehicle.thrusters.C_n)
+    entries: dict[str, Any] = {}
+    for idx, f in sorted(targets.items()):
+        C_n[idx] = f.C_n_eq38
+        entry: dict[str, Any] = {
+            "fit_id": str(f.thruster),
+            "model": f.model,
+            "C_n": f.C_n_eq38,
+            "C_n_ci95": list(f.C_n_eq38_ci95),
+            "n_points": f.n_points,
+            "n_excluded": f.n_excluded,
+        }
+        for key, value in f.to_dict(full=True).items():
+            if key.startswith(("C_n_fwd", "C_n_rev", "dead_zone")) or key == "r2":
+                entry[f"chosen_{key}" if key == "r2" else key] = value
+        if f.model != "symmetric":
+            entry["chosen_C_n"] = f.C_n
+        entries[f"thruster_{idx + 1}"] = {
+            k: v for k, v in entry.items() if not (isinstance(v, float) and math.isnan(v))
+        }
+    provenance = {
+        "thrust_curve": {
+            "tool": "auvlog fit thrust-curve",
+            "auvlog_version": __version__,
+            "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+            "sources": [str(p) for p in sources],
+            "source_sha256": [_sha256(p) for p in sources],
+            "note": "C_n is the eq. (38) fit (one coefficient, no dead zone)",
+            **entries,
+        }
+    }
+    return vehicle.with_values(thrusters={"C_n": tuple(C_n)}, provenance=provenance)
+
+
+@fit_app.command("thrust-curve")
+@handle_errors
+def thrust_curve(
+    tank: Annotated[
+        Path,
+        typer.Argument(
+            help="Tank test: CSV or canonical Parquet (a folder of "
+            "T200-Thrusters-<V>V.csv with --preset t200)."
+        ),
+    ],
+    map_: Annotated[Path | None, typer.Option("--map", help="TOML column/unit mapping.")] = None,
+    preset: Annotated[
+        Preset | None, typer.Option(help="Built-in layout: t200 = Blue Robotics T200 tables.")
+    ] = None,
+    id_col: Annotated[str | None, typer.Option(help="Thruster id column.")] = None,
+    rpm_col: Annotated[str | None, typer.Option(help="Shaft speed column.")] = None,
+    thrust_col: Annotated[str | None, typer.Option(help="Thrust column.")] = None,
+    speed_unit: Annotated[
+        str | None,
+        typer.Option(help="Unit of the speed column (default rpm, or the Parquet metadata)."),
+    ] = None,
+    thrust_unit: Annotated[
+        str | None,
+        typer.Option(help="Unit of the thrust column (default N, or the Parquet metadata)."),
+    ] = None,
+    asymmetric: Annotated[
+        bool | None,
+        typer.Option(
+            "--asymmetric/--symmetric",
+            help="Force separate fwd/rev coefficients, or one; default: the criterion chooses.",
+        ),
+    ] = None,
+    dead_zone: Annotated[
+        bool | None,
+        typer.Option(
+            "--dead-zone/--no-dead-zone",
+            help="Force or forbid a dead zone; default: the criterion chooses.",
+        ),
+    ] = None,
+    criterion: Annotated[Criterion, typer.Option(help="Information criterion.")] = Criterion.aicc,
+    plot: Annotated[Path | None, typer.Option(help="Write the data/fit/residual figure.")] = None,
+    write_vehicle: Annotated[
+        Path | None, typer.Option(help="Write a vehicle file with the fitted C_n.")
+    ] = None,
+    vehicle: Annotated[
+        Path | None, typer.Option(help="Base vehicle for --write-vehicle (default: bundled AUV-R).")
+    ] = None,
+    all_thrusters: Annotated[
+        bool, typer.Option(help="Apply a single-thruster fit to all 4 thrusters.")
+    ] = False,
+    json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Fit F = C_n n|n| (eq. 38, n in rev/s) per thruster by weighted least squares."""
+    if preset is Preset.t200:
+        if map_ or id_col or rpm_col or thrust_col or speed_unit or thrust_unit:
+            raise MappingError(
+                "--preset t200 fixes the columns and units; drop the mapping options",
+                path=tank,
+                field="preset",
+            )
+        data = load_t200(tank)
+        sources = [Path(p) for p in data.attrs["sources"]]
+    else:
+        data = load_tank(
+            tank,
+            id_col=id_col,
+            rpm_col=rpm_col,
+            thrust_col=thrust_col,
+            mapping=map_,
+            speed_unit=speed_unit,
+            thrust_unit=thrust_unit,
+        )
+        sources = [tank]
+    fits = fit_thrust_curve(
+        data,
+        asymmetric=asymmetric,
+        dead_zone=dead_zone,
+        criterion=criterion.value,
+        source=str(tank),
+    )
+    # Everything that can fail is done before anything is written.
+    new_vehicle = None
+    if write_vehicle is not None:
+        new_vehicle = _vehicle_update(fits, vehicle, sources, all_thrusters, tank)
+    fig = None
+    if plot is not None:
+        from auvlog.report.thrust_curve_plot import plot_thrust_curve
+
+        fig = plot_thrust_curve(fits, title=tank.name)
+        fmt = plot.suffix.lstrip(".").lower()
+        if fmt not in fig.canvas.get_supported_filetypes():
+            raise MappingError(
+                f"unsupported figure format {fmt!r} (use .png, .pdf or .svg)",
+                path=plot,
+                field="plot",
+            )
+
+    reason = data.attrs.get("excluded_reason")
+    if json:
+        if reason:
+            typer.echo(f"excluded: {reason}", err=True)
+        echo_json(fits_to_json(fits))
+    else:
+        if reason:
+            typer.echo(f"excluded: {reason}")
+        typer.echo(_report(fits))
+    if fig is not None and plot is not None:
+        from auvlog.io import atomic_path
+
+        with atomic_path(plot) as tmp:
+            fig.savefig(tmp, format=plot.suffix.lstrip(".").lower(), dpi=120)
+        if not json:
+            typer.echo(f"wrote {plot}")
+    if new_vehicle is not None and write_vehicle is not None:
+        from auvlog.vehicle import write_vehicle as _write
+
+        _write(new_vehicle, write_vehicle)
+        if not json:
+            typer.echo(f"wrote {write_vehicle} (C_n from the eq. 38 fit)")
