@@ -174,7 +174,10 @@ def thrust_curve(
     thrust_col: Annotated[str | None, typer.Option(help="Thrust column.")] = None,
     speed_unit: Annotated[
         str | None,
-        typer.Option(help="Unit of the speed column (default rpm, or the Parquet metadata)."),
+        typer.Option(
+            help="Unit of the speed column (default: Parquet metadata, else rev/s for a "
+            "column named n, else rpm)."
+        ),
     ] = None,
     thrust_unit: Annotated[
         str | None,

@@ -191,7 +191,8 @@ def load_tank(
     """Read a tank test: columns ``thruster``, ``n`` (rev/s, signed), ``F`` (N), ``excluded``.
 
     Arguments override the ``mapping`` (a TOML path or a dict, see the module docstring).
-    Units default to the Parquet metadata, else rpm and N. Without an id column the file is
+    Units default to the Parquet metadata, else rev/s for a speed column named ``n`` (the
+    canonical name) and rpm for any other, and N for thrust. Without an id column the file is
     one thruster, named by the file stem. ``excluded`` flags zeroed rows when the mapping sets
     ``exclude_zeroed``; ``frame.attrs["excluded_reason"]`` says why.
     """
@@ -211,7 +212,8 @@ def load_tank(
     c_n = _pick(frame, mp.get("rpm_col"), _SPEED_ALIASES, "rpm_col", path)
     c_F = _pick(frame, mp.get("thrust_col"), _THRUST_ALIASES, "thrust_col", path)
     assert c_n is not None and c_F is not None
-    s_unit = mp.get("speed_unit") or file_units.get(c_n) or "rpm"
+    # default: the file's metadata, else rev/s for the canonical column name n, else rpm
+    s_unit = mp.get("speed_unit") or file_units.get(c_n) or ("rev/s" if c_n == "n" else "rpm")
     f_unit = mp.get("thrust_unit") or file_units.get(c_F) or "N"
     n = speed_to_rev_s(_numeric(frame, c_n, path), s_unit, path=str(path), field=c_n)
     F = to_si(_numeric(frame, c_F, path), f_unit, "N", path=str(path), field=c_F)
