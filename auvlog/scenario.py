@@ -7,6 +7,7 @@ sines (``sine = {amplitude, omega_rad_s, phase_rad, offset}``), each with an opt
 
 from __future__ import annotations
 
+import itertools
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -109,7 +110,7 @@ def _setpoint(name: str, t: Any, path: str) -> Setpoint:
         if not isinstance(step, list) or len(step) != 2:
             raise ScenarioError("expected [time_s, value]", path=path, field=f"{where}.steps[{j}]")
         steps.append((_num(step[0], f"{where}.steps[{j}]", path), si(step[1], f"{where}.steps[{j}]")))
-    if any(b[0] <= a[0] for a, b in zip(steps, steps[1:], strict=False)):
+    if any(b[0] <= a[0] for a, b in itertools.pairwise(steps)):
         raise ScenarioError("step times must increase", path=path, field=f"{where}.steps")
     sine = t.get("sine", {})
     if not isinstance(sine, dict):

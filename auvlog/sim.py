@@ -113,7 +113,7 @@ def simulate(
     nominal = pack(veh, misalignment=False, loss=False)
     sub = round(1.0 / (sc.control_rate_hz * sc.dt_s))
     dtc = sub * sc.dt_s
-    n_ticks = int(round(dur / dtc)) + 1
+    n_ticks = round(dur / dtc) + 1
     t = np.arange(n_ticks) * dtc
     sp = np.ascontiguousarray(sc.setpoint_table(t))
 

@@ -12,8 +12,10 @@ from auvlog.errors import MappingError
 
 @lru_cache(maxsize=1)
 def registry() -> pint.UnitRegistry:
-    """The one pint registry auvlog uses."""
-    return pint.UnitRegistry()
+    """The one pint registry auvlog uses (with ``rev`` for revolution, as in rev/s)."""
+    ureg = pint.UnitRegistry()
+    ureg.define("rev = revolution")
+    return ureg
 
 
 def conversion(unit: str, target: str, *, path: str | None = None, field: str | None = None):

@@ -327,7 +327,10 @@ def _toml_value(value: Any) -> str:
 def _emit_table(name: str, obj: Any, lines: list[str]) -> None:
     scalars: list[str] = []
     nested: list[tuple[str, Any]] = []
-    items = obj.items() if isinstance(obj, dict) else ((f.name, getattr(obj, f.name)) for f in dataclasses.fields(obj))
+    if isinstance(obj, dict):
+        items = list(obj.items())
+    else:
+        items = [(f.name, getattr(obj, f.name)) for f in dataclasses.fields(obj)]
     for key, value in items:
         if dataclasses.is_dataclass(value) or isinstance(value, dict):
             nested.append((f"{name}.{key}", value))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import typer
-from auvlog_cli import fit
+from auvlog_cli import fit, sim
 
 app = typer.Typer(
     name="auvlog",
@@ -14,7 +14,7 @@ app = typer.Typer(
 )
 
 # Each command group lives in its own module and registers its commands here.
-for _module in (fit,):
+for _module in (sim, fit):
     _module.register(app)
 
 

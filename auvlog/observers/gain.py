@@ -52,7 +52,7 @@ def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work):
     ``T_pd`` (N) is held over the interval; the measured speed goes linearly from ``n0``
     (start) to ``n1`` (end). ``work`` is a (5, 8) scratch array.
     """
-    n_sub = max(1, int(math.ceil(dt / h_max)))
+    n_sub = max(1, math.ceil(dt / h_max))
     h = dt / n_sub
     k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
     for s in range(n_sub):

@@ -77,7 +77,7 @@ def td_observer_step(xo, y, T, dt, h_max, P, G, work):
 
     ``work`` is a (6, 10) scratch array.
     """
-    n_sub = max(1, int(math.ceil(dt / h_max)))
+    n_sub = max(1, math.ceil(dt / h_max))
     h = dt / n_sub
     k1, k2, k3, k4, tmp, f = work[0], work[1], work[2], work[3], work[4], work[5]
     for _ in range(n_sub):

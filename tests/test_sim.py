@@ -1,0 +1,96 @@
+"""Closed-loop simulation: trim, compiled == plain, the paper's qualitative claims."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import REPO, SCENARIOS
+
+from auvlog.metrics import itae, itae_table, tracking_errors
+from auvlog.scenario import scenario_from_dict
+from auvlog.sim import simulate
+
+EQ53 = SCENARIOS / "paper-eq53.toml"
+
+
+def test_itae_of_known_signals():
+    t = np.linspace(0.0, 10.0, 100001)
+    assert itae(t, np.ones_like(t)) == pytest.approx(50.0, rel=1e-9)  # int t dt = T^2 / 2
+    assert itae(t, -t) == pytest.approx(1000.0 / 3.0, rel=1e-6)  # int t^2 dt = T^3 / 3
+    assert itae(t + 5.0, np.ones_like(t)) == pytest.approx(50.0, rel=1e-9)  # time from t[0]
+
+
+def test_trim_thrust_balances_drag():
+    """At constant speed with no uncertainty, F_1 + F_2 = -X_uu u^2 (eq. 4, v = w = q = r = 0)."""
+    sc = scenario_from_dict({"duration_s": 200.0, "setpoints": {"u_d": {"value": 0.8}},
+                             "uncertainty": {"enabled": False}})
+    f = simulate(sc, "smc").frame.iloc[-1]
+    assert f["u"] == pytest.approx(0.8, abs=1e-4)
+    assert f["F_1"] + f["F_2"] == pytest.approx(6.44 * 0.8**2, rel=1e-3)
+    assert abs(f["d_true_1"]) < 1e-3
+
+
+@pytest.fixture(scope="module")
+def eq53():
+    runs = {}
+    for name, (c, unc) in {"nominal": ("smc", False), "smc": ("smc", True),
+                           "dob": ("smc-dob", True)}.items():
+        runs[name] = simulate(EQ53, c, uncertainty=unc).frame
+    return runs
+
+
+def test_dual_observer_beats_plain_smc_under_uncertainty(eq53):
+    smc, dob = itae_table(eq53["smc"]), itae_table(eq53["dob"])
+    for ch in ("psi", "theta", "z"):
+        assert dob[ch] < 0.5 * smc[ch], ch
+
+
+def test_plain_smc_shows_section2_symptoms(eq53):
+    """Under uncertainty plain SMC keeps a yaw error of degrees; without, it tracks."""
+    last = eq53["smc"]["t"] > 500
+    e_unc = np.degrees(np.abs(tracking_errors(eq53["smc"][last])["psi"])).mean()
+    e_nom = np.degrees(np.abs(tracking_errors(eq53["nominal"][last])["psi"])).mean()
+    assert e_unc > 1.0
+    assert e_nom < 0.1
+
+
+def test_td_observer_converges_to_true_disturbance(eq53):
+    f = eq53["dob"][eq53["dob"]["t"] > 400]
+    for j in (1, 3, 4, 5):
+        err = (f[f"d_hat_{j}"] - f[f"d_true_{j}"]).abs().mean()
+        assert err < 0.05 * max(0.02, f[f"d_true_{j}"].abs().mean()) + 0.01, j
+
+
+def test_field_test_2_turns_the_short_way():
+    """150 deg -> -100 deg is a 110 deg turn through 180 deg, not 250 deg through 0."""
+    f = simulate(SCENARIOS / "field-test-2.toml", "smc-dob", duration_s=600.0).frame
+    seg = f[(f["t"] > 300) & (f["t"] < 600)]
+    assert np.degrees(np.abs(seg["psi"])).min() > 95.0
+    assert abs(np.degrees(seg["psi"].iloc[-1]) + 100.0) < 3.0
+
+
+def test_compiled_and_plain_step_agree():
+    """The numba kernel and the same code run as plain Python (NUMBA_DISABLE_JIT=1)."""
+    code = (
+        "import json, sys; from auvlog.sim import simulate;"
+        f"f = simulate(r'{EQ53}', 'smc-dob', duration_s=2.0, noise=True).frame;"
+        "json.dump(f.to_numpy().tolist(), sys.stdout)"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    plain = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                           check=True, cwd=REPO)
+    compiled = simulate(EQ53, "smc-dob", duration_s=2.0, noise=True).frame.to_numpy()
+    np.testing.assert_allclose(np.array(json.loads(plain.stdout)), compiled, rtol=1e-9, atol=1e-9)
+
+
+def test_noise_is_seeded():
+    a = simulate(EQ53, "smc", duration_s=5.0, noise=True, seed=7).frame
+    b = simulate(EQ53, "smc", duration_s=5.0, noise=True, seed=7).frame
+    c = simulate(EQ53, "smc", duration_s=5.0, noise=True, seed=8).frame
+    assert a.equals(b)
+    assert not a.equals(c)

@@ -1,0 +1,62 @@
+"""Vehicle files: loading, validation errors naming file and key, round trip."""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+
+import pytest
+
+from auvlog.errors import VehicleFileError
+from auvlog.vehicle import default_vehicle_path, load_vehicle, vehicle_to_toml, write_vehicle
+
+
+def _mutated(tmp_path, old: str, new: str):
+    text = default_vehicle_path().read_text()
+    assert old in text
+    p = tmp_path / "v.toml"
+    p.write_text(text.replace(old, new, 1))
+    return p
+
+
+def test_bundled_vehicle_has_paper_values(vehicle):
+    assert vehicle.rigid_body.mass_kg == 44.1
+    assert vehicle.hydrodynamics.N_ur == -27.2
+    assert vehicle.thrusters.tau == (4.0, 3.0, 3.0, 3.0)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key", "what"),
+    [
+        ("mass_kg = 44.1", "mass_kg = -44.1", "rigid_body.mass_kg", "> 0"),
+        ("mass_kg = 44.1", "mass_kg = nan", "rigid_body.mass_kg", "finite"),
+        ("mass_kg = 44.1", 'mass_kg = "heavy"', "rigid_body.mass_kg", "number"),
+        ("mass_kg = 44.1\n", "", "rigid_body.mass_kg", "missing"),
+        ("X_uu = -6.44", "X_uuu = -6.44", "hydrodynamics.X_uuu", "unknown"),
+        ("C_n = [0.87, 0.87, 0.87, 0.87]", "C_n = [0.87, 0.87]", "thrusters.C_n", "list of 4"),
+        ('motor_law = "speed-loop"', 'motor_law = "magic"', "thrusters.motor_law", "one of"),
+    ],
+)
+def test_bad_vehicle_file_is_one_line_error(tmp_path, old, new, key, what):
+    p = _mutated(tmp_path, old, new)
+    with pytest.raises(VehicleFileError) as err:
+        load_vehicle(p)
+    msg = str(err.value)
+    assert "\n" not in msg
+    assert str(p) in msg and key in msg and what in msg
+
+
+def test_not_toml(tmp_path):
+    p = tmp_path / "v.toml"
+    p.write_text("this is [not toml")
+    with pytest.raises(VehicleFileError, match="not valid TOML"):
+        load_vehicle(p)
+
+
+def test_round_trip(tmp_path, vehicle):
+    changed = vehicle.with_values(thrusters={"K_1": (0.031, 0.032, 0.033, 0.034)},
+                                  provenance={"sha256": "abc", "date": "2026-12-14"})
+    p = write_vehicle(changed, tmp_path / "fitted.toml")
+    back = load_vehicle(p)
+    assert back == dataclasses.replace(changed, source=str(p))
+    assert tomllib.loads(vehicle_to_toml(changed))["provenance"]["sha256"] == "abc"
