@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import typer
-from auvlog_cli import fit, sim
+from auvlog_cli import fit, ingest, sim
 
 app = typer.Typer(
     name="auvlog",
@@ -14,7 +14,7 @@ app = typer.Typer(
 )
 
 # Each command group lives in its own module and registers its commands here.
-for _module in (sim, fit):
+for _module in (sim, fit, ingest):
     _module.register(app)
 
 

@@ -122,13 +122,12 @@ class Mapping:
         return self.max_gap_s if ch.max_gap_s is None else ch.max_gap_s
 
 
-def split_source(source: str, name: str = "") -> tuple[str, str]:
+def split_source(source: str, name: str = "", file: str | None = None) -> tuple[str, str]:
     """``"/topic:field.path"`` -> ``("/topic", "field.path")``."""
     topic, sep, path = source.rpartition(":")
     if not sep or not topic or not path:
-        raise MappingError(
-            f"source {source!r} must look like '/topic:field.path'", field=f"channels.{name}.source"
-        )
+        raise MappingError(f"source {source!r} must look like '/topic:field.path'", path=file,
+                           field=f"channels.{name}.source")
     return topic, path
 
 
@@ -211,7 +210,7 @@ def _channel(name: str, table: Any, path: str, extra: bool) -> ChannelMap:
     if column is None and source is None:
         raise MappingError("needs `column` (CSV) or `source` (MCAP)", path=path, field=where)
     if source is not None:
-        topic, fpath = split_source(source, name)
+        _, fpath = split_source(source, name, path)
         parse_field_path(fpath, where=f"{where}.source", file=path)
     if extra:
         unit = _string(table, "unit", where, path, None)
@@ -289,7 +288,8 @@ def mapping_from_dict(data: dict[str, Any], path: str = "<mapping>", text: str =
     try:
         "".encode(encoding)
     except LookupError:
-        raise MappingError(f"unknown encoding {encoding!r}", path=path, field="csv.encoding") from None
+        raise MappingError(f"unknown encoding {encoding!r}", path=path,
+                           field="csv.encoding") from None
     return Mapping(
         channels=channels,
         time_column=_string(time, "column", "time", path, None),
@@ -339,7 +339,7 @@ _HEADER_UNIT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(.*)\])?\s*$")
 
 
 def header_mapping(columns: list[str], path: str) -> Mapping:
-    """Mapping for a canonical CSV: headers ``name`` or ``name[unit]`` (as ``auvlog export`` writes).
+    """Mapping for a canonical CSV: headers ``name`` or ``name[unit]`` (``auvlog export`` output).
 
     The time column is ``t`` (seconds since start, any time unit in brackets).
     """

@@ -28,6 +28,7 @@ class QualityReport:
     duplicate_timestamps_removed: int = 0
     non_monotonic_time: int = 0  # backward time steps, repaired by a stable sort
     empty_cells: dict[str, int] = field(default_factory=dict)
+    bad_cells: dict[str, int] = field(default_factory=dict)  # not a number: kept as NaN
     gap_threshold_s: float = 1.0
     gaps: list[tuple[float, float]] = field(default_factory=list)
     clock_jump_threshold_s: float = 60.0
@@ -50,6 +51,9 @@ class QualityReport:
         empty = sum(self.empty_cells.values())
         if empty:
             out.append(f"{empty} empty cells")
+        bad = sum(self.bad_cells.values())
+        if bad:
+            out.append(f"{bad} cells that are not numbers (kept as NaN)")
         if self.gaps:
             out.append(f"{len(self.gaps)} gaps > {self.gap_threshold_s:g} s")
         if self.clock_jumps:

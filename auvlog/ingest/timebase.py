@@ -80,9 +80,8 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
     jumps_ns: list[tuple[int, int]] = []
     for s in streams:
         for name, col in s.columns.items():
-            report.empty_cells[name] = report.empty_cells.get(name, 0) + int(
-                np.count_nonzero(np.isnan(col))
-            )
+            empty = int(np.count_nonzero(np.isnan(col))) - report.bad_cells.get(name, 0)
+            report.empty_cells[name] = report.empty_cells.get(name, 0) + empty
         if s.count == 0:
             report.streams[s.name] = {"messages": 0, "rate_hz": 0.0}
             continue
@@ -91,8 +90,9 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
                          clock_jump_s=mapping.clock_jump_s, path=path, field=s.time_field)
         report.duplicate_timestamps_removed += fix.duplicates
         report.non_monotonic_time += fix.backward
-        gaps_ns += fix.gaps_ns if np.isfinite(gap) else []
-        jumps_ns += fix.jumps_ns
+        if np.isfinite(gap):  # on-change topics (max_gap_s = inf) have no gaps
+            gaps_ns += fix.gaps_ns
+            jumps_ns += fix.jumps_ns
         t = s.time_ns[fix.keep]
         cleaned.append((Stream(s.name, t, {c: v[fix.keep] for c, v in s.columns.items()},
                                s.time_field, s.count), t))
@@ -113,7 +113,7 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
         data = {"t": (t - t0) / 1e9, **{c: s.columns[c] for c in order if c in s.columns}}
         return _wrap(pd.DataFrame(data), mapping), t0, None
 
-    rate = rate_hz or max(_rate_of(t) for _, t in cleaned)
+    rate = rate_hz or float(f"{max(_rate_of(t) for _, t in cleaned):.3g}")
     if not rate:
         raise LogFormatError("cannot infer a rate (one sample per topic): give --rate",
                              path=path)

@@ -1,0 +1,203 @@
+"""Ingest field logs (CSV with a mapping, MCAP with JSON or ROS 2 CDR messages) into one
+canonical table: SI units, time ``t`` in s since the log start, plus a quality report.
+
+>>> result = ingest("field1.csv", mapping="field1.map.toml")     # doctest: +SKIP
+>>> result.frame.columns, result.quality.problems                 # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from auvlog import __version__
+from auvlog.errors import LogFormatError, MappingError
+from auvlog.ingest.csv_reader import parse_utc, read_csv_log, read_header
+from auvlog.ingest.mapping import Mapping, header_mapping, load_mapping
+from auvlog.ingest.mcap_reader import Progress, mcap_info, read_mcap_log
+from auvlog.ingest.quality import QualityReport, range_check
+from auvlog.ingest.timebase import assemble
+from auvlog.table import read_table, write_table
+from auvlog.vehicle import Vehicle, load_vehicle
+
+__all__ = ["IngestResult", "QualityReport", "info", "ingest", "ingest_to_parquet"]
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass
+class IngestResult:
+    """A canonical table: ``frame`` (SI, ``t`` in s), its start time, quality and metadata."""
+
+    frame: pd.DataFrame
+    start_time_utc: datetime | None
+    quality: QualityReport
+    metadata: dict[str, Any]
+    units: dict[str, str]
+
+
+def utc_iso(ns: int) -> str:
+    """Epoch ns -> ISO 8601 UTC string."""
+    return pd.Timestamp(int(ns), tz="UTC").isoformat()
+
+
+def sniff_format(path: Path) -> str:
+    """``mcap``, ``parquet`` or ``csv`` from the file's first bytes."""
+    if not path.exists():
+        raise LogFormatError("file not found", path=path)
+    if path.is_dir():
+        raise LogFormatError("is a directory, not a log file", path=path)
+    with path.open("rb") as f:
+        head = f.read(8)
+    if head.startswith(MCAP_MAGIC[:5]):
+        return "mcap"
+    if head.startswith(b"PAR1"):
+        return "parquet"
+    if path.suffix.lower() == ".mcap":
+        raise LogFormatError("not an MCAP file (bad magic bytes)" if head else "empty file",
+                             path=path)
+    return "csv"
+
+
+def _sha256(path: Path) -> str:
+    with path.open("rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _vehicle(vehicle: Vehicle | str | Path | None) -> Vehicle:
+    return vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
+
+
+def ingest(
+    log: str | Path,
+    mapping: Mapping | str | Path | None = None,
+    rate_hz: float | None = None,
+    strict: bool = False,
+    vehicle: Vehicle | str | Path | None = None,
+    progress: Progress | None = None,
+) -> IngestResult:
+    """Read a CSV or MCAP log into the canonical schema.
+
+    ``mapping`` is a TOML mapping file (or a parsed :class:`Mapping`); without one, a CSV
+    needs canonical headers (``u[m/s]``) and an MCAP canonical JSON field names.
+    ``rate_hz`` resamples onto a uniform time base (MCAP default: the fastest mapped topic;
+    CSV default: its own timestamps). ``vehicle`` (default: the bundled AUV-R) sets the
+    thruster speed limit of the range check. ``progress(done_bytes, total_bytes)`` is called
+    on long reads. ``strict`` raises :class:`~auvlog.errors.QualityError` on any problem.
+    """
+    path = Path(log)
+    fmt = sniff_format(path)
+    if fmt == "parquet":
+        raise LogFormatError("already a Parquet table: use `auvlog info` or `auvlog export`",
+                             path=path)
+    if mapping is not None and not isinstance(mapping, Mapping):
+        mapping = load_mapping(mapping)
+    veh = _vehicle(vehicle)
+    report = QualityReport(source=str(path))
+    if fmt == "mcap":
+        streams, mapping = read_mcap_log(path, mapping, progress)
+        report.rows_read = sum(s.count for s in streams)
+        absolute = True
+    else:
+        stream, mapping, absolute = read_csv_log(path, mapping, report)
+        streams = [stream]
+    rate = rate_hz if rate_hz is not None else mapping.rate_hz
+    if rate is not None and not (np.isfinite(rate) and rate > 0):
+        raise LogFormatError(f"rate must be a positive number of Hz, got {rate!r}", path=path,
+                             field="rate_hz")
+    frame, t0, rate_used = assemble(streams, mapping, rate, str(path), report)
+    if absolute:
+        start_ns: int | None = t0
+    else:
+        start_ns = parse_utc(mapping.start_utc) if mapping.start_utc else None
+    report.out_of_range, report.range_limits = range_check(
+        {c: frame[c].to_numpy() for c in frame.columns}, veh)
+    report.enforce(strict, str(path))
+    units = {"t": "s", **{c: mapping.channels[c].si_unit for c in frame.columns if c != "t"}}
+    metadata = {
+        "source": path.name,
+        "source_format": fmt,
+        "source_sha256": _sha256(path),
+        "mapping": mapping.text or None,
+        "mapping_path": mapping.path,
+        "mapping_resolved": {
+            n: {"column": c.column, "source": c.source, "unit": c.unit, "scale": c.scale,
+                "offset": c.offset, "sign": c.sign, "max_gap_s": mapping.gap_of(c)}
+            for n, c in mapping.channels.items()
+        },
+        "start_time_utc": None if start_ns is None else utc_iso(start_ns),
+        "rate_hz": rate_used,
+        "vehicle": veh.name,
+        "auvlog_version": __version__,
+        "quality": report.to_dict(),
+    }
+    start = None if start_ns is None else datetime.fromtimestamp(start_ns / 1e9, tz=UTC)
+    return IngestResult(frame, start, report, metadata, units)
+
+
+def ingest_to_parquet(log: str | Path, out: str | Path, **kwargs: Any) -> IngestResult:
+    """:func:`ingest`, then write the table atomically to Parquet with units and metadata."""
+    result = ingest(log, **kwargs)
+    write_table(result.frame, out, units=result.units, metadata=result.metadata)
+    return result
+
+
+def _median_rate(t: np.ndarray) -> float:
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    return float(f"{1.0 / float(np.median(dt)):.6g}") if len(dt) else 0.0
+
+
+def _parquet_info(path: Path) -> dict[str, Any]:
+    frame, meta = read_table(path)
+    units = meta.get("units", {})
+    t = frame["t"].to_numpy(dtype=float) if "t" in frame else np.empty(0)
+    quality = meta.get("quality")
+    return {
+        "format": "parquet",
+        "path": str(path),
+        "rows": len(frame),
+        "start_time_utc": meta.get("start_time_utc"),
+        "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
+        "rate_hz": _median_rate(t),
+        "source": meta.get("source"),
+        "source_sha256": meta.get("source_sha256"),
+        "auvlog_version": meta.get("auvlog_version"),
+        "channels": [
+            {"name": c, "unit": units.get(c, ""),
+             "valid": int(frame[c].notna().sum()), "missing": int(frame[c].isna().sum())}
+            for c in frame.columns
+        ],
+        "gaps": (quality or {}).get("gaps", []),
+        "quality": quality,
+    }
+
+
+def _csv_info(path: Path) -> dict[str, Any]:
+    header = read_header(path, "utf-8", ",")
+    with path.open("rb") as f:
+        rows = sum(buf.count(b"\n") for buf in iter(lambda: f.read(1 << 20), b""))
+    try:
+        channels = {n: c.unit for n, c in header_mapping(header, str(path)).channels.items()}
+    except MappingError:  # a foreign header: no canonical channels to report
+        channels = {}
+    return {"format": "csv", "path": str(path), "bytes": path.stat().st_size,
+            "columns": header, "rows": max(rows - 1, 0), "canonical_channels": channels}
+
+
+def info(log: str | Path) -> dict[str, Any]:
+    """Describe a log: MCAP topics, types, counts and rates; Parquet channels with units,
+    duration, start time, gaps and quality; CSV columns and rows."""
+    path = Path(log)
+    fmt = sniff_format(path)
+    if fmt == "mcap":
+        return mcap_info(path)
+    if fmt == "parquet":
+        return _parquet_info(path)
+    return _csv_info(path)

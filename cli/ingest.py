@@ -1,0 +1,120 @@
+"""``auvlog ingest``, ``auvlog info`` and ``auvlog export``."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from auvlog_cli.common import echo_json, handle_errors
+
+from auvlog.ingest import info, ingest_to_parquet
+from auvlog.ingest.export import export_table
+
+_PROGRESS_MIN_BYTES = 32 << 20
+
+
+def _progress(path: Path):
+    """A stderr progress bar for large files, or None."""
+    try:
+        size = path.stat().st_size
+    except OSError:
+        return None, None
+    if size < _PROGRESS_MIN_BYTES or not sys.stderr.isatty():
+        return None, None
+    bar = typer.progressbar(length=size, label=f"reading {path.name}", file=sys.stderr)
+    state = {"done": 0}
+
+    def update(done: int, total: int) -> None:
+        bar.update(done - state["done"])
+        state["done"] = done
+
+    return bar, update
+
+
+def ingest_cmd(
+    log: Annotated[Path, typer.Argument(help="CSV or MCAP log file.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output canonical Parquet table.")],
+    map_: Annotated[Path | None, typer.Option(
+        "--map", "-m", help="TOML channel mapping (see docs/log-schema.md). Optional for CSVs "
+        "with canonical headers like u[m/s] and for MCAPs with canonical JSON fields.")] = None,
+    rate: Annotated[float | None, typer.Option(
+        "--rate", help="Resample onto a uniform time base at this rate, Hz (MCAP default: "
+        "the fastest mapped topic; CSV default: its own timestamps).")] = None,
+    strict: Annotated[bool, typer.Option(
+        "--strict", help="Fail (exit 2) on any quality problem instead of reporting it.")] = False,
+    vehicle: Annotated[Path | None, typer.Option(
+        "--vehicle", help="Vehicle TOML for the thruster speed limit (default: AUV-R).")] = None,
+) -> None:
+    """Turn a field log into the canonical, unit-checked table with a quality report."""
+    bar, update = _progress(log)
+    kwargs: dict[str, Any] = {"mapping": map_, "rate_hz": rate, "strict": strict,
+                              "vehicle": vehicle, "progress": update}
+    if bar is None:
+        result = ingest_to_parquet(log, out, **kwargs)
+    else:
+        with bar:
+            result = ingest_to_parquet(log, out, **kwargs)
+    q = result.quality
+    frame = result.frame
+    duration = float(frame["t"].iloc[-1]) if len(frame) else 0.0
+    typer.echo(f"{log} -> {out}: {len(frame)} rows x {frame.shape[1] - 1} channels, "
+               f"{duration:.3f} s, start {result.metadata['start_time_utc'] or 'unknown'}, "
+               f"rate {result.metadata['rate_hz'] or 'as logged'}")
+    typer.echo(f"quality: {q.rows_read} rows read; " + ("; ".join(q.problems) or "no problems"))
+    for a, b in q.gaps[:10]:
+        typer.echo(f"  gap {a:.3f} .. {b:.3f} s")
+
+
+def _print_info(d: dict[str, Any]) -> None:
+    typer.echo(f"{d['path']} ({d['format']})")
+    if d["format"] == "mcap":
+        typer.echo(f"  library {d['library']!r}, profile {d['profile']!r}, {d['messages']} "
+                   f"messages, {d['duration_s']:.3f} s from {d['start_time_utc']}")
+        for t in d["topics"]:
+            typer.echo(f"  {t['topic']:<28} {t['type']:<34} {t['message_encoding']:<5} "
+                       f"{t['messages']:>8} msgs {t['rate_hz']:>9.3f} Hz")
+    elif d["format"] == "parquet":
+        typer.echo(f"  {d['rows']} rows, {d['duration_s']:.3f} s at {d['rate_hz']} Hz from "
+                   f"{d['start_time_utc']}, source {d['source']}")
+        for c in d["channels"]:
+            typer.echo(f"  {c['name']:<12} {c['unit']:<8} {c['valid']:>8} valid "
+                       f"{c['missing']:>6} missing")
+        q = d.get("quality") or {}
+        typer.echo("  quality: " + ("; ".join(q.get("problems", [])) or "no problems"))
+        for a, b in d["gaps"][:10]:
+            typer.echo(f"  gap {a:.3f} .. {b:.3f} s")
+    else:
+        typer.echo(f"  {d['rows']} rows, columns: {', '.join(d['columns'])}")
+
+
+def info_cmd(
+    log: Annotated[Path, typer.Argument(help="MCAP, canonical Parquet or CSV file.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Describe a log: MCAP topics, types, counts and rates; a table's channels, units,
+    duration, start time, gaps and quality."""
+    d = info(log)
+    if as_json:
+        echo_json(d)
+    else:
+        _print_info(d)
+
+
+def export_cmd(
+    log: Annotated[Path, typer.Argument(help="Parquet table (from ingest, or replay results).")],
+    to: Annotated[str, typer.Option("--to", help="csv (headers like u[m/s]) or mcap "
+                                    "(JSON, opens in Foxglove and PlotJuggler).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output file.")],
+) -> None:
+    """Export a table as CSV or JSON-encoded MCAP."""
+    export_table(log, to, out)
+    typer.echo(f"{log} -> {out}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ingest, info and export commands."""
+    app.command("ingest")(handle_errors(ingest_cmd))
+    app.command("info")(handle_errors(info_cmd))
+    app.command("export")(handle_errors(export_cmd))
