@@ -1,0 +1,388 @@
+"""Offline replay of the paper's observers over a log: TD (29)-(32) and gain observers (43).
+
+The observers run at the log's own sample times, through the very step functions the
+simulator calls (:func:`auvlog.observers.td.td_observer_step`,
+:func:`auvlog.observers.gain.gain_observer_step`), inside one compiled loop over samples.
+Between row ``k-1`` and row ``k`` the observers are advanced over ``dt = t_k - t_{k-1}``
+with the command of row ``k-1`` held (X, Z, M, N for the TD observers, T_pd for the gain
+observers) and the measurement of row ``k`` (the TD observers) or the shaft speed
+interpolated from row ``k-1`` to row ``k`` (the gain observers), exactly as
+:func:`auvlog.closed_loop.run_closed_loop` does on board. RK4 sub-steps of at most
+``h_max`` keep the stiff observers stable at any sample time (10 Hz logs, irregular dt).
+
+Gaps: when ``dt > max_gap_s`` (or a row lacks a channel an observer needs, the gap then
+being measured from the last usable row) the observers stop; at the next usable row they
+restart: the TD state starts on the measurement with zero disturbance estimates
+(:func:`auvlog.observers.td.td_initial_state`), the gain observer with n_hat = n and
+loss_hat = 0. Each run between restarts is a *segment* (column ``segment``, 0, 1, ...;
+-1 for rows no observer could use).
+
+Motor command moment Q_m of the gain observers (eq. 43):
+
+- ``"motor law from T_pd"``: the vehicle file's motor law (speed loop or eq. 42,
+  :func:`auvlog.model.thruster.motor_torque`) from the logged commanded thrust T_pd_i
+  and the measured speed, as on board;
+- ``"voltage/current via motor constants"``: Q_m = K_t I (current logged) or
+  Q_m = K_t (V - K_e 2 pi n) / R_a (voltage only), K_t = K_e, from the vehicle's
+  ``[motor]`` constants. Q_m is then held over each interval (the kernel is driven through
+  the eq. 42 branch of ``motor_torque`` with the equivalent thrust Q_m K_T / (D K_Q)).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from numba import njit
+
+from auvlog.errors import LogFormatError, MissingChannelError
+from auvlog.model.params import C_N, D_PROP, K_E, K_Q, K_T, MOTOR_LAW, R_A, ModelArrays, pack
+from auvlog.observers.gain import gain_gains, gain_observer_step
+from auvlog.observers.td import TD_STATE, td_gains, td_observer_step
+from auvlog.vehicle import Vehicle
+
+TWO_PI = 2.0 * math.pi
+T4 = (1, 2, 3, 4)
+TD_NEEDS = ("t", "u", "v", "w", "q", "r", "theta", "psi", "X", "Z", "M", "N")
+"""Channels the TD observers (29)-(32) read."""
+MEASURED = ("u", "v", "w", "q", "r", "x", "y", "z", "theta", "psi")
+Q_M_MOTOR_LAW = "motor law from T_pd"
+Q_M_MOTOR_CONSTANTS = "voltage/current via motor constants"
+
+UNITS: dict[str, str] = {
+    "t": "s",
+    "segment": "1",
+    "d_hat_1": "N", "d_hat_3": "N", "d_hat_4": "N*m", "d_hat_5": "N*m",
+    "u_hat": "m/s", "w_hat": "m/s", "theta_hat": "rad", "q_hat": "rad/s",
+    "psi_hat": "rad", "r_hat": "rad/s",
+    **{f"loss_hat_{i}": "N" for i in T4},
+    **{f"F_hat_{i}": "N" for i in T4},
+    **{f"n_hat_{i}": "rev/s" for i in T4},
+    **{f"Q_m_used_{i}": "N*m" for i in T4},
+}
+
+# truth column -> estimate column(s) for RMSE
+_TRUTH = {
+    **{f"d_hat_{k}": f"d_true_{k}" for k in (1, 3, 4, 5)},
+    **{f"loss_hat_{i}": f"loss_true_{i}" for i in T4},
+    **{f"F_hat_{i}": f"F_{i}" for i in T4},
+}
+
+
+@dataclass
+class ReplayResult:
+    """Replayed estimates; ``frame`` columns are in ``units`` (SI).
+
+    ``rmse`` maps estimate column -> RMSE against the log's truth column (simulator logs:
+    ``d_true_*``, ``loss_true_i``, ``F_i``), computed over samples at least ``rmse_skip_s``
+    after each segment start. ``q_m_source`` says where the gain observers' Q_m came from;
+    ``warnings`` are one-line notes (library code never prints).
+    """
+
+    frame: pd.DataFrame
+    units: dict[str, str]
+    rmse: dict[str, float]
+    q_m_source: str | None
+    warnings: list[str] = field(default_factory=list)
+    settings: dict[str, Any] = field(default_factory=dict)
+    smoother: Any = None
+
+    def to_frame(self) -> pd.DataFrame:
+        return self.frame
+
+
+# ----------------------------------------------------------------------------- kernel
+@njit(cache=True)
+def replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, max_gap, h_max,
+                P, Pg, TH, G, K, xo_out, xg_out, seg):
+    """Compiled loop over samples; the observers are those of the simulator.
+
+    t (n,) s; Y (n, 10) measured [u, v, w, q, r, x, y, z, theta, psi]; Tc (n, 5) commanded
+    [X, 0, Z, M, N]; Tpd (n, 4) the gain kernel's thrust input (N); Nm (n, 4) shaft
+    speeds (rev/s); ok_td / ok_g (n,) usable rows; ``Pg`` the parameter array the gain
+    kernel reads (its motor-law flag may differ from ``P``). Outputs: xo_out (n, 10),
+    xg_out (n, 8) (NaN where not run), seg (n,) segment id (-1 unused). Returns the
+    number of segments.
+    """
+    n = t.shape[0]
+    xo = np.zeros(10)
+    xg = np.zeros(8)
+    work_td = np.empty((6, 10))
+    work_g = np.empty((5, 8))
+    last = -1
+    s = -1
+    for k in range(n):
+        usable = (ok_td[k] or not run_td) and (ok_g[k] or not run_g)
+        if not usable:
+            seg[k] = -1
+            for j in range(10):
+                xo_out[k, j] = math.nan
+            for j in range(8):
+                xg_out[k, j] = math.nan
+            continue
+        restart = last < 0 or t[k] - t[last] > max_gap
+        if restart:
+            s += 1
+            if run_td:
+                for j in range(10):
+                    xo[j] = 0.0
+                # td_initial_state: started on the measurement, zero disturbances
+                xo[0] = Y[k, 0]
+                xo[2] = Y[k, 2]
+                xo[4] = Y[k, 8]
+                xo[5] = Y[k, 3]
+                xo[7] = Y[k, 9]
+                xo[8] = Y[k, 4]
+            if run_g:
+                for i in range(4):
+                    xg[i] = Nm[k, i]
+                    xg[4 + i] = 0.0
+        else:
+            dt = t[k] - t[last]
+            if run_td:
+                td_observer_step(xo, Y[k], Tc[last], dt, h_max, P, G, work_td)
+            if run_g:
+                gain_observer_step(xg, Tpd[last], Nm[last], Nm[k], dt, h_max, Pg, TH, K,
+                                   work_g)
+        seg[k] = s
+        for j in range(10):
+            xo_out[k, j] = xo[j] if run_td else math.nan
+        for j in range(8):
+            xg_out[k, j] = xg[j] if run_g else math.nan
+        last = k
+    return s + 1
+
+
+# ----------------------------------------------------------------------------- helpers
+def _column(frame: pd.DataFrame, name: str) -> np.ndarray:
+    return np.ascontiguousarray(frame[name].to_numpy(dtype=float))
+
+
+def _finite_rows(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> np.ndarray:
+    ok = np.ones(len(frame), dtype=np.bool_)
+    for c in names:
+        ok &= np.isfinite(frame[c].to_numpy(dtype=float))
+    return ok
+
+
+def _missing(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> list[str]:
+    return [c for c in names if c not in frame.columns]
+
+
+def gain_inputs(frame: pd.DataFrame, vehicle: Vehicle, arrays: ModelArrays,
+                q_m: str = "auto") -> tuple[np.ndarray, np.ndarray, str, list[str]]:
+    """The gain observers' thrust input, parameter array, Q_m source and channels used.
+
+    ``q_m``: "auto" (T_pd if logged, else current, else voltage), "motor-law" or
+    "motor-constants". Raises :class:`MissingChannelError` naming what is missing.
+    """
+    n_cols = [f"n_{i}" for i in T4]
+    tpd = [f"T_pd_{i}" for i in T4]
+    cur = [f"I_{i}" for i in T4]
+    volt = [f"V_{i}" for i in T4]
+    miss_n = _missing(frame, n_cols)
+    if miss_n:
+        raise MissingChannelError(
+            f"missing channels {', '.join(miss_n)}: the gain observers (eq. 43, thrust loss "
+            "loss_hat_i, delivered thrust F_hat_i) need the shaft speeds n_1..n_4; "
+            "use --only td to run the disturbance observers alone", field="n")
+    have_tpd = not _missing(frame, tpd)
+    have_cur = not _missing(frame, cur)
+    have_volt = not _missing(frame, volt)
+    if q_m == "auto":
+        q_m = "motor-law" if have_tpd else "motor-constants"
+    if q_m == "motor-law":
+        if not have_tpd:
+            raise MissingChannelError(
+                f"missing channels {', '.join(_missing(frame, tpd))}: the gain observers' "
+                "motor law (Q_m from commanded thrust) needs T_pd_1..T_pd_4", field="T_pd")
+        return (np.ascontiguousarray(frame[tpd].to_numpy(dtype=float)), arrays.P,
+                Q_M_MOTOR_LAW, tpd + n_cols)
+    if q_m != "motor-constants":
+        raise ValueError(f"q_m must be auto, motor-law or motor-constants, got {q_m!r}")
+    if not (have_cur or have_volt):
+        raise MissingChannelError(
+            "missing channels T_pd_1..T_pd_4 and I_1..I_4 and V_1..V_4: the gain observers "
+            "(thrust loss) need the motor command moment Q_m, from commanded thrust (motor "
+            "law) or from current/voltage (motor constants)", field="T_pd")
+    TH = arrays.TH
+    nn = frame[n_cols].to_numpy(dtype=float)
+    if have_cur:
+        # DC motor: Q_m = K_t I, K_t = K_e (SI)
+        Q = frame[cur].to_numpy(dtype=float) * TH[K_E]
+        used = cur + n_cols
+    else:
+        # DC motor: I = (V - K_e 2 pi n) / R_a, Q_m = K_t I
+        Q = TH[K_E] * (frame[volt].to_numpy(dtype=float) - TH[K_E] * TWO_PI * nn) / TH[R_A]
+        used = volt + n_cols
+    # drive the kernel through eq. (42): Q_m = D K_Q / K_T * T_equiv
+    T_equiv = Q * TH[K_T] / (TH[D_PROP] * TH[K_Q])
+    Pg = arrays.P.copy()
+    Pg[MOTOR_LAW] = 1.0
+    return np.ascontiguousarray(T_equiv), Pg, Q_M_MOTOR_CONSTANTS, used
+
+
+def _rmse(frame: pd.DataFrame, est: pd.DataFrame, skip_s: float) -> dict[str, float]:
+    seg = est["segment"].to_numpy()
+    t = est["t"].to_numpy()
+    settled = seg >= 0
+    for s in np.unique(seg[seg >= 0]):
+        m = seg == s
+        settled &= ~(m & (t < t[m][0] + skip_s))
+    out: dict[str, float] = {}
+    for e, truth in _TRUTH.items():
+        if e in est.columns and truth in frame.columns:
+            err = est[e].to_numpy() - frame[truth].to_numpy(dtype=float)
+            ok = settled & np.isfinite(err)
+            if ok.any():
+                out[e] = float(np.sqrt(np.mean(err[ok] ** 2)))
+    return out
+
+
+def check_time(t: np.ndarray) -> None:
+    """Times must be finite and strictly increasing (s)."""
+    if t.size == 0:
+        raise LogFormatError("log has no rows", field="t")
+    if not np.all(np.isfinite(t)):
+        raise LogFormatError("non-finite times", field="t")
+    d = np.diff(t)
+    if d.size and not np.all(d > 0):
+        k = int(np.argmax(d <= 0)) + 1
+        raise LogFormatError(f"times must increase strictly (row {k}: t = {t[k]!r} after "
+                             f"{t[k - 1]!r})", field="t")
+
+
+# ----------------------------------------------------------------------------- replay
+def replay(
+    frame: pd.DataFrame,
+    vehicle: Vehicle,
+    *,
+    only: str | None = None,
+    gain_set: str = "designed",
+    max_gap_s: float = 1.0,
+    h_max: float = 0.01,
+    q_m: str = "auto",
+    smoother: bool = False,
+    smoother_options: dict[str, Any] | None = None,
+    rmse_skip_s: float = 10.0,
+    progress: Callable[[str], None] | None = None,
+) -> ReplayResult:
+    """Replay the TD observers (29)-(32) and gain observers (43) over ``frame``.
+
+    Parameters
+    ----------
+    frame : canonical log (schema.py names, SI); simulator frames are valid inputs.
+    vehicle : the vehicle (nominal model, observer gains, motor law, motor constants).
+    only : None (both), "td" or "gain".
+    gain_set : "designed" (vehicle file) or "paper" (Table 2) gain-observer gains.
+    max_gap_s : [s] a sample interval longer than this stops and restarts the observers.
+    h_max : [s] longest RK4 sub-step of the observers (0.01 s, as the simulator).
+    q_m : Q_m source of the gain observers: "auto", "motor-law", "motor-constants".
+    smoother : also run the offline smoother (:mod:`auvlog.observers.smoother`).
+    rmse_skip_s : [s] start transient of each segment left out of the RMSE.
+    progress : optional callback receiving one-line progress messages.
+
+    Returns a :class:`ReplayResult`. Raises :class:`MissingChannelError` when a channel an
+    estimate needs is absent, :class:`LogFormatError` for non-increasing times.
+    """
+    if only not in (None, "td", "gain"):
+        raise ValueError(f"only must be None, 'td' or 'gain', got {only!r}")
+    if not max_gap_s > 0 or not h_max > 0:
+        raise ValueError("max_gap_s and h_max must be > 0")
+    run_td = only in (None, "td")
+    run_g = only in (None, "gain")
+    if "t" not in frame.columns:
+        raise MissingChannelError("missing channel t: every estimate needs the time", field="t")
+    if run_td:
+        miss = _missing(frame, TD_NEEDS)
+        if miss:
+            hint = "" if only == "td" else "; use --only gain to run the gain observers alone"
+            raise MissingChannelError(
+                f"missing channels {', '.join(miss)}: the TD disturbance observers "
+                f"(eqs. 29-32, d_hat_1/3/4/5) need them{hint}", field=miss[0])
+    arrays = pack(vehicle, misalignment=False, loss=False)
+    t = _column(frame, "t")
+    check_time(t)
+    n = len(frame)
+    warnings: list[str] = []
+
+    Y = np.zeros((n, 10))
+    Tc = np.zeros((n, 5))
+    ok_td = np.ones(n, dtype=np.bool_)
+    if run_td:
+        for j, c in enumerate(MEASURED):
+            if c in frame.columns:
+                Y[:, j] = frame[c].to_numpy(dtype=float)
+        for j, c in ((0, "X"), (2, "Z"), (3, "M"), (4, "N")):
+            Tc[:, j] = frame[c].to_numpy(dtype=float)
+        ok_td = _finite_rows(frame, TD_NEEDS)
+    Tpd = np.zeros((n, 4))
+    Nm = np.zeros((n, 4))
+    ok_g = np.ones(n, dtype=np.bool_)
+    Pg = arrays.P
+    q_m_source = None
+    if run_g:
+        Tpd, Pg, q_m_source, used = gain_inputs(frame, vehicle, arrays, q_m)
+        Nm = np.ascontiguousarray(frame[[f"n_{i}" for i in T4]].to_numpy(dtype=float))
+        ok_g = _finite_rows(frame, used)
+    for name, ok in (("TD", ok_td if run_td else None), ("gain", ok_g if run_g else None)):
+        if ok is not None and not ok.all():
+            warnings.append(f"{int((~ok).sum())} rows lack a channel the {name} observers "
+                            "need; they are skipped")
+    G = td_gains(vehicle.observers.td)
+    K = gain_gains(vehicle.observers.gain, gain_set)
+    xo = np.empty((n, 10))
+    xg = np.empty((n, 8))
+    seg = np.empty(n, dtype=np.int64)
+    if progress:
+        progress(f"replaying observers over {n} samples")
+    # the step functions take ceil(dt / h_max) sub-steps: a relative tolerance keeps float
+    # jitter of logged times (0.01 s read back as 0.010000000000000009) from doubling them
+    h_eff = float(h_max) * (1.0 + 1e-9)
+    n_seg = replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, float(max_gap_s),
+                        h_eff, arrays.P, Pg, arrays.TH, G, K, xo, xg, seg)
+    if n_seg > 1:
+        warnings.append(f"{n_seg - 1} gap(s) longer than {max_gap_s} s: the observers "
+                        f"restarted, {n_seg} segments")
+
+    cols: dict[str, np.ndarray] = {"t": t, "segment": seg}
+    if run_td:
+        for j, name in enumerate(TD_STATE):
+            cols[name] = xo[:, j]
+    if run_g:
+        Cn = arrays.TH[C_N]
+        for i in range(4):
+            cols[f"loss_hat_{i + 1}"] = xg[:, 4 + i]
+            # eqs. (38), (9): delivered thrust F' = C_n n|n| - Delta_T
+            cols[f"F_hat_{i + 1}"] = Cn[i] * Nm[:, i] * np.abs(Nm[:, i]) - xg[:, 4 + i]
+            cols[f"n_hat_{i + 1}"] = xg[:, i]
+    est = pd.DataFrame(cols)
+    order = ["t", "segment"] + [c for c in ("d_hat_1", "d_hat_3", "d_hat_4", "d_hat_5")
+                                if c in est] + [c for c in est.columns if c.startswith(
+                                    ("loss_hat", "F_hat"))]
+    est = est[order + [c for c in est.columns if c not in order]]
+    units = {c: UNITS[c] for c in est.columns}
+    sm = None
+    if smoother:
+        from auvlog.observers.smoother import smooth
+
+        if progress:
+            progress("running the offline smoother (forward EKF + RTS)")
+        sm = smooth(frame, vehicle, max_gap_s=max_gap_s, **(smoother_options or {}))
+        for c in sm.frame.columns:
+            if c != "t":
+                est[c] = sm.frame[c].to_numpy()
+                units[c] = sm.units[c]
+        warnings.extend(sm.warnings)
+    rmse = _rmse(frame, est, rmse_skip_s)
+    if sm is not None:
+        rmse.update(sm.rmse_against(frame, est["segment"].to_numpy(), t, rmse_skip_s))
+    settings = {"only": only, "gain_set": gain_set, "max_gap_s": max_gap_s, "h_max": h_max,
+                "q_m_source": q_m_source, "segments": int(n_seg), "smoother": bool(smoother),
+                "rmse_skip_s": rmse_skip_s}
+    return ReplayResult(frame=est, units=units, rmse=rmse, q_m_source=q_m_source,
+                        warnings=warnings, settings=settings, smoother=sm)
