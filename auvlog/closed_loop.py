@@ -1,8 +1,9 @@
 """The compiled closed loop: plant RK4 at dt, control and observers at the control rate.
 
 Plant state s (18) = [u, v, w, q, r, x, y, z, theta, psi, n_1..n_4, loss_1..loss_4].
-The commanded thrusts T_pd are held between control ticks; the motor law (speed loop or
-eq. 42) acts continuously inside RK4. One row of ``COLUMNS`` is logged per control tick.
+At each control tick the controller sets the commanded thrusts T_pd and the motor law
+(speed loop or eq. 42) turns them into motor torques Q_m at the *measured* shaft speed, as a
+digital ESC does; Q_m is held until the next tick. One row of ``COLUMNS`` is logged per tick.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ N_COLUMNS = len(COLUMNS)
 
 
 @njit(cache=True)
-def plant_rhs(s, T_pd, P, TH, HD, f, ds):
+def plant_rhs(s, Q_m, P, TH, HD, f, ds):
     """ds/dt of the plant: eqs. (3), (4), (38), (41) and the loss truth model."""
     u, v, w, q, r = s[0], s[1], s[2], s[3], s[4]
     theta, psi = s[8], s[9]
@@ -66,8 +67,7 @@ def plant_rhs(s, T_pd, P, TH, HD, f, ds):
         tz += HD[2, i] * F
         tm += HD[3, i] * F
         tn += HD[4, i] * F
-        Q = motor_torque(T_pd[i], n, P, TH, i)
-        ds[10 + i] = shaft_accel(Q, n, loss, TH, i)
+        ds[10 + i] = shaft_accel(Q_m[i], n, loss, TH, i)
         ds[14 + i] = loss_truth_rate(loss, n, u, P, TH, i)
     ds[0] = f[0] + tx / P[M_U]
     ds[1] = f[1] + ty / P[M_V]
@@ -80,20 +80,20 @@ def plant_rhs(s, T_pd, P, TH, HD, f, ds):
 
 
 @njit(cache=True)
-def rk4_step(s, T_pd, dt, P, TH, HD, work):
-    """One classical RK4 step of the plant, in place; ``work`` is (6, 18)."""
+def rk4_step(s, Q_m, dt, P, TH, HD, work):
+    """One classical RK4 step of the plant with motor torques ``Q_m`` held; ``work`` is (6, 18)."""
     k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
     f = work[5, :5]
-    plant_rhs(s, T_pd, P, TH, HD, f, k1)
+    plant_rhs(s, Q_m, P, TH, HD, f, k1)
     for j in range(N_STATE):
         tmp[j] = s[j] + 0.5 * dt * k1[j]
-    plant_rhs(tmp, T_pd, P, TH, HD, f, k2)
+    plant_rhs(tmp, Q_m, P, TH, HD, f, k2)
     for j in range(N_STATE):
         tmp[j] = s[j] + 0.5 * dt * k2[j]
-    plant_rhs(tmp, T_pd, P, TH, HD, f, k3)
+    plant_rhs(tmp, Q_m, P, TH, HD, f, k3)
     for j in range(N_STATE):
         tmp[j] = s[j] + dt * k3[j]
-    plant_rhs(tmp, T_pd, P, TH, HD, f, k4)
+    plant_rhs(tmp, Q_m, P, TH, HD, f, k4)
     for j in range(N_STATE):
         s[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
@@ -115,6 +115,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     T_cmd = np.zeros(5)
     T_prev = np.zeros(5)
     T_pd = np.zeros(4)
+    Q_m = np.zeros(4)
     d_hat = np.zeros(4)
     zero4 = np.zeros(4)
     integ = np.zeros(2)
@@ -151,6 +152,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
                 lim = TH[MAX_THRUST, i]
                 F = min(max(F, -lim), lim)
             T_pd[i] = F
+            Q_m[i] = motor_torque(F, n_meas[i], P, TH, i)
         # log
         t = k * dtc
         out[k, 0] = t
@@ -159,12 +161,11 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
         out[k, 10] = wrap_angle(y[9])
         c = 11
         for i in range(4):
-            Q_true = motor_torque(T_pd[i], s[10 + i], P, TH, i)
             out[k, c + i] = n_meas[i]
             out[k, c + 4 + i] = T_pd[i]
-            out[k, c + 8 + i] = motor_voltage(Q_true, s[10 + i], TH, i)
-            out[k, c + 12 + i] = motor_current(Q_true, TH, i)
-            out[k, c + 16 + i] = motor_torque(T_pd[i], n_meas[i], P, TH, i)
+            out[k, c + 8 + i] = motor_voltage(Q_m[i], s[10 + i], TH, i)
+            out[k, c + 12 + i] = motor_current(Q_m[i], TH, i)
+            out[k, c + 16 + i] = Q_m[i]
         c += 20
         out[k, c], out[k, c + 1], out[k, c + 2], out[k, c + 3] = T_cmd[0], T_cmd[2], T_cmd[3], T_cmd[4]
         c += 4
@@ -205,5 +206,5 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
             n_prev[i] = n_meas[i]
         # plant over the control interval with T_pd held
         for _ in range(sub):
-            rk4_step(s, T_pd, dt, P_plant, TH, HD, work)
+            rk4_step(s, Q_m, dt, P_plant, TH, HD, work)
     return math.nan if n_ticks == 0 else out[n_ticks - 1, 0]

@@ -57,12 +57,12 @@ def test_td_printed_angle_innovation_is_unstable(vehicle):
 def _gain_observer_jacobian(vehicle, which: str, n: float) -> np.ndarray:
     arrays = pack(vehicle)
     K = gain_gains(vehicle.observers.gain, which)
-    T_pd = np.full(4, 0.87 * n * n)
     ns = np.full(4, n)
+    Q = np.array([motor_torque(0.87 * n * n, n, arrays.P, arrays.TH, i) for i in range(4)])
 
     def rhs(xg):
         out = np.empty(8)
-        gain_rhs(xg, T_pd, ns, ns, 0.0, arrays.P, arrays.TH, K, out)
+        gain_rhs(xg, Q, ns, ns, 0.0, arrays.TH, K, out)
         return out
 
     return _jacobian(rhs, np.concatenate([ns, np.zeros(4)]))
@@ -92,9 +92,17 @@ def _steady_loss_estimate(vehicle, which: str, loss: float = 0.5) -> float:
 
 
 def test_designed_gain_observer_recovers_constant_loss(vehicle):
-    """Steady-state bias of (43) against (39) with tau: (a / tau) / (a / tau + |m| K_2 / 2 pi J_m)."""
+    """Against (39) the estimate of a constant loss settles at (1 - beta) of it, with the
+    bias fraction beta = (a / tau) / (a / tau - m b), a = (p + 2 pi K_n + 2 K_1 |n|) / (2 pi J_m),
+    b = K_2 / (2 pi J_m) (linearized error dynamics of eq. 44, docs/model.md)."""
     est = _steady_loss_estimate(vehicle, "designed")
-    assert est == pytest.approx(0.5, rel=0.15)
+    t, g = vehicle.thrusters, vehicle.observers.gain
+    n = np.sqrt(3.0 / t.C_n[0])  # the shaft speed of the 3 N command (loss changes it < 1 %)
+    a = (g.p[0] + 2 * np.pi * t.K_n[0] + 2 * t.K_1[0] * n) / (2 * np.pi * t.J_m[0])
+    b = t.K_2[0] / (2 * np.pi * t.J_m[0])
+    beta = (a / t.tau[0]) / (a / t.tau[0] - g.m[0] * b)
+    assert est == pytest.approx(0.5 * (1 - beta), rel=0.02)
+    assert est > 0.4  # the designed set is within 20 % of the truth
 
 
 def test_paper_gain_observer_estimates_almost_nothing(vehicle):

@@ -68,8 +68,8 @@ def test_td_observer_converges_to_true_disturbance(eq53):
 
 def test_field_test_2_turns_the_short_way():
     """150 deg -> -100 deg is a 110 deg turn through 180 deg, not 250 deg through 0."""
-    f = simulate(SCENARIOS / "field-test-2.toml", "smc-dob", duration_s=600.0).frame
-    seg = f[(f["t"] > 300) & (f["t"] < 600)]
+    f = simulate(SCENARIOS / "field-test-2.toml", "smc-dob", duration_s=399.0).frame
+    seg = f[f["t"] > 200]
     assert np.degrees(np.abs(seg["psi"])).min() > 95.0
     assert abs(np.degrees(seg["psi"].iloc[-1]) + 100.0) < 3.0
 

@@ -31,17 +31,15 @@ def gain_gains(g: GainObserverGains, which: str = "designed") -> np.ndarray:
 
 
 @njit(cache=True)
-def gain_rhs(xg, T_pd, n0, n1, frac, P, TH, K, out):
+def gain_rhs(xg, Q_m, n0, n1, frac, TH, K, out):
     """Right-hand side of eq. (43) for the four thrusters; ``K`` = [p; m] (2, 4).
 
-    The measured speed is interpolated linearly from ``n0`` to ``n1`` (``frac`` in [0, 1]
-    of the interval); Q_m is the motor law's torque for the held command ``T_pd`` at it.
+    ``Q_m`` (N m) is held over the interval; the measured speed y is interpolated linearly
+    from ``n0`` to ``n1`` (``frac`` in [0, 1] of the interval).
     """
     for i in range(4):
-        y = n0[i] + frac * (n1[i] - n0[i])
-        Q_m = motor_torque(T_pd[i], y, P, TH, i)
-        e = y - xg[i]
-        out[i] = shaft_accel(Q_m, xg[i], xg[4 + i], TH, i) + K[0, i] * e / (TWO_PI * TH[J_M, i])
+        e = n0[i] + frac * (n1[i] - n0[i]) - xg[i]
+        out[i] = shaft_accel(Q_m[i], xg[i], xg[4 + i], TH, i) + K[0, i] * e / (TWO_PI * TH[J_M, i])
         out[4 + i] = -xg[4 + i] / TH[TAU, i] + K[1, i] * e
 
 
@@ -49,25 +47,29 @@ def gain_rhs(xg, T_pd, n0, n1, frac, P, TH, K, out):
 def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work):
     """Advance ``xg`` in place over a sample interval ``dt`` (s) by RK4 sub-steps.
 
-    ``T_pd`` (N) is held over the interval; the measured speed goes linearly from ``n0``
-    (start) to ``n1`` (end). ``work`` is a (5, 8) scratch array.
+    The motor applies the motor law's torque for the held command ``T_pd`` (N) at the speed
+    measured at the start, ``n0``, held over the interval (a digital ESC: zero-order hold);
+    the measured speed goes linearly from ``n0`` to ``n1``. ``work`` is a (5, 8) scratch array.
     """
     n_sub = max(1, math.ceil(dt / h_max))
     h = dt / n_sub
     k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
+    Q = np.empty(4)
+    for i in range(4):
+        Q[i] = motor_torque(T_pd[i], n0[i], P, TH, i)
     for s in range(n_sub):
         a = s / n_sub
         b = (s + 0.5) / n_sub
         c = (s + 1.0) / n_sub
-        gain_rhs(xg, T_pd, n0, n1, a, P, TH, K, k1)
+        gain_rhs(xg, Q, n0, n1, a, TH, K, k1)
         for j in range(8):
             tmp[j] = xg[j] + 0.5 * h * k1[j]
-        gain_rhs(tmp, T_pd, n0, n1, b, P, TH, K, k2)
+        gain_rhs(tmp, Q, n0, n1, b, TH, K, k2)
         for j in range(8):
             tmp[j] = xg[j] + 0.5 * h * k2[j]
-        gain_rhs(tmp, T_pd, n0, n1, b, P, TH, K, k3)
+        gain_rhs(tmp, Q, n0, n1, b, TH, K, k3)
         for j in range(8):
             tmp[j] = xg[j] + h * k3[j]
-        gain_rhs(tmp, T_pd, n0, n1, c, P, TH, K, k4)
+        gain_rhs(tmp, Q, n0, n1, c, TH, K, k4)
         for j in range(8):
             xg[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
