@@ -59,12 +59,13 @@ def bollard_sweep(vehicle: Vehicle, seed: int = 0, thrusts_N: np.ndarray | None 
     """
     arrays = pack(vehicle)
     lam0 = vehicle.loss_truth.lam0
-    T = np.concatenate([np.linspace(-20, -0.5, 12), np.linspace(0.5, 25, 14)]) if thrusts_N is None else thrusts_N
+    if thrusts_N is None:
+        thrusts_N = np.concatenate([np.linspace(-20, -0.5, 12), np.linspace(0.5, 25, 14)])
     rng = np.random.default_rng(seed)
     rows = []
     for i in range(4):
-        for k, T_pd in enumerate(T):
-            def balance(n, T_pd=T_pd):
+        for k, T_pd in enumerate(thrusts_N):
+            def balance(n, T_pd=T_pd, i=i):
                 loss = lam0 * thrust(n, arrays.TH, i)
                 return shaft_accel(motor_torque(T_pd, n, arrays.P, arrays.TH, i), n, loss, arrays.TH, i)
 
@@ -108,7 +109,8 @@ def make_sample_logs(out_dir: str | Path, *, seed: int = 2021, rate_hz: float = 
             written += write_multirate_mcap(_decimate(run.frame, 20.0), out / f"{name}.mcap", start,
                                             out / f"{name}.map.toml", seed=seed + k)
         cols = list(TRUTH_COLUMNS)
-        written.append(write_table(frame[cols].astype("float32").assign(t=frame["t"]), out / f"{name}.truth.parquet",
+        truth_frame = frame[cols].astype("float32").assign(t=frame["t"])
+        written.append(write_table(truth_frame, out / f"{name}.truth.parquet",
                                    units={c: UNITS[c] for c in cols},
                                    metadata={"simulation": run.metadata, "truth_of": f"{name}.{kind}"}))
         summary[name] = {"start_utc": start, "duration_s": run.metadata["duration_s"],

@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from auvlog_cli.common import echo_json, handle_errors
 
 from auvlog.compare import RUNS, compare
 from auvlog.controllers import CONTROLLERS
@@ -14,6 +13,7 @@ from auvlog.errors import ScenarioError
 from auvlog.metrics import itae_table
 from auvlog.sim import simulate
 from auvlog.table import read_table
+from auvlog_cli.common import echo_json, handle_errors
 
 PAPER_LABELS = {
     "smc_nominal": "SMC, no uncertainty",
