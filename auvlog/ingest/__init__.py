@@ -8,6 +8,7 @@ canonical table: SI units, time ``t`` in s since the log start, plus a quality r
 from __future__ import annotations
 
 import hashlib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -100,18 +101,11 @@ def ingest(
         mapping = load_mapping(mapping)
     veh = _vehicle(vehicle)
     report = QualityReport(source=str(path))
-    if fmt == "mcap":
-        streams, mapping = read_mcap_log(path, mapping, progress)
-        report.rows_read = sum(s.count for s in streams)
-        absolute = True
-    else:
-        stream, mapping, absolute = read_csv_log(path, mapping, report)
-        streams = [stream]
-    rate = rate_hz if rate_hz is not None else mapping.rate_hz
-    if rate is not None and not (np.isfinite(rate) and rate > 0):
-        raise LogFormatError(f"rate must be a positive number of Hz, got {rate!r}", path=path,
-                             field="rate_hz")
-    frame, t0, rate_used = assemble(streams, mapping, rate, str(path), report)
+    with ThreadPoolExecutor(1) as pool:  # hashing releases the GIL: overlap it with parsing
+        digest = pool.submit(_sha256, path)
+        frame, t0, rate_used, mapping, absolute = _read(path, fmt, mapping, rate_hz, report,
+                                                        progress)
+        sha = digest.result()
     if absolute:
         start_ns: int | None = t0
     else:
@@ -123,7 +117,7 @@ def ingest(
     metadata = {
         "source": path.name,
         "source_format": fmt,
-        "source_sha256": _sha256(path),
+        "source_sha256": sha,
         "mapping": mapping.text or None,
         "mapping_path": mapping.path,
         "mapping_resolved": {
@@ -139,6 +133,23 @@ def ingest(
     }
     start = None if start_ns is None else datetime.fromtimestamp(start_ns / 1e9, tz=UTC)
     return IngestResult(frame, start, report, metadata, units)
+
+
+def _read(path: Path, fmt: str, mapping: Mapping | None, rate_hz: float | None,
+          report: QualityReport, progress: Progress | None):
+    if fmt == "mcap":
+        streams, mapping = read_mcap_log(path, mapping, progress)
+        report.rows_read = sum(s.count for s in streams)
+        absolute = True
+    else:
+        stream, mapping, absolute = read_csv_log(path, mapping, report)
+        streams = [stream]
+    rate = rate_hz if rate_hz is not None else mapping.rate_hz
+    if rate is not None and not (np.isfinite(rate) and rate > 0):
+        raise LogFormatError(f"rate must be a positive number of Hz, got {rate!r}", path=path,
+                             field="rate_hz")
+    frame, t0, rate_used = assemble(streams, mapping, rate, str(path), report)
+    return frame, t0, rate_used, mapping, absolute
 
 
 def ingest_to_parquet(log: str | Path, out: str | Path, **kwargs: Any) -> IngestResult:

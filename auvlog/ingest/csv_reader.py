@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import io
 from pathlib import Path
 
 import numpy as np
@@ -52,16 +51,23 @@ def read_header(path: Path, encoding: str, delimiter: str) -> list[str]:
             f"not {encoding} text (NUL bytes: binary or UTF-16?): set [csv] encoding",
             path=path, field="encoding",
         )
-    first = head.split(b"\n", 1)[0]
     try:
-        line = first.decode(encoding).lstrip("\ufeff").rstrip("\r")
+        text = head.decode(encoding, errors="strict")
     except UnicodeDecodeError as err:
-        raise LogFormatError(
-            f"not valid {encoding} text (byte {first[err.start]:#04x} at offset {err.start}): "
-            f"set [csv] encoding",
-            path=path, field="encoding",
-        ) from None
-    return [c.strip() for c in next(csv.reader(io.StringIO(line), delimiter=delimiter))]
+        if err.start < len(head) - 8:  # not just a multi-byte character cut by the read size
+            raise LogFormatError(
+                f"not valid {encoding} text (byte {head[err.start]:#04x} at offset {err.start}): "
+                f"set [csv] encoding",
+                path=path, field="encoding",
+            ) from None
+        text = head[:err.start].decode(encoding)
+    lines = text.lstrip("\ufeff").splitlines()
+    if not lines or not lines[0].strip():
+        raise LogFormatError("no header line", path=path)
+    try:
+        return [c.strip() for c in next(csv.reader([lines[0]], delimiter=delimiter))]
+    except csv.Error as err:
+        raise LogFormatError(f"unreadable header ({err})", path=path) from None
 
 
 def _delimiter_hint(path: Path, mapping: Mapping, wanted: list[str]) -> str:
@@ -84,7 +90,8 @@ def _read_table(path: Path, mapping: Mapping, columns: list[str], types: dict) -
             path,
             read_options=pcsv.ReadOptions(encoding=mapping.encoding, block_size=1 << 22),
             parse_options=pcsv.ParseOptions(delimiter=mapping.delimiter),
-            convert_options=pcsv.ConvertOptions(include_columns=columns, column_types=types),
+            convert_options=pcsv.ConvertOptions(include_columns=columns, column_types=types,
+                                                strings_can_be_null=True),
         )
     except pa.ArrowInvalid as err:
         msg = str(err).splitlines()[0]
@@ -97,7 +104,7 @@ def _numbers(table: pa.Table, col: str) -> tuple[np.ndarray, np.ndarray | None]:
     """Float values of a column (nulls -> NaN) and, if it was text, the mask of non-numbers."""
     arr = table[col]
     if pa.types.is_floating(arr.type) or pa.types.is_integer(arr.type):
-        return arr.to_numpy().astype(float), None
+        return arr.to_numpy().astype(float, copy=False), None
     values = pd.to_numeric(pd.Series(arr.to_numpy(zero_copy_only=False)), errors="coerce")
     bad = values.isna().to_numpy() & ~np.asarray(pc.is_null(arr))
     return values.to_numpy(dtype=float), bad
@@ -128,9 +135,10 @@ def _time_ns(table: pa.Table, mapping: Mapping, path: Path) -> tuple[np.ndarray,
     if pa.types.is_integer(arr.type) and float(factor).is_integer():
         ns = arr.fill_null(0).to_numpy().astype(np.int64) * int(factor)
     else:
-        raw = arr.to_numpy(zero_copy_only=False).astype(float)
-        with np.errstate(invalid="ignore"):
-            ns = np.where(valid, np.round(np.nan_to_num(raw) * factor), 0).astype(np.int64)
+        raw = np.nan_to_num(arr.to_numpy(zero_copy_only=False).astype(float))
+        ref = float(raw[np.argmax(valid)])  # scale differences: epoch seconds * 1e9 loses ns
+        ns = np.where(valid, np.round((raw - ref) * factor), 0).astype(np.int64) + round(
+            ref * factor)
     return ns, valid
 
 
@@ -174,13 +182,14 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
     report.rows_read = table.num_rows
     time_ns, valid = _time_ns(table, mapping, path)
     report.rows_without_time = int(np.count_nonzero(~valid))
+    keep = slice(None) if valid.all() else valid  # a slice keeps views, no copies
     cols: dict[str, np.ndarray] = {}
     for name, ch in mapping.channels.items():
         a, b = ch.si_scale_offset
         raw, bad = _numbers(table, ch.column)  # type: ignore[arg-type]
-        if bad is not None and bad[valid].any():
-            report.bad_cells[name] = int(np.count_nonzero(bad[valid]))
-        cols[name] = (raw * a + b if (a, b) != (1.0, 0.0) else raw)[valid]
-    stream = Stream(path.name, time_ns[valid], cols, f"time.column {mapping.time_column!r}",
+        if bad is not None and bad[keep].any():
+            report.bad_cells[name] = int(np.count_nonzero(bad[keep]))
+        cols[name] = (raw * a + b if (a, b) != (1.0, 0.0) else raw)[keep]
+    stream = Stream(path.name, time_ns[keep], cols, f"time.column {mapping.time_column!r}",
                     int(np.count_nonzero(valid)))
     return stream, mapping, mapping.time_format != "seconds"

@@ -93,8 +93,11 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
         if np.isfinite(gap):  # on-change topics (max_gap_s = inf) have no gaps
             gaps_ns += fix.gaps_ns
             jumps_ns += fix.jumps_ns
-        t = s.time_ns[fix.keep]
-        cleaned.append((Stream(s.name, t, {c: v[fix.keep] for c, v in s.columns.items()},
+        keep = fix.keep
+        if len(keep) == len(s.time_ns) and fix.backward == 0:
+            keep = slice(None)  # nothing removed or reordered: views, no copies
+        t = s.time_ns[keep]
+        cleaned.append((Stream(s.name, t, {c: v[keep] for c, v in s.columns.items()},
                                s.time_field, s.count), t))
         report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t)}
     if not cleaned:
@@ -102,7 +105,7 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
     t0 = min(int(t[0]) for _, t in cleaned)
     report.gap_threshold_s = mapping.max_gap_s
     report.clock_jump_threshold_s = mapping.clock_jump_s
-    report.gaps = sorted(((a - t0) / 1e9, (b - t0) / 1e9) for a, b in gaps_ns)
+    report.gaps = _union(sorted(((a - t0) / 1e9, (b - t0) / 1e9) for a, b in gaps_ns))
     report.clock_jumps = sorted(((a - t0) / 1e9, d / 1e9) for a, d in jumps_ns)
 
     order = [c for c in CHANNELS if c in mapping.channels] + [
@@ -111,7 +114,7 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
     if rate_hz is None and len(cleaned) == 1:
         s, t = cleaned[0]
         data = {"t": (t - t0) / 1e9, **{c: s.columns[c] for c in order if c in s.columns}}
-        return _wrap(pd.DataFrame(data), mapping), t0, None
+        return _wrap(pd.DataFrame(data, copy=False), mapping), t0, None
 
     rate = rate_hz or float(f"{max(_rate_of(t) for _, t in cleaned):.3g}")
     if not rate:
@@ -136,8 +139,19 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
             data[c], lost = _resample(ts, col, grid, hold=ch.kind == "command", angle=ch.angle,
                                       max_gap=mapping.gap_of(ch))
             report.gap_samples[c] = lost
-    frame = pd.DataFrame({k: data[k] for k in ["t", *order] if k in data})
+    frame = pd.DataFrame({k: data[k] for k in ["t", *order] if k in data}, copy=False)
     return _wrap(frame, mapping), t0, rate
+
+
+def _union(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Merge overlapping (start, end) intervals (the same gap seen on several topics)."""
+    out: list[tuple[float, float]] = []
+    for a, b in intervals:
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
 
 
 def _wrap(frame: pd.DataFrame, mapping: Mapping) -> pd.DataFrame:
