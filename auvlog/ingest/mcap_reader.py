@@ -364,6 +364,7 @@ def _stream(parts: list[_Topic], chans: list[ChannelMap], mapping: Mapping, path
     count = sum(p.count for p in parts)
     time_ns = col("log_time")
     where = f"{first.topic}:{mapping.time_source}"
+    time_from = mapping.time_source
     if first.time_leaves:
         if len(first.time_leaves) == 2:
             sec, nsec = col(first.time_leaves[0]), col(first.time_leaves[1])
@@ -375,10 +376,8 @@ def _stream(parts: list[_Topic], chans: list[ChannelMap], mapping: Mapping, path
             ok = ~np.isnan(raw)
             factor = EPOCH_NS_PER_UNIT[mapping.time_format]
             time_ns = np.round(np.nan_to_num(raw) * factor).astype(np.int64)
-        if count and not ok.any():
-            raise MappingError(f"time field not found in the messages (fields: "
-                               f"{', '.join(_fields_of(first.sample))})", path=path,
-                               field="time.source")
+        if count and not ok.any():  # a message type without it (Float64MultiArray)
+            time_ns, ok, time_from = col("log_time"), np.ones(len(ok), bool), "log_time"
         if not ok.all():
             raise LogFormatError(f"{np.count_nonzero(~ok)} messages without a time field",
                                  path=path, field=where)
@@ -398,7 +397,7 @@ def _stream(parts: list[_Topic], chans: list[ChannelMap], mapping: Mapping, path
             )
         a, b = ch.si_scale_offset
         columns[ch.name] = raw * a + b
-    return Stream(first.topic, time_ns, columns, where, count)
+    return Stream(first.topic, time_ns, columns, where, count, time_from)
 
 
 # ----------------------------------------------------------------------------- info

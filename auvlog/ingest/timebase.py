@@ -28,6 +28,7 @@ class Stream:
     columns: dict[str, np.ndarray]  # channel -> float64 SI values, NaN where empty
     time_field: str  # named in errors
     count: int  # rows or messages read
+    time_from: str = ""  # MCAP: log_time, publish_time or the field path used
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -99,7 +100,8 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
         t = s.time_ns[keep]
         cleaned.append((Stream(s.name, t, {c: v[keep] for c, v in s.columns.items()},
                                s.time_field, s.count), t))
-        report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t)}
+        report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t),
+                                  **({"time": s.time_from} if s.time_from else {})}
     if not cleaned:
         raise LogFormatError("no samples in the mapped channels", path=path)
     t0 = min(int(t[0]) for _, t in cleaned)
