@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import typer
-from auvlog_cli import fit, ingest, sim
+from auvlog_cli import fit, fit_thruster, ingest, sim
 
 app = typer.Typer(
     name="auvlog",
@@ -14,7 +14,7 @@ app = typer.Typer(
 )
 
 # Each command group lives in its own module and registers its commands here.
-for _module in (sim, fit, ingest):
+for _module in (sim, fit, fit_thruster, ingest):
     _module.register(app)
 
 

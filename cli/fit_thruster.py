@@ -1,0 +1,119 @@
+"""``auvlog fit thruster``: K_1, K_2, tau from lake logs (library: auvlog.fit.thruster)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.fit import fit_app
+
+from auvlog import __version__
+from auvlog.fit.thruster import UNITS, ThrusterFit, fit_thruster, validate
+from auvlog.table import read_table
+from auvlog.vehicle import load_vehicle
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
+    lines = []
+    for i, e in sorted(fit.thrusters.items()):
+        lines.append(f"thruster {i} ({e.group}):")
+        for name, v in e.values.items():
+            lo, hi = e.ci95[name]
+            extra = ""
+            if name in e.ci95_bootstrap:
+                b = e.ci95_bootstrap[name]
+                extra = f"  bootstrap [{b[0]:.4g}, {b[1]:.4g}]"
+            lines.append(f"  {name:5s} = {v:.5g} {UNITS[name]}  95% CI [{lo:.4g}, {hi:.4g}]"
+                         f"{extra}  (vehicle {e.vehicle_values[name]:.4g}, start {e.start[name]:.4g})")
+    for g in fit.groups.values():
+        lines.append(f"group {g.name}: input {g.input}, condition {g.condition:.3g}, "
+                     f"{g.evaluations} model evaluations")
+        lines.append("  RMSE " + ", ".join(f"{k} {v:.4g}" for k, v in g.rmse.items()))
+        lines.append("  correlation " + " ".join(g.params))
+        for p, row in zip(g.params, g.correlation, strict=True):
+            lines.append(f"    {p:9s} " + " ".join(f"{c:+.2f}" for c in row))
+    for w in fit.warnings:
+        lines.append(f"warning: {w.message}")
+    if val:
+        lines.append("validation RMSE (fitted / nominal):")
+        for ch, v in val["fitted"].items():
+            lines.append(f"  {ch}: {v:.4g} / {val['nominal'][ch]:.4g}")
+    return "\n".join(lines)
+
+
+def _read(paths: list[Path]) -> list[Any]:
+    return [read_table(p)[0] for p in paths]
+
+
+def thruster(
+    logs: Annotated[list[Path], typer.Argument(help="Lake logs: canonical Parquet.")],
+    vehicle: Annotated[Path, typer.Option(help="Nominal vehicle file (start values).")],
+    validate_logs: Annotated[
+        list[Path] | None, typer.Option("--validate", help="Logs to score the fit on.")
+    ] = None,
+    bootstrap: Annotated[int, typer.Option(help="Bootstrap refits over log segments.")] = 0,
+    thruster_ids: Annotated[
+        list[int] | None, typer.Option("--thruster", help="Thrusters to fit (default all).")
+    ] = None,
+    param: Annotated[
+        list[str] | None,
+        typer.Option("--param", help="Constants to fit (default K_1 K_2 tau)."),
+    ] = None,
+    write_vehicle: Annotated[
+        Path | None, typer.Option(help="Write a vehicle file with the fitted constants.")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+    json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Fit K_1, K_2, tau (eqs. 39, 41) per thruster by output error against logged n, I, u, w."""
+    base = load_vehicle(vehicle)
+    frames = _read(logs)
+    fit = fit_thruster(
+        frames, base, fit=tuple(param or ("K_1", "K_2", "tau")),
+        thrusters=tuple(thruster_ids) if thruster_ids else None, bootstrap=bootstrap, seed=seed,
+    )
+    val = validate(fit, _read(validate_logs)) if validate_logs else None
+    if json:
+        out = fit.to_dict()
+        out["validation"] = val or {}
+        echo_json(out)
+    else:
+        typer.echo(_report(fit, val))
+    if write_vehicle is not None:
+        from auvlog.vehicle import write_vehicle as _write
+
+        prov = {
+            **base.provenance,
+            "thruster_fit": {
+                "tool": "auvlog fit thruster",
+                "auvlog_version": __version__,
+                "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                "sources": [str(p) for p in logs],
+                "source_sha256": [_sha256(p) for p in logs],
+                "fitted": list(fit.fitted),
+                "warnings": [w.message for w in fit.warnings],
+                **{f"thruster_{i}": {k: v for k, v in e.to_dict().items() if k != "group"}
+                   for i, e in fit.thrusters.items()},
+            },
+        }
+        _write(fit.fitted_vehicle(prov), write_vehicle)
+        if not json:
+            typer.echo(f"wrote {write_vehicle}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``fit thruster`` to the ``fit`` group (registered by :mod:`auvlog_cli.fit`)."""
+    del app
+    fit_app.command("thruster")(handle_errors(thruster))
