@@ -7,10 +7,10 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from auvlog_cli.common import echo_json, handle_errors
 
 from auvlog.ingest import info, ingest_to_parquet
 from auvlog.ingest.export import export_table
+from auvlog_cli.common import echo_json, handle_errors
 
 _PROGRESS_MIN_BYTES = 32 << 20
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
 
@@ -241,10 +242,8 @@ def test_property_garbage_raises_only_auvlog_errors(tmp_path, blob):
     log = tmp_path / "g.csv"
     log.write_bytes(blob)
     m = mapping_from_dict({"time": {"column": "t"}, "channels": {"u": {"column": "u"}}})
-    try:
+    with contextlib.suppress(AuvlogError):  # anything else fails the test
         ingest(log, m)
-    except AuvlogError:
-        pass
 
 
 def test_mapping_errors_name_the_key(tmp_path):
