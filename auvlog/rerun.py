@@ -1,0 +1,281 @@
+"""Rerun the controllers in simulation on a mission's own set-points.
+
+A log records what the vehicle was asked to do (set-point channels ``u_d``, ``psi_d``,
+``z_d``, ``theta_d``) and how it started. :func:`scenario_from_log` turns that into a
+:class:`~auvlog.scenario.Scenario` (each set-point a sequence of held steps, detected from
+the log; the initial state from the log's first valid samples); :func:`rerun` simulates
+smc, ssc and smc-dob on it with a vehicle (typically the fitted one), and
+:func:`itae_comparison` scores the log and every rerun with ITAE (eq. 54) per set-point
+segment and over the whole mission.
+
+Times are s since the log start, set-points SI (m/s, rad, m, rad). ITAE per segment counts
+time from the segment's start, so every step is judged as a response of its own; the
+overall ITAE counts time from the log start (eq. 54 as printed).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from auvlog.errors import MissingChannelError
+from auvlog.metrics import ANGLES, TRACKED, itae, tracking_errors
+from auvlog.scenario import INITIAL, SETPOINTS, Scenario, Setpoint
+from auvlog.sim import SimResult, simulate
+from auvlog.vehicle import Vehicle, load_vehicle
+
+CONTROLLER_NAMES = ("smc", "ssc", "smc-dob")
+
+STEP_TOLERANCE = {"u_d": 0.02, "psi_d": math.radians(1.0), "z_d": 0.05, "theta_d": math.radians(0.5)}
+"""Smallest change (m/s, rad, m, rad) that counts as a new set-point step."""
+
+MIN_HOLD_S = 1.0
+"""A change held for less than this (s) is merged into the next step (glitch, not a step)."""
+
+MEASURED_OF = {v: k for k, v in TRACKED.items()}
+"""Set-point column -> the tracked channel."""
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One set-point step: held from ``start_s`` to ``end_s`` (s since the log start)."""
+
+    index: int
+    start_s: float
+    end_s: float
+    values: dict[str, float]  # set-point column -> held value (SI)
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+
+@dataclass(frozen=True)
+class LogScenario:
+    """A scenario rebuilt from a log, and what had to be assumed to build it."""
+
+    scenario: Scenario
+    segments: list[Segment]
+    notes: list[str] = field(default_factory=list)
+    sources: dict[str, str] = field(default_factory=dict)  # set-point -> "log" | assumption
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray:
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2 * np.pi)
+
+
+def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = False,
+                 min_hold_s: float = MIN_HOLD_S) -> list[tuple[float, float]]:
+    """Held steps ``[(t_start, value), ...]`` of a set-point series (times as in ``t``, s).
+
+    A new step starts where the value moves more than ``tol`` from the held one (angles
+    compared wrapped) and stays there ``min_hold_s``; its value is the median over the step.
+    NaN samples (gaps) are skipped and hold the previous value. Raises ``ValueError`` for a
+    series without any finite sample.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    ok = np.isfinite(x) & np.isfinite(t)
+    if not ok.any():
+        raise ValueError("no finite samples")
+    tt, xx = t[ok], x[ok]
+    starts = [0]
+    held = xx[0]
+    for k in range(1, len(xx)):
+        d = _wrap(xx[k] - held) if angle else xx[k] - held
+        if abs(float(d)) > tol:
+            starts.append(k)
+            held = xx[k]
+    # A change held shorter than min_hold_s is a glitch: it joins the step before it.
+    kept: list[int] = []
+    for j, s in enumerate(starts):
+        end_t = tt[starts[j + 1]] if j + 1 < len(starts) else tt[-1] + min_hold_s
+        if end_t - tt[s] >= min_hold_s or not kept:
+            kept.append(s)
+    steps: list[tuple[float, float]] = []
+    for j, s in enumerate(kept):
+        e = kept[j + 1] if j + 1 < len(kept) else len(xx)
+        seg = xx[s:e]
+        if angle:
+            ref = seg[0]
+            v = float(_wrap(ref + np.median(_wrap(seg - ref))))
+        else:
+            v = float(np.median(seg))
+        if steps and abs(float(_wrap(v - steps[-1][1]) if angle else v - steps[-1][1])) <= tol:
+            continue  # a glitch merged away leaves two equal neighbours
+        steps.append((float(tt[s]), v))
+    return steps
+
+
+def _first_finite(frame: pd.DataFrame, col: str) -> float | None:
+    if col not in frame:
+        return None
+    x = frame[col].to_numpy(dtype=float)
+    ok = np.flatnonzero(np.isfinite(x))
+    return float(x[ok[0]]) if len(ok) else None
+
+
+def scenario_from_log(
+    frame: pd.DataFrame,
+    *,
+    name: str = "rerun",
+    uncertainty: bool = True,
+    dt_s: float = 0.01,
+    control_rate_hz: float = 100.0,
+) -> LogScenario:
+    """Rebuild the mission's scenario from a canonical log frame.
+
+    Set-points: every present set-point column becomes held steps (:func:`detect_steps`).
+    A missing one is assumed: ``theta_d`` = 0; ``u_d``, ``z_d``, ``psi_d`` held at the median
+    of the measured channel (said in ``notes``). Initial state: the first finite sample of
+    u, v, w, q, r, x, y, z, theta, psi (0 where absent); thrusters start stopped.
+    ``uncertainty`` switches the plant's misalignment and thrust loss (the vehicle's) on.
+    Raises :class:`MissingChannelError` if the frame has no time or fewer than 2 rows.
+    """
+    if "t" not in frame or len(frame) < 2:
+        raise MissingChannelError("a log needs a time column 't' and at least 2 rows", field="t")
+    t = frame["t"].to_numpy(dtype=float)
+    t0 = float(np.nanmin(t))
+    duration = float(np.nanmax(t) - t0)
+    if not duration > 0:
+        raise MissingChannelError("the log spans no time", field="t")
+    setpoints: dict[str, Setpoint] = {}
+    sources: dict[str, str] = {}
+    notes: list[str] = []
+    for sp in SETPOINTS:
+        angle = sp in ("psi_d", "theta_d")
+        x = frame[sp].to_numpy(dtype=float) if sp in frame else None
+        if x is not None and np.isfinite(x).any():
+            steps = detect_steps(t - t0, x, tol=STEP_TOLERANCE[sp], angle=angle)
+            steps[0] = (0.0, steps[0][1])
+            setpoints[sp] = Setpoint(value=steps[0][1], steps=tuple(steps))
+            sources[sp] = "log"
+            continue
+        meas = MEASURED_OF[sp]
+        if sp == "theta_d" or meas not in frame or not np.isfinite(frame[meas]).any():
+            value = 0.0
+            sources[sp] = "assumed 0 (not in the log)"
+        else:
+            m = frame[meas].to_numpy(dtype=float)
+            m = m[np.isfinite(m)]
+            value = float(_wrap(np.angle(np.mean(np.exp(1j * m))))) if angle else float(np.median(m))
+            sources[sp] = f"assumed: median of measured {meas} (not in the log)"
+        notes.append(f"set-point {sp} is not in the log: {sources[sp]}")
+        setpoints[sp] = Setpoint(value=value)
+    initial = {}
+    for s in INITIAL:
+        v = _first_finite(frame, s)
+        initial[s] = 0.0 if v is None else v
+    missing_init = [s for s in INITIAL if s not in frame]
+    if missing_init:
+        notes.append("initial state not in the log, started at 0: " + ", ".join(missing_init))
+    sc = Scenario(
+        name=name,
+        description="rebuilt from a log's set-points",
+        duration_s=duration,
+        dt_s=dt_s,
+        control_rate_hz=control_rate_hz,
+        uncertainty=uncertainty,
+        initial=initial,
+        setpoints=setpoints,
+        source="<log>",
+    )
+    return LogScenario(scenario=sc, segments=segments_of(sc), notes=notes, sources=sources)
+
+
+def segments_of(scenario: Scenario) -> list[Segment]:
+    """Set-point segments: a new one wherever any set-point steps."""
+    edges = {0.0}
+    for sp in scenario.setpoints.values():
+        edges.update(float(s[0]) for s in sp.steps if 0.0 <= s[0] < scenario.duration_s)
+    times = sorted(edges)
+    out = []
+    for k, start in enumerate(times):
+        end = times[k + 1] if k + 1 < len(times) else scenario.duration_s
+        mid = np.array([start + 1e-9])
+        values = {name: float(sp.evaluate(mid)[0][0]) for name, sp in scenario.setpoints.items()}
+        out.append(Segment(index=k + 1, start_s=start, end_s=end, values=values))
+    return out
+
+
+def rerun(
+    frame: pd.DataFrame,
+    vehicle: Vehicle | str | None = None,
+    controllers: Sequence[str] = CONTROLLER_NAMES,
+    *,
+    scenario: LogScenario | None = None,
+    uncertainty: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, SimResult]:
+    """Simulate each controller on the log's set-points: ``{controller: SimResult}``.
+
+    ``vehicle`` is the plant and the controllers' nominal model (pass the fitted vehicle;
+    ``None`` loads the bundled AUV-R). ``scenario`` defaults to :func:`scenario_from_log`.
+    ``progress`` is called with a short message before each run.
+    """
+    veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
+    ls = scenario or scenario_from_log(frame, uncertainty=uncertainty)
+    out: dict[str, SimResult] = {}
+    for c in controllers:
+        if progress is not None:
+            progress(f"rerun {c}")
+        out[c] = simulate(ls.scenario, c, vehicle=veh, uncertainty=ls.scenario.uncertainty)
+    return out
+
+
+def _itae(t: np.ndarray, e: np.ndarray) -> float:
+    """Eq. (54) with NaN samples (gaps) contributing nothing.
+
+    Same as :func:`auvlog.metrics.itae` on finite data; that one returns NaN as soon as one
+    sample is NaN (NaN * 0 in its mask), so the intervals touching a NaN are dropped here.
+    """
+    if np.isfinite(e).all():
+        return itae(t, e)
+    y = (t - t[0]) * np.abs(e)
+    ok = np.isfinite(y[:-1]) & np.isfinite(y[1:])
+    return float(np.sum(np.where(ok, 0.5 * (y[:-1] + y[1:]) * np.diff(t), 0.0)))
+
+
+def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
+                 degrees: bool = True) -> pd.DataFrame:
+    """ITAE (eq. 54) of u, psi, theta, z per segment and overall.
+
+    Rows: ``segment`` = "all", 1, 2, ... with ``start_s``, ``end_s`` and one column per
+    tracked channel present (units: m/s s^2, deg s^2 (rad s^2 if not ``degrees``), m s^2).
+    Time in each segment counts from its start; "all" from the first sample.
+    """
+    t = frame["t"].to_numpy(dtype=float)
+    t = t - t[0]
+    errs = tracking_errors(frame)
+    scale = {x: (math.degrees(1.0) if degrees and x in ANGLES else 1.0) for x in errs}
+    rows = [{"segment": "all", "start_s": 0.0, "end_s": float(t[-1]),
+             **{x: _itae(t, e * scale[x]) for x, e in errs.items()}}]
+    for seg in segments:
+        m = (t >= seg.start_s) & (t <= seg.end_s)
+        row: dict[str, object] = {"segment": seg.index, "start_s": seg.start_s, "end_s": seg.end_s}
+        for x, e in errs.items():
+            row[x] = _itae(t[m], e[m] * scale[x]) if m.sum() > 1 else math.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def itae_comparison(log: pd.DataFrame | None, reruns: dict[str, SimResult],
+                    segments: Sequence[Segment], *, degrees: bool = True) -> pd.DataFrame:
+    """ITAE of the log (``source = "log"``) and each rerun, per segment and overall.
+
+    Long format: columns ``source``, ``segment``, ``start_s``, ``end_s``, u, psi, theta, z.
+    """
+    parts = []
+    if log is not None and "t" in log:
+        parts.append(segment_itae(log, segments, degrees=degrees).assign(source="log"))
+    for name, res in reruns.items():
+        parts.append(segment_itae(res.frame, segments, degrees=degrees).assign(source=name))
+    if not parts:
+        return pd.DataFrame(columns=["source", "segment", "start_s", "end_s"])
+    df = pd.concat(parts, ignore_index=True)
+    cols = ["source", "segment", "start_s", "end_s", *[c for c in TRACKED if c in df]]
+    return df[cols]
