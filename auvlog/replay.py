@@ -41,6 +41,7 @@ from numba import njit
 
 from auvlog.errors import LogFormatError, MissingChannelError
 from auvlog.model.params import C_N, D_PROP, K_E, K_Q, K_T, MOTOR_LAW, R_A, ModelArrays, pack
+from auvlog.model.thruster import motor_torque
 from auvlog.observers.gain import gain_gains, gain_observer_step
 from auvlog.observers.td import TD_STATE, td_gains, td_observer_step
 from auvlog.vehicle import Vehicle
@@ -224,6 +225,30 @@ def gain_inputs(frame: pd.DataFrame, vehicle: Vehicle, arrays: ModelArrays,
     Pg = arrays.P.copy()
     Pg[MOTOR_LAW] = 1.0
     return np.ascontiguousarray(T_equiv), Pg, Q_M_MOTOR_CONSTANTS, used
+
+
+@njit(cache=True)
+def _motor_law_rows(T, Nm, P, TH, out):
+    """out[k, i] = motor_torque(T[k, i], Nm[k, i]): the ESC's torque at the measured speed."""
+    for k in range(T.shape[0]):
+        for i in range(4):
+            out[k, i] = motor_torque(T[k, i], Nm[k, i], P, TH, i)
+
+
+def motor_torque_rows(frame: pd.DataFrame, vehicle: Vehicle, q_m: str = "auto",
+                      arrays: ModelArrays | None = None) -> tuple[np.ndarray, str, list[str]]:
+    """Motor command moment Q_m (N m) per row and thruster, its source and channels used.
+
+    Motor law: Q_m = motor_torque(T_pd, n) at the logged speed, held until the next row
+    (a digital ESC, as the simulator's closed loop); motor constants: from current or
+    voltage (module docstring). NaN where a channel is missing in a row.
+    """
+    arrays = arrays or pack(vehicle, misalignment=False, loss=False)
+    T, Pg, source, used = gain_inputs(frame, vehicle, arrays, q_m)
+    Nm = np.ascontiguousarray(frame[[f"n_{i}" for i in T4]].to_numpy(dtype=float))
+    Q = np.empty_like(T)
+    _motor_law_rows(T, Nm, Pg, arrays.TH, Q)
+    return Q, source, used
 
 
 def _rmse(frame: pd.DataFrame, est: pd.DataFrame, skip_s: float) -> dict[str, float]:

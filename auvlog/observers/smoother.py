@@ -222,7 +222,7 @@ def ekf_forward(x0, P0, z, R, A, S, exo, h, n_sub, Qd, Pm, TH, HA, Xf, Pf, Phis)
     """Forward EKF over ``z.shape[0]`` grid steps; returns the innovations log-likelihood.
 
     z (m, 8) bin-mean measurements (NaN: none), R (m, 8) their variances, A (m, 4) motor
-    torque at n = 0 (N m), S (4,) its slope dQ/dn, exo (m, 2) [v, theta], Qd (17,) the
+    torque (N m) over the interval from step j to j+1 in A[j], S (4,) its slope dQ/dn, exo (m, 2) [v, theta], Qd (17,) the
     discrete process-noise diagonal (Q_c h). Stores the filtered Xf (m, 17), Pf
     (m, 17, 17) and the transitions Phis (m, 17, 17) (Phis[j] maps step j-1 to j; its last
     column is the affine term, so Phis[j] @ Xf[j-1] is the EKF predicted mean).
@@ -244,7 +244,7 @@ def ekf_forward(x0, P0, z, R, A, S, exo, h, n_sub, Qd, Pm, TH, HA, Xf, Pf, Phis)
     for j in range(m):
         if j > 0:
             for i in range(4):
-                Ai[i] = 0.5 * (A[j - 1, i] + A[j, i])
+                Ai[i] = A[j - 1, i]
             v = 0.5 * (exo[j - 1, 0] + exo[j, 0])
             th = 0.5 * (exo[j - 1, 1] + exo[j, 1])
             # linearization at the filtered estimate: Phi = exp(J h) by a 4th-order series
@@ -352,14 +352,26 @@ class _Grid:
     seg: np.ndarray        # (m,)
 
 
-def _motor_inputs(frame: pd.DataFrame, P: np.ndarray, TH: np.ndarray) -> tuple[np.ndarray,
-                                                                            np.ndarray]:
-    """Per-row A_i = Q_m(T_pd, n = 0) and per-thruster slope S_i = dQ_m/dn (N m s/rev)."""
+def _motor_inputs(frame: pd.DataFrame, vehicle: Vehicle, P: np.ndarray, TH: np.ndarray,
+                  esc: str, q_m: str) -> tuple[np.ndarray, np.ndarray, str]:
+    """Per-row torque input A (N m), per-thruster slope S = dQ_m/dn on the state speed.
+
+    esc "digital": Q_m per row at the logged speed, held (A = Q_m, S = 0), from the motor
+    law or the motor constants (:func:`auvlog.replay.motor_torque_rows`); "continuous": a
+    speed loop on the true speed, Q_m = A + S n with A = motor_torque(T_pd, 0).
+    """
+    from auvlog.replay import motor_torque_rows
+
+    if esc == "digital":
+        Q, source, _ = motor_torque_rows(frame, vehicle, q_m)
+        return Q, np.zeros(4), source
+    if esc != "continuous":
+        raise ValueError(f"esc must be 'digital' or 'continuous', got {esc!r}")
     T = np.ascontiguousarray(frame[[f"T_pd_{i}" for i in T4]].to_numpy(dtype=float))
     A = np.empty_like(T)
     S = np.empty(4)
     _motor_at_rest(T, P, TH, A, S)
-    return A, S
+    return A, S, "motor law from T_pd (continuous speed loop on the state speed)"
 
 
 @njit(cache=True)
@@ -388,9 +400,14 @@ def _make_grid(frame: pd.DataFrame, t: np.ndarray, A_rows: np.ndarray, h: float,
                 mean, cnt = _bin_means(idx, frame[name].to_numpy(dtype=float)[m], nb)
                 z[:, c] = mean
                 R[:, c] = r_floor[c] / np.maximum(cnt, 1)
+        # torque inputs: row k's Q_m acts over (t_k, t_k+1]; the transition from bin centre
+        # j to j+1 integrates the rows in [c_j, c_j+1), i.e. bins shifted by h/2, so that
+        # their mean is the exact zero-order-hold average (a K_2 channel turns a torque
+        # error of 0.01 N m into a loss error of 1.4 N: the alignment matters)
+        idx_in = np.clip(np.floor((tt - tt[0]) / h - 0.5).astype(np.int64), 0, nb - 1)
         A = np.empty((nb, 4))
         for i in range(4):
-            A[:, i] = _ffill(_bin_means(idx, A_rows[m, i], nb)[0])
+            A[:, i] = _ffill(_bin_means(idx_in, A_rows[m, i], nb)[0])
         exo = np.empty((nb, 2))
         for c, name in enumerate(("v", "theta")):
             if name in frame.columns:
@@ -484,19 +501,16 @@ def _windows(seg: np.ndarray, win: int, overlap: int) -> list[tuple[int, int, in
 
 # ----------------------------------------------------------------------------- public
 def required_channels(frame: pd.DataFrame) -> None:
-    """Raise :class:`MissingChannelError` when the smoother cannot run on ``frame``."""
-    need = ["t", *(f"T_pd_{i}" for i in T4)]
-    miss = [c for c in need if c not in frame.columns]
-    have_meas = [c for c in MEAS if c in frame.columns]
+    """Raise :class:`MissingChannelError` when the smoother cannot run on ``frame``.
+
+    It needs t, the shaft speeds n_1..n_4 and a Q_m source (T_pd_i, or I_i / V_i: checked
+    by :func:`auvlog.replay.gain_inputs`); u, w, q, r are used when present.
+    """
+    miss = [c for c in ("t", *(f"n_{i}" for i in T4)) if c not in frame.columns]
     if miss:
         raise MissingChannelError(
             f"missing channels {', '.join(miss)}: the smoother (loss_smooth_i) needs the "
-            "commanded thrusts T_pd_1..T_pd_4 (motor law, eq. 41)", field=miss[0])
-    if not any(c.startswith("n_") for c in have_meas) and not any(
-            c in have_meas for c in ("u", "w", "q", "r")):
-        raise MissingChannelError(
-            "missing channels u, w, q, r and n_1..n_4: the smoother needs vehicle velocities "
-            "or shaft speeds to see the loss", field="n_1")
+            "time and the shaft speeds n_1..n_4 (eq. 41)", field=miss[0])
 
 
 def smooth(
@@ -512,6 +526,8 @@ def smooth(
     overlap_s: float = 60.0,
     use: tuple[str, ...] = MEAS,
     wrench_bias: bool = False,
+    esc: str = "continuous",
+    q_m: str = "auto",
 ) -> SmootherResult:
     """Smooth the thrust loss over a whole log (forward EKF + filterpy RTS).
 
@@ -529,6 +545,12 @@ def smooth(
         keep ``noise.q_loss``).
     window_s, overlap_s : [s] long segments are smoothed in overlapping windows (memory).
     use : measured channels the filter may use (for observability studies).
+    esc : "continuous" (default): the motor law's speed loop acts on the state speed,
+        Q_m = A(T_pd) + S n; the measurement noise a digital ESC feeds into Q_m is then a
+        small zero-mean process noise. "digital": Q_m per row at the logged speed, held
+        (exact for the simulator's ESC, but the open-loop shaft inside a bin makes the
+        estimate sensitive to the grid step: docs/replay.md).
+    q_m : Q_m source for the digital ESC: "auto", "motor-law", "motor-constants".
     wrench_bias : add random-walk wrench-bias states b (currents, model error). They absorb
         the constant part of the loss as well (a constant loss and a constant force are
         the same thing to the vehicle's motion), so the loss then rests on its variations
@@ -560,7 +582,7 @@ def smooth(
     for c, name in enumerate(MEAS):
         if name not in use:
             r_floor[c] = math.nan
-    A_rows, S = _motor_inputs(frame, P, TH)
+    A_rows, S, q_m_source = _motor_inputs(frame, vehicle, P, TH, esc, q_m)
     grid = _make_grid(frame, t, A_rows, h, max_gap_s, r_floor)
     n_sub = max(1, math.ceil(h / 0.025))
     win = max(10, int(round(window_s / h)))
@@ -612,7 +634,7 @@ def smooth(
     warnings = [f"smoother: {n}" for n, ok in zip(obs.notes, obs.trusted, strict=True)
                 if not ok]
     settings = {"h_s": h, "allocation": allocation, "q_loss": noise.q_loss,
-                "wrench_bias": wrench_bias,
+                "wrench_bias": wrench_bias, "esc": esc, "q_m_source": q_m_source,
                 "windows": len(wins), "channels": [c for c in MEAS if c in use
                                                    and c in frame.columns]}
     return SmootherResult(frame=res_frame, units={c: UNITS[c] for c in cols if c != "t"},
