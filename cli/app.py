@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import typer
-from auvlog_cli import fit, fit_thruster, ingest, sim
+
+from auvlog_cli import fit, fit_thruster, ingest, report, sim, synth
 
 app = typer.Typer(
     name="auvlog",
@@ -14,7 +15,7 @@ app = typer.Typer(
 )
 
 # Each command group lives in its own module and registers its commands here.
-for _module in (sim, fit, fit_thruster, ingest):
+for _module in (sim, fit, fit_thruster, ingest, synth, report):
     _module.register(app)
 
 

@@ -1,0 +1,64 @@
+"""``auvlog report``: the post-mission report, one self-contained HTML page (or a PDF)."""
+
+from __future__ import annotations
+
+import time
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from auvlog_cli.common import handle_errors
+
+
+class Format(StrEnum):
+    html = "html"
+    pdf = "pdf"
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``report`` to the main application."""
+    app.command("report")(report)
+
+
+@handle_errors
+def report(
+    log: Annotated[Path, typer.Argument(help="Log: canonical Parquet, or CSV/MCAP (mapping "
+                                        "from --map, else <stem>.map.toml beside it).")],
+    vehicle: Annotated[Path | None, typer.Option("--vehicle", help="Vehicle TOML (default: "
+                                                 "the bundled AUV-R).")] = None,
+    tank: Annotated[Path | None, typer.Option("--tank", help="Tank (bollard) test to fit the "
+                                              "thrust curve from.")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Report file to write.")] = Path(
+        "report.html"),
+    format: Annotated[Format | None, typer.Option("--format", help="html or pdf (default: "
+                                                  "from --out's suffix, else html).")] = None,
+    map_: Annotated[Path | None, typer.Option("--map", help="Mapping of a raw log.")] = None,
+    tank_map: Annotated[Path | None, typer.Option("--tank-map", help="Mapping of the tank "
+                                                  "file.")] = None,
+    smoother: Annotated[bool, typer.Option("--smoother/--no-smoother", help="Run the offline "
+                                           "loss smoother in the replay.")] = True,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
+) -> None:
+    """Write the post-mission report of LOG and print its path."""
+    from auvlog.report import build_report, write_report
+
+    fmt = format.value if format is not None else ("pdf" if out.suffix.lower() == ".pdf"
+                                                   else "html")
+    t0 = time.perf_counter()
+
+    def progress(message: str, step: int, total: int) -> None:
+        if not quiet:
+            typer.echo(f"[{step}/{total}] {message} ({time.perf_counter() - t0:.1f} s)",
+                       err=True)
+
+    rep = build_report(log, vehicle, tank, progress, mapping=map_, tank_mapping=tank_map,
+                       smoother=smoother)
+    if not quiet:
+        typer.echo(f"writing {fmt}", err=True)
+    path = write_report(rep, out, format=fmt)
+    for w in rep.warnings:
+        if w.level == "warning" and not quiet:
+            typer.echo(f"warning: {w.message}", err=True)
+    typer.echo(str(path))
