@@ -8,13 +8,13 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from auvlog_cli.common import echo_json, handle_errors
-from auvlog_cli.fit import fit_app
 
 from auvlog import __version__
 from auvlog.fit.thruster import UNITS, ThrusterFit, fit_thruster, validate
 from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
+from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.fit import fit_app
 
 
 def _sha256(path: Path) -> str:

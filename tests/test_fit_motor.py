@@ -1,0 +1,65 @@
+"""DC-motor map V = R_a I + K_e 2 pi n (issue 5, item 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from auvlog.errors import FitError, MissingChannelError
+from auvlog.fit.motor import fit_motor, motor_torque_channel
+
+
+def synthetic(R_a=0.8, K_e=0.45, seed=0, N=2000):
+    rng = np.random.default_rng(seed)
+    n = rng.uniform(-5, 5, N)
+    current = rng.uniform(-10, 10, N)
+    V = R_a * current + K_e * 2 * np.pi * n + 0.05 * rng.standard_normal(N)
+    return pd.DataFrame({"V_1": V, "I_1": current, "n_1": n})
+
+
+def test_recovers_constants_with_ci():
+    hits = 0
+    for seed in range(20):
+        f = fit_motor(synthetic(seed=seed), 1)
+        assert f.R_a == pytest.approx(0.8, rel=0.01)
+        assert f.K_e == pytest.approx(0.45, rel=0.01)
+        hits += f.R_a_ci95[0] <= 0.8 <= f.R_a_ci95[1]
+    assert hits >= 16
+
+
+def test_on_simulator_log():
+    from conftest import SCENARIOS
+
+    from auvlog.sim import simulate
+
+    r = simulate(SCENARIOS / "field-test-1.toml", duration_s=60, noise=True, seed=3)
+    f = fit_motor(r.frame.iloc[::10], 1)
+    assert f.R_a == pytest.approx(1.0, rel=0.02)
+    assert f.K_e == pytest.approx(0.5, rel=0.02)
+    Q, how = motor_torque_channel(r.frame, 1, f.R_a, f.K_e)
+    assert how == "current"
+    np.testing.assert_allclose(Q, f.K_t * r.frame["I_1"])
+
+
+def test_voltage_only_torque():
+    df = synthetic().drop(columns="I_1")
+    Q, how = motor_torque_channel(df, 1, 0.8, 0.45)
+    assert how == "voltage"
+    ref = synthetic()
+    np.testing.assert_allclose(Q, 0.45 * ref["I_1"], atol=0.2)
+
+
+def test_collinear_is_an_error():
+    n = np.linspace(0, 5, 100)
+    df = pd.DataFrame({"V_1": 3 * n, "I_1": 2 * n, "n_1": n})
+    with pytest.raises(FitError, match="collinear"):
+        fit_motor(df, 1)
+
+
+def test_never_spins_and_missing():
+    df = pd.DataFrame({"V_1": np.ones(50), "I_1": np.ones(50), "n_1": np.zeros(50)})
+    with pytest.raises(FitError, match="never spins"):
+        fit_motor(df, 1)
+    with pytest.raises(MissingChannelError):
+        fit_motor(df.drop(columns="V_1"), 1)
