@@ -182,7 +182,7 @@ def fit_misalignment(
         y = d
     seg = estimates["segment"].to_numpy() if "segment" in estimates else np.zeros(t.size, int)
     dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    nwin = max(1, int(round(smooth_s / dt)))
+    nwin = max(1, round(smooth_s / dt))
     keep = np.zeros(t.size, dtype=bool)
     Ys, Xs = [], []
     for s in np.unique(seg[seg >= 0]):

@@ -222,10 +222,11 @@ def ekf_forward(x0, P0, z, R, A, S, exo, h, n_sub, Qd, Pm, TH, HA, Xf, Pf, Phis)
     """Forward EKF over ``z.shape[0]`` grid steps; returns the innovations log-likelihood.
 
     z (m, 8) bin-mean measurements (NaN: none), R (m, 8) their variances, A (m, 4) motor
-    torque (N m) over the interval from step j to j+1 in A[j], S (4,) its slope dQ/dn, exo (m, 2) [v, theta], Qd (17,) the
-    discrete process-noise diagonal (Q_c h). Stores the filtered Xf (m, 17), Pf
-    (m, 17, 17) and the transitions Phis (m, 17, 17) (Phis[j] maps step j-1 to j; its last
-    column is the affine term, so Phis[j] @ Xf[j-1] is the EKF predicted mean).
+    torque (N m) over the interval from step j to j+1 in A[j], S (4,) its slope dQ/dn,
+    exo (m, 2) [v, theta], Qd (17,) the discrete process-noise diagonal (Q_c h). Stores
+    the filtered Xf (m, 17), Pf (m, 17, 17) and the transitions Phis (m, 17, 17)
+    (Phis[j] maps step j-1 to j; its last column is the affine term, so
+    Phis[j] @ Xf[j-1] is the EKF predicted mean).
     """
     m = z.shape[0]
     x = x0.copy()
@@ -391,7 +392,7 @@ def _make_grid(frame: pd.DataFrame, t: np.ndarray, A_rows: np.ndarray, h: float,
     for s in np.unique(seg_rows):
         m = seg_rows == s
         tt = t[m]
-        nb = int(math.floor((tt[-1] - tt[0]) / h)) + 1
+        nb = math.floor((tt[-1] - tt[0]) / h) + 1
         idx = np.minimum(((tt - tt[0]) / h).astype(np.int64), nb - 1)
         z = np.full((nb, 8), np.nan)
         R = np.full((nb, 8), np.nan)
@@ -585,8 +586,8 @@ def smooth(
     A_rows, S, q_m_source = _motor_inputs(frame, vehicle, P, TH, esc, q_m)
     grid = _make_grid(frame, t, A_rows, h, max_gap_s, r_floor)
     n_sub = max(1, math.ceil(h / 0.025))
-    win = max(10, int(round(window_s / h)))
-    ovl = min(win // 2, int(round(overlap_s / h)))
+    win = max(10, round(window_s / h))
+    ovl = min(win // 2, round(overlap_s / h))
     wins = _windows(grid.seg, win, ovl)
 
     loglik: dict[float, float] = {}
@@ -647,8 +648,9 @@ def observability(frame: pd.DataFrame, vehicle: Vehicle, noise: SmootherNoise,
                   use: tuple[str, ...] = MEAS) -> Observability:
     """How well each thruster's loss is seen.
 
-    - prior std: stationary std of (39), sqrt(q_Delta tau / 2) (N);
-    - posterior std: median smoothed std (N); trusted when below half the prior std;
+    - prior std: stationary std of (39), sqrt(q_Delta tau / 2) (N), for reference;
+    - posterior std: median smoothed std (N); *trusted* when below half of a 10 % loss,
+      0.5 * max(0.1 rms(C_n n|n|), 0.05 N): the estimate then resolves losses of that size;
     - shaft sensitivity: steady-state speed change per newton of loss under the motor law,
       dn/dDelta = -K_2 / (k_speed + 2 K_1 |n| + 2 pi K_n) (rev/s per N) at the median
       speed, and the loss resolvable from the shaft alone in 10 s of data
@@ -670,7 +672,10 @@ def observability(frame: pd.DataFrame, vehicle: Vehicle, noise: SmootherNoise,
         sig_n = math.sqrt(noise.r[4 + i]) if math.isfinite(noise.r[4 + i]) else math.inf
         resol = sig_n / math.sqrt(max(1.0, 10.0 * rate)) / abs(s) if s != 0 else math.inf
         vs = float(np.sqrt(np.sum((HA[[0, 2, 3, 4], i] / mass) ** 2)))
-        ok = po < 0.5 * pr
+        thr = TH[C_N, i] * frame[name].to_numpy(dtype=float) ** 2 if name in frame.columns \
+            else np.zeros(1)
+        ref = max(0.1 * float(np.sqrt(np.nanmean(thr**2))), 0.05)
+        ok = po < 0.5 * ref
         prior.append(pr)
         post.append(po)
         sens.append(s)
@@ -678,7 +683,8 @@ def observability(frame: pd.DataFrame, vehicle: Vehicle, noise: SmootherNoise,
         vsens.append(vs)
         trusted.append(bool(ok))
         notes.append(
-            f"thruster {i + 1}: loss posterior std {po:.3g} N vs prior {pr:.3g} N"
+            f"thruster {i + 1}: loss posterior std {po:.3g} N (prior {pr:.3g} N, 10 % loss "
+            f"{ref:.3g} N)"
             + ("" if ok else " -- weakly observable, do not trust this estimate")
             + f"; shaft alone resolves {resol:.3g} N in 10 s (K_2 = {TH[K_2, i]:g} N m/N)")
     return Observability(prior, post, sens, res, vsens, trusted, notes)

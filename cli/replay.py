@@ -1,0 +1,124 @@
+"""``auvlog replay``: the paper's observers and the offline smoother over a log."""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from auvlog_cli.common import echo_json, handle_errors
+
+
+class Only(StrEnum):
+    gain = "gain"
+    td = "td"
+
+
+class GainSet(StrEnum):
+    designed = "designed"
+    paper = "paper"
+
+
+def _fmt(x: float) -> str:
+    return "nan" if not math.isfinite(x) else f"{x:.4g}"
+
+
+def _summary(res: Any, fit: Any) -> str:
+    f = res.frame
+    lines = [f"{len(f)} samples, {res.settings['segments']} segment(s); "
+             f"gain observer Q_m: {res.q_m_source or 'not run'}"]
+    for c in [c for c in f.columns if c.startswith(("d_hat_", "loss_hat_", "F_hat_",
+                                                   "loss_smooth_", "F_smooth_"))
+              and "std" not in c]:
+        x = f[c].to_numpy(dtype=float)
+        unit = res.units.get(c, "")
+        rm = res.rmse.get(c)
+        extra = f"   RMSE vs truth {_fmt(rm)} {unit}" if rm is not None else ""
+        lines.append(f"  {c:<15} mean {_fmt(float(x[~(x != x)].mean()) if x.size else math.nan)}"
+                     f" {unit}  std {_fmt(float(x[~(x != x)].std()) if x.size else math.nan)}"
+                     f"{extra}")
+    if res.smoother is not None:
+        lines.append(f"smoother: {res.smoother.settings}")
+        lines.extend("  " + n for n in res.smoother.observability.notes)
+    if fit is not None:
+        lines.append(f"misalignment wrench map A (d = A T, rows/cols X Z M N, {fit.regressor} "
+                     "regressor), +- 1 std:")
+        for r, name in enumerate(("X", "Z", "M", "N")):
+            lines.append(f"  {name}: " + "  ".join(
+                f"{fit.A[r, c]:+.4f}+-{fit.A_std[r, c]:.4f}" for c in range(4)))
+        for i in range(8):
+            tag = "" if fit.identifiable_gamma[i] else "  (not identifiable)"
+            lines.append(f"  gamma_{i + 1} = {fit.gamma_rad[i]:+.4f} +- "
+                         f"{_fmt(fit.gamma_std[i])} rad{tag}")
+        lines.extend("  " + n for n in fit.notes)
+    lines.extend("warning: " + w for w in res.warnings)
+    return "\n".join(lines)
+
+
+def replay_cmd(
+    log: Annotated[Path, typer.Argument(help="canonical log (Parquet) or simulator run")],
+    vehicle: Annotated[Path, typer.Option("--vehicle", help="vehicle file (TOML)")],
+    out: Annotated[Path, typer.Option("--out", help="estimates (Parquet, with units)")],
+    only: Annotated[Only | None, typer.Option(help="run just one observer family")] = None,
+    smoother: Annotated[bool, typer.Option(help="also run the offline EKF+RTS smoother")] = True,
+    gain_set: Annotated[GainSet, typer.Option(help="gain-observer gains")] = GainSet.designed,
+    max_gap: Annotated[float, typer.Option(help="s; longer gaps restart the observers")] = 1.0,
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    write_vehicle: Annotated[Path | None, typer.Option(
+        help="write the vehicle with the fitted misalignment here")] = None,
+) -> None:
+    """Replay the TD (29-32) and gain (43) observers, smooth the thrust loss, fit misalignment."""
+    from auvlog.errors import AuvlogError
+    from auvlog.fit.misalignment import fit_misalignment
+    from auvlog.replay import replay
+    from auvlog.table import read_table, write_table
+    from auvlog.vehicle import load_vehicle
+    from auvlog.vehicle import write_vehicle as _write_vehicle
+
+    frame, _meta = read_table(log)
+    veh = load_vehicle(vehicle)
+
+    def progress(msg: str) -> None:
+        if not as_json:
+            typer.echo(msg, err=True)
+
+    run_smoother = smoother and only != Only.td
+    res = replay(frame, veh, only=only.value if only else None, gain_set=gain_set.value,
+                 max_gap_s=max_gap, smoother=run_smoother, progress=progress)
+    fit = None
+    if only != Only.gain and all(c in frame.columns for c in ("X", "Z", "M", "N")):
+        try:
+            fit = fit_misalignment(frame, res.frame, veh)
+        except AuvlogError as err:
+            res.warnings.append(f"misalignment fit skipped: {err}")
+    if write_vehicle is not None:
+        if fit is None:
+            raise typer.BadParameter("no misalignment fit (needs the TD observers)",
+                                     param_hint="--write-vehicle")
+        _write_vehicle(fit.vehicle(veh, source=str(log)), write_vehicle)
+    write_table(res.frame, out, units=res.units,
+                metadata={"replay": {**res.settings, "log": str(log), "vehicle": str(vehicle),
+                                     "rmse": res.rmse, "warnings": res.warnings}})
+    if as_json:
+        echo_json({
+            "log": str(log), "out": str(out), "samples": len(res.frame),
+            "settings": res.settings, "q_m_source": res.q_m_source, "rmse": res.rmse,
+            "smoother": None if res.smoother is None else {
+                **res.smoother.settings,
+                "observability": res.smoother.observability.to_dict()},
+            "misalignment": None if fit is None else fit.to_dict(),
+            "warnings": res.warnings,
+        })
+    else:
+        typer.echo(_summary(res, fit))
+        typer.echo(f"wrote {out}")
+        if write_vehicle is not None:
+            typer.echo(f"wrote {write_vehicle}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``replay`` command."""
+    app.command("replay")(handle_errors(replay_cmd))
