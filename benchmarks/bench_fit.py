@@ -8,6 +8,7 @@ The script ends with the line ``RESULT thrust_curve_s=<s>`` (the thruster fit co
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import numpy as np
@@ -43,9 +44,47 @@ def time_thrust_curve(repeats: int = 3) -> float:
     return best
 
 
+def time_thruster_fit() -> tuple[float, int]:
+    """Seconds and model evaluations of :func:`auvlog.fit.thruster.fit_thruster` (all 4
+    thrusters, K_1, K_2, tau) on a 600 s, 10 Hz simulated field-test-1 log (commanded thrust
+    averaged per sample). Numba compilation is excluded (one warm-up fit on 60 s first)."""
+    from auvlog.errors import FitError
+    from auvlog.fit.thruster import fit_thruster
+    from auvlog.sim import simulate
+    from auvlog.vehicle import REPO_ROOT, load_vehicle
+
+    vehicle = load_vehicle()
+    frame = simulate(REPO_ROOT / "scenarios" / "field-test-1.toml", duration_s=600.0,
+                     noise=True, seed=1).frame
+    log = frame.iloc[::10].reset_index(drop=True)
+    for i in range(1, 5):
+        x = frame[f"T_pd_{i}"].to_numpy()
+        x = np.concatenate([x, np.repeat(x[-1:], 10)])[: len(log) * 10]
+        log[f"T_pd_{i}"] = x.reshape(len(log), 10).mean(axis=1)
+    with contextlib.suppress(FitError):  # compile
+        fit_thruster([log.iloc[:1200]], vehicle, thrusters=(1,))
+    t0 = time.perf_counter()
+    try:
+        fit = fit_thruster([log], vehicle)
+        evaluations = fit.evaluations
+    except FitError as err:  # all four: the verticals may run off (docs/fit.md)
+        print(f"thruster fit raised: {err}")
+        fit, evaluations = None, -1
+    seconds = time.perf_counter() - t0
+    if fit is None:
+        fit = fit_thruster([log], vehicle, thrusters=(1, 2))
+        seconds = time.perf_counter() - t0
+        evaluations = fit.evaluations
+    print(f"thruster fit: {len(log)} rows, {sorted(fit.thrusters)}: {seconds:.3f} s, "
+          f"{evaluations} model evaluations")
+    return seconds, evaluations
+
+
 def main() -> None:
     thrust_curve_s = time_thrust_curve()
-    print(f"RESULT thrust_curve_s={thrust_curve_s:.4f}")
+    thruster_fit_s, evaluations = time_thruster_fit()
+    print(f"RESULT thrust_curve_s={thrust_curve_s:.4f} thruster_fit_s={thruster_fit_s:.3f} "
+          f"evaluations={evaluations}")
 
 
 if __name__ == "__main__":
