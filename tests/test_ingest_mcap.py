@@ -82,6 +82,21 @@ def _json_mcap(path: Path, topics: dict[str, list[tuple[float, dict]]]) -> Path:
     return path
 
 
+def test_unchunked_mcap_without_summary(tmp_path):
+    path = tmp_path / "raw.mcap"
+    with path.open("wb") as fh:
+        w = Writer(fh, use_chunking=False, use_summary_offsets=False, use_statistics=False)
+        w.start()
+        cid = w.register_channel("/d", "json", w.register_schema("d", "jsonschema", b"{}"))
+        for k in range(5):
+            w.add_message(cid, log_time=T0_NS + k * 10**8, publish_time=0,
+                          data=json.dumps({"depth": k}).encode())
+        w.finish()
+    f = ingest(path, mapping_from_dict({"channels": {"z": {"source": "/d:depth"}}})).frame
+    np.testing.assert_allclose(f["z"], np.arange(5.0))
+    assert info(path)["topics"][0]["messages"] == 5
+
+
 def test_no_interpolation_across_gaps_and_angle_wrap(tmp_path):
     nav = [(k * 0.1, {"hdg": (350 + 4 * k) % 360, "u": k * 0.1}) for k in range(30)
            if not 10 < k < 21]  # a 1.1 s hole
@@ -179,7 +194,7 @@ source = "/joints:velocity[1]"
 
 def test_ros2_bag_written_by_rosbags(tmp_path):
     mcap_path = _rosbag(tmp_path)
-    topics = {t["topic"]: t for t in info(mcap_path)["topics"]}
+    topics = {t["topic"]: t for t in info(mcap_path.parent)["topics"]}  # the bag folder
     assert topics["/odom"]["type"] == "nav_msgs/msg/Odometry"
     assert topics["/odom"]["messages"] == 40 and topics["/wrench"]["messages"] == 20
     res = ingest(mcap_path, mapping_from_text(ROS_MAPPING))

@@ -48,12 +48,22 @@ def utc_iso(ns: int) -> str:
     return pd.Timestamp(int(ns), tz="UTC").isoformat()
 
 
+def resolve_log(path: str | Path) -> Path:
+    """The log file itself; a rosbag2 folder holding one ``.mcap`` resolves to that file."""
+    path = Path(path)
+    if path.is_dir():
+        found = sorted(path.glob("*.mcap"))
+        if len(found) != 1:
+            raise LogFormatError(f"is a directory with {len(found)} .mcap files, expected a "
+                                 f"log file or a bag folder with one", path=path)
+        return found[0]
+    return path
+
+
 def sniff_format(path: Path) -> str:
     """``mcap``, ``parquet`` or ``csv`` from the file's first bytes."""
     if not path.exists():
         raise LogFormatError("file not found", path=path)
-    if path.is_dir():
-        raise LogFormatError("is a directory, not a log file", path=path)
     with path.open("rb") as f:
         head = f.read(8)
     if head.startswith(MCAP_MAGIC[:5]):
@@ -92,7 +102,7 @@ def ingest(
     thruster speed limit of the range check. ``progress(done_bytes, total_bytes)`` is called
     on long reads. ``strict`` raises :class:`~auvlog.errors.QualityError` on any problem.
     """
-    path = Path(log)
+    path = resolve_log(log)
     fmt = sniff_format(path)
     if fmt == "parquet":
         raise LogFormatError("already a Parquet table: use `auvlog info` or `auvlog export`",
@@ -205,7 +215,7 @@ def _csv_info(path: Path) -> dict[str, Any]:
 def info(log: str | Path) -> dict[str, Any]:
     """Describe a log: MCAP topics, types, counts and rates; Parquet channels with units,
     duration, start time, gaps and quality; CSV columns and rows."""
-    path = Path(log)
+    path = resolve_log(log)
     fmt = sniff_format(path)
     if fmt == "mcap":
         return mcap_info(path)
