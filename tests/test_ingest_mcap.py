@@ -283,3 +283,29 @@ def test_export_any_write_table_output(tmp_path):
     assert info(out)["start_time_utc"].startswith("2024-06-01T10:00:00")
     frame2, _ = read_table(src)
     assert len(frame2) == 2
+
+
+def test_random_corruption_gives_only_auvlog_errors(multirate, tmp_path):
+    from auvlog.errors import AuvlogError
+
+    _, path, map_path = multirate
+    data = path.read_bytes()
+    rng = np.random.default_rng(7)
+    bad = tmp_path / "fuzz.mcap"
+    failures = 0
+    for k in range(45):
+        b = bytearray(data)
+        if k % 3 == 0:
+            pos = int(rng.integers(0, len(b)))
+            b[pos:pos + 16] = rng.bytes(16)
+        elif k % 3 == 1:
+            b = b[: int(rng.integers(0, len(b)))]
+        else:
+            b[int(rng.integers(0, 4000))] ^= 0xFF
+        bad.write_bytes(bytes(b))
+        for call in (lambda: ingest(bad, map_path), lambda: info(bad)):
+            try:
+                call()
+            except AuvlogError:
+                failures += 1
+    assert failures > 45  # most corruptions are detected (chunk CRCs), none crash
