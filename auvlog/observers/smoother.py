@@ -433,7 +433,8 @@ def _initial(z0: np.ndarray, noise: SmootherNoise, TH: np.ndarray) -> tuple[np.n
     x0[I_ONE] = 1.0
     P0 = np.zeros((NX, NX))
     for c in range(8):
-        P0[c, c] = noise.r[c] * 10.0 + (1e-2 if c < 4 else 1e-1)
+        rc = noise.r[c] if math.isfinite(noise.r[c]) else 0.0
+        P0[c, c] = rc * 10.0 + (1e-2 if c < 4 else 1e-1)
     for i in range(4):
         # stationary variance of (39): q tau / 2, at least (0.5 N)^2
         P0[I_D + i, I_D + i] = max(noise.q_loss * TH[TAU, i] / 2.0, 0.25)
@@ -650,7 +651,8 @@ def observability(frame: pd.DataFrame, vehicle: Vehicle, noise: SmootherNoise,
 
     - prior std: stationary std of (39), sqrt(q_Delta tau / 2) (N), for reference;
     - posterior std: median smoothed std (N); *trusted* when below half of a 10 % loss,
-      0.5 * max(0.1 rms(C_n n|n|), 0.05 N): the estimate then resolves losses of that size;
+      0.5 * max(0.1 rms(C_n n|n|), 0.05 N), and below 0.8 x the prior std (the data, not
+      the prior, made it narrow);
     - shaft sensitivity: steady-state speed change per newton of loss under the motor law,
       dn/dDelta = -K_2 / (k_speed + 2 K_1 |n| + 2 pi K_n) (rev/s per N) at the median
       speed, and the loss resolvable from the shaft alone in 10 s of data
@@ -675,7 +677,7 @@ def observability(frame: pd.DataFrame, vehicle: Vehicle, noise: SmootherNoise,
         thr = TH[C_N, i] * frame[name].to_numpy(dtype=float) ** 2 if name in frame.columns \
             else np.zeros(1)
         ref = max(0.1 * float(np.sqrt(np.nanmean(thr**2))), 0.05)
-        ok = po < 0.5 * ref
+        ok = po < 0.5 * ref and po < 0.8 * pr
         prior.append(pr)
         post.append(po)
         sens.append(s)
