@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -97,7 +98,7 @@ class ReplayResult:
 
 
 # ----------------------------------------------------------------------------- kernel
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, max_gap, h_max,
                 P, Pg, TH, G, K, xo_out, xg_out, seg):
     """Compiled loop over samples; the observers are those of the simulator.
@@ -368,8 +369,23 @@ def replay(
     # the step functions take ceil(dt / h_max) sub-steps: a relative tolerance keeps float
     # jitter of logged times (0.01 s read back as 0.010000000000000009) from doubling them
     h_eff = float(h_max) * (1.0 + 1e-9)
-    n_seg = replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, float(max_gap_s),
-                        h_eff, arrays.P, Pg, arrays.TH, G, K, xo, xg, seg)
+    if run_td and run_g:
+        # the TD and gain observers are independent: two threads (the kernel releases the
+        # GIL), each over the rows both can use, so segments are the same as in one loop
+        ok = ok_td & ok_g
+        seg2 = np.empty(n, dtype=np.int64)
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            a = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, ok, True, False,
+                            float(max_gap_s), h_eff, arrays.P, Pg, arrays.TH, G, K, xo, xg, seg)
+            b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, ok, False, True,
+                            float(max_gap_s), h_eff, arrays.P, Pg, arrays.TH, G, K,
+                            np.empty((n, 10)), xg2 := np.empty((n, 8)), seg2)
+            n_seg = a.result()
+            b.result()
+        xg = xg2
+    else:
+        n_seg = replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, float(max_gap_s),
+                            h_eff, arrays.P, Pg, arrays.TH, G, K, xo, xg, seg)
     if n_seg > 1:
         warnings.append(f"{n_seg - 1} gap(s) longer than {max_gap_s} s: the observers "
                         f"restarted, {n_seg} segments")
