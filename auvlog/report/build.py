@@ -770,20 +770,28 @@ def _loss(ctx: _Context) -> Section:
         figs.loss_scatter_figure(f, est, col, label),
         "Loss against |u| (top) and against commanded thrust (bottom): paper Figs. 23 and 29."))
     rows = []
+    band = "loss_smooth_std_{i}" if "smoother" in ctx.loss_columns else None
     for i in range(1, N_THRUSTERS + 1):
         y = est[col.format(i=i)].to_numpy(dtype=float) if col.format(i=i) in est else None
         cmd = f[f"T_pd_{i}"].to_numpy(dtype=float) if _has(f, f"T_pd_{i}") else None
         if y is None or not np.isfinite(y).any():
-            rows.append([f"thruster {i}", "–", "–", "–"])
+            rows.append([f"thruster {i}", "–", "–", "–", "–"])
             continue
-        ratio = "–"
+        sd = "–"
+        if band and band.format(i=i) in est:
+            sd = fmt(2 * np.nanmedian(est[band.format(i=i)].to_numpy(dtype=float)))
+        slope = "–"
         if cmd is not None:
-            ok = np.isfinite(y) & np.isfinite(cmd) & (np.abs(cmd) > 0.5)
-            if ok.sum() > 10:
-                ratio = f"{100 * float(np.median(y[ok] / np.abs(cmd[ok]))):.1f} %"
-        rows.append([f"thruster {i}", fmt(np.nanmedian(y)), fmt(np.nanpercentile(y, 95)), ratio])
-    sec.tables.append(Table(["thruster", "median ΔT [N]", "95th pct ΔT [N]",
-                             "median ΔT / |T_pd|"], rows, f"Loss summary ({label})."))
+            ok = np.isfinite(y) & np.isfinite(cmd)
+            den = float(np.sum(cmd[ok] ** 2))
+            if ok.sum() > 10 and den > 0:
+                slope = f"{100 * float(np.sum(y[ok] * np.abs(cmd[ok]))) / den:.1f} %"
+        rows.append([f"thruster {i}", fmt(np.nanmedian(y)), fmt(np.nanpercentile(y, 95)), sd,
+                     slope])
+    sec.tables.append(Table(["thruster", "median ΔT [N]", "95th pct ΔT [N]", "typical ±2σ [N]",
+                             "ΔT per |T_pd| (LS slope)"], rows,
+                            f"Loss summary ({label}). The slope is the fraction of the "
+                            "commanded thrust that is lost."))
     return sec
 
 

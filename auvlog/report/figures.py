@@ -273,7 +273,7 @@ def tracking_figure(frame: pd.DataFrame, starts: Sequence[float],
     fig.suptitle("Tracking: log (black) against set-points (dashed)", fontweight="bold",
                  fontsize=10)
     h, lab = axes[0].get_legend_handles_labels()
-    fig.legend(h, lab, loc="outside upper center", ncols=3)
+    fig.legend(h, lab, loc="outside lower center", ncols=3)
     return fig
 
 
@@ -338,7 +338,7 @@ def rerun_figure(frame: pd.DataFrame | None, reruns: Mapping[str, pd.DataFrame],
     axes[-1].set_xlabel("time since the log start [s]")
     fig.suptitle("Controller reruns on the mission's set-points", fontweight="bold",
                  fontsize=10)
-    fig.legend(list(handles.values()), list(handles), loc="outside upper center",
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center",
                ncols=min(len(handles), 5))
     return fig
 
@@ -348,28 +348,37 @@ def _wrap_rad(a: np.ndarray) -> np.ndarray:
 
 
 def itae_figure(table: pd.DataFrame) -> Figure:
-    """Overall ITAE per channel (one panel each), one bar per source; log scale."""
+    """Overall ITAE per channel (one panel each): one dot per source on a log axis, lower is
+    better, the value printed beside it."""
     chans = [c for c in ("u", "psi", "z", "theta") if c in table]
     units = {"u": "m/s·s²", "psi": "deg·s²", "z": "m·s²", "theta": "deg·s²"}
     names = {"u": "speed", "psi": "yaw", "z": "depth", "theta": "pitch"}
-    fig = _figure(2.6)
     if not chans:
         return empty_figure("no tracked channel")
-    axes = fig.subplots(1, len(chans), squeeze=False)[0]
     overall = table[table["segment"] == "all"]
+    srcs = list(overall["source"])
+    fig = _figure(0.9 + 0.32 * len(srcs))
+    axes = fig.subplots(1, len(chans), squeeze=False, sharey=True)[0]
+    pos = np.arange(len(srcs))[::-1]
     for ax, ch in zip(axes, chans, strict=True):
-        srcs = list(overall["source"])
         vals = overall[ch].to_numpy(dtype=float)
-        colors = [CONTROLLER_COLORS.get(s, "#888888") for s in srcs]
-        pos = np.arange(len(srcs))
         ok = np.isfinite(vals) & (vals > 0)
-        ax.bar(pos[ok], vals[ok], color=[c for c, o in zip(colors, ok, strict=True) if o])
-        ax.set_yscale("log")
-        ax.set_xticks(pos, srcs, rotation=0)
-        for p, v in zip(pos[ok], vals[ok], strict=True):
-            ax.text(p, v, f"{v:.3g}", ha="center", va="bottom", fontsize=7)
-        ax.set_title(f"{names[ch]} ITAE [{units[ch]}]")
-        ax.grid(axis="x", visible=False)
+        for p, v, src, good in zip(pos, vals, srcs, ok, strict=True):
+            if not good:
+                ax.text(1, p, " –", va="center", transform=ax.get_yaxis_transform())
+                continue
+            color = CONTROLLER_COLORS.get(src, "#888888")
+            ax.plot([v], [p], "o", ms=8, color=color)
+            ax.annotate(f"{v:.3g}", (v, p), xytext=(7, 0), textcoords="offset points",
+                        va="center", fontsize=8)
+        if ok.any():
+            lo, hi = vals[ok].min(), vals[ok].max()
+            ax.set_xlim(lo / 2.5, hi * 8)
+        ax.set_xscale("log")
+        ax.set_yticks(pos, srcs)
+        ax.set_ylim(-0.6, len(srcs) - 0.4)
+        ax.set_title(f"{names[ch]} [{units[ch]}]")
+        ax.grid(axis="y", visible=False)
     return fig
 
 
@@ -419,7 +428,7 @@ def forces_figure(frame: pd.DataFrame, estimates: pd.DataFrame | None,
     fig.suptitle("Forces and moments: commanded against delivered", fontweight="bold",
                  fontsize=10)
     h, lab = axes[0].get_legend_handles_labels()
-    fig.legend(h, lab, loc="outside upper center", ncols=4)
+    fig.legend(h, lab, loc="outside lower center", ncols=4)
     return fig
 
 
@@ -498,12 +507,11 @@ def loss_time_figure(frame: pd.DataFrame, estimates: pd.DataFrame | None,
             if sd is not None:
                 ax.fill_between(t[s], (y - 2 * sd)[s], (y + 2 * sd)[s], color=THRUSTER_COLORS[i],
                                 alpha=0.2, lw=0, label="±2σ")
-            ax.plot(t[s], y[s], color=THRUSTER_COLORS[i], lw=0.7 if j == 0 else 1.8,
-                    alpha=0.45 if j == 0 and len(columns) > 1 else 1.0, label=label)
+            ax.plot(t[s], y[s], color=THRUSTER_COLORS[i], lw=0.6 if j == 0 else 1.8,
+                    alpha=0.3 if j == 0 and len(columns) > 1 else 1.0, label=label,
+                    zorder=3 if last else 2)
             if last or len(columns) == 1:
                 shown.append(y)
-                if sd is not None:
-                    shown += [y - 2 * sd, y + 2 * sd]
         tru = _col(frame, f"loss_true_{i}")
         if tru is not None:
             ax.plot(t[s], tru[s], **TRUTH_STYLE, label="simulator truth")

@@ -167,18 +167,19 @@ def render_html(report: Report) -> str:
            f" · vehicle {_e(meta.get('vehicle', ''))}"
            + (f" · estimates: {_e(meta['estimates'])}" if meta.get("estimates") else ""))
     body = "\n".join(render_section(s) for s in report.sections)
-    return textwrap.dedent(f"""\
-        <!DOCTYPE html>
-        <html lang="en"><head><meta charset="utf-8">
-        <meta name="viewport" content="width=device-width, initial-scale=1">
-        <meta name="generator" content="auvlog {_e(meta.get('auvlog_version', ''))}">
-        <title>{_e(report.title)}</title>
-        <style>{CSS}</style></head>
-        <body><main>
-        <header><h1>{_e(report.title)}</h1><div class="sub">{sub}</div></header>
-        {top}
-        <nav>{nav}</nav>
-        """) + body + (
+    head = "\n".join([
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f'<meta name="generator" content="auvlog {_e(meta.get("auvlog_version", ""))}">',
+        f"<title>{_e(report.title)}</title>",
+        f"<style>{CSS}</style></head>",
+        "<body><main>",
+        f'<header><h1>{_e(report.title)}</h1><div class="sub">{sub}</div></header>',
+        top,
+        f"<nav>{nav}</nav>",
+    ])
+    return head + "\n" + body + (
         "\n<footer>Green dot: section complete; amber: some inputs missing; red: not "
         "available. Times in s since the log start; SI units, angles in degrees.</footer>"
         "\n</main></body></html>\n")

@@ -1,0 +1,207 @@
+"""The post-mission report: every section, graceful degradation, self-contained HTML."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from auvlog.report import SECTIONS, build_report, report_summary, write_report
+from auvlog.report.html import render_html
+from auvlog.rerun import detect_steps, itae_comparison, rerun, scenario_from_log
+from auvlog.scenario import scenario_from_dict
+from auvlog.sim import simulate
+
+REPO = Path(__file__).resolve().parents[1]
+VEHICLE = REPO / "vehicles" / "auv-r.toml"
+SAMPLE_LOGS = REPO / "sample_logs"
+
+SHORT = {
+    "name": "short-steps",
+    "duration_s": 150.0,
+    "initial": {"psi": 2.6179938779914944},
+    "setpoints": {
+        "u_d": {"value": 0.8},
+        "psi_d": {"unit": "deg", "steps": [[0.0, 150.0], [50.0, -100.0], [100.0, -120.0]]},
+        "z_d": {"value": 2.0},
+        "theta_d": {"value": 0.0},
+    },
+    "noise": {"seed": 3, "std": {"u": 0.01, "psi": 0.003, "z": 0.02, "theta": 0.002, "n": 0.02}},
+}
+THRUSTER_PREFIXES = ("n_", "T_pd_", "V_", "I_", "Q_m_", "F_", "loss_", "n_hat_")
+EXTERNAL = re.compile(r"""(?:src|href|action|poster|data)\s*=\s*["']?\s*(?:https?:|ftp:|//)"""
+                      r"""|url\(\s*["']?\s*(?:https?:|//)|@import|<script|<link|<iframe""",
+                      re.IGNORECASE)
+
+
+@pytest.fixture(scope="module")
+def log_frame() -> pd.DataFrame:
+    """A 150 s simulated mission at 10 Hz with noise, like a decimated field log."""
+    sc = scenario_from_dict(SHORT, str(REPO / "scenarios" / "short.toml"))
+    frame = simulate(sc, "smc-dob", vehicle=VEHICLE, noise=True).frame
+    return frame.iloc[::10].reset_index(drop=True)
+
+
+@pytest.fixture(scope="module")
+def log_path(log_frame: pd.DataFrame, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from auvlog.sim import UNITS
+    from auvlog.table import write_table
+
+    p = tmp_path_factory.mktemp("logs") / "short.parquet"
+    write_table(log_frame, p, units={c: UNITS[c] for c in log_frame.columns})
+    return p
+
+
+@pytest.fixture(scope="module")
+def report(log_path: Path):
+    return build_report(log_path, VEHICLE, smoother=False)
+
+
+def test_every_section_present_with_nonempty_figures(report) -> None:
+    assert [s.key for s in report.sections] == [k for k, _ in SECTIONS]
+    for s in report.sections:
+        assert s.figures, s.key
+        for f in s.figures:
+            fig = f.figure
+            assert fig.axes or fig.texts, s.key
+            assert any(ax.lines or ax.images or ax.collections or ax.patches or ax.texts
+                       for ax in fig.axes) or fig.texts, s.key
+    html = render_html(report)
+    for key, title in SECTIONS:
+        assert f'id="{key}"' in html
+        assert title.split(":")[0] in html
+    assert html.count("data:image/png;base64,") == sum(len(s.figures) for s in report.sections)
+
+
+def test_summary_and_tracking_content(report, log_frame: pd.DataFrame) -> None:
+    summary = report.section("summary")
+    seg = summary.tables[1]
+    assert [r[0] for r in seg.rows] == ["S1", "S2", "S3"]
+    assert seg.rows[1][5] == "-100.0"  # yaw step across +-180 detected and held
+    tracking = report.section("tracking")
+    itae_rows = tracking.tables[0].rows
+    assert itae_rows[0][0] == "all" and len(itae_rows) == 4
+    assert all(c != "–" for c in itae_rows[0][2:])
+    rerun_sec = report.section("rerun")
+    assert {r[1] for r in rerun_sec.tables[0].rows} == {"log", "smc", "ssc", "smc-dob"}
+
+
+def test_html_is_self_contained(report, tmp_path: Path) -> None:
+    out = write_report(report, tmp_path / "r.html")
+    html = out.read_text(encoding="utf-8")
+    assert html.startswith("<!DOCTYPE html>")
+    assert not EXTERNAL.search(html), EXTERNAL.search(html)
+    # No absolute URL anywhere outside the embedded images.
+    text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", html)
+    assert "http://" not in text and "https://" not in text
+    assert not list(tmp_path.glob(".*.tmp"))  # atomic write left nothing behind
+
+
+def test_pdf(report, tmp_path: Path) -> None:
+    out = write_report(report, tmp_path / "r.pdf", format="pdf")
+    assert out.read_bytes()[:5] == b"%PDF-"
+    with pytest.raises(ValueError):
+        write_report(report, tmp_path / "r.doc", format="doc")
+
+
+def test_log_without_thruster_channels_says_what_is_missing(log_frame: pd.DataFrame,
+                                                            tmp_path: Path) -> None:
+    keep = [c for c in log_frame.columns if not c.startswith(THRUSTER_PREFIXES)
+            and not c.startswith("d_hat_") and not c.startswith("d_true_")]
+    bare = log_frame[keep]
+    rep = build_report(bare, VEHICLE, smoother=False)
+    summary = report_summary(rep)
+    assert summary["sections"]["loss"] == "missing"
+    text = " ".join(w.message for w in rep.warnings)
+    assert "thrust loss cannot be estimated" in text
+    assert rep.section("loss").figures  # an explanatory figure, not a failure
+    html = write_report(rep, tmp_path / "bare.html").read_text(encoding="utf-8")
+    assert "not available" in html and "thruster(s) 1, 2, 3, 4" in html
+
+
+def test_log_with_only_navigation(log_frame: pd.DataFrame) -> None:
+    nav = log_frame[["t", "u", "psi", "z", "theta"]]
+    rep = build_report(nav, VEHICLE, smoother=False)
+    assert report_summary(rep)["sections"]["forces"] in ("missing", "partial")
+    assert any("set-point" in w.message for w in rep.warnings)  # assumed set-points said
+    render_html(rep)
+
+
+def test_progress_and_tank(log_path: Path, tmp_path: Path) -> None:
+    n = np.repeat(np.linspace(-5, 5, 21), 3)
+    rng = np.random.default_rng(0)
+    tank = pd.DataFrame({"thruster": np.repeat([1, 2], len(n)),
+                         "rpm": np.tile(n * 60, 2),
+                         "thrust": np.tile(0.8 * n * np.abs(n), 2) + rng.normal(0, 0.05, 2 * len(n))})
+    tp = tmp_path / "tank.csv"
+    tank.to_csv(tp, index=False)
+    calls: list[tuple[str, int, int]] = []
+    rep = build_report(log_path, VEHICLE, tank=tp, smoother=False,
+                       progress=lambda m, i, k: calls.append((m, i, k)))
+    assert calls and calls[-1][1] == calls[-1][2]
+    assert any("rerun smc" in c[0] for c in calls)
+    const = rep.section("constants")
+    assert const.status == "ok"
+    row = const.tables[0].rows[0]
+    assert row[0] == "1" and math.isclose(float(row[2]), 0.8, rel_tol=0.02)
+
+
+def test_scenario_from_log_and_rerun(log_frame: pd.DataFrame) -> None:
+    ls = scenario_from_log(log_frame)
+    psi = ls.scenario.setpoints["psi_d"].steps
+    assert [round(t) for t, _ in psi] == [0, 50, 100]
+    assert math.isclose(math.degrees(psi[1][1]), -100.0, abs_tol=1e-6)
+    assert ls.scenario.initial["psi"] == pytest.approx(log_frame["psi"].iloc[0])
+    runs = rerun(log_frame, VEHICLE, ("smc-dob",), scenario=ls)
+    comp = itae_comparison(log_frame, runs, ls.segments)
+    assert set(comp["source"]) == {"log", "smc-dob"}
+    assert (comp["segment"] == "all").sum() == 2
+
+
+def test_detect_steps_glitch_and_wrap() -> None:
+    t = np.arange(0, 100, 0.1)
+    x = np.where(t < 40, math.radians(179.5), math.radians(-179.5))  # 1 deg across +-180
+    x[300] = 0.0  # one-sample glitch
+    steps = detect_steps(t, x, tol=math.radians(2.0), angle=True)
+    assert len(steps) == 1
+    y = np.where(t < 40, 1.0, 0.5)
+    y[5] = np.nan
+    assert [round(s[0]) for s in detect_steps(t, y, tol=0.02)] == [0, 40]
+
+
+def test_cli_report(log_path: Path, tmp_path: Path) -> None:
+    from auvlog_cli.app import app
+
+    out = tmp_path / "cli.html"
+    res = CliRunner().invoke(app, ["report", str(log_path), "--vehicle", str(VEHICLE),
+                                   "--out", str(out), "--no-smoother"])
+    assert res.exit_code == 0, res.output
+    assert str(out) in res.stdout
+    assert out.exists() and out.stat().st_size > 10_000
+    bad = CliRunner().invoke(app, ["report", str(tmp_path / "missing.csv"), "--out",
+                                   str(tmp_path / "x.html")])
+    assert bad.exit_code == 2
+
+
+def _sample_logs() -> list[Path]:
+    if not SAMPLE_LOGS.is_dir():
+        return []
+    return sorted(p for p in SAMPLE_LOGS.iterdir()
+                  if p.suffix in (".csv", ".mcap") and p.with_name(p.stem + ".map.toml").exists()
+                  and not p.name.startswith("tank"))
+
+
+@pytest.mark.parametrize("log", _sample_logs() or [pytest.param(None, marks=pytest.mark.skip(
+    reason="no sample_logs/ yet"))], ids=lambda p: getattr(p, "name", "none"))
+def test_sample_logs(log: Path, tmp_path: Path) -> None:
+    tank = SAMPLE_LOGS / "tank-test.csv"
+    rep = build_report(log, VEHICLE, tank=tank if tank.exists() else None, smoother=False)
+    for s in rep.sections:
+        assert s.figures, s.key
+    html = write_report(rep, tmp_path / "r.html").read_text(encoding="utf-8")
+    assert not EXTERNAL.search(html)
