@@ -100,12 +100,18 @@ def rk4_step(s, Q_m, dt, P, TH, HD, work):
 
 @njit(cache=True)
 def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, saturate,
-                    P_plant, P, TH, HD, pinvH, G_smc, G_ssc, G_td, K_gain, h_max, out):
+                    P_plant, TH_plant, P, TH, HD, pinvH, G_smc, G_ssc, G_td, K_gain,
+                    max_loss_fraction, h_max, out):
     """Run ``sp.shape[0]`` control ticks; state arrays are advanced in place.
 
-    controller: 0 smc, 1 ssc, 2 smc-dob. ``P_plant`` carries the loss truth; the controller
-    and observers read the nominal ``P``. ``noise`` (ticks, 14) is added to the measured
-    [u, v, w, q, r, x, y, z, theta, psi, n_1..n_4]. ``out`` (ticks, N_COLUMNS).
+    controller: 0 smc, 1 ssc, 2 smc-dob. ``P_plant``, ``TH_plant`` and ``HD`` are the true
+    vehicle (loss truth, thruster constants, misalignment); the controller, the ESC's motor
+    law and the observers read the nominal ``P`` and ``TH`` of the vehicle file. With the
+    dual observer each thrust command F gets its loss estimate added, limited to
+    [0, max_loss_fraction |F|] in the direction of F (a guard the paper does not have: an
+    estimate that grows with the command it corrects can otherwise run away).
+    ``noise`` (ticks, 14) is added to the measured [u, v, w, q, r, x, y, z, theta, psi,
+    n_1..n_4]. ``out`` (ticks, N_COLUMNS).
     """
     n_ticks = sp.shape[0]
     dtc = dt * sub
@@ -146,8 +152,10 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
             F = 0.0
             for j in range(5):
                 F += pinvH[i, j] * T_cmd[j]
-            if dob:
-                F += xg[4 + i]
+            if dob and F != 0.0:
+                # loss compensation, guarded: a loss only shrinks |F|, by at most the fraction
+                sgn = 1.0 if F > 0.0 else -1.0
+                F += sgn * min(max(sgn * xg[4 + i], 0.0), max_loss_fraction * abs(F))
             if saturate:
                 lim = TH[MAX_THRUST, i]
                 F = min(max(F, -lim), lim)
@@ -163,8 +171,8 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
         for i in range(4):
             out[k, c + i] = n_meas[i]
             out[k, c + 4 + i] = T_pd[i]
-            out[k, c + 8 + i] = motor_voltage(Q_m[i], s[10 + i], TH, i)
-            out[k, c + 12 + i] = motor_current(Q_m[i], TH, i)
+            out[k, c + 8 + i] = motor_voltage(Q_m[i], s[10 + i], TH_plant, i)
+            out[k, c + 12 + i] = motor_current(Q_m[i], TH_plant, i)
             out[k, c + 16 + i] = Q_m[i]
         c += 20
         out[k, c], out[k, c + 1], out[k, c + 2], out[k, c + 3] = T_cmd[0], T_cmd[2], T_cmd[3], T_cmd[4]
@@ -173,11 +181,11 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
         for j in range(5):
             acc = 0.0
             for i in range(4):
-                acc += HD[j, i] * (thrust(s[10 + i], TH, i) - s[14 + i])
+                acc += HD[j, i] * (thrust(s[10 + i], TH_plant, i) - s[14 + i])
             out[k, c + j] = acc
         c += 5
         for i in range(4):
-            out[k, c + i] = thrust(s[10 + i], TH, i) - s[14 + i]
+            out[k, c + i] = thrust(s[10 + i], TH_plant, i) - s[14 + i]
             out[k, c + 4 + i] = s[14 + i]
             out[k, c + 8 + i] = xg[4 + i]
             out[k, c + 12 + i] = xg[i]
@@ -206,5 +214,5 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
             n_prev[i] = n_meas[i]
         # plant over the control interval with T_pd held
         for _ in range(sub):
-            rk4_step(s, Q_m, dt, P_plant, TH, HD, work)
+            rk4_step(s, Q_m, dt, P_plant, TH_plant, HD, work)
     return math.nan if n_ticks == 0 else out[n_ticks - 1, 0]

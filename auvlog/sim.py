@@ -92,12 +92,16 @@ def simulate(
     seed: int | None = None,
     feedforward: bool | None = None,
     gain_observer: str | None = None,
+    plant: Vehicle | str | Path | None = None,
 ) -> SimResult:
     """Run ``controller`` (smc, ssc, smc-dob) on ``scenario``.
 
     ``uncertainty`` (default: the scenario's) switches the plant's misalignment and thrust
-    loss on; the controllers and observers always use the nominal model. ``noise`` adds the
-    scenario's seeded measurement noise. Returns the logged run (one row per control tick).
+    loss on; the controllers and observers always use the nominal model of ``vehicle``.
+    ``plant`` (default: ``vehicle``) is the vehicle as it really is: its thruster constants,
+    motor and loss truth drive the plant while the controller, the ESC's motor law and the
+    observers keep ``vehicle``'s. ``noise`` adds the scenario's seeded measurement noise.
+    Returns the logged run (one row per control tick).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if controller not in CONTROLLERS:
@@ -109,7 +113,8 @@ def simulate(
     dur = sc.duration_s if duration_s is None else float(duration_s)
     if not dur > 0:
         raise ScenarioError(f"duration must be > 0 s, got {dur}", field="duration")
-    arrays = pack(plant_vehicle(veh, sc), misalignment=unc, loss=unc)
+    true_veh = veh if plant is None else (plant if isinstance(plant, Vehicle) else load_vehicle(plant))
+    arrays = pack(plant_vehicle(true_veh, sc), misalignment=unc, loss=unc)
     nominal = pack(veh, misalignment=False, loss=False)
     sub = round(1.0 / (sc.control_rate_hz * sc.dt_s))
     dtc = sub * sc.dt_s
@@ -132,10 +137,10 @@ def simulate(
     gain_set = gain_observer or sc.gain_observer
     run_closed_loop(
         s, xo, xg, sp, noise_arr, sc.dt_s, sub, CONTROLLERS[controller], ff, sc.saturation,
-        arrays.P, nominal.P, arrays.TH, arrays.HD, nominal.pinvH,
+        arrays.P, arrays.TH, nominal.P, nominal.TH, arrays.HD, nominal.pinvH,
         smc_gains(veh.control.smc), ssc_gains(veh.control.ssc),
         td_gains(veh.observers.td, sc.td_innovation), gain_gains(veh.observers.gain, gain_set),
-        H_MAX_OBSERVER, out,
+        veh.observers.gain.max_loss_fraction, H_MAX_OBSERVER, out,
     )
     frame = pd.DataFrame(out, columns=list(COLUMNS))
     meta = {
@@ -155,6 +160,7 @@ def simulate(
         "seed": used_seed,
         "vehicle": veh.name,
         "vehicle_file": veh.source,
+        "plant_vehicle_file": true_veh.source,
         "auvlog_version": __version__,
     }
     return SimResult(frame=frame, metadata=meta)

@@ -99,8 +99,8 @@ def make_sample_logs(out_dir: str | Path, *, seed: int = 2021, rate_hz: float = 
     summary: dict[str, dict] = {}
     for k, (name, (start, kind)) in enumerate(runs.items()):
         say(f"simulating {name}")
-        run = simulate(REPO_ROOT / "scenarios" / f"{name}.toml", "smc-dob", vehicle=truth,
-                       noise=True, seed=seed + k)
+        run = simulate(REPO_ROOT / "scenarios" / f"{name}.toml", "smc-dob", vehicle=nominal,
+                       plant=truth, noise=True, seed=seed + k)
         frame = _decimate(run.frame, rate_hz)
         if kind == "csv":
             written += write_vehicle_logger_csv(frame, out / f"{name}.csv", out / f"{name}.map.toml",

@@ -167,6 +167,8 @@ class GainObserverGains:
     m: tuple[float, ...] = _spec("finite", 4)
     p_paper: tuple[float, ...] = _spec("finite", 4)
     m_paper: tuple[float, ...] = _spec("finite", 4)
+    max_loss_fraction: float = _spec("nonneg", default=0.5)
+    """Loss compensation guard: 0 <= compensation <= this fraction of the thrust command."""
 
 
 @dataclass(frozen=True)

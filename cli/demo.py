@@ -30,7 +30,7 @@ def _steps() -> list[tuple[str, list[str]]]:
           "--out", str(OUT / "field-test-2.parquet")]),
         ("log info", ["info", ft1]),
         ("thrust curve from the tank test",
-         ["fit", "thrust-curve", str(LOGS / "tank-test.csv"), "--map", str(LOGS / "tank-test.map.toml"),
+         ["fit", "thrust-curve", str(LOGS / "tank-test.csv"),
           "--write-vehicle", str(OUT / "fitted.toml"), "--vehicle", v]),
         ("replay the observers and the smoother",
          ["replay", ft1, "--vehicle", str(OUT / "fitted.toml"),

@@ -94,3 +94,36 @@ def test_noise_is_seeded():
     c = simulate(EQ53, "smc", duration_s=5.0, noise=True, seed=8).frame
     assert a.equals(b)
     assert not a.equals(c)
+
+
+def test_plant_vehicle_differs_from_the_controllers(vehicle):
+    """A plant whose C_n is 10 % low: the ESC (nominal constants) spins the shaft to the
+    nominal speed, so 0.9 of each command is delivered and the controller's integral asks
+    for 1/0.9 of the drag."""
+    plant = vehicle.with_values(thrusters={"C_n": tuple(0.9 * c for c in vehicle.thrusters.C_n)})
+    sc = scenario_from_dict({"duration_s": 300.0, "setpoints": {"u_d": {"value": 0.8}},
+                             "uncertainty": {"enabled": False}})
+    f = simulate(sc, "smc", vehicle=vehicle, plant=plant).frame.iloc[-1]
+    drag = 6.44 * 0.8**2
+    assert f["u"] == pytest.approx(0.8, abs=1e-3)
+    assert f["F_1"] + f["F_2"] == pytest.approx(drag, rel=1e-3)
+    assert f["T_pd_1"] + f["T_pd_2"] == pytest.approx(drag / 0.9, rel=2e-3)
+
+
+def test_loss_compensation_guard_prevents_runaway(vehicle):
+    """On a vehicle whose K_1 is off, the gain observer reads the extra shaft torque as loss
+    (by K_1 / K_2, about 4 N per 1 % of K_1 n^2); an estimate that grows with the command it
+    corrects runs away unless the compensation is bounded (max_loss_fraction)."""
+    import dataclasses
+
+    from auvlog.scenario import load_scenario
+    from auvlog.synth import true_vehicle
+
+    sc = dataclasses.replace(load_scenario(SCENARIOS / "field-test-1.toml"), saturation=False)
+    plant = true_vehicle(vehicle)
+    unguarded = dataclasses.replace(vehicle, observers=dataclasses.replace(
+        vehicle.observers, gain=dataclasses.replace(vehicle.observers.gain, max_loss_fraction=1e9)))
+    guarded = simulate(sc, "smc-dob", vehicle=vehicle, plant=plant, duration_s=450.0).frame
+    runaway = simulate(sc, "smc-dob", vehicle=unguarded, plant=plant, duration_s=450.0).frame
+    assert guarded["u"].abs().max() < 1.6
+    assert not (runaway["u"].abs() < 2.0).all()  # NaN or beyond 2 m/s
