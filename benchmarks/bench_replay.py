@@ -47,15 +47,15 @@ def _baseline(n: int) -> float:
     """Plain-Python observer loop (numba disabled) on ``n`` samples, in a subprocess."""
     code = (
         "import time, json, sys\n"
-        "sys.path.insert(0, %r)\n"
+        "sys.path.insert(0, {!r})\n"
         "from auvlog.sim import simulate\n"
         "from auvlog.vehicle import load_vehicle\n"
         "from auvlog.replay import replay\n"
-        "f = simulate(%r, duration_s=%f, noise=True, seed=99).frame\n"
+        "f = simulate({!r}, duration_s={:f}, noise=True, seed=99).frame\n"
         "v = load_vehicle()\n"
         "t0 = time.perf_counter(); replay(f, v); dt = time.perf_counter() - t0\n"
-        "print(json.dumps({'n': len(f), 's': dt}))\n"
-    ) % (str(ROOT), str(ROOT / "scenarios" / "field-test-1.toml"), n / 100.0)
+        "print(json.dumps({{'n': len(f), 's': dt}}))\n"
+    ).format(str(ROOT), str(ROOT / "scenarios" / "field-test-1.toml"), n / 100.0)
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env=env, check=True)
