@@ -208,7 +208,30 @@ def load_log(log: Any, *, mapping: str | Path | None = None,
                              "Parquet table", path=path) from None
     res = ingest(path, mapping=mapping or find_mapping(path), vehicle=vehicle)
     start = res.start_time_utc.isoformat() if res.start_time_utc is not None else None
-    return LoadedLog(res.frame, path.name, res.metadata, res.quality.to_dict(), start)
+    frame, meta = res.frame, dict(res.metadata)
+    truth = path.with_name(path.stem + ".truth.parquet")
+    if truth.exists():
+        frame = with_truth(frame, read_table(truth)[0])
+        meta["truth_file"] = truth.name
+    return LoadedLog(frame, path.name, meta, res.quality.to_dict(), start)
+
+
+TRUTH_PREFIXES = ("loss_true_", "F_", "d_true_", "X_act", "Y_act", "Z_act", "M_act", "N_act")
+
+
+def with_truth(frame: pd.DataFrame, truth: pd.DataFrame, tol_s: float = 0.06) -> pd.DataFrame:
+    """``frame`` with a simulated log's truth columns (loss_true_i, F_i, d_true_*) joined on
+    the nearest time within ``tol_s`` (s); delivered X_act.. = commanded + d_true."""
+    cols = [c for c in truth.columns if c.startswith(TRUTH_PREFIXES) and c not in frame]
+    if not cols or "t" not in truth:
+        return frame
+    right = truth[["t", *cols]].astype(float).sort_values("t")
+    out = pd.merge_asof(frame.sort_values("t"), right, on="t", direction="nearest",
+                        tolerance=tol_s)
+    for cmd, k in (("X", 1), ("Z", 3), ("M", 4), ("N", 5)):
+        if f"{cmd}_act" not in out and f"d_true_{k}" in out and cmd in out:
+            out[f"{cmd}_act"] = out[cmd] + out[f"d_true_{k}"]
+    return out
 
 
 def infer_gaps(frame: pd.DataFrame, factor: float = 5.0, min_s: float = 1.0) -> list[
@@ -400,6 +423,37 @@ def _matters(message: str) -> bool:
     return any(w in m for w in _MATTERS)
 
 
+def _fit_misalignment(ctx: _Context) -> None:
+    """Wrench-map least squares (auvlog.fit.misalignment) on the replay's d_hat; the
+    identifiable gamma_i, l_i go into the fitted vehicle used by the reruns."""
+    est = ctx.estimates
+    if est is None or not all(_has(est, f"d_hat_{k}") for k in (1, 3, 4, 5)):
+        return
+    if not all(_has(ctx.frame, c) for c in FORCE_CHANNELS):
+        return
+    try:
+        from auvlog.fit.misalignment import fit_misalignment
+    except ImportError:  # pragma: no cover - part of the package
+        return
+    delivered = "smoother" in ctx.loss_columns and all(
+        _has(ctx.frame, f"n_{i}") for i in range(1, 5))
+    try:
+        fit = fit_misalignment(ctx.frame, est, ctx.fitted,
+                               regressor="delivered" if delivered else "commanded")
+    except (AuvlogError, ValueError, np.linalg.LinAlgError) as err:
+        ctx.warn("warning", f"misalignment fit failed: {err}", "misalignment")
+        return
+    ctx.extra["misalignment_fit"] = fit
+    for note in fit.notes:
+        ctx.warn("warning" if _matters(note) else "info", f"misalignment: {note}",
+                 "misalignment")
+    if any(fit.identifiable_gamma) or any(fit.identifiable_l):
+        ctx.fitted = fit.vehicle(ctx.fitted, source=ctx.log.source)
+    else:
+        ctx.warn("warning", "misalignment: no γ_i or l_i is identifiable from this log; the "
+                 "reruns keep the vehicle file's values", "misalignment")
+
+
 def _tank(ctx: _Context, tank: str | Path, mapping: str | Path | None) -> None:
     from auvlog.fit.tank import load_tank
     from auvlog.fit.thrust_curve import fit_thrust_curve
@@ -488,6 +542,7 @@ def build_report(
         tick("no tank test given")
     tick("replaying the observers" + (" and the smoother" if smoother else ""))
     _replay(ctx, smoother)
+    _fit_misalignment(ctx)
     try:
         ctx.scenario = scenario_from_log(loaded.frame)
     except AuvlogError as err:
@@ -798,30 +853,45 @@ def _loss(ctx: _Context) -> Section:
 def _misalignment(ctx: _Context) -> Section:
     f, est = ctx.frame, ctx.estimates
     sec = Section("misalignment", dict(SECTIONS)["misalignment"])
-    mis = ctx.fitted.misalignment
-    try:
-        from auvlog.fit import misalignment as mis_mod  # type: ignore[attr-defined]
-    except ImportError:
-        mis_mod = None
-    if mis_mod is None:
-        sec.status = "partial"
-        sec.notes.append(Notice("missing", "misalignment identification (auvlog.fit."
-                                "misalignment) is not available: the figure shows the "
-                                "observer's force error against the command instead",
-                                "misalignment"))
+    fit = ctx.extra.get("misalignment_fit")
+    base = ctx.vehicle.misalignment
     sec.text.append(
         "A misaligned thruster (eqs. 7-8) delivers part of its thrust on the wrong axis, so "
-        "the force error grows in proportion to the command (paper Figs. 24, 28). The slope "
-        "of each panel is that proportion; a slope near 0 means well aligned.")
-    if est is None:
-        sec.status = "missing" if mis_mod is None else "partial"
+        "the force error the TD observers see grows in proportion to the command (paper Figs. "
+        "24, 28). The slope of each panel is that proportion; near 0 means well aligned.")
+    if fit is None:
+        sec.status = "missing" if est is None else "partial"
+        sec.notes.append(Notice("missing", "no misalignment fit (it needs the TD observers' "
+                                "d̂ and the commanded X, Z, M, N)", "misalignment"))
+    else:
+        sec.text.append(
+            f"Wrench-map least squares ({fit.regressor} regressor, {fit.n_samples:,} samples; "
+            "auvlog.fit.misalignment): γ_i and l_i with 95 % intervals where the log "
+            "identifies them; the others keep the vehicle file's value.")
+        sec.figures.append(ReportFigure(
+            figs.misalignment_params_figure(
+                np.degrees(fit.gamma_rad), 1.96 * np.degrees(fit.gamma_std),
+                fit.identifiable_gamma, np.degrees(np.asarray(base.gamma_rad))),
+            "Mounting angles γ_1..γ_8: estimate with 95 % interval (filled where "
+            "identifiable) against the vehicle file (open diamonds)."))
+        rows = []
+        for i in range(8):
+            g, sd = math.degrees(fit.gamma_rad[i]), 1.96 * math.degrees(fit.gamma_std[i])
+            rows.append([f"γ_{i + 1}", fmt(g, 3), f"± {fmt(sd, 2)}",
+                         "yes" if fit.identifiable_gamma[i] else "no",
+                         fmt(math.degrees(base.gamma_rad[i]), 3)])
+        sec.tables.append(Table(["angle", "estimate [deg]", "95 %", "identifiable",
+                                 "vehicle file [deg]"], rows, "Mounting angles."))
+        r2 = " · ".join(f"{d} {r:.2f}" for d, r in zip(FORCE_CHANNELS, fit.r2, strict=False))
+        sec.text.append(f"R² of the wrench map per axis: {r2}.")
     sec.figures.append(ReportFigure(figs.misalignment_figure(f, est),
                                     "Force/moment error estimate against the command."))
     sec.tables.append(Table(
         ["", "values"],
-        [["γ_1..γ_8 [deg]", " ".join(f"{math.degrees(g):.2f}" for g in mis.gamma_rad)],
-         ["l_1..l_12 [m]", " ".join(f"{x:.3f}" for x in mis.l_m)]],
-        "Misalignment in the vehicle file (used by the reruns' plant)."))
+        [["γ_1..γ_8 [deg] (reruns)", " ".join(f"{math.degrees(g):.2f}"
+                                               for g in ctx.fitted.misalignment.gamma_rad)],
+         ["l_1..l_12 [m] (reruns)", " ".join(f"{x:.3f}" for x in ctx.fitted.misalignment.l_m)]],
+        "Misalignment used by the reruns' plant."))
     return sec
 
 
@@ -857,7 +927,25 @@ def _constants(ctx: _Context) -> Section:
                                  "points"], rows,
                                 f"Constants fitted earlier ({prov.get('tool', 'fit')}, "
                                 f"{prov.get('date', '')}), from the vehicle file's provenance."))
-    else:
+    tf = ctx.vehicle.provenance.get("thruster_fit") if ctx.vehicle.provenance else None
+    if tf:
+        rows = []
+        for i in range(1, N_THRUSTERS + 1):
+            e = tf.get(f"thruster_{i}") or {}
+            for key, label in (("K1", "K_1 [N·m/(rev/s)²]"), ("K2", "K_2 [N·m/N]"),
+                               ("tau", "τ [s]"), ("K_n", "K_n [N·m·s]"), ("J_m", "J_m [kg·m²]"),
+                               ("C_n", "C_n [N/(rev/s)²]")):
+                if key in e:
+                    rows.append([str(i), label, fmt(e[key]), _ci(e.get(f"{key}_ci95")),
+                                 fmt(e.get(f"{key}_vehicle"))])
+        if rows:
+            sec.tables.append(Table(["thruster", "constant", "fitted", "95 % interval",
+                                     "before"], rows,
+                                    f"Thruster constants fitted from lake logs ({tf.get('tool')},"
+                                    f" {tf.get('date', '')}), from the vehicle's provenance."))
+        for w in tf.get("warnings", []):
+            ctx.warn("warning", f"thruster fit: {w}", "constants")
+    if not (ctx.tank_fits or prov or tf):
         sec.status = "missing"
         sec.notes.append(Notice("missing", "no fitted constants: give --tank TANK.csv or a "
                                 "vehicle file written by `auvlog fit thrust-curve "

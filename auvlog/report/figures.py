@@ -616,3 +616,32 @@ def misalignment_figure(frame: pd.DataFrame, estimates: pd.DataFrame | None) -> 
         ax.set_ylabel(f"error estimate [{unit}]")
         ax.set_title(short)
     return fig
+
+
+def misalignment_params_figure(gamma_deg: np.ndarray, ci_deg: np.ndarray,
+                               identifiable: Sequence[bool],
+                               prior_deg: np.ndarray | None = None) -> Figure:
+    """gamma_1..gamma_8 (deg): estimate with 95 % interval, filled where identifiable, hollow
+    and grey where not; the vehicle file's values as open diamonds."""
+    fig = _figure(2.6, WIDTH_IN * 0.75)
+    ax = fig.add_subplot()
+    k = np.arange(1, len(gamma_deg) + 1)
+    for i, (g, c, ok) in enumerate(zip(gamma_deg, ci_deg, identifiable, strict=True)):
+        color = "#0077BB" if ok else "#aaaaaa"
+        ax.errorbar(k[i], g, yerr=c if np.isfinite(c) else 0, fmt="o", color=color,
+                    mfc=color if ok else "white", ms=7, capsize=3, lw=1.2)
+    if prior_deg is not None:
+        ax.plot(k, prior_deg, "D", mfc="none", color="#222222", ms=7, label="vehicle file")
+    ax.plot([], [], "o", color="#0077BB", label="identifiable")
+    ax.plot([], [], "o", color="#aaaaaa", mfc="white", label="not identifiable")
+    ax.axhline(0, color="#999999", lw=0.6)
+    ax.set_xticks(k, [f"γ_{i}" for i in k])
+    ax.set_ylabel("mounting angle [deg]")
+    fin = np.concatenate([gamma_deg[np.isfinite(gamma_deg)],
+                          [] if prior_deg is None else prior_deg])
+    if len(fin):
+        span = max(float(np.max(np.abs(fin))) * 2.0, 1.0)
+        ax.set_ylim(-span, span)
+    ax.set_title("Thruster mounting angles")
+    ax.legend(loc="upper right", ncols=3)
+    return fig
