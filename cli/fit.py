@@ -10,13 +10,13 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from auvlog_cli.common import echo_json, handle_errors
 
 from auvlog import __version__
 from auvlog.errors import MappingError
 from auvlog.fit.tank import load_t200, load_tank
 from auvlog.fit.thrust_curve import ThrustCurveFit, fit_thrust_curve, fits_to_json
 from auvlog.schema import N_THRUSTERS
+from auvlog_cli.common import echo_json, handle_errors
 
 fit_app = typer.Typer(
     help="Identify thruster constants from tank tests and lake logs.", no_args_is_help=True

@@ -6,11 +6,11 @@ import json
 import subprocess
 import sys
 
-from auvlog_cli.app import app
 from conftest import SCENARIOS
 from typer.testing import CliRunner
 
 from auvlog.table import read_table
+from auvlog_cli.app import app
 
 runner = CliRunner()
 EQ53 = str(SCENARIOS / "paper-eq53.toml")

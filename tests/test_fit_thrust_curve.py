@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from auvlog_cli.app import app
 from scipy import stats
 from typer.testing import CliRunner
 
@@ -18,6 +17,7 @@ from auvlog.errors import FitError, LogFormatError, MappingError
 from auvlog.fit import ThrustCurveFit, fit_thrust_curve, fits_to_json
 from auvlog.fit.tank import load_mapping, load_t200, load_tank, speed_to_rev_s
 from auvlog.fit.thrust_curve import wls_through_origin
+from auvlog_cli.app import app
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
