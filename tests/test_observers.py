@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from auvlog.model.dynamics import free_accel
 from auvlog.model.params import pack
 from auvlog.model.thruster import motor_torque, shaft_accel
 from auvlog.observers.gain import gain_gains, gain_observer_step, gain_rhs
@@ -30,6 +31,7 @@ def _td_eigenvalues(vehicle, innovation: str) -> np.ndarray:
     y = np.array([0.5, 0, 0, 0, 0, 0, 0, 10.0, 0, 0])
     T = np.array([1.6, 0, 0, 0, 0])
     f = np.empty(5)
+    free_accel(y[0], y[1], y[2], y[3], y[4], y[8], arrays.P, f)
 
     def rhs(xo):
         out = np.empty(10)

@@ -43,10 +43,10 @@ def _phi(x, b):
 @njit(cache=True)
 def td_rhs(xo, y, T, P, G, f, out):
     """Observer ODE right-hand side; ``y`` = measured [u, v, w, q, r, x, y, z, theta, psi],
-    ``T`` = commanded [X, Y, Z, M, N]; ``f`` a (5,) work array."""
-    u, v, w, q, r = y[0], y[1], y[2], y[3], y[4]
+    ``T`` = commanded [X, Y, Z, M, N]; ``f`` = the nominal terms ``free_accel`` at ``y``
+    (eq. 12), which the caller computes once per interval since ``y`` is held."""
+    u, w, q, r = y[0], y[2], y[3], y[4]
     theta, psi = y[8], y[9]
-    free_accel(u, v, w, q, r, theta, P, f)
     angle = G[_INNOV] == 1.0
     # eq. (29): surge
     out[0] = f[0] + (T[0] + xo[1]) / P[M_U]
@@ -80,6 +80,7 @@ def td_observer_step(xo, y, T, dt, h_max, P, G, work):
     n_sub = max(1, math.ceil(dt / h_max))
     h = dt / n_sub
     k1, k2, k3, k4, tmp, f = work[0], work[1], work[2], work[3], work[4], work[5]
+    free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
     for _ in range(n_sub):
         td_rhs(xo, y, T, P, G, f, k1)
         for j in range(_N):
