@@ -5,8 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from auvlog.model.dynamics import wrap_angle
-
 TRACKED = {"u": "u_d", "psi": "psi_d", "theta": "theta_d", "z": "z_d"}
 """Tracked channel -> its set-point column."""
 ANGLES = ("psi", "theta")
@@ -21,7 +19,7 @@ def itae(t: np.ndarray, e: np.ndarray) -> float:
     e = np.abs(np.asarray(e, dtype=float))
     y = (t - t[0]) * e
     ok = np.isfinite(y[:-1]) & np.isfinite(y[1:])
-    return float(np.sum(0.5 * (y[:-1] + y[1:]) * np.diff(t) * ok))
+    return float(np.sum(np.where(ok, 0.5 * (y[:-1] + y[1:]) * np.diff(t), 0.0)))
 
 
 def tracking_errors(frame: pd.DataFrame) -> dict[str, np.ndarray]:
@@ -30,13 +28,12 @@ def tracking_errors(frame: pd.DataFrame) -> dict[str, np.ndarray]:
     for x, xd in TRACKED.items():
         if x in frame and xd in frame:
             e = frame[x].to_numpy() - frame[xd].to_numpy()
-            if x in ANGLES:
-                e = np.array([wrap_angle(a) for a in e]) if len(e) < 16 else _wrap(e)
-            out[x] = e
+            out[x] = _wrap(e) if x in ANGLES else e
     return out
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
+    """Wrap angles to (-pi, pi]."""
     return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
 

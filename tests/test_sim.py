@@ -23,6 +23,9 @@ def test_itae_of_known_signals():
     assert itae(t, np.ones_like(t)) == pytest.approx(50.0, rel=1e-9)  # int t dt = T^2 / 2
     assert itae(t, -t) == pytest.approx(1000.0 / 3.0, rel=1e-6)  # int t^2 dt = T^3 / 3
     assert itae(t + 5.0, np.ones_like(t)) == pytest.approx(50.0, rel=1e-9)  # time from t[0]
+    gap = np.ones_like(t)
+    gap[(t > 4.0) & (t < 6.0)] = np.nan  # a gap contributes nothing: 50 - int_4^6 t dt = 40
+    assert itae(t, gap) == pytest.approx(40.0, rel=1e-3)
 
 
 def test_trim_thrust_balances_drag():
