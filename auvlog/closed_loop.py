@@ -13,9 +13,10 @@ import math
 import numpy as np
 from numba import njit
 
+from auvlog.angles import wrap_angle
 from auvlog.controllers.smc import smc_control
 from auvlog.controllers.ssc import clamp_integral, ssc_control
-from auvlog.model.dynamics import free_accel, kinematics, wrap_angle
+from auvlog.model.dynamics import free_accel, kinematics
 from auvlog.model.params import M_Q, M_R, M_U, M_V, M_W, MAX_THRUST
 from auvlog.model.thruster import (
     loss_truth_rate,

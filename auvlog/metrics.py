@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from auvlog.angles import wrap_angle
+
 TRACKED = {"u": "u_d", "psi": "psi_d", "theta": "theta_d", "z": "z_d"}
 """Tracked channel -> its set-point column."""
 ANGLES = ("psi", "theta")
@@ -28,13 +30,8 @@ def tracking_errors(frame: pd.DataFrame) -> dict[str, np.ndarray]:
     for x, xd in TRACKED.items():
         if x in frame and xd in frame:
             e = frame[x].to_numpy() - frame[xd].to_numpy()
-            out[x] = _wrap(e) if x in ANGLES else e
+            out[x] = wrap_angle(e) if x in ANGLES else e
     return out
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """Wrap angles to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
 
 def itae_table(frame: pd.DataFrame, *, degrees: bool = False) -> dict[str, float]:

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from auvlog.angles import wrap_angle
 from auvlog.errors import MissingChannelError
 from auvlog.metrics import ANGLES, TRACKED, itae, tracking_errors
 from auvlog.scenario import INITIAL, SETPOINTS, Scenario, Setpoint
@@ -64,10 +65,6 @@ class LogScenario:
     sources: dict[str, str] = field(default_factory=dict)  # set-point -> "log" | assumption
 
 
-def _wrap(a: np.ndarray | float) -> np.ndarray:
-    return np.pi - np.mod(np.pi - np.asarray(a, dtype=float), 2 * np.pi)
-
-
 def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = False,
                  min_hold_s: float = MIN_HOLD_S) -> list[tuple[float, float]]:
     """Held steps ``[(t_start, value), ...]`` of a set-point series (times as in ``t``, s).
@@ -86,7 +83,7 @@ def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = Fals
     starts = [0]
     held = xx[0]
     for k in range(1, len(xx)):
-        d = _wrap(xx[k] - held) if angle else xx[k] - held
+        d = wrap_angle(xx[k] - held) if angle else xx[k] - held
         if abs(float(d)) > tol:
             starts.append(k)
             held = xx[k]
@@ -102,10 +99,10 @@ def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = Fals
         seg = xx[s:e]
         if angle:
             ref = seg[0]
-            v = float(_wrap(ref + np.median(_wrap(seg - ref))))
+            v = float(wrap_angle(ref + np.median(wrap_angle(seg - ref))))
         else:
             v = float(np.median(seg))
-        if steps and abs(float(_wrap(v - steps[-1][1]) if angle else v - steps[-1][1])) <= tol:
+        if steps and abs(float(wrap_angle(v - steps[-1][1]) if angle else v - steps[-1][1])) <= tol:
             continue  # a glitch merged away leaves two equal neighbours
         steps.append((float(tt[s]), v))
     return steps
@@ -162,7 +159,7 @@ def scenario_from_log(
         else:
             m = frame[meas].to_numpy(dtype=float)
             m = m[np.isfinite(m)]
-            value = float(_wrap(np.angle(np.mean(np.exp(1j * m))))) if angle else float(np.median(m))
+            value = float(wrap_angle(np.angle(np.mean(np.exp(1j * m))))) if angle else float(np.median(m))
             sources[sp] = f"assumed: median of measured {meas} (not in the log)"
         notes.append(f"set-point {sp} is not in the log: {sources[sp]}")
         setpoints[sp] = Setpoint(value=value)
@@ -227,20 +224,7 @@ def rerun(
     return out
 
 
-def _itae(t: np.ndarray, e: np.ndarray) -> float:
-    """Eq. (54) with NaN samples (gaps) contributing nothing.
-
-    Same as :func:`auvlog.metrics.itae` on finite data; that one returns NaN as soon as one
-    sample is NaN (NaN * 0 in its mask), so the intervals touching a NaN are dropped here.
-    """
-    if np.isfinite(e).all():
-        return itae(t, e)
-    y = (t - t[0]) * np.abs(e)
-    ok = np.isfinite(y[:-1]) & np.isfinite(y[1:])
-    return float(np.sum(np.where(ok, 0.5 * (y[:-1] + y[1:]) * np.diff(t), 0.0)))
-
-
-def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
+def segmentitae(frame: pd.DataFrame, segments: Sequence[Segment], *,
                  degrees: bool = True) -> pd.DataFrame:
     """ITAE (eq. 54) of u, psi, theta, z per segment and overall.
 
@@ -253,12 +237,12 @@ def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
     errs = tracking_errors(frame)
     scale = {x: (math.degrees(1.0) if degrees and x in ANGLES else 1.0) for x in errs}
     rows = [{"segment": "all", "start_s": 0.0, "end_s": float(t[-1]),
-             **{x: _itae(t, e * scale[x]) for x, e in errs.items()}}]
+             **{x: itae(t, e * scale[x]) for x, e in errs.items()}}]
     for seg in segments:
         m = (t >= seg.start_s) & (t <= seg.end_s)
         row: dict[str, object] = {"segment": seg.index, "start_s": seg.start_s, "end_s": seg.end_s}
         for x, e in errs.items():
-            row[x] = _itae(t[m], e[m] * scale[x]) if m.sum() > 1 else math.nan
+            row[x] = itae(t[m], e[m] * scale[x]) if m.sum() > 1 else math.nan
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -271,9 +255,9 @@ def itae_comparison(log: pd.DataFrame | None, reruns: dict[str, SimResult],
     """
     parts = []
     if log is not None and "t" in log:
-        parts.append(segment_itae(log, segments, degrees=degrees).assign(source="log"))
+        parts.append(segmentitae(log, segments, degrees=degrees).assign(source="log"))
     for name, res in reruns.items():
-        parts.append(segment_itae(res.frame, segments, degrees=degrees).assign(source=name))
+        parts.append(segmentitae(res.frame, segments, degrees=degrees).assign(source=name))
     if not parts:
         return pd.DataFrame(columns=["source", "segment", "start_s", "end_s"])
     df = pd.concat(parts, ignore_index=True)

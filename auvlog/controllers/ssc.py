@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from auvlog.model.dynamics import wrap_angle
+from auvlog.angles import wrap_angle
 from auvlog.vehicle import SscGains
 
 INTEGRAL_CLAMP = 2.0

@@ -87,8 +87,14 @@ EXO = ("u", "v", "w", "q", "r", "theta")
 
 # ----------------------------------------------------------------------------- kernel
 @njit(cache=True)
-def _rhs(y, k, a, members, dof, TH, P, HD, tpd, qin, use_tpd, exo, n_log, f, dy):
-    """d/dt of the group state y = [n_j..., Delta_j..., speed] at sample k + a (0 <= a <= 1)."""
+def _rhs(y, k, a, members, dof, TH, P, HD, qin, exo, n_log, f, dy):
+    """d/dt of the group state y = [n_j..., Delta_1..Delta_4, speed] at sample k + a (0..1).
+
+    The motor moment Q_m (N m) is an input, interpolated linearly between samples; (41) and
+    (39) are integrated with the constants ``TH``, ``P`` being fitted. The thrusters outside
+    the group keep their logged speed, but their loss (39) is integrated too: the verticals'
+    loss (several N at 1.5 m/s) reaches surge through the misalignment (eq. 7).
+    """
     m = members.shape[0]
     k1 = min(k + 1, exo.shape[0] - 1)
     u = exo[k, 0] + a * (exo[k1, 0] - exo[k, 0])
@@ -98,9 +104,9 @@ def _rhs(y, k, a, members, dof, TH, P, HD, tpd, qin, use_tpd, exo, n_log, f, dy)
     r = exo[k, 4] + a * (exo[k1, 4] - exo[k, 4])
     th = exo[k, 5] + a * (exo[k1, 5] - exo[k, 5])
     if dof == 0:
-        u = y[2 * m]
+        u = y[m + 4]
     else:
-        w = y[2 * m]
+        w = y[m + 4]
     free_accel(u, v, w, q, r, th, P, f)
     force = 0.0
     for i in range(4):
@@ -108,35 +114,34 @@ def _rhs(y, k, a, members, dof, TH, P, HD, tpd, qin, use_tpd, exo, n_log, f, dy)
         for jj in range(m):
             if members[jj] == i:
                 j = jj
+        loss = y[m + i]
         if j >= 0:
             n = y[j]
-            loss = y[m + j]
-            Q = motor_torque(tpd[k, i], n, P, TH, i) if use_tpd else qin[k, i] + a * (qin[k1, i] - qin[k, i])
+            Q = qin[k, i] + a * (qin[k1, i] - qin[k, i])
             # eq. (41)
             dy[j] = shaft_accel(Q, n, loss, TH, i)
-            # eq. (39), forcing lam(u) C_n n|n| / tau
-            dy[m + j] = loss_truth_rate(loss, n, u, P, TH, i)
-            F = thrust(n, TH, i) - loss
         else:
-            nl = n_log[k, i] + a * (n_log[k1, i] - n_log[k, i])
-            F = thrust(nl, TH, i) * (1.0 - (P[LAM0] + P[LAM1] * abs(u)))
-        force += HD[dof, i] * F
+            n = n_log[k, i] + a * (n_log[k1, i] - n_log[k, i])
+        # eq. (39), forcing lam(u) C_n n|n| / tau
+        dy[m + i] = loss_truth_rate(loss, n, u, P, TH, i)
+        force += HD[dof, i] * (thrust(n, TH, i) - loss)
     mass = P[M_U] if dof == 0 else P[M_W]
-    dy[2 * m] = f[dof] + force / mass
+    # eq. (4) for the group's degree of freedom, with (9), (38): F_i = C_n n|n| - Delta_T
+    dy[m + 4] = f[dof] + force / mass
 
 
 @njit(cache=True)
-def group_response(members, dof, TH, P, HD, t, tpd, qin, use_tpd, exo, n_log, y0, h_max,
-                   out_n, out_q, out_s):
+def group_response(members, dof, TH, P, HD, t, qin, exo, n_log, y0, h_max, out_n, out_s):
     """Simulate one group over one log segment (RK4, sub-steps <= ``h_max`` s).
 
-    ``tpd``, ``qin``, ``n_log`` are (N, 4); ``exo`` (N, 6) = logged [u, v, w, q, r, theta];
-    T_pd is held between samples, the other inputs are interpolated linearly. Writes the
-    model shaft speeds ``out_n`` (N, m), motor moments ``out_q`` (N, m) and speed ``out_s``
-    (N,) at the sample times. Returns False when the state blows up.
+    ``qin`` (N, 4) is the motor moment Q_m [N m] (logged torque, or the ESC's law at the
+    logged speed), ``n_log`` (N, 4) the logged shaft speeds [rev/s], ``exo`` (N, 6) the
+    logged [u, v, w, q, r, theta]; all are interpolated linearly between samples. Writes
+    the model shaft speeds ``out_n`` (N, m) [rev/s] and speed ``out_s`` (N,) [m/s] at the
+    sample times. Returns False when the state blows up.
     """
     m = members.shape[0]
-    ns = 2 * m + 1
+    ns = m + 5
     y = y0.copy()
     k1 = np.empty(ns)
     k2 = np.empty(ns)
@@ -147,13 +152,8 @@ def group_response(members, dof, TH, P, HD, t, tpd, qin, use_tpd, exo, n_log, y0
     N = t.shape[0]
     for k in range(N):
         for j in range(m):
-            i = members[j]
             out_n[k, j] = y[j]
-            if use_tpd:
-                out_q[k, j] = motor_torque(tpd[k, i], y[j], P, TH, i)
-            else:
-                out_q[k, j] = qin[k, i]
-        out_s[k] = y[2 * m]
+        out_s[k] = y[m + 4]
         if k == N - 1:
             break
         dt = t[k + 1] - t[k]
@@ -163,16 +163,16 @@ def group_response(members, dof, TH, P, HD, t, tpd, qin, use_tpd, exo, n_log, y0
             a0 = s / sub
             ah = (s + 0.5) / sub
             a1 = (s + 1.0) / sub
-            _rhs(y, k, a0, members, dof, TH, P, HD, tpd, qin, use_tpd, exo, n_log, f, k1)
+            _rhs(y, k, a0, members, dof, TH, P, HD, qin, exo, n_log, f, k1)
             for j in range(ns):
                 tmp[j] = y[j] + 0.5 * h * k1[j]
-            _rhs(tmp, k, ah, members, dof, TH, P, HD, tpd, qin, use_tpd, exo, n_log, f, k2)
+            _rhs(tmp, k, ah, members, dof, TH, P, HD, qin, exo, n_log, f, k2)
             for j in range(ns):
                 tmp[j] = y[j] + 0.5 * h * k2[j]
-            _rhs(tmp, k, ah, members, dof, TH, P, HD, tpd, qin, use_tpd, exo, n_log, f, k3)
+            _rhs(tmp, k, ah, members, dof, TH, P, HD, qin, exo, n_log, f, k3)
             for j in range(ns):
                 tmp[j] = y[j] + h * k3[j]
-            _rhs(tmp, k, a1, members, dof, TH, P, HD, tpd, qin, use_tpd, exo, n_log, f, k4)
+            _rhs(tmp, k, a1, members, dof, TH, P, HD, qin, exo, n_log, f, k4)
             for j in range(ns):
                 y[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         for j in range(ns):
@@ -180,10 +180,19 @@ def group_response(members, dof, TH, P, HD, t, tpd, qin, use_tpd, exo, n_log, y0
                 for kk in range(k + 1, N):
                     for jj in range(m):
                         out_n[kk, jj] = math.nan
-                        out_q[kk, jj] = math.nan
                     out_s[kk] = math.nan
                 return False
     return True
+
+
+@njit(cache=True)
+def esc_torque(tpd, n_log, P, TH, out):
+    """The ESC's motor moment at each sample: Q_m = motor_torque(T_pd, n) (N m), with the
+    nominal (vehicle-file) constants ``P``, ``TH`` and the logged speed ``n_log`` [rev/s],
+    as the digital ESC computes it from the measured speed (docs/model.md)."""
+    for k in range(tpd.shape[0]):
+        for i in range(4):
+            out[k, i] = motor_torque(tpd[k, i], n_log[k, i], P, TH, i)
 
 
 # ----------------------------------------------------------------------------- data
@@ -192,16 +201,19 @@ class _Segment:
     """One contiguous stretch of log, arrays ready for the kernel."""
 
     t: np.ndarray
-    tpd: np.ndarray
     qin: np.ndarray
-    has_tpd: np.ndarray
-    has_q: np.ndarray
     exo: np.ndarray
     n_log: np.ndarray
+    source: tuple[str, ...]
 
     def slice(self, a: int, b: int) -> _Segment:
-        return _Segment(self.t[a:b], self.tpd[a:b], self.qin[a:b], self.has_tpd, self.has_q,
-                        self.exo[a:b], self.n_log[a:b])
+        return _Segment(self.t[a:b], self.qin[a:b], self.exo[a:b], self.n_log[a:b], self.source)
+
+
+TORQUE_SOURCES = ("auto", "current", "Q_m", "voltage", "law")
+"""Where Q_m comes from: ``law`` is the nominal speed-loop law at the logged speed (needs T_pd)."""
+_SOURCE_TEXT = {"current": "current (K_t I)", "Q_m": "logged Q_m", "voltage": "voltage and speed",
+                "law": "T_pd through the vehicle file's motor law at the logged speed"}
 
 
 def _col(frame: pd.DataFrame, name: str, k: int) -> np.ndarray:
@@ -210,55 +222,91 @@ def _col(frame: pd.DataFrame, name: str, k: int) -> np.ndarray:
     return np.asarray(frame[name], dtype=float)
 
 
+def _torque_input(fr: pd.DataFrame, i: int, vehicle: Vehicle, torque: str
+                  ) -> tuple[np.ndarray, np.ndarray, str]:
+    """Motor moment Q_m [N m] of thruster ``i`` (1..4) and the rows it needs to be finite."""
+    mo = vehicle.motor
+    order = ("current", "Q_m", "voltage", "law") if torque == "auto" else (torque,)
+    for how in order:
+        if how == "law":
+            if f"T_pd_{i}" not in fr.columns or f"n_{i}" not in fr.columns:
+                continue
+            arrays = pack(vehicle, misalignment=False, loss=False)
+            tpd = np.zeros((len(fr), 4))
+            nl = np.zeros((len(fr), 4))
+            tpd[:, i - 1] = np.nan_to_num(np.asarray(fr[f"T_pd_{i}"], dtype=float))
+            nl[:, i - 1] = np.nan_to_num(np.asarray(fr[f"n_{i}"], dtype=float))
+            out = np.empty_like(tpd)
+            esc_torque(tpd, nl, arrays.P, arrays.TH, out)
+            ok = np.isfinite(np.asarray(fr[f"T_pd_{i}"], dtype=float)) & np.isfinite(
+                np.asarray(fr[f"n_{i}"], dtype=float))
+            return out[:, i - 1], ok, "law"
+        try:
+            q, how_used = motor_torque_channel(fr, i, mo.R_a_ohm[i - 1], mo.K_e_Vs_rad[i - 1],
+                                               source=how)
+        except MissingChannelError:
+            continue
+        return q, np.isfinite(q), how_used
+    raise MissingChannelError(
+        f"thruster {i}: no motor moment: need current I_{i}, Q_m_{i}, voltage V_{i} with n_{i}, "
+        f"or commanded thrust T_pd_{i} (torque={torque!r})", field=f"I_{i}")
+
+
 def _prepare(frames: list[pd.DataFrame], vehicle: Vehicle, thrusters: tuple[int, ...],
-             torque: str) -> list[_Segment]:
-    """Frames -> segments (split at time gaps), SI arrays for the kernel."""
+             torque: str, notes: list[str] | None = None) -> list[_Segment]:
+    """Frames -> segments (split at time gaps), SI arrays for the kernel.
+
+    Rows where a channel the fit uses is missing (NaN) are dropped and counted in ``notes``;
+    the model integrates across them, and a hole longer than 5 sample intervals splits the
+    log into segments.
+    """
+    if torque not in TORQUE_SOURCES:
+        raise FitError(f"unknown torque source {torque!r}; choose from {', '.join(TORQUE_SOURCES)}",
+                       field="torque")
     if not frames:
         raise FitError("no logs given")
-    mo = vehicle.motor
     segs: list[_Segment] = []
     for k, fr in enumerate(frames):
         if len(fr) < 20:
             raise FitError(f"log {k} has {len(fr)} rows; need >= 20", field="t")
         t = _col(fr, "t", k)
         N = t.size
+        ok = np.isfinite(t)
         exo = np.zeros((N, 6))
         for j, name in enumerate(EXO):
             if name in fr.columns:
                 exo[:, j] = np.asarray(fr[name], dtype=float)
+                ok &= np.isfinite(exo[:, j])
             elif name not in ("v", "r"):
                 raise MissingChannelError(f"log {k} has no channel {name!r}", field=name)
         n_log = np.zeros((N, 4))
-        tpd = np.zeros((N, 4))
         qin = np.zeros((N, 4))
-        has_tpd = np.zeros(4, dtype=bool)
-        has_q = np.zeros(4, dtype=bool)
+        source = ["", "", "", ""]
         for i in range(4):
             if f"n_{i + 1}" in fr.columns:
                 n_log[:, i] = np.asarray(fr[f"n_{i + 1}"], dtype=float)
+                ok &= np.isfinite(n_log[:, i])
             elif i + 1 in thrusters:
                 raise MissingChannelError(f"log {k} has no channel 'n_{i + 1}'", field=f"n_{i + 1}")
-            if f"T_pd_{i + 1}" in fr.columns:
-                tpd[:, i] = np.asarray(fr[f"T_pd_{i + 1}"], dtype=float)
-                has_tpd[i] = True
-            if torque != "none":
-                try:
-                    qin[:, i], _ = motor_torque_channel(fr, i + 1, mo.R_a_ohm[i], mo.K_e_Vs_rad[i],
-                                                        source=torque)
-                    has_q[i] = True
-                except MissingChannelError:
-                    pass
-        data = np.column_stack([t, exo, n_log, tpd, qin])
-        if not np.all(np.isfinite(data)):
-            bad = int(np.sum(~np.all(np.isfinite(data), axis=1)))
-            raise FitError(f"log {k}: {bad} rows with missing or non-finite values; "
-                           "interpolate or drop them first", field="t")
+            if i + 1 in thrusters:
+                qin[:, i], good, source[i] = _torque_input(fr, i + 1, vehicle, torque)
+                ok &= good
+        dropped = int(np.sum(~ok))
+        if dropped:
+            if notes is not None:
+                notes.append(f"log {k}: {dropped} rows with a missing value dropped")
+            if dropped > 0.05 * N:
+                raise FitError(f"log {k}: {dropped} of {N} rows have missing or non-finite values "
+                               "in the channels the fit needs; interpolate or drop them first",
+                               field="t")
+            t, exo, n_log, qin = t[ok], exo[ok], n_log[ok], qin[ok]
+            N = t.size
         dt = np.diff(t)
         if np.any(dt <= 0):
             raise FitError(f"log {k}: time is not strictly increasing", field="t")
         gap = 5.0 * float(np.median(dt))
         cuts = [0, *list(np.flatnonzero(dt > gap) + 1), N]
-        seg = _Segment(t, tpd, qin, has_tpd, has_q, exo, n_log)
+        seg = _Segment(t, qin, exo, n_log, tuple(source))
         for a, b in itertools.pairwise(cuts):
             if b - a >= 20:
                 segs.append(seg.slice(a, b))
@@ -330,7 +378,6 @@ class GroupFit:
     channel_sigma: dict[str, float]
     rmse: dict[str, float]
     evaluations: int
-    torque_output: bool
     input: str
 
 
@@ -379,7 +426,6 @@ class ThrusterFit:
                     "rmse": g.rmse,
                     "channel_sigma": g.channel_sigma,
                     "input": g.input,
-                    "torque_output": g.torque_output,
                     "evaluations": g.evaluations,
                 }
                 for g in self.groups.values()
@@ -398,8 +444,8 @@ class _GroupModel:
     """Parameter vector <-> (TH, P) and the weighted residual of one group."""
 
     def __init__(self, vehicle: Vehicle, name: str, members: tuple[int, ...],
-                 segs: list[_Segment], use_tpd: bool, torque_out: bool,
-                 params: list[tuple[str, int | None]], misalignment: bool) -> None:
+                 segs: list[_Segment], params: list[tuple[str, int | None]],
+                 misalignment: bool) -> None:
         arrays = pack(vehicle, misalignment=misalignment, loss=True)
         self.TH0 = arrays.TH.copy()
         self.P0 = arrays.P.copy()
@@ -409,11 +455,9 @@ class _GroupModel:
         self.dof = GROUPS[name][1]
         self.speed = GROUPS[name][2]
         self.segs = segs
-        self.use_tpd = use_tpd
-        self.torque_out = torque_out
         self.params = params
         self.nfev = 0
-        self.sigma = np.ones(2 * len(members) + 1)
+        self.sigma = np.ones(len(members) + 1)
         self.infl = np.ones_like(self.sigma)
 
     def label(self, p: tuple[str, int | None]) -> str:
@@ -440,44 +484,40 @@ class _GroupModel:
         return TH, P
 
     def simulate(self, TH: np.ndarray, P: np.ndarray, seg: _Segment
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+                 ) -> tuple[np.ndarray, np.ndarray, bool]:
         m = len(self.members)
         N = seg.t.size
-        y0 = np.empty(2 * m + 1)
+        y0 = np.empty(m + 5)
         n0 = seg.n_log[: min(3, N)].mean(axis=0)
         u0 = abs(float(seg.exo[0, 0]))
         for j, i in enumerate(self.members):
             y0[j] = n0[i]
+        for i in range(4):
             # quasi-steady initial loss, eq. (39) forcing
-            y0[m + j] = (P[LAM0] + P[LAM1] * u0) * TH[C_N, i] * n0[i] * abs(n0[i])
+            y0[m + i] = (P[LAM0] + P[LAM1] * u0) * TH[C_N, i] * n0[i] * abs(n0[i])
         col = 0 if self.dof == 0 else 2
-        y0[2 * m] = float(seg.exo[: min(3, N), col].mean())
+        y0[m + 4] = float(seg.exo[: min(3, N), col].mean())
         out_n = np.empty((N, m))
-        out_q = np.empty((N, m))
         out_s = np.empty(N)
-        ok = group_response(self.members, self.dof, TH, P, self.HD, seg.t, seg.tpd, seg.qin,
-                            self.use_tpd, seg.exo, seg.n_log, y0, H_MAX, out_n, out_q, out_s)
+        ok = group_response(self.members, self.dof, TH, P, self.HD, seg.t, seg.qin, seg.exo,
+                            seg.n_log, y0, H_MAX, out_n, out_s)
         self.nfev += 1
-        return out_n, out_q, out_s, bool(ok)
+        return out_n, out_s, bool(ok)
 
     def channels(self) -> list[str]:
-        names = [f"n_{i + 1}" for i in self.members]
-        names += [f"Q_{i + 1}" for i in self.members]
-        return [*names, self.speed]
+        return [*(f"n_{i + 1}" for i in self.members), self.speed]
 
     def raw_residuals(self, TH: np.ndarray, P: np.ndarray, segs: list[_Segment] | None = None
                       ) -> list[np.ndarray]:
-        """Per channel (n_j..., Q_j..., speed): model minus log, concatenated over segments."""
+        """Per channel (n_j..., speed): model minus log, concatenated over segments."""
         m = len(self.members)
-        parts: list[list[np.ndarray]] = [[] for _ in range(2 * m + 1)]
+        parts: list[list[np.ndarray]] = [[] for _ in range(m + 1)]
         col = 0 if self.dof == 0 else 2
         for seg in segs or self.segs:
-            out_n, out_q, out_s, _ = self.simulate(TH, P, seg)
+            out_n, out_s, _ = self.simulate(TH, P, seg)
             for j, i in enumerate(self.members):
                 parts[j].append(out_n[:, j] - seg.n_log[:, i])
-                if self.torque_out:
-                    parts[m + j].append(out_q[:, j] - seg.qin[:, i])
-            parts[2 * m].append(out_s - seg.exo[:, col])
+            parts[m].append(out_s - seg.exo[:, col])
         return [np.concatenate(p) if p else np.zeros(0) for p in parts]
 
     def residual(self, x: np.ndarray, scale: np.ndarray, segs: list[_Segment] | None = None,
@@ -515,8 +555,10 @@ def _regression_start(model: _GroupModel, fit: tuple[str, ...]) -> tuple[dict[Ke
     """Equation-error solution of eq. (41) (and the speed equation for tau).
 
     For each candidate tau (grid), the loss is the forcing lam(u) C_n n|n| filtered by eq. (39);
-    K_1, K_2 solve eq. (41) by linear least squares with smoothed n and dn/dt; tau is the grid
-    value with the least equation error of the speed equation (eq. 4 with the delivered thrust).
+    K_1, K_2 solve eq. (41) by linear least squares, given the motor moment Q_m, with
+    Savitzky-Golay n, dn/dt and Q_m (one filter for all, so that they are not shifted against
+    each other); tau is the grid value with the least equation error of the speed equation
+    (eq. 4 with the delivered thrust).
     """
     TH, P = model.TH0, model.P0
     notes: list[str] = []
@@ -545,20 +587,11 @@ def _regression_start(model: _GroupModel, fit: tuple[str, ...]) -> tuple[dict[Ke
                     continue
                 losses[i].append(loss)
                 nd = _savgol(seg.n_log[:, i], dt, 1)
-                if model.use_tpd and not model.torque_out:
-                    TH0 = TH.copy()
-                    TH0[K_1, i] = 0.0
-                    TH1 = TH.copy()
-                    TH1[K_1, i] = 1.0
-                    pairs = list(zip(seg.tpd[:, i], ns, strict=True))
-                    Qa = np.array([motor_torque(a, b, P, TH0, i) for a, b in pairs])
-                    Qb = np.array([motor_torque(a, b, P, TH1, i) for a, b in pairs]) - Qa
-                else:
-                    Qa = seg.qin[:, i]
-                    Qb = np.zeros_like(Qa)
-                # eq. (41): K_1 (Qb - n|n|) - K_2 Delta = 2 pi J_m dn/dt + 2 pi K_n n - Qa
-                rows[i].append(np.column_stack([Qb - ns * np.abs(ns), -loss]))
-                rhs[i].append(TWO_PI * TH[J_M, i] * nd + TWO_PI * TH[K_N, i] * ns - Qa)
+                # the same smoothing on the torque input as on n (no relative lag)
+                Qs = _savgol(seg.qin[:, i], dt, 0)
+                # eq. (41): K_1 n|n| + K_2 Delta = Q_m - 2 pi J_m dn/dt - 2 pi K_n n
+                rows[i].append(np.column_stack([ns * np.abs(ns), loss]))
+                rhs[i].append(Qs - TWO_PI * TH[J_M, i] * nd - TWO_PI * TH[K_N, i] * ns)
             sd = _savgol(seg.exo[:, col], dt, 1)
             ss = _savgol(seg.exo[:, col], dt, 0)
             fd = np.empty(seg.t.size)
@@ -669,23 +702,14 @@ def _corr(cov: np.ndarray) -> np.ndarray:
 def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list[_Segment],
                fit: tuple[str, ...], misalignment: bool, warnings: list[FitWarning]
                ) -> tuple[GroupFit, dict[Key, float], dict[Key, float], _GroupModel, np.ndarray]:
-    use_tpd = all(bool(s.has_tpd[i]) for s in segs for i in members)
-    has_q = all(bool(s.has_q[i]) for s in segs for i in members)
-    if not use_tpd and not has_q:
-        raise MissingChannelError(
-            f"thrusters {', '.join(str(i + 1) for i in members)}: neither commanded thrust "
-            "T_pd_i nor a torque channel (I_i, Q_m_i, or V_i with n_i) in every log",
-            field=f"T_pd_{members[0] + 1}")
     params: list[tuple[str, int | None]] = [(p, i) for i in members for p in fit if p in PER_THRUSTER]
     params += [(p, None) for p in fit if p in SHARED]
-    model = _GroupModel(vehicle, name, members, segs, use_tpd, use_tpd and has_q, params,
-                        misalignment)
+    model = _GroupModel(vehicle, name, members, segs, params, misalignment)
     m = len(members)
     # channel noise: robust first-difference estimate, then ML re-estimate from residuals
     chans = model.channels()
     col = 0 if model.dof == 0 else 2
     data = ([np.concatenate([s.n_log[:, i] for s in segs]) for i in members]
-            + [np.concatenate([s.qin[:, i] for s in segs]) for i in members]
             + [np.concatenate([s.exo[:, col] for s in segs])])
     for c, y in enumerate(data):
         floor = 1e-3 * float(np.std(y)) + 1e-9
@@ -807,8 +831,10 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
         extended_correlation=corr_ext, condition=cond,
         channel_sigma={c: float(s) for c, s in zip(chans, model.sigma, strict=True)
                        if c in rmse},
-        rmse=rmse, evaluations=model.nfev, torque_output=model.torque_out,
-        input="T_pd (motor law)" if use_tpd else "torque channel",
+        rmse=rmse, evaluations=model.nfev,
+        input="; ".join(f"Q_m[{i + 1}] from " + "/".join(sorted({_SOURCE_TEXT[s.source[i]]
+                                                               for s in segs}))
+                        for i in members),
     )
     del m
     return gf, {p: float(v) for p, v in zip(params, values, strict=True)}, start, model, scale
@@ -954,8 +980,7 @@ def validate(fit: ThrusterFit, frames: list[pd.DataFrame] | pd.DataFrame, *,
     for g in fit.groups.values():
         members = tuple(i - 1 for i in g.thrusters)
         for key, veh in (("fitted", fitted_vehicle), ("nominal", fit.vehicle)):
-            use_tpd = all(bool(s.has_tpd[i]) for s in segs for i in members)
-            model = _GroupModel(veh, g.name, members, segs, use_tpd, False, [], misalignment)
+            model = _GroupModel(veh, g.name, members, segs, [], misalignment)
             parts = model.raw_residuals(model.TH0, model.P0)
             for ch, r in zip(model.channels(), parts, strict=True):
                 if r.size:

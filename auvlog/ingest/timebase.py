@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from auvlog.angles import wrap_angle
 from auvlog.errors import LogFormatError
 from auvlog.ingest.mapping import Mapping
 from auvlog.ingest.quality import QualityReport, clean_time
@@ -29,11 +30,6 @@ class Stream:
     time_field: str  # named in errors
     count: int  # rows or messages read
     time_from: str = ""  # MCAP: log_time, publish_time or the field path used
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Wrap radians to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
 
 def _resample(ts: np.ndarray, ys: np.ndarray, grid: np.ndarray, *, hold: bool, angle: bool,

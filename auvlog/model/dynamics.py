@@ -81,12 +81,6 @@ def kinematics(u, v, w, q, r, theta, psi, out):
     out[4] = r / ct
 
 
-@njit(cache=True)
-def wrap_angle(a):
-    """Wrap an angle to (-pi, pi]."""
-    return math.pi - (math.pi - a) % TWO_PI
-
-
 def mass_vector(P: np.ndarray) -> np.ndarray:
     """Effective masses [m_u, m_v, m_w, m_q, m_r] (kg, kg m^2) of eq. (11)."""
     return P[[M_U, M_V, M_W, M_Q_, M_R]].copy()

@@ -17,7 +17,8 @@ import math
 import numpy as np
 from numba import njit
 
-from auvlog.model.dynamics import free_accel, wrap_angle
+from auvlog.angles import wrap_angle
+from auvlog.model.dynamics import free_accel
 from auvlog.model.params import M_Q, M_R, M_U, M_W
 from auvlog.vehicle import TdGains
 

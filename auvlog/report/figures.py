@@ -26,6 +26,8 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
+from auvlog.angles import wrap_angle
+
 CONTROLLER_COLORS = {"log": "#222222", "smc": "#AA3377", "ssc": "#EE7733", "smc-dob": "#009988"}
 """Colour per source: the logged mission and each controller rerun (Paul Tol's palette)."""
 THRUSTER_COLORS = {1: "#4477AA", 2: "#EE6677", 3: "#228833", 4: "#CCBB44"}
@@ -315,7 +317,7 @@ def rerun_figure(frame: pd.DataFrame | None, reruns: Mapping[str, pd.DataFrame],
         for name, rf in reruns.items():
             t = rf["t"].to_numpy(dtype=float)
             raw = rf[ch].to_numpy(dtype=float)
-            y = break_wraps(np.degrees(_wrap_rad(raw))) if ch == "psi" else raw * scale
+            y = break_wraps(np.degrees(wrap_angle(raw))) if ch == "psi" else raw * scale
             if name in cut:
                 keep = t <= cut[name]
                 t, y = t[keep], y[keep]
@@ -341,10 +343,6 @@ def rerun_figure(frame: pd.DataFrame | None, reruns: Mapping[str, pd.DataFrame],
     fig.legend(list(handles.values()), list(handles), loc="outside lower center",
                ncols=min(len(handles), 5))
     return fig
-
-
-def _wrap_rad(a: np.ndarray) -> np.ndarray:
-    return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
 
 def itae_figure(table: pd.DataFrame) -> Figure:
