@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from auvlog.angles import wrap_angle
+from auvlog.angles import wrap_angles
 
 TRACKED = {"u": "u_d", "psi": "psi_d", "theta": "theta_d", "z": "z_d"}
 """Tracked channel -> its set-point column."""
@@ -30,7 +30,7 @@ def tracking_errors(frame: pd.DataFrame) -> dict[str, np.ndarray]:
     for x, xd in TRACKED.items():
         if x in frame and xd in frame:
             e = frame[x].to_numpy() - frame[xd].to_numpy()
-            out[x] = wrap_angle(e) if x in ANGLES else e
+            out[x] = wrap_angles(e) if x in ANGLES else e
     return out
 
 

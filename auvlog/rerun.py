@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from auvlog.angles import wrap_angle
+from auvlog.angles import wrap_angles
 from auvlog.errors import MissingChannelError
 from auvlog.metrics import ANGLES, TRACKED, itae, tracking_errors
 from auvlog.scenario import INITIAL, SETPOINTS, Scenario, Setpoint
@@ -83,7 +83,7 @@ def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = Fals
     starts = [0]
     held = xx[0]
     for k in range(1, len(xx)):
-        d = wrap_angle(xx[k] - held) if angle else xx[k] - held
+        d = wrap_angles(xx[k] - held) if angle else xx[k] - held
         if abs(float(d)) > tol:
             starts.append(k)
             held = xx[k]
@@ -99,10 +99,10 @@ def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = Fals
         seg = xx[s:e]
         if angle:
             ref = seg[0]
-            v = float(wrap_angle(ref + np.median(wrap_angle(seg - ref))))
+            v = float(wrap_angles(ref + np.median(wrap_angles(seg - ref))))
         else:
             v = float(np.median(seg))
-        if steps and abs(float(wrap_angle(v - steps[-1][1]) if angle else v - steps[-1][1])) <= tol:
+        if steps and abs(float(wrap_angles(v - steps[-1][1]) if angle else v - steps[-1][1])) <= tol:
             continue  # a glitch merged away leaves two equal neighbours
         steps.append((float(tt[s]), v))
     return steps
@@ -159,7 +159,7 @@ def scenario_from_log(
         else:
             m = frame[meas].to_numpy(dtype=float)
             m = m[np.isfinite(m)]
-            value = float(wrap_angle(np.angle(np.mean(np.exp(1j * m))))) if angle else float(np.median(m))
+            value = float(wrap_angles(np.angle(np.mean(np.exp(1j * m))))) if angle else float(np.median(m))
             sources[sp] = f"assumed: median of measured {meas} (not in the log)"
         notes.append(f"set-point {sp} is not in the log: {sources[sp]}")
         setpoints[sp] = Setpoint(value=value)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from auvlog.angles import wrap_angle
+from auvlog.angles import wrap_angles
 from auvlog.errors import LogFormatError
 from auvlog.ingest.mapping import Mapping
 from auvlog.ingest.quality import QualityReport, clean_time
@@ -155,5 +155,5 @@ def _union(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
 def _wrap(frame: pd.DataFrame, mapping: Mapping) -> pd.DataFrame:
     for c in frame.columns:
         if c in mapping.channels and mapping.channels[c].angle:
-            frame[c] = wrap_angle(frame[c].to_numpy())
+            frame[c] = wrap_angles(frame[c].to_numpy())
     return frame

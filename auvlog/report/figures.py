@@ -26,7 +26,7 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from auvlog.angles import wrap_angle
+from auvlog.angles import wrap_angles
 
 CONTROLLER_COLORS = {"log": "#222222", "smc": "#AA3377", "ssc": "#EE7733", "smc-dob": "#009988"}
 """Colour per source: the logged mission and each controller rerun (Paul Tol's palette)."""
@@ -317,7 +317,7 @@ def rerun_figure(frame: pd.DataFrame | None, reruns: Mapping[str, pd.DataFrame],
         for name, rf in reruns.items():
             t = rf["t"].to_numpy(dtype=float)
             raw = rf[ch].to_numpy(dtype=float)
-            y = break_wraps(np.degrees(wrap_angle(raw))) if ch == "psi" else raw * scale
+            y = break_wraps(np.degrees(wrap_angles(raw))) if ch == "psi" else raw * scale
             if name in cut:
                 keep = t <= cut[name]
                 t, y = t[keep], y[keep]
