@@ -78,7 +78,7 @@ def replay_cmd(
     from auvlog.vehicle import load_vehicle
     from auvlog.vehicle import write_vehicle as _write_vehicle
 
-    frame, _meta = read_table(log)
+    frame, log_meta = read_table(log)
     veh = load_vehicle(vehicle)
 
     def progress(msg: str) -> None:
@@ -100,7 +100,8 @@ def replay_cmd(
                                      param_hint="--write-vehicle")
         _write_vehicle(fit.vehicle(veh, source=str(log)), write_vehicle)
     write_table(res.frame, out, units=res.units,
-                metadata={"replay": {**res.settings, "log": str(log), "vehicle": str(vehicle),
+                metadata={"start_time_utc": log_meta.get("start_time_utc"),
+                          "replay": {**res.settings, "log": str(log), "vehicle": str(vehicle),
                                      "rmse": res.rmse, "warnings": res.warnings}})
     if as_json:
         echo_json({
