@@ -224,7 +224,7 @@ def rerun(
     return out
 
 
-def segmentitae(frame: pd.DataFrame, segments: Sequence[Segment], *,
+def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
                  degrees: bool = True) -> pd.DataFrame:
     """ITAE (eq. 54) of u, psi, theta, z per segment and overall.
 
@@ -255,9 +255,9 @@ def itae_comparison(log: pd.DataFrame | None, reruns: dict[str, SimResult],
     """
     parts = []
     if log is not None and "t" in log:
-        parts.append(segmentitae(log, segments, degrees=degrees).assign(source="log"))
+        parts.append(segment_itae(log, segments, degrees=degrees).assign(source="log"))
     for name, res in reruns.items():
-        parts.append(segmentitae(res.frame, segments, degrees=degrees).assign(source=name))
+        parts.append(segment_itae(res.frame, segments, degrees=degrees).assign(source=name))
     if not parts:
         return pd.DataFrame(columns=["source", "segment", "start_s", "end_s"])
     df = pd.concat(parts, ignore_index=True)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import datetime as _dt
-import hashlib
 import math
 from enum import StrEnum
 from pathlib import Path
@@ -11,10 +9,10 @@ from typing import Annotated, Any
 
 import typer
 
-from auvlog import __version__
 from auvlog.errors import MappingError
 from auvlog.fit.tank import load_t200, load_tank
 from auvlog.fit.thrust_curve import ThrustCurveFit, fit_thrust_curve, fits_to_json
+from auvlog.provenance import provenance as make_provenance
 from auvlog.schema import N_THRUSTERS
 from auvlog_cli.common import echo_json, handle_errors
 
@@ -35,14 +33,6 @@ class Criterion(StrEnum):
 def register(app: typer.Typer) -> None:
     """Add the ``fit`` group to the main application."""
     app.add_typer(fit_app, name="fit")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _ci(ci: tuple[float, float] | None) -> str:
@@ -142,15 +132,11 @@ def _vehicle_update(
             k: v for k, v in entry.items() if not (isinstance(v, float) and math.isnan(v))
         }
     provenance = {
-        "thrust_curve": {
-            "tool": "auvlog fit thrust-curve",
-            "auvlog_version": __version__,
-            "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-            "sources": [str(p) for p in sources],
-            "source_sha256": [_sha256(p) for p in sources],
-            "note": "C_n is the eq. (38) fit (one coefficient, no dead zone)",
+        "thrust_curve": make_provenance(
+            "auvlog fit thrust-curve", sources,
+            note="C_n is the eq. (38) fit (one coefficient, no dead zone)",
             **entries,
-        }
+        )
     }
     return vehicle.with_values(thrusters={"C_n": tuple(C_n)}, provenance=provenance)
 

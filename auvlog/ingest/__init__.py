@@ -7,7 +7,6 @@ canonical table: SI units, time ``t`` in s since the log start, plus a quality r
 
 from __future__ import annotations
 
-import hashlib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -24,6 +23,7 @@ from auvlog.ingest.mapping import Mapping, header_mapping, load_mapping
 from auvlog.ingest.mcap_reader import Progress, mcap_info, read_mcap_log
 from auvlog.ingest.quality import QualityReport, range_check
 from auvlog.ingest.timebase import assemble
+from auvlog.provenance import sha256
 from auvlog.table import read_table, write_table
 from auvlog.vehicle import Vehicle, load_vehicle
 
@@ -76,11 +76,6 @@ def sniff_format(path: Path) -> str:
     return "csv"
 
 
-def _sha256(path: Path) -> str:
-    with path.open("rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
-
-
 def _vehicle(vehicle: Vehicle | str | Path | None) -> Vehicle:
     return vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
 
@@ -112,7 +107,7 @@ def ingest(
     veh = _vehicle(vehicle)
     report = QualityReport(source=str(path))
     with ThreadPoolExecutor(1) as pool:  # hashing releases the GIL: overlap it with parsing
-        digest = pool.submit(_sha256, path)
+        digest = pool.submit(sha256, path)
         frame, t0, rate_used, mapping, absolute = _read(path, fmt, mapping, rate_hz, report,
                                                         progress)
         sha = digest.result()
