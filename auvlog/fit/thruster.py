@@ -80,6 +80,12 @@ SPIN_MIN = 0.05
 CORR_WARN = 0.95
 COND_WARN = 1e3
 REL_CI_WARN = 0.5
+DEFAULT_FIT = ("K_1", "K_2", "tau", "C_n", "lam0", "lam1")
+"""Fitted by default: the loss scale and C_n as well, since K_2 Delta and tau are only as good
+as the loss Delta the model computes (docs/fit.md)."""
+HOLD_REL = 1.0
+"""A per-thruster constant whose 95% half-width exceeds this fraction of its value (its sign
+is not even known) is held at the vehicle value and the rest refitted (``hold_unidentified``)."""
 RUNOFF = (0.02, 50.0)
 """Bounds of a positive constant relative to its vehicle value; reaching one is a FitError."""
 EXO = ("u", "v", "w", "q", "r", "theta")
@@ -90,10 +96,12 @@ EXO = ("u", "v", "w", "q", "r", "theta")
 def _rhs(y, k, a, members, dof, TH, P, HD, qin, exo, n_log, f, dy):
     """d/dt of the group state y = [n_j..., Delta_1..Delta_4, speed] at sample k + a (0..1).
 
-    The motor moment Q_m (N m) is an input, interpolated linearly between samples; (41) and
-    (39) are integrated with the constants ``TH``, ``P`` being fitted. The thrusters outside
-    the group keep their logged speed, but their loss (39) is integrated too: the verticals'
-    loss (several N at 1.5 m/s) reaches surge through the misalignment (eq. 7).
+    Shaft (41) of each member j: the motor moment Q_m (N m) is the input, interpolated
+    linearly between samples, n_j the model's speed. Loss (39) of every thruster and the
+    delivered thrust (9), (38) that drives the speed through (4) use the *logged* shaft
+    speed (a measurement 10x more precise than the model's open-loop speed, whose error is
+    driven by the unlogged torque between samples); the verticals' loss (several N at
+    1.5 m/s) reaches surge through the misalignment (eq. 7), so all four losses are states.
     """
     m = members.shape[0]
     k1 = min(k + 1, exo.shape[0] - 1)
@@ -110,35 +118,38 @@ def _rhs(y, k, a, members, dof, TH, P, HD, qin, exo, n_log, f, dy):
     free_accel(u, v, w, q, r, th, P, f)
     force = 0.0
     for i in range(4):
-        j = -1
-        for jj in range(m):
-            if members[jj] == i:
-                j = jj
         loss = y[m + i]
-        if j >= 0:
-            n = y[j]
-            Q = qin[k, i] + a * (qin[k1, i] - qin[k, i])
-            # eq. (41)
-            dy[j] = shaft_accel(Q, n, loss, TH, i)
-        else:
-            n = n_log[k, i] + a * (n_log[k1, i] - n_log[k, i])
+        nl = n_log[k, i] + a * (n_log[k1, i] - n_log[k, i])
         # eq. (39), forcing lam(u) C_n n|n| / tau
-        dy[m + i] = loss_truth_rate(loss, n, u, P, TH, i)
-        force += HD[dof, i] * (thrust(n, TH, i) - loss)
+        dy[m + i] = loss_truth_rate(loss, nl, u, P, TH, i)
+        force += HD[dof, i] * (thrust(nl, TH, i) - loss)
+    for j in range(m):
+        i = members[j]
+        Q = qin[k, i] + a * (qin[k1, i] - qin[k, i])
+        # eq. (41)
+        dy[j] = shaft_accel(Q, y[j], y[m + i], TH, i)
     mass = P[M_U] if dof == 0 else P[M_W]
     # eq. (4) for the group's degree of freedom, with (9), (38): F_i = C_n n|n| - Delta_T
     dy[m + 4] = f[dof] + force / mass
 
 
 @njit(cache=True)
-def group_response(members, dof, TH, P, HD, t, qin, exo, n_log, y0, h_max, out_n, out_s):
+def group_response(members, dof, TH, P, HD, t, qin, exo, n_log, y0, h_max, kf, out_n, out_sd,
+                   out_s):
     """Simulate one group over one log segment (RK4, sub-steps <= ``h_max`` s).
 
     ``qin`` (N, 4) is the motor moment Q_m [N m] (logged torque, or the ESC's law at the
     logged speed), ``n_log`` (N, 4) the logged shaft speeds [rev/s], ``exo`` (N, 6) the
-    logged [u, v, w, q, r, theta]; all are interpolated linearly between samples. Writes
-    the model shaft speeds ``out_n`` (N, m) [rev/s] and speed ``out_s`` (N,) [m/s] at the
-    sample times. Returns False when the state blows up.
+    logged [u, v, w, q, r, theta]; all are interpolated linearly between samples.
+
+    ``kf`` (m, 2) = [q_j, R_j] per member: with q_j > 0 the shaft speed is a scalar
+    (extended) Kalman filter, the prediction-error form of (41): q_j [(rev/s)^2 per s] is the
+    variance rate of the speed error that the unlogged torque between samples drives, R_j
+    [(rev/s)^2] the speed-measurement variance; after each step the model speed is updated
+    with the logged one. ``out_n`` (N, m) gets the one-step predictions [rev/s] and
+    ``out_sd`` (N, m) their standard deviations sqrt(P + R); with q_j = 0 it is pure output
+    error (``out_sd`` = sqrt(R_j)). ``out_s`` (N,) is the simulated speed [m/s] (output
+    error). Returns False when the state blows up.
     """
     m = members.shape[0]
     ns = m + 5
@@ -149,16 +160,30 @@ def group_response(members, dof, TH, P, HD, t, qin, exo, n_log, y0, h_max, out_n
     k4 = np.empty(ns)
     tmp = np.empty(ns)
     f = np.empty(5)
+    Pk = np.zeros(m)
     N = t.shape[0]
     for k in range(N):
         for j in range(m):
             out_n[k, j] = y[j]
+            out_sd[k, j] = math.sqrt(Pk[j] + kf[j, 1])
+            if kf[j, 0] > 0.0:
+                # measurement update with the logged speed
+                g = Pk[j] / (Pk[j] + kf[j, 1])
+                y[j] += g * (n_log[k, members[j]] - y[j])
+                Pk[j] *= 1.0 - g
         out_s[k] = y[m + 4]
         if k == N - 1:
             break
         dt = t[k + 1] - t[k]
         sub = max(1, math.ceil(dt / h_max - 1e-9))
         h = dt / sub
+        for j in range(m):
+            if kf[j, 0] > 0.0:
+                # covariance prediction, linearised (41): d(dn)/dt = -a dn
+                i = members[j]
+                rate = (2.0 * TH[K_1, i] * abs(y[j]) + TWO_PI * TH[K_N, i]) / (TWO_PI * TH[J_M, i])
+                phi = math.exp(-rate * dt)
+                Pk[j] = phi * phi * Pk[j] + kf[j, 0] * dt
         for s in range(sub):
             a0 = s / sub
             ah = (s + 0.5) / sub
@@ -180,6 +205,7 @@ def group_response(members, dof, TH, P, HD, t, qin, exo, n_log, y0, h_max, out_n
                 for kk in range(k + 1, N):
                     for jj in range(m):
                         out_n[kk, jj] = math.nan
+                        out_sd[kk, jj] = 1.0
                     out_s[kk] = math.nan
                 return False
     return True
@@ -347,6 +373,9 @@ class ThrusterEstimate:
     vehicle_values: dict[str, float]
     start: dict[str, float]
     ci95_bootstrap: dict[str, tuple[float, float]] = field(default_factory=dict)
+    held: tuple[str, ...] = ()
+    """Constants the logs could not determine: reported at the vehicle value, with the 95%
+    interval of the fit that tried (see :data:`HOLD_REL`)."""
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -357,6 +386,7 @@ class ThrusterEstimate:
             if name in self.ci95_bootstrap:
                 out[f"{key}_ci95_bootstrap"] = list(self.ci95_bootstrap[name])
             out[f"{key}_vehicle"] = self.vehicle_values[name]
+            out[f"{key}_held"] = name in self.held
             out[f"{key}_start"] = self.start[name]
         out["group"] = self.group
         return out
@@ -379,6 +409,9 @@ class GroupFit:
     rmse: dict[str, float]
     evaluations: int
     input: str
+    kalman_q: dict[str, float] = field(default_factory=dict)
+    """Per shaft: variance rate [(rev/s)^2/s] of the speed error driven by the torque between
+    samples (prediction-error filter); 0 for a pure output-error fit."""
 
 
 @dataclass(frozen=True)
@@ -425,6 +458,7 @@ class ThrusterFit:
                     "condition": g.condition,
                     "rmse": g.rmse,
                     "channel_sigma": g.channel_sigma,
+                    "kalman_q": g.kalman_q,
                     "input": g.input,
                     "evaluations": g.evaluations,
                 }
@@ -457,7 +491,11 @@ class _GroupModel:
         self.segs = segs
         self.params = params
         self.nfev = 0
+        # n channels: a scale on the Kalman innovation sd; speed: the noise sd [m/s]
         self.sigma = np.ones(len(members) + 1)
+        # per member [q, R] of the shaft-speed Kalman filter; q = 0: output error
+        self.kf = np.zeros((len(members), 2))
+        self.kf[:, 1] = 1.0
         self.infl = np.ones_like(self.sigma)
 
     def label(self, p: tuple[str, int | None]) -> str:
@@ -484,7 +522,8 @@ class _GroupModel:
         return TH, P
 
     def simulate(self, TH: np.ndarray, P: np.ndarray, seg: _Segment
-                 ) -> tuple[np.ndarray, np.ndarray, bool]:
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """One segment: shaft-speed predictions and their sd (N, m), speed (N,), ok."""
         m = len(self.members)
         N = seg.t.size
         y0 = np.empty(m + 5)
@@ -498,35 +537,73 @@ class _GroupModel:
         col = 0 if self.dof == 0 else 2
         y0[m + 4] = float(seg.exo[: min(3, N), col].mean())
         out_n = np.empty((N, m))
+        out_sd = np.empty((N, m))
         out_s = np.empty(N)
         ok = group_response(self.members, self.dof, TH, P, self.HD, seg.t, seg.qin, seg.exo,
-                            seg.n_log, y0, H_MAX, out_n, out_s)
+                            seg.n_log, y0, H_MAX, self.kf, out_n, out_sd, out_s)
         self.nfev += 1
-        return out_n, out_s, bool(ok)
+        return out_n, out_sd, out_s, bool(ok)
 
     def channels(self) -> list[str]:
         return [*(f"n_{i + 1}" for i in self.members), self.speed]
 
-    def raw_residuals(self, TH: np.ndarray, P: np.ndarray, segs: list[_Segment] | None = None
-                      ) -> list[np.ndarray]:
-        """Per channel (n_j..., speed): model minus log, concatenated over segments."""
+    def outputs(self, TH: np.ndarray, P: np.ndarray, segs: list[_Segment] | None = None
+                ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Per channel (n_j..., speed): model minus log, and the predicted sd of each
+        residual (the Kalman innovation sd for n_j; 1 for the speed), over all segments."""
         m = len(self.members)
         parts: list[list[np.ndarray]] = [[] for _ in range(m + 1)]
+        sds: list[list[np.ndarray]] = [[] for _ in range(m + 1)]
         col = 0 if self.dof == 0 else 2
         for seg in segs or self.segs:
-            out_n, out_s, _ = self.simulate(TH, P, seg)
+            out_n, out_sd, out_s, _ = self.simulate(TH, P, seg)
             for j, i in enumerate(self.members):
                 parts[j].append(out_n[:, j] - seg.n_log[:, i])
+                sds[j].append(out_sd[:, j])
             parts[m].append(out_s - seg.exo[:, col])
-        return [np.concatenate(p) if p else np.zeros(0) for p in parts]
+            sds[m].append(np.ones(seg.t.size))
+        return ([np.concatenate(p) for p in parts], [np.concatenate(p) for p in sds])
+
+    def raw_residuals(self, TH: np.ndarray, P: np.ndarray, segs: list[_Segment] | None = None
+                      ) -> list[np.ndarray]:
+        """Per channel (n_j..., speed): model minus log [rev/s, m/s], concatenated."""
+        return self.outputs(TH, P, segs)[0]
+
+    def normalized(self, TH: np.ndarray, P: np.ndarray, segs: list[_Segment] | None = None
+                   ) -> list[np.ndarray]:
+        """Per channel: residual / its predicted sd / the channel's scale ``sigma``."""
+        parts, sds = self.outputs(TH, P, segs)
+        return [p / (sd * sg) for p, sd, sg in zip(parts, sds, self.sigma, strict=True)]
 
     def residual(self, x: np.ndarray, scale: np.ndarray, segs: list[_Segment] | None = None,
                  params: list[tuple[str, int | None]] | None = None) -> np.ndarray:
         TH, P = self.arrays(x * scale, params)
-        parts = self.raw_residuals(TH, P, segs)
-        r = np.concatenate([p / (s * math.sqrt(fi))
-                            for p, s, fi in zip(parts, self.sigma, self.infl, strict=True)])
+        parts = self.normalized(TH, P, segs)
+        r = np.concatenate([p / math.sqrt(fi) for p, fi in zip(parts, self.infl, strict=True)])
         return np.nan_to_num(r, nan=1e3, posinf=1e3, neginf=-1e3)
+
+    def tune_kalman(self, TH: np.ndarray, P: np.ndarray) -> None:
+        """Maximum-likelihood q_j, R_j of the shaft-speed filters (innovation likelihood
+        sum log S + e^2 / S, Nelder-Mead in log q, log R), at the constants ``TH``, ``P``."""
+        m = len(self.members)
+        kf0 = self.kf.copy()
+
+        def nll(z: np.ndarray) -> float:
+            self.kf[:, 0] = np.exp(z[:m])
+            self.kf[:, 1] = np.exp(z[m:])
+            parts, sds = self.outputs(TH, P)
+            tot = 0.0
+            for j in range(m):
+                e, sd = parts[j], sds[j]
+                good = np.isfinite(e)
+                tot += float(np.sum(2.0 * np.log(sd[good]) + (e[good] / sd[good]) ** 2))
+            return tot if math.isfinite(tot) else 1e300
+
+        z0 = np.log(np.concatenate([np.maximum(kf0[:, 0], 1e-8), np.maximum(kf0[:, 1], 1e-10)]))
+        sol = optimize.minimize(nll, z0, method="Nelder-Mead",
+                                options={"xatol": 0.05, "fatol": 0.5, "maxfev": 40 * m})
+        self.kf[:, 0] = np.exp(sol.x[:m])
+        self.kf[:, 1] = np.exp(sol.x[m:])
 
 
 # ----------------------------------------------------------------------------- regression start
@@ -700,9 +777,11 @@ def _corr(cov: np.ndarray) -> np.ndarray:
 
 
 def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list[_Segment],
-               fit: tuple[str, ...], misalignment: bool, warnings: list[FitWarning]
+               fit: tuple[str, ...], misalignment: bool, warnings: list[FitWarning],
+               kalman: bool = True, held: frozenset[Key] = frozenset()
                ) -> tuple[GroupFit, dict[Key, float], dict[Key, float], _GroupModel, np.ndarray]:
-    params: list[tuple[str, int | None]] = [(p, i) for i in members for p in fit if p in PER_THRUSTER]
+    params: list[tuple[str, int | None]] = [(p, i) for i in members for p in fit
+                                            if p in PER_THRUSTER and (p, i) not in held]
     params += [(p, None) for p in fit if p in SHARED]
     model = _GroupModel(vehicle, name, members, segs, params, misalignment)
     m = len(members)
@@ -711,9 +790,13 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
     col = 0 if model.dof == 0 else 2
     data = ([np.concatenate([s.n_log[:, i] for s in segs]) for i in members]
             + [np.concatenate([s.exo[:, col] for s in segs])])
+    dt_med = float(np.median(np.concatenate([np.diff(s.t) for s in segs])))
     for c, y in enumerate(data):
-        floor = 1e-3 * float(np.std(y)) + 1e-9
-        model.sigma[c] = max(_robust_sigma(y), floor)
+        sg = max(_robust_sigma(y), 1e-3 * float(np.std(y)) + 1e-9)
+        if c < m:
+            model.kf[c] = (sg ** 2 / dt_med if kalman else 0.0, sg ** 2)
+        else:
+            model.sigma[c] = sg
     start, notes = _regression_start(model, fit)
     for note in notes:
         warnings.append(FitWarning("start", (), float("nan"), f"{name}: {note}"))
@@ -725,6 +808,16 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
     def fun(x: np.ndarray) -> np.ndarray:
         return model.residual(x, scale)
 
+    def rescale(x: np.ndarray, tune: bool = True) -> None:
+        """Noise model at ``x``: Kalman q, R by ML, then each channel's residual scale."""
+        TH, P = model.arrays(x * scale)
+        if kalman and tune:
+            model.tune_kalman(TH, P)
+        model.sigma[:] = 1.0
+        for c, r in enumerate(model.normalized(TH, P)):
+            model.sigma[c] = max(float(np.sqrt(np.nanmean(r ** 2))), 1e-12)
+
+    rescale(x0)
     base_cost = float(np.sum(fun(x0) ** 2))
     if not math.isfinite(base_cost):
         raise FitError(f"{name}: the model cannot be simulated from the start values")
@@ -735,11 +828,7 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
         if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
             raise FitError(f"{name}: output-error fit failed ({sol.message})")
         x = sol.x
-        TH, P = model.arrays(x * scale)
-        parts = model.raw_residuals(TH, P)
-        for c, r in enumerate(parts):
-            if r.size:
-                model.sigma[c] = max(float(np.sqrt(np.mean(r ** 2))), 1e-9)
+        rescale(x, tune=tol > 1e-6)
     # run-off to non-physical values
     for p, xv, a, b in zip(params, x, lo, hi, strict=True):
         if p[0] in POSITIVE and (xv <= a * 1.01 or xv >= b * 0.99):
@@ -749,8 +838,8 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
                 f"{RUNOFF[0]}x..{RUNOFF[1]}x): non-physical; check the channels and units, or "
                 f"hold {p[0]} at the vehicle value", field=p[0])
     TH, P = model.arrays(x * scale)
+    model.infl = np.array([_autocorr_inflation(r) for r in model.normalized(TH, P)])
     parts = model.raw_residuals(TH, P)
-    model.infl = np.array([_autocorr_inflation(r) for r in parts])
     rmse = {ch: float(np.sqrt(np.mean(r ** 2))) for ch, r in zip(chans, parts, strict=True)
             if r.size}
     # extended set: fitted + constants held at vehicle values (C_n, loss scale, drag)
@@ -829,14 +918,14 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
         name=name, thrusters=tuple(i + 1 for i in members), params=tuple(labels), values=values,
         covariance=cov, correlation=corr, extended_params=tuple(ext_labels),
         extended_correlation=corr_ext, condition=cond,
-        channel_sigma={c: float(s) for c, s in zip(chans, model.sigma, strict=True)
-                       if c in rmse},
+        channel_sigma={**{c: math.sqrt(float(model.kf[j, 1])) * float(model.sigma[j])
+                          for j, c in enumerate(chans[:m])}, chans[m]: float(model.sigma[m])},
+        kalman_q={c: float(model.kf[j, 0]) for j, c in enumerate(chans[:m])},
         rmse=rmse, evaluations=model.nfev,
         input="; ".join(f"Q_m[{i + 1}] from " + "/".join(sorted({_SOURCE_TEXT[s.source[i]]
                                                                for s in segs}))
                         for i in members),
     )
-    del m
     return gf, {p: float(v) for p, v in zip(params, values, strict=True)}, start, model, scale
 
 
@@ -865,13 +954,15 @@ def fit_thruster(
     frames: list[pd.DataFrame] | pd.DataFrame,
     vehicle: Vehicle,
     *,
-    fit: tuple[str, ...] = ("K_1", "K_2", "tau"),
+    fit: tuple[str, ...] = DEFAULT_FIT,
     thrusters: tuple[int, ...] | None = None,
     bootstrap: int = 0,
     segment_s: float = 60.0,
     torque: str = "auto",
     misalignment: bool = True,
     seed: int = 0,
+    kalman: bool = True,
+    hold_unidentified: bool = True,
 ) -> ThrusterFit:
     """Fit thruster constants from lake logs by output error (see the module docstring).
 
@@ -919,17 +1010,42 @@ def fit_thruster(
     groups = {g: tuple(i for i in members) for g, (members, _, _) in GROUPS.items()
               if any(i + 1 in thrusters for i in members)}
     all_members = tuple(sorted(i + 1 for ms in groups.values() for i in ms))
-    segs = _prepare(frames, vehicle, all_members, torque)
+    notes: list[str] = []
+    segs = _prepare(frames, vehicle, all_members, torque, notes)
     _check_spins(segs, all_members)
-    warnings: list[FitWarning] = []
+    warnings: list[FitWarning] = [FitWarning("data", (), float("nan"), n) for n in notes]
     estimates: dict[int, ThrusterEstimate] = {}
     group_fits: dict[str, GroupFit] = {}
     shared: dict[str, float] = {}
     rng = np.random.default_rng(seed)
     total = 0
     for gname, members in groups.items():
-        gf, vals, start, model, scale = _fit_group(vehicle, gname, members, segs, fit,
-                                                   misalignment, warnings)
+        held: frozenset[Key] = frozenset()
+        held_ci: dict[Key, tuple[float, float]] = {}
+        first_start: dict[Key, float] = {}
+        for attempt in range(2):
+            group_warnings: list[FitWarning] = []
+            gf, vals, start, model, scale = _fit_group(vehicle, gname, members, segs, fit,
+                                                       misalignment, group_warnings, kalman, held)
+            total += model.nfev
+            new: dict[Key, tuple[float, float]] = {}
+            for k, p in enumerate(model.params):
+                half = 1.96 * math.sqrt(gf.covariance[k, k])
+                if p[1] is not None and (not math.isfinite(half) or half > HOLD_REL * abs(vals[p])):
+                    new[p] = (vals[p] - half, vals[p] + half)
+            if not hold_unidentified or not new or attempt:
+                break
+            held = frozenset(new)
+            held_ci = new
+            first_start = start
+        warnings += group_warnings
+        for p, (lo_, hi_) in held_ci.items():
+            warnings.append(FitWarning(
+                "held", (model.label(p),), float("nan"),
+                f"{gname}: {model.label(p)} is not identifiable from these logs (fitted 95% CI "
+                f"[{lo_:.3g}, {hi_:.3g}] {UNITS[p[0]]}, wider than +-{100 * HOLD_REL:.0f}% of the "
+                f"value): held at the vehicle value {model.base_value(p):.4g} and the others "
+                "refitted"))
         boot_ci: dict[tuple[str, int | None], tuple[float, float]] = {}
         if bootstrap:
             x = np.array([vals[p] for p in model.params]) / scale
@@ -937,7 +1053,6 @@ def fit_thruster(
             for j, p in enumerate(model.params):
                 lo, hi = np.percentile(draws[:, j], [2.5, 97.5])
                 boot_ci[p] = (float(lo), float(hi))
-        total += model.nfev
         group_fits[gname] = gf
         for p, v in vals.items():
             if p[1] is None:
@@ -946,17 +1061,25 @@ def fit_thruster(
             names = [p for p in fit if p in PER_THRUSTER]
             idx = {p: k for k, p in enumerate(model.params)}
             ci: dict[str, tuple[float, float]] = {}
+            value: dict[str, float] = {}
+            begin: dict[str, float] = {}
             for name in names:
+                if (name, i) in held_ci:
+                    value[name] = model.base_value((name, i))
+                    ci[name] = held_ci[(name, i)]
+                    begin[name] = first_start[(name, i)]
+                    continue
                 k = idx[(name, i)]
                 half = 1.96 * math.sqrt(gf.covariance[k, k])
+                value[name] = vals[(name, i)]
                 ci[name] = (vals[(name, i)] - half, vals[(name, i)] + half)
+                begin[name] = start[(name, i)]
             estimates[i + 1] = ThrusterEstimate(
-                thruster=i + 1, group=gname,
-                values={name: vals[(name, i)] for name in names},
-                ci95=ci,
+                thruster=i + 1, group=gname, values=value, ci95=ci,
                 vehicle_values={name: model.base_value((name, i)) for name in names},
-                start={name: start[(name, i)] for name in names},
+                start=begin,
                 ci95_bootstrap={name: boot_ci[(name, i)] for name in names if (name, i) in boot_ci},
+                held=tuple(name for name in names if (name, i) in held_ci),
             )
     return ThrusterFit(thrusters=estimates, groups=group_fits, warnings=tuple(warnings),
                        evaluations=total, vehicle=vehicle, fitted=fit, shared=shared,
