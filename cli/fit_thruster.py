@@ -10,7 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from auvlog import __version__
-from auvlog.fit.thruster import UNITS, ThrusterFit, fit_thruster, validate
+from auvlog.fit.thruster import DEFAULT_FIT, UNITS, ThrusterFit, fit_thruster, validate
 from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
 from auvlog_cli.common import echo_json, handle_errors
@@ -69,7 +69,7 @@ def thruster(
     ] = None,
     param: Annotated[
         list[str] | None,
-        typer.Option("--param", help="Constants to fit (default K_1 K_2 tau)."),
+        typer.Option("--param", help="Constants to fit (default: K_1 K_2 tau C_n lam0 lam1)."),
     ] = None,
     write_vehicle: Annotated[
         Path | None, typer.Option(help="Write a vehicle file with the fitted constants.")
@@ -81,7 +81,7 @@ def thruster(
     base = load_vehicle(vehicle)
     frames = _read(logs)
     fit = fit_thruster(
-        frames, base, fit=tuple(param or ("K_1", "K_2", "tau")),
+        frames, base, fit=tuple(param or DEFAULT_FIT),
         thrusters=tuple(thruster_ids) if thruster_ids else None, bootstrap=bootstrap, seed=seed,
     )
     val = validate(fit, _read(validate_logs)) if validate_logs else None

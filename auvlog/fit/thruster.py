@@ -73,8 +73,9 @@ GROUPS = {"surge": ((0, 1), 0, "u"), "heave": ((2, 3), 2, "w")}
 """Group name -> (thruster indices 0..3, degree of freedom in nu, speed channel)."""
 DRAG = {0: ("X_uu", X_UU), 2: ("Z_ww", Z_WW)}
 
-H_MAX = 0.05
-"""Longest RK4 sub-step (s) of the model; the speed-loop shaft pole is near -6 1/s."""
+H_MAX = 0.1
+"""Longest RK4 sub-step (s) of the model. With the torque as input the fastest pole is the
+open-loop shaft's, (2 K_1 |n| + 2 pi K_n) / (2 pi J_m), about -1 1/s."""
 SPIN_MIN = 0.05
 """A thruster whose |n| never exceeds this (rev/s) is taken as not spinning."""
 CORR_WARN = 0.95
@@ -83,6 +84,9 @@ REL_CI_WARN = 0.5
 DEFAULT_FIT = ("K_1", "K_2", "tau", "C_n", "lam0", "lam1")
 """Fitted by default: the loss scale and C_n as well, since K_2 Delta and tau are only as good
 as the loss Delta the model computes (docs/fit.md)."""
+PREDICT_WARN = 0.1
+"""Per-sample shaft-speed change driven by the unlogged torque (sqrt(q dt) of the Kalman
+filter), relative to the RMS shaft speed, above which a thruster's fit is flagged."""
 HOLD_REL = 1.0
 """A per-thruster constant whose 95% half-width exceeds this fraction of its value (its sign
 is not even known) is held at the vehicle value and the rest refitted (``hold_unidentified``)."""
@@ -741,6 +745,10 @@ def _bounds(model: _GroupModel, params: list[tuple[str, int | None]], scale: np.
         if p[0] in POSITIVE and base > 0:
             lo.append(RUNOFF[0] * base / s)
             hi.append(RUNOFF[1] * base / s)
+        elif p[0] in SHARED:
+            # a loss fraction: >= 0 (eq. 39 forcing lam(u) C_n n|n|, loss only shrinks thrust)
+            lo.append(0.0)
+            hi.append(max(1.0 / s, 1.0))
         else:
             lo.append(-RUNOFF[1])
             hi.append(RUNOFF[1])
@@ -778,7 +786,9 @@ def _corr(cov: np.ndarray) -> np.ndarray:
 
 def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list[_Segment],
                fit: tuple[str, ...], misalignment: bool, warnings: list[FitWarning],
-               kalman: bool = True, held: frozenset[Key] = frozenset()
+               kalman: bool = True, held: frozenset[Key] = frozenset(),
+               strict_sign: bool = True, kf0: np.ndarray | None = None,
+               warm: dict[Key, float] | None = None
                ) -> tuple[GroupFit, dict[Key, float], dict[Key, float], _GroupModel, np.ndarray]:
     params: list[tuple[str, int | None]] = [(p, i) for i in members for p in fit
                                             if p in PER_THRUSTER and (p, i) not in held]
@@ -797,11 +807,13 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
             model.kf[c] = (sg ** 2 / dt_med if kalman else 0.0, sg ** 2)
         else:
             model.sigma[c] = sg
+    if kf0 is not None:
+        model.kf[:] = kf0
     start, notes = _regression_start(model, fit)
     for note in notes:
         warnings.append(FitWarning("start", (), float("nan"), f"{name}: {note}"))
     scale = _scales(model, params)
-    x0 = np.array([start[p] for p in params]) / scale
+    x0 = np.array([(warm or start).get(p, start[p]) for p in params]) / scale
     lo, hi = _bounds(model, params, scale)
     x0 = np.clip(x0, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
 
@@ -811,7 +823,7 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
     def rescale(x: np.ndarray, tune: bool = True) -> None:
         """Noise model at ``x``: Kalman q, R by ML, then each channel's residual scale."""
         TH, P = model.arrays(x * scale)
-        if kalman and tune:
+        if kalman and tune and kf0 is None:
             model.tune_kalman(TH, P)
         model.sigma[:] = 1.0
         for c, r in enumerate(model.normalized(TH, P)):
@@ -822,13 +834,13 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
     if not math.isfinite(base_cost):
         raise FitError(f"{name}: the model cannot be simulated from the start values")
     x = x0
-    for tol in (1e-4, 1e-8):
+    for tol in ((1e-4, 1e-8) if warm is None else (1e-8,)):
         sol = optimize.least_squares(fun, x, bounds=(lo, hi), x_scale=1.0, method="trf",
                                      xtol=tol, ftol=tol, max_nfev=100)
         if sol.status <= 0 or not np.all(np.isfinite(sol.x)):
             raise FitError(f"{name}: output-error fit failed ({sol.message})")
         x = sol.x
-        rescale(x, tune=tol > 1e-6)
+        rescale(x, tune=tol > 1e-6 or warm is not None)
     # run-off to non-physical values
     for p, xv, a, b in zip(params, x, lo, hi, strict=True):
         if p[0] in POSITIVE and (xv <= a * 1.01 or xv >= b * 0.99):
@@ -842,6 +854,18 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
     parts = model.raw_residuals(TH, P)
     rmse = {ch: float(np.sqrt(np.mean(r ** 2))) for ch, r in zip(chans, parts, strict=True)
             if r.size}
+    for j, ch in enumerate(chans[:m]):
+        # speed change per sample that the unlogged torque drives, against the speed itself
+        step = math.sqrt(float(model.kf[j, 0]) * dt_med)
+        level = float(np.sqrt(np.mean(data[j] ** 2)))
+        ratio = step / max(level, 1e-9)
+        if ratio > PREDICT_WARN:
+            warnings.append(FitWarning(
+                "prediction", (ch,), ratio,
+                f"{name}: the torque between log samples, which the log does not have, moves "
+                f"{ch} by {step:.2g} rev/s per sample, {100 * ratio:.0f}% of its RMS "
+                f"{level:.2g} rev/s (a thruster chattering about zero): its constants are not "
+                "reliable, whatever their intervals say"))
     # extended set: fitted + constants held at vehicle values (C_n, loss scale, drag)
     extra: list[tuple[str, int | None]] = [("C_n", i) for i in members if ("C_n", i) not in params]
     extra += [(p, None) for p in SHARED if (p, None) not in params]
@@ -893,7 +917,7 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
                 "interval", (labels[j],), rel,
                 f"{name}: {labels[j]} = {values[j]:.4g} +- {half:.3g} (95%, +-{100 * rel:.0f}%): "
                 "poorly identified by these logs"))
-        if p[0] == "K_2" and values[j] + half < 0:
+        if p[0] == "K_2" and values[j] + half < 0 and strict_sign:
             raise FitError(f"{name}: {labels[j]} = {values[j]:.4g} is significantly negative "
                            f"(95% CI upper {values[j] + half:.3g}): non-physical", field="K_2")
     for a in range(len(ext)):
@@ -1019,19 +1043,31 @@ def fit_thruster(
     shared: dict[str, float] = {}
     rng = np.random.default_rng(seed)
     total = 0
+    group_vehicle = vehicle
     for gname, members in groups.items():
+        # the loss scale is shared: fitted in the first group (surge, where the loss is
+        # large), held at that value in the next
+        gfit = fit if not shared else tuple(p for p in fit if p not in SHARED)
         held: frozenset[Key] = frozenset()
         held_ci: dict[Key, tuple[float, float]] = {}
         first_start: dict[Key, float] = {}
+        kf_first: np.ndarray | None = None
+        vals: dict[Key, float] = {}
         for attempt in range(2):
             group_warnings: list[FitWarning] = []
-            gf, vals, start, model, scale = _fit_group(vehicle, gname, members, segs, fit,
-                                                       misalignment, group_warnings, kalman, held)
+            gf, vals, start, model, scale = _fit_group(
+                group_vehicle, gname, members, segs, gfit, misalignment, group_warnings, kalman,
+                held,
+                strict_sign=attempt > 0 or not hold_unidentified, kf0=kf_first,
+                warm=vals if attempt else None)
+            kf_first = model.kf.copy()
             total += model.nfev
             new: dict[Key, tuple[float, float]] = {}
             for k, p in enumerate(model.params):
                 half = 1.96 * math.sqrt(gf.covariance[k, k])
-                if p[1] is not None and (not math.isfinite(half) or half > HOLD_REL * abs(vals[p])):
+                wide = not math.isfinite(half) or half > HOLD_REL * abs(vals[p])
+                negative = p[0] == "K_2" and vals[p] + half < 0
+                if p[1] is not None and (wide or negative):
                     new[p] = (vals[p] - half, vals[p] + half)
             if not hold_unidentified or not new or attempt:
                 break
@@ -1043,9 +1079,9 @@ def fit_thruster(
             warnings.append(FitWarning(
                 "held", (model.label(p),), float("nan"),
                 f"{gname}: {model.label(p)} is not identifiable from these logs (fitted 95% CI "
-                f"[{lo_:.3g}, {hi_:.3g}] {UNITS[p[0]]}, wider than +-{100 * HOLD_REL:.0f}% of the "
-                f"value): held at the vehicle value {model.base_value(p):.4g} and the others "
-                "refitted"))
+                f"[{lo_:.3g}, {hi_:.3g}] {UNITS[p[0]]}: wider than +-{100 * HOLD_REL:.0f}% of the "
+                f"value, or non-physical): held at the vehicle value {model.base_value(p):.4g} "
+                "and the others refitted"))
         boot_ci: dict[tuple[str, int | None], tuple[float, float]] = {}
         if bootstrap:
             x = np.array([vals[p] for p in model.params]) / scale
@@ -1057,6 +1093,8 @@ def fit_thruster(
         for p, v in vals.items():
             if p[1] is None:
                 shared[p[0]] = v
+        if shared:
+            group_vehicle = vehicle.with_values(loss_truth=dict(shared))
         for i in members:
             names = [p for p in fit if p in PER_THRUSTER]
             idx = {p: k for k, p in enumerate(model.params)}
