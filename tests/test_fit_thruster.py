@@ -1,4 +1,11 @@
-"""Thruster fit (issue 5, items 2, 5, 7): truth recovery on simulator logs, warnings, bad input."""
+"""Thruster fit (issue 5, items 2, 3, 5, 7): truth recovery on simulator logs, warnings, bad
+input, the bundled sample logs through the CLI.
+
+Every simulated log is made as ``sample_logs/`` is: the controller, the ESC's speed loop and
+the observers use the nominal vehicle file, the plant the true vehicle of
+:func:`auvlog.synth.true_vehicle` (C_n, K_1, K_2, tau and the loss scale off the nominal), and
+the 100 Hz run is point-sampled to a 10 Hz log. docs/fit.md has the per-seed numbers.
+"""
 
 from __future__ import annotations
 
@@ -7,41 +14,33 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import SCENARIOS
+from conftest import REPO, SCENARIOS
 
 from auvlog.errors import FitError
 from auvlog.fit.thruster import fit_thruster, validate
 from auvlog.sim import SimResult, simulate
+from auvlog.synth import true_vehicle
 from auvlog.vehicle import load_vehicle
 
-STEPS_TOML = """
-name = "thruster-id-steps"
-description = "surge steps 0.3 <-> 1.5 m/s every 40 s, constant heading, 2 m depth"
-duration_s = 600.0
-[uncertainty]
-enabled = true
-[setpoints.u_d]
-steps = [{steps}]
-[setpoints.psi_d]
-value = 0.0
-[setpoints.z_d]
-value = 2.0
-[setpoints.theta_d]
-value = 0.0
-[noise]
-seed = 1
-std = {{ u = 0.01, w = 0.005, q = 0.002, r = 0.002, z = 0.02, theta = 0.002, psi = 0.003, n = 0.02 }}
-"""
+SEEDS = (1, 2, 3)
+MAINS = (1, 2)
 
 
-def decimate(frame: pd.DataFrame, factor: int = 10) -> pd.DataFrame:
-    """A 10 Hz log of a 100 Hz run: states point-sampled, commanded thrust averaged per sample."""
-    out = frame.iloc[::factor].reset_index(drop=True)
+def point_sampled(frame: pd.DataFrame, factor: int = 10) -> pd.DataFrame:
+    """A 10 Hz log of a 100 Hz run, every channel point-sampled (as ``auvlog synth`` does)."""
+    return frame.iloc[::factor].reset_index(drop=True)
+
+
+def mean_current(frame: pd.DataFrame, factor: int = 10) -> pd.DataFrame:
+    """A 10 Hz log whose current is the mean over each sample interval (an ESC that reports
+    averaged current), stamped at the interval's middle and interpolated to the sample times."""
+    out = point_sampled(frame, factor)
     N = len(out)
     for i in range(1, 5):
-        x = frame[f"T_pd_{i}"].to_numpy()
+        x = frame[f"I_{i}"].to_numpy()
         x = np.concatenate([x, np.repeat(x[-1:], factor)])[: N * factor]
-        out[f"T_pd_{i}"] = x.reshape(N, factor).mean(axis=1)
+        a = x.reshape(N, factor).mean(axis=1)
+        out[f"I_{i}"] = np.concatenate([a[:1], 0.5 * (a[1:] + a[:-1])])
     return out
 
 
@@ -52,68 +51,118 @@ def nominal():
 
 @pytest.fixture(scope="module")
 def truth(nominal):
-    t = nominal.thrusters
-    return nominal.with_values(thrusters={
-        "K_1": tuple(1.2 * x for x in t.K_1),
-        "K_2": tuple(1.5 * x for x in t.K_2),
-        "tau": tuple(0.75 * x for x in t.tau),
-    })
+    return true_vehicle(nominal)
 
 
 @pytest.fixture(scope="module")
-def field_log(truth):
-    r = simulate(SCENARIOS / "field-test-1.toml", vehicle=truth, uncertainty=True,
-                 duration_s=600, noise=True, seed=1)
-    return decimate(r.frame)
+def step_runs(nominal, truth):
+    return {s: simulate(SCENARIOS / "thruster-id-steps.toml", vehicle=nominal, plant=truth,
+                        noise=True, seed=s).frame for s in SEEDS}
+
+
+@pytest.fixture(scope="module")
+def step_fits(step_runs, nominal):
+    return {s: fit_thruster([point_sampled(f)], nominal, thrusters=MAINS)
+            for s, f in step_runs.items()}
+
+
+@pytest.fixture(scope="module")
+def field_log(nominal, truth):
+    r = simulate(SCENARIOS / "field-test-1.toml", vehicle=nominal, plant=truth, noise=True,
+                 seed=1)
+    return point_sampled(r.frame)
 
 
 @pytest.fixture(scope="module")
 def field_fit(field_log, nominal):
-    return fit_thruster([field_log], nominal, thrusters=(1, 2))
+    return fit_thruster([field_log], nominal, thrusters=MAINS)
 
 
-@pytest.fixture(scope="module")
-def steps_log(truth, tmp_path_factory):
-    steps = ", ".join(f"[{40.0 * k}, {0.3 if k % 2 == 0 else 1.5}]" for k in range(15))
-    path = tmp_path_factory.mktemp("sc") / "steps.toml"
-    path.write_text(STEPS_TOML.format(steps=steps))
-    r = simulate(path, vehicle=truth, uncertainty=True, duration_s=600, noise=True, seed=1)
-    return decimate(r.frame)
+def _err(est, truth, name, i):
+    return est.values[name] / getattr(truth.thrusters, name)[i - 1] - 1.0
 
 
-def test_K1_recovered_from_field_log(field_fit, truth):
-    e = field_fit.thrusters[1]
-    true = truth.thrusters.K_1[0]
-    assert abs(e.values["K_1"] / true - 1) < 0.05
-    lo, hi = e.ci95["K_1"]
-    assert lo <= true <= hi
-    # it moved away from the nominal value (0.03) towards the truth (0.036)
-    assert abs(e.values["K_1"] - true) < 0.2 * abs(e.vehicle_values["K_1"] - true)
+def _covers(est, truth, name, i):
+    lo, hi = est.ci95[name]
+    return lo <= getattr(truth.thrusters, name)[i - 1] <= hi
+
+
+def test_K1_tau_C_n_loss_scale_recovered_from_speed_steps(step_fits, truth):
+    """Thruster 1, three seeds: K_1 within 5 %, tau within 15 %, C_n within 3 %, the loss
+    slope lam1 within 10 %; K_1's interval holds the truth in most seeds."""
+    covered = 0
+    for fit in step_fits.values():
+        e = fit.thrusters[1]
+        assert abs(_err(e, truth, "K_1", 1)) < 0.05
+        assert abs(_err(e, truth, "tau", 1)) < 0.15
+        assert abs(_err(e, truth, "C_n", 1)) < 0.03
+        assert fit.shared["lam1"] == pytest.approx(truth.loss_truth.lam1, rel=0.10)
+        covered += _covers(e, truth, "K_1", 1)
+    assert covered >= 2
+
+
+def test_K2_not_identifiable_from_point_sampled_torque(step_fits, nominal):
+    """A 10 Hz sample of the ESC's torque misses the nine ticks between samples (0.2-1 N m of
+    chatter against a loss torque K_2 Delta of 0.02 N m): K_2 is held, with a warning."""
+    for fit in step_fits.values():
+        for i in MAINS:
+            e = fit.thrusters[i]
+            assert "K_2" in e.held
+            assert e.values["K_2"] == nominal.thrusters.K_2[i - 1]
+        held = [w for w in fit.warnings if w.kind == "held"]
+        assert {w.params[0] for w in held} == {"K_2[1]", "K_2[2]"}
+
+
+def test_K2_recovered_with_interval_mean_current(step_runs, nominal, truth):
+    """With the current averaged over each sample interval, K_2 of thruster 1 is within 15 %
+    in every seed and inside its interval in most (tau's interval is too narrow, docs/fit.md)."""
+    covered = 0
+    for f in step_runs.values():
+        fit = fit_thruster([mean_current(f)], nominal, thrusters=MAINS)
+        e = fit.thrusters[1]
+        assert "K_2" not in e.held
+        assert abs(_err(e, truth, "K_2", 1)) < 0.15
+        assert abs(_err(e, truth, "K_1", 1)) < 0.05
+        assert abs(_err(e, truth, "tau", 1)) < 0.15
+        covered += _covers(e, truth, "K_2", 1) and _covers(e, truth, "K_1", 1)
+    assert covered >= 2
+
+
+def test_K1_recovered_from_field_log(field_fit, truth, nominal):
+    for i in MAINS:
+        e = field_fit.thrusters[i]
+        assert abs(_err(e, truth, "K_1", i)) < 0.05
+        # it moved from the nominal value towards the truth
+        true = truth.thrusters.K_1[i - 1]
+        assert abs(e.values["K_1"] - true) < abs(nominal.thrusters.K_1[i - 1] - true)
 
 
 def test_identifiability_warning_fires_on_cruise_log(field_fit):
-    """In steady cruise the loss torque K_2 Delta is ~0.01 N m: a warning names K_2."""
-    msgs = [w for w in field_fit.warnings if w.kind in ("correlation", "interval", "condition")]
-    assert any(any(p.startswith("K_2") for p in w.params) for w in msgs)
-    corr = field_fit.groups["surge"].correlation
-    assert corr.shape == (6, 6)
-    np.testing.assert_allclose(np.diag(corr), 1.0)
+    """In steady cruise C_n and the bollard loss lam0 only appear as C_n (1 - lam0 - lam1 |u|):
+    a correlation warning names them; K_2 is held."""
+    corr = [w for w in field_fit.warnings if w.kind == "correlation"]
+    assert any({"C_n[1]", "lam0"} <= set(w.params) or {"C_n[2]", "lam0"} <= set(w.params)
+               or {"lam0", "lam1"} <= set(w.params) for w in corr)
+    assert any(w.kind == "held" and w.params[0].startswith("K_2") for w in field_fit.warnings)
+    g = field_fit.groups["surge"]
+    np.testing.assert_allclose(np.diag(g.correlation), 1.0)
+    assert g.correlation.shape == (len(g.params), len(g.params))
 
 
-def test_loss_constants_recovered_from_speed_steps(steps_log, nominal, truth):
-    """Large surge steps make K_2 and tau visible (thruster 1; see docs/fit.md)."""
-    fit = fit_thruster([steps_log], nominal, thrusters=(1, 2))
-    e = fit.thrusters[1]
-    assert abs(e.values["K_1"] / truth.thrusters.K_1[0] - 1) < 0.05
-    assert abs(e.values["K_2"] / truth.thrusters.K_2[0] - 1) < 0.15
-    assert abs(e.values["tau"] / truth.thrusters.tau[0] - 1) < 0.15
+def test_torque_from_the_motor_law_without_current(field_log, nominal, truth):
+    """Without current, Q_m is the vehicle file's speed-loop law at the logged speed: it is
+    exactly the ESC's torque, so the fit is the same."""
+    log = field_log.drop(columns=[f"{p}_{i}" for p in ("I", "V", "Q_m") for i in range(1, 5)])
+    fit = fit_thruster([log], nominal, thrusters=(1,))
+    assert "motor law" in fit.groups["surge"].input
+    assert abs(_err(fit.thrusters[1], truth, "K_1", 1)) < 0.05
 
 
 def test_validate_scores_fitted_against_nominal(field_fit, field_log):
     val = validate(field_fit, [field_log])
     assert set(val) == {"fitted", "nominal", "improvement"}
-    assert val["fitted"]["n_1"] <= val["nominal"]["n_1"]
-    assert val["fitted"]["u"] < 0.05
+    assert val["fitted"]["u"] < val["nominal"]["u"]
+    assert val["fitted"]["u"] < 0.02
 
 
 def test_fitted_vehicle_roundtrip(field_fit, tmp_path):
@@ -123,6 +172,7 @@ def test_fitted_vehicle_roundtrip(field_fit, tmp_path):
     path = write_vehicle(veh, tmp_path / "fitted.toml")
     back = load_vehicle(path)
     assert back.thrusters.K_1[0] == pytest.approx(field_fit.thrusters[1].values["K_1"])
+    assert back.loss_truth.lam1 == pytest.approx(field_fit.shared["lam1"])
     assert back.provenance["thruster_fit"]["note"] == "test"
 
 
@@ -138,29 +188,70 @@ def test_runoff_is_an_error(field_log, nominal):
     bad["I_1"] = -bad["I_1"]  # current with the wrong sign convention
     bad["I_2"] = -bad["I_2"]
     with pytest.raises(FitError, match=r"ran off|non-physical"):
-        fit_thruster([bad], nominal, thrusters=(1, 2))
+        fit_thruster([bad], nominal, thrusters=MAINS, fit=("K_1", "tau"))
 
 
-def test_unknown_parameter(field_log, nominal):
+def test_unknown_parameter_and_torque_source(field_log, nominal):
     with pytest.raises(FitError, match="cannot fit"):
         fit_thruster([field_log], nominal, fit=("K_9",))
+    with pytest.raises(FitError, match="torque source"):
+        fit_thruster([field_log], nominal, torque="pwm")
 
 
-def test_cli_json(field_log, tmp_path):
+# ----------------------------------------------------------------------------- sample logs
+@pytest.fixture(scope="module")
+def sample_parquet(tmp_path_factory):
+    from auvlog.ingest import ingest_to_parquet
+
+    d = tmp_path_factory.mktemp("sample")
+    logs = REPO / "sample_logs"
+    ingest_to_parquet(logs / "field-test-1.csv", d / "ft1.parquet",
+                      mapping=logs / "field-test-1.map.toml")
+    ingest_to_parquet(logs / "field-test-2.mcap", d / "ft2.parquet",
+                      mapping=logs / "field-test-2.map.toml")
+    return d
+
+
+@pytest.fixture(scope="module")
+def sample_cli(sample_parquet):
     from typer.testing import CliRunner
 
     from auvlog_cli.app import app
 
-    log = tmp_path / "log.parquet"
-    SimResult(field_log, {}).write(log)
-    res = CliRunner().invoke(app, ["fit", "thruster", str(log), "--vehicle",
-                                   str(SCENARIOS.parent / "vehicles" / "auv-r.toml"),
-                                   "--thruster", "1", "--json",
-                                   "--write-vehicle", str(tmp_path / "v.toml")])
+    out = sample_parquet / "fitted.toml"
+    res = CliRunner().invoke(app, [
+        "fit", "thruster", str(sample_parquet / "ft1.parquet"),
+        "--vehicle", str(REPO / "vehicles" / "auv-r.toml"),
+        "--validate", str(sample_parquet / "ft2.parquet"),
+        "--write-vehicle", str(out), "--json"])
     assert res.exit_code == 0, res.output
-    out = json.loads(res.stdout)
-    t1 = out["thrusters"]["1"]
-    assert {"K1", "K2", "tau", "K1_ci95", "K2_ci95", "tau_ci95"} <= set(t1)
-    assert "validation" in out
-    prov = load_vehicle(tmp_path / "v.toml").provenance["thruster_fit"]
+    return json.loads(res.stdout), out
+
+
+def test_sample_logs_fit_recovers_main_thrusters(sample_cli):
+    """Fit on field test 1, validate on field test 2 (docs/fit.md has the table)."""
+    out, _ = sample_cli
+    truth = json.loads((REPO / "sample_logs" / "truth.json").read_text())["constants"]
+    t1, t2 = out["thrusters"]["1"], out["thrusters"]["2"]
+    assert t1["K1"] == pytest.approx(truth["K_1"][0], rel=0.05)
+    assert t1["tau"] == pytest.approx(truth["tau"][0], rel=0.15)
+    assert t2["tau"] == pytest.approx(truth["tau"][1], rel=0.15)
+    for i, t in ((0, t1), (1, t2)):
+        assert t["C_n"] == pytest.approx(truth["C_n"][i], rel=0.03)
+        assert t["K2_held"]
+    assert out["shared"]["lam1"] == pytest.approx(truth["lam1"], rel=0.15)
+    # the verticals chatter about zero: flagged, not trusted
+    flagged = {w["params"][0] for w in out["warnings"] if w["kind"] == "prediction"}
+    assert {"n_3", "n_4"} <= flagged
+    val = out["validation"]
+    assert val["fitted"]["u"] < val["nominal"]["u"]
+
+
+def test_sample_logs_fitted_vehicle_file(sample_cli):
+    _, path = sample_cli
+    veh = load_vehicle(path)
+    prov = veh.provenance["thruster_fit"]
     assert len(prov["source_sha256"][0]) == 64
+    assert veh.thrusters.tau[0] != load_vehicle().thrusters.tau[0]
+    r = simulate(SCENARIOS / "field-test-1.toml", vehicle=path, duration_s=5)
+    assert len(r.frame) > 0

@@ -924,7 +924,11 @@ def _fit_group(vehicle: Vehicle, name: str, members: tuple[int, ...], segs: list
         for b in range(a + 1, len(ext)):
             if a >= len(params) and b >= len(params):
                 continue
+            # the larger of: correlation among the fitted constants (the held ones at their
+            # values), and in the extended set (the held ones free too)
             c = corr_ext[a, b]
+            if b < len(params) and abs(corr[a, b]) > abs(c):
+                c = corr[a, b]
             if abs(c) > CORR_WARN:
                 held = [ext_labels[k] for k in (a, b) if k >= len(params)]
                 tail = (f"; the fit holds {held[0]} at the vehicle value, so the estimate of the "
