@@ -3,7 +3,9 @@
 ``time_thrust_curve()``: the thrust-curve fit (eq. 38, all four candidate models, AICc) on a
 realistic tank dataset: 4 thrusters x 201 PWM steps (1100-1900 us by 4 us, as in the Blue
 Robotics T200 tables) x 20 logged samples per step = 16,080 rows, noise 0.05 N + 2 % of |F|.
-The script ends with the line ``RESULT thrust_curve_s=<s>`` (the thruster fit comes later).
+``time_thruster_fit()``: the thruster fit (eqs. 39, 41, 4) on a 600 s, 10 Hz log, all four
+thrusters (target: under 10 s on a 2-core machine). The script ends with the line
+``RESULT thrust_curve_s=<s> thruster_fit_s=<s> evaluations=<n>``.
 """
 
 from __future__ import annotations
@@ -46,38 +48,29 @@ def time_thrust_curve(repeats: int = 3) -> float:
 
 def time_thruster_fit() -> tuple[float, int]:
     """Seconds and model evaluations of :func:`auvlog.fit.thruster.fit_thruster` (all 4
-    thrusters, K_1, K_2, tau) on a 600 s, 10 Hz simulated field-test-1 log (commanded thrust
-    averaged per sample). Numba compilation is excluded (one warm-up fit on 60 s first)."""
+    thrusters; the default constants K_1, K_2, tau, C_n per thruster and the loss scale
+    lam0, lam1) on a 600 s, 10 Hz field-test-1 log made as ``sample_logs/`` is: nominal
+    vehicle file in the controller and the ESC, the true vehicle of
+    :func:`auvlog.synth.true_vehicle` in the plant, every channel point-sampled to 10 Hz.
+    Numba compilation is excluded (one warm-up fit on 60 s first)."""
     from auvlog.errors import FitError
     from auvlog.fit.thruster import fit_thruster
     from auvlog.sim import simulate
+    from auvlog.synth import true_vehicle
     from auvlog.vehicle import REPO_ROOT, load_vehicle
 
     vehicle = load_vehicle()
-    frame = simulate(REPO_ROOT / "scenarios" / "field-test-1.toml", duration_s=600.0,
-                     noise=True, seed=1).frame
+    frame = simulate(REPO_ROOT / "scenarios" / "field-test-1.toml", vehicle=vehicle,
+                     plant=true_vehicle(vehicle), duration_s=600.0, noise=True, seed=1).frame
     log = frame.iloc[::10].reset_index(drop=True)
-    for i in range(1, 5):
-        x = frame[f"T_pd_{i}"].to_numpy()
-        x = np.concatenate([x, np.repeat(x[-1:], 10)])[: len(log) * 10]
-        log[f"T_pd_{i}"] = x.reshape(len(log), 10).mean(axis=1)
     with contextlib.suppress(FitError):  # compile
-        fit_thruster([log.iloc[:1200]], vehicle, thrusters=(1,))
+        fit_thruster([log.iloc[:600]], vehicle, thrusters=(1,), fit=("K_1",))
     t0 = time.perf_counter()
-    try:
-        fit = fit_thruster([log], vehicle)
-        evaluations = fit.evaluations
-    except FitError as err:  # all four: the verticals may run off (docs/fit.md)
-        print(f"thruster fit raised: {err}")
-        fit, evaluations = None, -1
+    fit = fit_thruster([log], vehicle)
     seconds = time.perf_counter() - t0
-    if fit is None:
-        fit = fit_thruster([log], vehicle, thrusters=(1, 2))
-        seconds = time.perf_counter() - t0
-        evaluations = fit.evaluations
-    print(f"thruster fit: {len(log)} rows, {sorted(fit.thrusters)}: {seconds:.3f} s, "
-          f"{evaluations} model evaluations")
-    return seconds, evaluations
+    print(f"thruster fit: {len(log)} rows, thrusters {sorted(fit.thrusters)}, "
+          f"{len(fit.fitted)} constants each: {seconds:.3f} s, {fit.evaluations} model evaluations")
+    return seconds, fit.evaluations
 
 
 def main() -> None:

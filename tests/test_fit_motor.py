@@ -21,7 +21,7 @@ def synthetic(R_a=0.8, K_e=0.45, seed=0, N=2000):
 def test_recovers_constants_with_ci():
     hits = 0
     for seed in range(20):
-        f = fit_motor(synthetic(seed=seed), 1)
+        f = fit_motor(synthetic(seed=seed), 1, method="ls")
         assert f.R_a == pytest.approx(0.8, rel=0.01)
         assert f.K_e == pytest.approx(0.45, rel=0.01)
         hits += f.R_a_ci95[0] <= 0.8 <= f.R_a_ci95[1]
@@ -54,12 +54,41 @@ def test_collinear_is_an_error():
     n = np.linspace(0, 5, 100)
     df = pd.DataFrame({"V_1": 3 * n, "I_1": 2 * n, "n_1": n})
     with pytest.raises(FitError, match="collinear"):
-        fit_motor(df, 1)
+        fit_motor(df, 1, method="ls")
 
 
 def test_never_spins_and_missing():
     df = pd.DataFrame({"V_1": np.ones(50), "I_1": np.ones(50), "n_1": np.zeros(50)})
     with pytest.raises(FitError, match="never spins"):
-        fit_motor(df, 1)
+        fit_motor(df, 1, method="ls")
     with pytest.raises(MissingChannelError):
-        fit_motor(df.drop(columns="V_1"), 1)
+        fit_motor(df.drop(columns="V_1"), 1, method="ls")
+    with pytest.raises(MissingChannelError):
+        fit_motor(df, 1)  # instrumental variables need the time channel t
+    with pytest.raises(FitError, match="unknown method"):
+        fit_motor(df, 1, method="svd")
+
+
+@pytest.fixture(scope="module")
+def sample_log():
+    from conftest import REPO
+
+    from auvlog.ingest import ingest
+
+    logs = REPO / "sample_logs"
+    return ingest(logs / "field-test-1.csv", mapping=logs / "field-test-1.map.toml").frame
+
+
+def test_on_sample_log_instrumental_variables(sample_log):
+    """sample_logs/field-test-1 (true R_a = 1 ohm, K_e = 0.5 V s/rad): instrumental variables
+    within 2 % with the truth inside the interval for the mains; least squares is biased by
+    the speed noise the ESC's speed loop put into the current (outside its interval)."""
+    for i in (1, 2):
+        iv = fit_motor(sample_log, i)
+        assert iv.R_a == pytest.approx(1.0, rel=0.02)
+        assert iv.K_e == pytest.approx(0.5, rel=0.02)
+        assert iv.R_a_ci95[0] <= 1.0 <= iv.R_a_ci95[1]
+        assert iv.K_e_ci95[0] <= 0.5 <= iv.K_e_ci95[1]
+    ls = fit_motor(sample_log, 1, method="ls")
+    assert not ls.R_a_ci95[0] <= 1.0 <= ls.R_a_ci95[1]
+    assert abs(ls.R_a - 1.0) > abs(fit_motor(sample_log, 1).R_a - 1.0)

@@ -18,7 +18,7 @@ from conftest import REPO, SCENARIOS
 
 from auvlog.errors import FitError
 from auvlog.fit.thruster import fit_thruster, validate
-from auvlog.sim import SimResult, simulate
+from auvlog.sim import simulate
 from auvlog.synth import true_vehicle
 from auvlog.vehicle import load_vehicle
 

@@ -7,10 +7,17 @@ The simulator's motor truth model (docs/paper-reading.md; :mod:`auvlog.model.thr
     V = R_a I + K_e \\omega, \\qquad \\omega = 2 \\pi n, \\qquad Q_m = K_t I, \\quad K_t = K_e \\ (SI)
 
 with V [V], I [A], n [rev/s], R_a [ohm], K_e [V s/rad] = K_t [N m/A], Q_m [N m].
-:func:`fit_motor` fits R_a and K_e by linear least squares (no intercept) with 95 %
-confidence intervals. Voltage, current and speed alone determine R_a and K_e but not K_t:
-a torque measurement would be needed for that, so K_t = K_e is an assumption (exact for an
-ideal DC motor in SI units), stated in every result.
+:func:`fit_motor` fits R_a and K_e (no intercept) with 95 % confidence intervals, by
+instrumental variables (default) or ordinary least squares. Least squares is biased on an
+ESC log: the ESC's speed loop computes the current from the *measured* speed
+(Q_m = ... - k_speed n_meas, docs/model.md), so the speed noise e_k is in both regressors,
+I_k (with weight -k_speed / K_t) and n_k (+1), and in the equation error (-K_e 2 pi e_k).
+The instruments are the same regressors 0.2 s earlier (two samples at 10 Hz; more on a log
+resampled to a faster rate, whose interpolated neighbours share noise): correlated with the
+slowly varying current and speed, not with the noise now. Voltage, current and speed
+alone determine R_a and K_e but not K_t: a torque measurement would be needed for that,
+so K_t = K_e is an assumption (exact for an ideal DC motor in SI units), stated in every
+result.
 
 :func:`motor_torque_channel` turns a log into the motor moment Q_m of eq. (41): from the
 current (Q_m = K_t I) or, where only voltage is logged, from voltage and speed
@@ -20,6 +27,7 @@ replayed and fitted (:func:`auvlog.fit.thruster.fit_thruster` with the torque as
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -46,6 +54,7 @@ class MotorFit:
     r2: float
     n_points: int
     note: str = "K_t = K_e assumed (SI); V, I and n do not determine K_t by themselves"
+    method: str = "iv"
 
     @property
     def K_t(self) -> float:
@@ -57,7 +66,7 @@ class MotorFit:
             "R_a": self.R_a, "R_a_ci95": list(self.R_a_ci95),
             "K_e": self.K_e, "K_e_ci95": list(self.K_e_ci95),
             "K_t": self.K_t, "rmse_V": self.rmse_V, "r2": self.r2,
-            "n_points": self.n_points, "note": self.note,
+            "n_points": self.n_points, "note": self.note, "method": self.method,
         }
 
 
@@ -73,19 +82,39 @@ def _channels(frames: list[pd.DataFrame], names: list[str]) -> list[np.ndarray]:
     return out
 
 
-def fit_motor(frames: list[pd.DataFrame] | pd.DataFrame, thruster: int) -> MotorFit:
-    """Fit V = R_a I + K_e 2 pi n for ``thruster`` (1..4) by linear least squares.
+def fit_motor(frames: list[pd.DataFrame] | pd.DataFrame, thruster: int, *,
+              method: str = "iv", lag_s: float = 0.2) -> MotorFit:
+    """Fit V = R_a I + K_e 2 pi n for ``thruster`` (1..4).
 
-    Needs channels ``V_i`` [V], ``I_i`` [A], ``n_i`` [rev/s]. Raises :class:`FitError` when
-    current and speed do not vary independently enough to separate R_a from K_e (for a
-    thruster that never spins, or a log where I is proportional to n).
+    Needs channels ``V_i`` [V], ``I_i`` [A], ``n_i`` [rev/s] (and ``t`` [s] for ``iv``).
+    ``method``: ``"iv"`` instrumental variables, the regressors ``lag_s`` earlier as
+    instruments (see the module docstring); ``"ls"`` ordinary least squares (for data
+    without a speed loop, e.g. a bench test). Raises :class:`FitError` when current and speed
+    do not vary independently enough to separate R_a from K_e (for a thruster that never
+    spins, or a log where I is proportional to n).
     """
     if isinstance(frames, pd.DataFrame):
         frames = [frames]
     if not 1 <= thruster <= N_THRUSTERS:
         raise FitError(f"thruster must be 1..{N_THRUSTERS}, got {thruster}", field="thruster")
+    if method not in ("iv", "ls"):
+        raise FitError(f"unknown method {method!r} (iv, ls)", field="method")
     V, current, n = _channels(frames, [f"V_{thruster}", f"I_{thruster}", f"n_{thruster}"])
     ok = np.isfinite(V) & np.isfinite(current) & np.isfinite(n)
+    lag = 0
+    if method == "iv":
+        t = _channels(frames, ["t"])[0]
+        dt = float(np.median(np.diff(t)[np.diff(t) > 0]))
+        lag = max(1, round(lag_s / dt))
+        # instrument rows: the same log, ``lag`` rows earlier, both finite
+        starts = np.cumsum([0] + [len(f) for f in frames])
+        same = np.zeros(t.size, dtype=bool)
+        for a, b in itertools.pairwise(starts):
+            same[a + lag:b] = True
+        prev = np.roll(ok, lag)
+        ok = ok & same & prev
+        Zi = np.roll(current, lag)[ok]
+        Zn = TWO_PI * np.roll(n, lag)[ok]
     V, current, omega = V[ok], current[ok], TWO_PI * n[ok]
     if V.size < 10:
         raise FitError(f"thruster {thruster}: {V.size} valid samples of V, I, n; need >= 10",
@@ -107,12 +136,25 @@ def fit_motor(frames: list[pd.DataFrame] | pd.DataFrame, thruster: int) -> Motor
             "R_a and K_e cannot be separated: log a range of loads at each speed",
             field=f"I_{thruster}",
         )
-    coef, *_ = np.linalg.lstsq(An, V, rcond=None)
-    coef = coef / scale
-    resid = V - A @ coef
     dof = V.size - 2
-    s2 = float(resid @ resid) / dof
-    cov = s2 * np.linalg.inv(A.T @ A)
+    if method == "iv":
+        Z = np.column_stack([Zi, Zn])
+        ZA = Z.T @ A
+        if np.linalg.cond(ZA) > 1e8:
+            raise FitError(f"thruster {thruster}: the lagged current and speed are no instruments "
+                           "(the log does not vary slowly enough); use method='ls'",
+                           field=f"I_{thruster}")
+        coef = np.linalg.solve(ZA, Z.T @ V)
+        resid = V - A @ coef
+        s2 = float(resid @ resid) / dof
+        inv = np.linalg.inv(ZA)
+        cov = s2 * inv @ (Z.T @ Z) @ inv.T
+    else:
+        coef, *_ = np.linalg.lstsq(An, V, rcond=None)
+        coef = coef / scale
+        resid = V - A @ coef
+        s2 = float(resid @ resid) / dof
+        cov = s2 * np.linalg.inv(A.T @ A)
     half = stats.t.ppf(0.975, dof) * np.sqrt(np.diag(cov))
     ss_tot = float(np.sum((V - V.mean()) ** 2))
     r2 = 1.0 - float(resid @ resid) / ss_tot if ss_tot > 0 else float("nan")
@@ -125,6 +167,7 @@ def fit_motor(frames: list[pd.DataFrame] | pd.DataFrame, thruster: int) -> Motor
         thruster=thruster, R_a=R_a, K_e=K_e,
         R_a_ci95=(R_a - half[0], R_a + half[0]), K_e_ci95=(K_e - half[1], K_e + half[1]),
         rmse_V=math.sqrt(float(resid @ resid) / V.size), r2=r2, n_points=int(V.size),
+        method=method,
     )
 
 
