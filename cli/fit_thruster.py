@@ -35,8 +35,13 @@ def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
             if name in e.ci95_bootstrap:
                 b = e.ci95_bootstrap[name]
                 extra = f"  bootstrap [{b[0]:.4g}, {b[1]:.4g}]"
+            held = "  HELD (not identifiable; CI of the attempt)" if name in e.held else ""
             lines.append(f"  {name:5s} = {v:.5g} {UNITS[name]}  95% CI [{lo:.4g}, {hi:.4g}]"
-                         f"{extra}  (vehicle {e.vehicle_values[name]:.4g}, start {e.start[name]:.4g})")
+                         f"{extra}  (vehicle {e.vehicle_values[name]:.4g}, start {e.start[name]:.4g})"
+                         f"{held}")
+    if fit.shared:
+        lines.append("loss scale: " + ", ".join(f"{k} = {v:.4g} {UNITS[k]}"
+                                                for k, v in fit.shared.items()))
     for g in fit.groups.values():
         lines.append(f"group {g.name}: input {g.input}, condition {g.condition:.3g}, "
                      f"{g.evaluations} model evaluations")
@@ -75,16 +80,21 @@ def thruster(
         Path | None, typer.Option(help="Write a vehicle file with the fitted constants.")
     ] = None,
     seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+    torque: Annotated[
+        str, typer.Option(help="Source of Q_m: auto, current, Q_m, voltage, law (T_pd).")
+    ] = "auto",
     json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
-    """Fit K_1, K_2, tau (eqs. 39, 41) per thruster by output error against logged n, I, u, w."""
+    """Fit K_1, K_2, tau, C_n and the loss scale (eqs. 39, 41, 4) per thruster from logged
+    torque (current, or T_pd through the vehicle file's motor law), n, u and w."""
     base = load_vehicle(vehicle)
     frames = _read(logs)
     fit = fit_thruster(
         frames, base, fit=tuple(param or DEFAULT_FIT),
         thrusters=tuple(thruster_ids) if thruster_ids else None, bootstrap=bootstrap, seed=seed,
+        torque=torque,
     )
-    val = validate(fit, _read(validate_logs)) if validate_logs else None
+    val = validate(fit, _read(validate_logs), torque=torque) if validate_logs else None
     if json:
         out = fit.to_dict()
         out["validation"] = val or {}

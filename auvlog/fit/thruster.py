@@ -1,30 +1,42 @@
-"""Thruster constants K_1, K_2, tau (optionally K_n, J_m, C_n, loss scale) from lake logs.
+"""Thruster constants K_1, K_2, tau, C_n and the loss scale (optionally K_n, J_m) from lake logs.
 
-Output-error identification (issue 5, item 2). The model, per thruster i (SI; n in rev/s):
+Identification of the plant as the simulator runs it (issue 5, item 2; docs/fit.md). Per
+thruster i (SI; n in rev/s):
 
-* motor moment: the vehicle's motor law driven by the logged commanded thrust T_pd
-  (speed loop, or eq. 42), :func:`auvlog.model.thruster.motor_torque`; or, for a log
-  without T_pd, the logged torque channel (current, :mod:`auvlog.fit.motor`) as input;
-* shaft, eq. (41): 2 pi J_m dn/dt = Q_m - K_1 n|n| - K_2 Delta_T - 2 pi K_n n;
-* loss, eq. (39) with its forcing written out: dDelta_T/dt = -Delta_T / tau + w,
-  w = lam(u) C_n n|n| / tau, lam(u) = lam0 + lam1 |u| [lam1 in s/m], the lowest-order law
-  with the paper's qualitative loss (zero at zero thrust, growing with thrust and speed);
-  this is also the simulator's truth form, :func:`auvlog.model.thruster.loss_truth_rate`;
-* delivered thrust, eqs. (9), (38): F_i = C_n n|n| - Delta_T, which drives surge (mains 1, 2)
-  or heave (verticals 3, 4) through eq. (4), :func:`auvlog.model.dynamics.free_accel`, with
-  the other body rates and the pitch angle taken from the log.
+* motor moment Q_m [N m]: an *input*. A digital ESC computes it once per control tick from
+  the commanded thrust and the measured speed and holds it (docs/model.md), so a logged
+  current gives it directly, Q_m = K_t I (:mod:`auvlog.fit.motor`; or a logged ``Q_m_i``, or
+  voltage and speed); without current it is the vehicle file's (nominal) motor law at the
+  logged speed, :func:`auvlog.model.thruster.motor_torque` (T_pd, n_log), which is exactly
+  what the ESC computed at that tick. The fitted constants never enter the ESC law: the ESC
+  runs the vehicle file, the plant the true constants;
+* shaft, eq. (41): 2 pi J_m dn/dt = Q_m - K_1 n|n| - K_2 Delta_T - 2 pi K_n n, fitted in
+  K_1, K_2 (J_m, K_n) given Q_m, in prediction-error form: a scalar Kalman filter per shaft
+  whose process noise is the speed change driven by the torque between log samples, which
+  a 10 Hz log does not have (the ESC changes it at 100 Hz by 0.2-1 N m); its variance and
+  the speed-measurement variance are maximum-likelihood estimates. The innovations are
+  white, so the Jacobian intervals mean what they say (an output-error fit of the same
+  data has residuals 10x the speed noise and autocorrelated over seconds);
+* loss, eq. (39) with its forcing written out: dDelta_T/dt = (lam(u) C_n n|n| - Delta_T) / tau,
+  lam(u) = lam0 + lam1 |u| [lam1 in s/m] (:func:`auvlog.model.thruster.loss_truth_rate`),
+  the lowest-order law with the paper's qualitative loss (zero at zero thrust, growing with
+  thrust and speed), driven by the *logged* shaft speed, for all four thrusters;
+* delivered thrust, eqs. (9), (38): F_i = C_n n_i|n_i| - Delta_T,i (logged n), which drives
+  surge (group 1, 2) or heave (group 3, 4) through eq. (4),
+  :func:`auvlog.model.dynamics.free_accel`, with the misaligned H_Delta (eq. 7) and the other
+  body rates and the pitch angle from the log: an output-error problem in C_n, tau and the
+  loss scale. This is where C_n, lam0, lam1 and tau are seen; the loss torque K_2 Delta_T in
+  (41) is only ~1 % of the shaft torque.
 
-Thrusters that share a degree of freedom are fitted together (group "surge": 1, 2 against
-u; group "heave": 3, 4 against w). The outputs compared with the log are the shaft speeds
-n_i, the motor moment (K_t I_i, when current is logged and T_pd drives the model) and the
-vehicle speed. scipy's ``least_squares`` minimises the noise-weighted output error, started
-from the equation-error (regression) solution; each channel's noise level is estimated
-from the data and re-estimated from the residuals (maximum likelihood with unknown
-variances). Confidence intervals come from the Jacobian (inflated for residual
-autocorrelation) and, optionally, from a bootstrap over log segments. Identifiability is
-judged from the data: correlations > 0.95 and the condition number of the scaled Jacobian,
-over the fitted constants and the constants held at the vehicle's values (C_n, the loss
-scale, the drag coefficient), plus the width of each interval.
+scipy's ``least_squares`` minimises the weighted innovations and speed errors, started from
+the equation-error (regression) solution. The loss scale is shared: fitted in the first group
+(surge), held there for the next. Confidence intervals come from the Jacobian (inflated for
+any remaining residual autocorrelation) and, optionally, from a bootstrap over log segments.
+Identifiability is judged from the data: correlations > 0.95, the condition number of the
+scaled Jacobian, over the fitted constants and the constants held at the vehicle's values
+(C_n, the loss scale, the drag coefficient), the width of each interval; a per-thruster
+constant whose interval is wider than its value, or a significantly negative K_2, is held at
+the vehicle value (with a warning) and the rest refitted.
 """
 
 from __future__ import annotations
@@ -992,31 +1004,43 @@ def fit_thruster(
     kalman: bool = True,
     hold_unidentified: bool = True,
 ) -> ThrusterFit:
-    """Fit thruster constants from lake logs by output error (see the module docstring).
+    """Fit thruster constants from lake logs (prediction error for the shafts, output error
+    for the vehicle speed; see the module docstring).
 
     Parameters
     ----------
     frames
         Logs in canonical channels (SI): ``t`` [s], ``u``, ``w`` [m/s], ``q`` [rad/s],
-        ``theta`` [rad] (``v``, ``r`` optional, taken as 0), ``n_i`` [rev/s], and ``T_pd_i`` [N]
-        or a torque channel (``I_i`` [A], ``Q_m_i`` [N m], or ``V_i`` [V]).
+        ``theta`` [rad] (``v``, ``r`` optional, taken as 0), ``n_i`` [rev/s], and a torque
+        channel (``I_i`` [A], ``Q_m_i`` [N m], ``V_i`` [V]) or ``T_pd_i`` [N]. Rows with a
+        missing value in a channel the fit uses are dropped (a warning counts them).
     vehicle
-        The nominal vehicle: start and held values, motor law, motor map, drag, loss scale.
+        The vehicle file the ESC and controller ran (nominal): its motor law and motor map
+        turn T_pd or current into Q_m; start and held values, drag, loss scale.
     fit
         Constants to fit: per thruster ``K_1`` [N m/(rev/s)^2], ``K_2`` [N m/N], ``tau`` [s],
         ``K_n`` [N m s], ``J_m`` [kg m^2], ``C_n`` [N/(rev/s)^2]; shared ``lam0`` [-],
-        ``lam1`` [s/m]. The others are held at the vehicle's values.
+        ``lam1`` [s/m] (default :data:`DEFAULT_FIT`). The others are held at the vehicle's
+        values.
     thrusters
         Which of 1..4 (default: those of each group that the logs have); a group is fitted when
         any of its thrusters is selected, the rest of the group joins it.
     bootstrap
         Number of bootstrap refits over ``segment_s``-long log segments (0: none).
     torque
-        Torque channel: ``auto``, ``current``, ``Q_m``, ``voltage`` or ``none``.
+        Source of Q_m (:data:`TORQUE_SOURCES`): ``auto`` (the first of current, Q_m, voltage,
+        law that the log has), ``current``, ``Q_m``, ``voltage``, or ``law`` (T_pd through
+        the vehicle file's motor law at the logged speed).
     misalignment
         Use the vehicle file's misaligned allocation H_Delta (eq. 7) for the delivered force.
     seed
         Seed of the bootstrap resampling.
+    kalman
+        Prediction-error shaft fit (default); ``False``: pure output error.
+    hold_unidentified
+        Hold a per-thruster constant the logs cannot determine (95 % half-width > its value,
+        or K_2 significantly negative) at the vehicle value and refit the rest; ``False``:
+        keep it (a significantly negative K_2 is then a :class:`FitError`).
 
     Raises :class:`FitError` for a thruster that never spins, a fit that runs off to
     non-physical values, or logs too short; :class:`MissingChannelError` for missing channels.
