@@ -2,27 +2,17 @@
 
 from __future__ import annotations
 
-import datetime as _dt
-import hashlib
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from auvlog import __version__
 from auvlog.fit.thruster import DEFAULT_FIT, UNITS, ThrusterFit, fit_thruster, validate
+from auvlog.provenance import provenance as make_provenance
 from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
 from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.fit import fit_app
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
@@ -106,17 +96,15 @@ def thruster(
 
         prov = {
             **base.provenance,
-            "thruster_fit": {
-                "tool": "auvlog fit thruster",
-                "auvlog_version": __version__,
-                "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-                "sources": [str(p) for p in logs],
-                "source_sha256": [_sha256(p) for p in logs],
-                "fitted": list(fit.fitted),
-                "warnings": [w.message for w in fit.warnings],
+            "thruster_fit": make_provenance(
+                "auvlog fit thruster", logs,
+                fitted=list(fit.fitted),
+                not_written=[f"thruster {i}: constants unreliable (see warnings)"
+                             for i in fit.unreliable],
+                warnings=[w.message for w in fit.warnings],
                 **{f"thruster_{i}": {k: v for k, v in e.to_dict().items() if k != "group"}
                    for i, e in fit.thrusters.items()},
-            },
+            ),
         }
         _write(fit.fitted_vehicle(prov), write_vehicle)
         if not json:

@@ -253,5 +253,9 @@ def test_sample_logs_fitted_vehicle_file(sample_cli):
     prov = veh.provenance["thruster_fit"]
     assert len(prov["source_sha256"][0]) == 64
     assert veh.thrusters.tau[0] != load_vehicle().thrusters.tau[0]
+    # the flagged verticals keep the vehicle file's constants
+    nominal = load_vehicle().thrusters
+    assert veh.thrusters.K_1[2:] == nominal.K_1[2:] and veh.thrusters.C_n[2:] == nominal.C_n[2:]
+    assert len(prov["not_written"]) == 2
     r = simulate(SCENARIOS / "field-test-1.toml", vehicle=path, duration_s=5)
     assert len(r.frame) > 0

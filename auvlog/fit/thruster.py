@@ -443,15 +443,25 @@ class ThrusterFit:
     shared: dict[str, float]
     bootstrap: int = 0
 
+    @property
+    def unreliable(self) -> tuple[int, ...]:
+        """Thrusters whose speed is driven mostly by torque the log does not have (the
+        "prediction" warning): their constants are not written into a vehicle file."""
+        return tuple(sorted({int(w.params[0].split("_")[1]) for w in self.warnings
+                             if w.kind == "prediction"}))
+
     def fitted_vehicle(self, provenance: dict[str, Any] | None = None) -> Vehicle:
-        """The vehicle with the fitted constants written in (and ``provenance`` merged)."""
+        """The vehicle with the fitted constants written in (and ``provenance`` merged).
+
+        Thrusters in :attr:`unreliable` keep the vehicle file's constants."""
         th = self.vehicle.thrusters
         changes: dict[str, Any] = {}
+        skip = set(self.unreliable)
         for name in PER_THRUSTER:
             vals = list(getattr(th, name))
             touched = False
             for idx, est in self.thrusters.items():
-                if name in est.values:
+                if name in est.values and idx not in skip:
                     vals[idx - 1] = est.values[name]
                     touched = True
             if touched:
