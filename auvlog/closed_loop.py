@@ -129,7 +129,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     f = np.empty(5)
     work = np.empty((6, N_STATE))
     work_td = np.empty((6, 10))
-    work_g = np.empty((5, 8))
+    work_g = np.empty((6, 8))
     dob = controller == 2
     for k in range(n_ticks):
         # measure

@@ -114,7 +114,7 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, max_gap, h_max,
     xo = np.zeros(10)
     xg = np.zeros(8)
     work_td = np.empty((6, 10))
-    work_g = np.empty((5, 8))
+    work_g = np.empty((6, 8))
     last = -1
     s = -1
     for k in range(n):

@@ -87,7 +87,7 @@ def _steady_loss_estimate(vehicle, which: str, loss: float = 0.5) -> float:
                                      arrays.TH, 0), 0.0, 20.0)
     xg = np.concatenate([np.full(4, n), np.zeros(4)])
     ns = np.full(4, n)
-    work = np.empty((5, 8))
+    work = np.empty((6, 8))
     for _ in range(600):
         gain_observer_step(xg, np.full(4, T), ns, ns, 0.1, 0.01, arrays.P, arrays.TH, K, work)
     return xg[4]
@@ -119,7 +119,7 @@ def test_observer_step_is_dt_independent(vehicle):
     n0, n1 = np.full(4, 1.0), np.full(4, 1.0)
     a = np.concatenate([np.full(4, 0.5), np.zeros(4)])
     b = a.copy()
-    work = np.empty((5, 8))
+    work = np.empty((6, 8))
     gain_observer_step(a, np.full(4, 1.0), n0, n1, 0.5, 0.01, arrays.P, arrays.TH, K, work)
     for _ in range(50):
         gain_observer_step(b, np.full(4, 1.0), n0, n1, 0.01, 0.01, arrays.P, arrays.TH, K, work)

@@ -49,12 +49,11 @@ def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work):
 
     The motor applies the motor law's torque for the held command ``T_pd`` (N) at the speed
     measured at the start, ``n0``, held over the interval (a digital ESC: zero-order hold);
-    the measured speed goes linearly from ``n0`` to ``n1``. ``work`` is a (5, 8) scratch array.
+    the measured speed goes linearly from ``n0`` to ``n1``. ``work`` is a (6, 8) scratch array.
     """
     n_sub = max(1, math.ceil(dt / h_max))
     h = dt / n_sub
-    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
-    Q = np.empty(4)
+    k1, k2, k3, k4, tmp, Q = work[0], work[1], work[2], work[3], work[4], work[5, :4]
     for i in range(4):
         Q[i] = motor_torque(T_pd[i], n0[i], P, TH, i)
     for s in range(n_sub):
