@@ -100,7 +100,7 @@ class ReplayResult:
 # ----------------------------------------------------------------------------- kernel
 @njit(cache=True, nogil=True)
 def replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, max_gap, h_max,
-                P, Pg, TH, G, K, xo_out, xg_out, seg):
+                P, Pg, TH, G, K, xo_out, xg_out, seg, esc_on_state=False):
     """Compiled loop over samples; the observers are those of the simulator.
 
     t (n,) s; Y (n, 10) measured [u, v, w, q, r, x, y, z, theta, psi]; Tc (n, 5) commanded
@@ -149,7 +149,7 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, max_gap, h_max,
                 td_observer_step(xo, Y[k], Tc[last], dt, h_max, P, G, work_td)
             if run_g:
                 gain_observer_step(xg, Tpd[last], Nm[last], Nm[k], dt, h_max, Pg, TH, K,
-                                   work_g)
+                                   work_g, esc_on_state)
         seg[k] = s
         for j in range(10):
             xo_out[k, j] = xo[j] if run_td else math.nan
@@ -269,6 +269,30 @@ def _rmse(frame: pd.DataFrame, est: pd.DataFrame, skip_s: float) -> dict[str, fl
     return out
 
 
+ESC_HELD_MAX_DT = 0.02
+"""s; logs sampled faster than this replay the motor torque held per sample (as on board)."""
+
+TRUTH_COLUMNS = tuple(dict.fromkeys(_TRUTH.values()))
+"""Columns a truth table may carry: true loss, delivered thrust, force/moment errors."""
+
+
+def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
+    """The log with truth columns joined on the nearest time (within half a sample).
+
+    ``truth`` has ``t`` (s, same clock as the log) and any of :data:`TRUTH_COLUMNS`, as the
+    ``*.truth.parquet`` files beside the sample logs. Columns the log already has are kept.
+    Log rows without a truth sample that close get NaN (and so count in no RMSE).
+    """
+    cols = [c for c in TRUTH_COLUMNS if c in truth.columns and c not in frame.columns]
+    if "t" not in truth.columns or not cols:
+        raise MissingChannelError(f"the truth table has no t or none of {', '.join(TRUTH_COLUMNS)}",
+                                  field="t")
+    dt = float(np.median(np.diff(frame["t"].to_numpy(dtype=float)))) if len(frame) > 1 else 1.0
+    left = frame.assign(t=frame["t"].astype(float))
+    right = truth[["t", *cols]].astype(float).sort_values("t")
+    return pd.merge_asof(left, right, on="t", direction="nearest", tolerance=0.5 * dt)
+
+
 def check_time(t: np.ndarray) -> None:
     """Times must be finite and strictly increasing (s)."""
     if t.size == 0:
@@ -292,6 +316,7 @@ def replay(
     max_gap_s: float = 1.0,
     h_max: float = 0.01,
     q_m: str = "auto",
+    esc: str = "auto",
     smoother: bool = False,
     smoother_options: dict[str, Any] | None = None,
     rmse_skip_s: float = 10.0,
@@ -308,6 +333,10 @@ def replay(
     max_gap_s : [s] a sample interval longer than this stops and restarts the observers.
     h_max : [s] longest RK4 sub-step of the observers (0.01 s, as the simulator).
     q_m : Q_m source of the gain observers: "auto", "motor-law", "motor-constants".
+    esc : how the motor law's torque evolves between samples: "held" (a digital ESC at the
+        log rate: exact for a log at the control rate), "continuous" (the speed loop acting
+        on the observer's own shaft speed: the better model of a fast ESC in a slow log), or
+        "auto" (continuous when the median sample interval exceeds ``ESC_HELD_MAX_DT``).
     smoother : also run the offline smoother (:mod:`auvlog.observers.smoother`).
     rmse_skip_s : [s] start transient of each segment left out of the RMSE.
     progress : optional callback receiving one-line progress messages.
@@ -351,6 +380,16 @@ def replay(
     ok_g = np.ones(n, dtype=np.bool_)
     Pg = arrays.P
     q_m_source = None
+    if esc not in ("auto", "held", "continuous"):
+        raise ValueError(f"esc must be auto, held or continuous, got {esc!r}")
+    dt_med = float(np.median(np.diff(t))) if n > 1 else 0.0
+    esc_state = esc == "continuous" or (esc == "auto" and dt_med > ESC_HELD_MAX_DT)
+    if run_g and dt_med > ESC_HELD_MAX_DT:
+        warnings.append(
+            f"gain observers on a {1 / dt_med:.3g} Hz log: the motor torque between samples is "
+            "not in the log, and the loss reaches the shaft only through K_2 (0.01 N m of torque "
+            f"error reads as {0.01 / max(min(vehicle.thrusters.K_2), 1e-12):.2g} N of loss): "
+            "trust the smoother's loss, not loss_hat")
     if run_g:
         Tpd, Pg, q_m_source, used = gain_inputs(frame, vehicle, arrays, q_m)
         Nm = np.ascontiguousarray(frame[[f"n_{i}" for i in T4]].to_numpy(dtype=float))
@@ -379,13 +418,13 @@ def replay(
                             float(max_gap_s), h_eff, arrays.P, Pg, arrays.TH, G, K, xo, xg, seg)
             b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, ok, False, True,
                             float(max_gap_s), h_eff, arrays.P, Pg, arrays.TH, G, K,
-                            np.empty((n, 10)), xg2 := np.empty((n, 8)), seg2)
+                            np.empty((n, 10)), xg2 := np.empty((n, 8)), seg2, esc_state)
             n_seg = a.result()
             b.result()
         xg = xg2
     else:
         n_seg = replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, float(max_gap_s),
-                            h_eff, arrays.P, Pg, arrays.TH, G, K, xo, xg, seg)
+                            h_eff, arrays.P, Pg, arrays.TH, G, K, xo, xg, seg, esc_state)
     if n_seg > 1:
         warnings.append(f"{n_seg - 1} gap(s) longer than {max_gap_s} s: the observers "
                         f"restarted, {n_seg} segments")
@@ -423,6 +462,7 @@ def replay(
     if sm is not None:
         rmse.update(sm.rmse_against(frame, est["segment"].to_numpy(), t, rmse_skip_s))
     settings = {"only": only, "gain_set": gain_set, "max_gap_s": max_gap_s, "h_max": h_max,
+                "esc": "continuous" if esc_state else "held",
                 "q_m_source": q_m_source, "segments": int(n_seg), "smoother": bool(smoother),
                 "rmse_skip_s": rmse_skip_s}
     return ReplayResult(frame=est, units=units, rmse=rmse, q_m_source=q_m_source,

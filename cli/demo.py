@@ -37,6 +37,7 @@ def _steps() -> list[tuple[str, list[str]]]:
           "--write-vehicle", str(OUT / "fitted.toml")]),
         ("replay the observers and the smoother",
          ["replay", ft1, "--vehicle", str(OUT / "fitted.toml"),
+          "--truth", str(LOGS / "field-test-1.truth.parquet"),
           "--out", str(OUT / "field-test-1-est.parquet")]),
         ("rerun the paper's comparison (eq. 53, 600 s)",
          ["compare", str(REPO / "scenarios" / "paper-eq53.toml"), "--deg"]),

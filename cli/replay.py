@@ -69,17 +69,22 @@ def replay_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     write_vehicle: Annotated[Path | None, typer.Option(
         help="write the vehicle with the fitted misalignment here")] = None,
+    truth: Annotated[Path | None, typer.Option(
+        help="truth table (t, loss_true_i, d_true_*, F_i; e.g. sample_logs/*.truth.parquet) "
+             "to score the estimates against (simulator runs carry their truth)")] = None,
 ) -> None:
     """Replay the TD (29-32) and gain (43) observers, smooth the thrust loss, fit misalignment."""
     from auvlog.errors import AuvlogError
     from auvlog.fit.misalignment import fit_misalignment
-    from auvlog.replay import replay
+    from auvlog.replay import attach_truth, replay
     from auvlog.table import read_table, write_table
     from auvlog.vehicle import load_vehicle
     from auvlog.vehicle import write_vehicle as _write_vehicle
 
     frame, log_meta = read_table(log)
     veh = load_vehicle(vehicle)
+    if truth is not None:
+        frame = attach_truth(frame, read_table(truth)[0])
 
     def progress(msg: str) -> None:
         if not as_json:
@@ -101,6 +106,7 @@ def replay_cmd(
         _write_vehicle(fit.vehicle(veh, source=str(log)), write_vehicle)
     write_table(res.frame, out, units=res.units,
                 metadata={"start_time_utc": log_meta.get("start_time_utc"),
+                          "truth": None if truth is None else str(truth),
                           "replay": {**res.settings, "log": str(log), "vehicle": str(vehicle),
                                      "rmse": res.rmse, "warnings": res.warnings}})
     if as_json:

@@ -64,7 +64,7 @@ def _gain_observer_jacobian(vehicle, which: str, n: float) -> np.ndarray:
 
     def rhs(xg):
         out = np.empty(8)
-        gain_rhs(xg, Q, ns, ns, 0.0, arrays.TH, K, out)
+        gain_rhs(xg, Q, ns, False, ns, ns, 0.0, arrays.P, arrays.TH, K, out)
         return out
 
     return _jacobian(rhs, np.concatenate([ns, np.zeros(4)]))

@@ -31,25 +31,31 @@ def gain_gains(g: GainObserverGains, which: str = "designed") -> np.ndarray:
 
 
 @njit(cache=True)
-def gain_rhs(xg, Q_m, n0, n1, frac, TH, K, out):
+def gain_rhs(xg, Q_m, T_pd, esc_on_state, n0, n1, frac, P, TH, K, out):
     """Right-hand side of eq. (43) for the four thrusters; ``K`` = [p; m] (2, 4).
 
-    ``Q_m`` (N m) is held over the interval; the measured speed y is interpolated linearly
-    from ``n0`` to ``n1`` (``frac`` in [0, 1] of the interval).
+    The motor torque is ``Q_m`` (N m), held over the interval, or with ``esc_on_state`` the
+    motor law's torque for the held command ``T_pd`` at the observer's own speed n_hat (a
+    continuous speed loop). The measured speed y is interpolated linearly from ``n0`` to
+    ``n1`` (``frac`` in [0, 1] of the interval).
     """
     for i in range(4):
         e = n0[i] + frac * (n1[i] - n0[i]) - xg[i]
-        out[i] = shaft_accel(Q_m[i], xg[i], xg[4 + i], TH, i) + K[0, i] * e / (TWO_PI * TH[J_M, i])
+        Q = motor_torque(T_pd[i], xg[i], P, TH, i) if esc_on_state else Q_m[i]
+        out[i] = shaft_accel(Q, xg[i], xg[4 + i], TH, i) + K[0, i] * e / (TWO_PI * TH[J_M, i])
         out[4 + i] = -xg[4 + i] / TH[TAU, i] + K[1, i] * e
 
 
 @njit(cache=True)
-def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work):
+def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work, esc_on_state=False):
     """Advance ``xg`` in place over a sample interval ``dt`` (s) by RK4 sub-steps.
 
     The motor applies the motor law's torque for the held command ``T_pd`` (N) at the speed
-    measured at the start, ``n0``, held over the interval (a digital ESC: zero-order hold);
-    the measured speed goes linearly from ``n0`` to ``n1``. ``work`` is a (6, 8) scratch array.
+    measured at the start, ``n0``, held over the interval (a digital ESC at the sample rate:
+    exact on board, where the observer runs at the control rate). With ``esc_on_state`` the
+    torque follows the observer's own shaft speed instead (a continuous speed loop), which is
+    the better model when the samples are much slower than the ESC (a 10 Hz log of a 100 Hz
+    ESC). The measured speed goes linearly from ``n0`` to ``n1``. ``work`` is (6, 8) scratch.
     """
     n_sub = max(1, math.ceil(dt / h_max))
     h = dt / n_sub
@@ -60,15 +66,15 @@ def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work):
         a = s / n_sub
         b = (s + 0.5) / n_sub
         c = (s + 1.0) / n_sub
-        gain_rhs(xg, Q, n0, n1, a, TH, K, k1)
+        gain_rhs(xg, Q, T_pd, esc_on_state, n0, n1, a, P, TH, K, k1)
         for j in range(8):
             tmp[j] = xg[j] + 0.5 * h * k1[j]
-        gain_rhs(tmp, Q, n0, n1, b, TH, K, k2)
+        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, b, P, TH, K, k2)
         for j in range(8):
             tmp[j] = xg[j] + 0.5 * h * k2[j]
-        gain_rhs(tmp, Q, n0, n1, b, TH, K, k3)
+        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, b, P, TH, K, k3)
         for j in range(8):
             tmp[j] = xg[j] + h * k3[j]
-        gain_rhs(tmp, Q, n0, n1, c, TH, K, k4)
+        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, c, P, TH, K, k4)
         for j in range(8):
             xg[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])

@@ -31,11 +31,14 @@ Equivalence used (justified in docs/replay.md): the forward EKF is a compiled ke
 :meth:`filterpy.kalman.KalmanFilter.rts_smoother` on the stored (x, P, Phi, Q); a test
 checks the kernel's update against filterpy's ``KalmanFilter.update``.
 
-Noise from the data: measurement variances from the white-noise floor of each raw channel
-(second differences: var(y_{k+1} - 2 y_k + y_{k-1}) / 6, robust MAD form), divided by the
-number of samples in a bin; process noise of the loss (w in 39) chosen by maximum
-likelihood of the forward filter's innovations over a log-spaced grid; the other process
-noises are fixed small densities (docs/replay.md), overridable.
+Noise from the data: measurement variances from the white-noise floor of each channel *on
+the smoother's grid* (second differences of the bin means: var(y_{k+1} - 2 y_k + y_{k-1}) / 6,
+robust MAD form). Estimating it after binning counts averaging correctly and also when the rows
+are not independent samples (a 10 Hz topic interpolated onto a 20 Hz time base: the raw rows'
+floor, divided by the rows per bin, would be several times too confident); process noise
+of the loss (w in 39) chosen by maximum likelihood of the forward filter's innovations over
+a log-spaced grid; the other process noises are fixed small densities (docs/replay.md),
+overridable.
 """
 
 from __future__ import annotations
@@ -386,7 +389,9 @@ def _motor_at_rest(T, P, TH, A, S):
 
 
 def _make_grid(frame: pd.DataFrame, t: np.ndarray, A_rows: np.ndarray, h: float,
-               max_gap_s: float, r_floor: np.ndarray) -> _Grid:
+               max_gap_s: float, r_floor: np.ndarray, r_from_grid: bool = False) -> _Grid:
+    """Bin the log onto the grid; measurement variances are ``r_floor / rows per bin``, or,
+    with ``r_from_grid``, the white-noise floor of the bin means (NaN in ``r_floor``: unused)."""
     seg_rows = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
     ts, zs, Rs, As, es, ss = [], [], [], [], [], []
     for s in np.unique(seg_rows):
@@ -421,8 +426,12 @@ def _make_grid(frame: pd.DataFrame, t: np.ndarray, A_rows: np.ndarray, h: float,
         As.append(A)
         es.append(exo)
         ss.append(np.full(nb, s))
-    return _Grid(np.concatenate(ts), np.vstack(zs), np.vstack(Rs), np.vstack(As),
-                 np.vstack(es), np.concatenate(ss))
+    Z, Rm = np.vstack(zs), np.vstack(Rs)
+    if r_from_grid:
+        for c in range(Z.shape[1]):
+            if math.isfinite(r_floor[c]):
+                Rm[:, c] = max(noise_floor(Z[:, c]), r_floor[c])
+    return _Grid(np.concatenate(ts), Z, Rm, np.vstack(As), np.vstack(es), np.concatenate(ss))
 
 
 def _initial(z0: np.ndarray, noise: SmootherNoise, TH: np.ndarray) -> tuple[np.ndarray,
@@ -571,21 +580,20 @@ def smooth(
     noise = SmootherNoise(**(noise.__dict__ if noise else {}))
     if not wrench_bias:
         noise.q_bias = 0.0
-    if noise.r == SmootherNoise().r:
-        r = []
-        for c in MEAS:
-            var = noise_floor(frame[c].to_numpy(dtype=float)) if (
-                c in frame.columns and c in use) else math.nan
-            # a noise-free channel still gets a floor (1e-4 of a typical resolution)
-            r.append(max(var, (1e-4 if c.startswith("n_") else 1e-5) ** 2)
-                     if math.isfinite(var) else math.nan)
-        noise.r = tuple(r)
+    r_from_grid = noise.r == SmootherNoise().r
+    if r_from_grid:
+        # a noise-free channel still gets a floor (1e-4 of a typical resolution)
+        noise.r = tuple((1e-4 if c.startswith("n_") else 1e-5) ** 2
+                        if c in frame.columns and c in use else math.nan for c in MEAS)
     r_floor = np.asarray(noise.r, dtype=float)
     for c, name in enumerate(MEAS):
         if name not in use:
             r_floor[c] = math.nan
     A_rows, S, q_m_source = _motor_inputs(frame, vehicle, P, TH, esc, q_m)
-    grid = _make_grid(frame, t, A_rows, h, max_gap_s, r_floor)
+    grid = _make_grid(frame, t, A_rows, h, max_gap_s, r_floor, r_from_grid)
+    if r_from_grid:
+        noise.r = tuple(float(grid.R[0, c]) if math.isfinite(r_floor[c]) else math.nan
+                        for c in range(len(MEAS)))
     n_sub = max(1, math.ceil(h / 0.025))
     win = max(10, round(window_s / h))
     ovl = min(win // 2, round(overlap_s / h))
