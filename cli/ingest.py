@@ -34,14 +34,16 @@ def _progress(path: Path):
 
 
 def ingest_cmd(
-    log: Annotated[Path, typer.Argument(help="CSV or MCAP log file.")],
+    log: Annotated[Path, typer.Argument(
+        help="CSV, MCAP or ArduPilot (DataFlash .BIN, MAVLink .tlog) log file.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output canonical Parquet table.")],
     map_: Annotated[Path | None, typer.Option(
         "--map", "-m", help="TOML channel mapping (see docs/log-schema.md). Optional for CSVs "
-        "with canonical headers like u[m/s] and for MCAPs with canonical JSON fields.")] = None,
+        "with canonical headers like u[m/s] and for MCAPs with canonical JSON fields; "
+        "ArduPilot logs: docs/examples/ardusub-bin.map.toml, ardusub-tlog.map.toml.")] = None,
     rate: Annotated[float | None, typer.Option(
-        "--rate", help="Resample onto a uniform time base at this rate, Hz (MCAP default: "
-        "the fastest mapped topic; CSV default: its own timestamps).")] = None,
+        "--rate", help="Resample onto a uniform time base at this rate, Hz (MCAP and "
+        "ArduPilot default: the fastest mapped topic; CSV default: its own timestamps).")] = None,
     strict: Annotated[bool, typer.Option(
         "--strict", help="Fail (exit 2) on any quality problem instead of reporting it.")] = False,
     vehicle: Annotated[Path | None, typer.Option(
@@ -75,6 +77,8 @@ def _print_info(d: dict[str, Any]) -> None:
         for t in d["topics"]:
             typer.echo(f"  {t['topic']:<28} {t['type']:<34} {t['message_encoding']:<5} "
                        f"{t['messages']:>8} msgs {t['rate_hz']:>9.3f} Hz")
+    elif d["format"] in ("dataflash", "tlog"):
+        _print_ardupilot(d)
     elif d["format"] == "parquet":
         typer.echo(f"  {d['rows']} rows, {d['duration_s']:.3f} s at {d['rate_hz']} Hz from "
                    f"{d['start_time_utc']}, source {d['source']}")
@@ -89,12 +93,37 @@ def _print_info(d: dict[str, Any]) -> None:
         typer.echo(f"  {d['rows']} rows, columns: {', '.join(d['columns'])}")
 
 
+def _print_ardupilot(d: dict[str, Any]) -> None:
+    start = d["start_time_utc"] or "unknown (no GPS time)"
+    typer.echo(f"  firmware {d['firmware'] or 'unknown'!s}"
+               + (f", frame {d['frame']}" if d.get("frame") else "")
+               + f", {d['messages']} messages of {d['types']} types, {d['duration_s']:.3f} s, "
+               f"start {start}; time: {d['time']}")
+    bad = d["bad_data"]
+    typer.echo(f"  corrupt records (BAD_DATA): {bad}"
+               + "".join(f"; {k} {v}" for k, v in (d.get("bad_data_detail") or {}).items())
+               + (f"; unknown messages: {sum(d['unknown_messages'].values())}"
+                  if d["unknown_messages"] else ""))
+    for t in d["message_types"]:
+        fields = " ".join(f["name"] + (f"[{f['unit']}]" if f["unit"] else "")
+                          for f in t["fields"])
+        inst = t.get("instances") or {}
+        extra = f" instances {','.join(inst)}" if len(inst) > 1 else ""
+        senders = t.get("senders") or {}
+        if len(senders) > 1:
+            extra += f" from {','.join(senders)}"
+        typer.echo(f"  {t['name']:<22} {t['messages']:>7} msgs {t['rate_hz']:>9.3f} Hz{extra}  "
+                   f"{fields}")
+
+
 def info_cmd(
-    log: Annotated[Path, typer.Argument(help="MCAP, canonical Parquet or CSV file.")],
+    log: Annotated[Path, typer.Argument(
+        help="MCAP, ArduPilot .BIN/.tlog, canonical Parquet or CSV file.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
-    """Describe a log: MCAP topics, types, counts and rates; a table's channels, units,
-    duration, start time, gaps and quality."""
+    """Describe a log: MCAP topics, types, counts and rates; ArduPilot message types with
+    counts, rates, fields and units, firmware; a table's channels, units, duration, start
+    time, gaps and quality."""
     d = info(log)
     if as_json:
         echo_json(d)

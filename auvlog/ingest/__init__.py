@@ -1,5 +1,6 @@
-"""Ingest field logs (CSV with a mapping, MCAP with JSON or ROS 2 CDR messages) into one
-canonical table: SI units, time ``t`` in s since the log start, plus a quality report.
+"""Ingest field logs (CSV with a mapping, MCAP with JSON or ROS 2 CDR messages, ArduPilot
+DataFlash ``.BIN`` and MAVLink ``.tlog``) into one canonical table: SI units, time ``t`` in s
+since the log start, plus a quality report.
 
 >>> result = ingest("field1.csv", mapping="field1.map.toml")     # doctest: +SKIP
 >>> result.frame.columns, result.quality.problems                 # doctest: +SKIP
@@ -20,6 +21,12 @@ from auvlog import __version__
 from auvlog.errors import LogFormatError, MappingError
 from auvlog.ingest.csv_reader import parse_utc, read_csv_log, read_header
 from auvlog.ingest.mapping import Mapping, header_mapping, load_mapping
+from auvlog.ingest.mavlink_reader import (
+    DATAFLASH_MAGIC,
+    ardupilot_info,
+    read_ardupilot_log,
+    sniff_ardupilot,
+)
 from auvlog.ingest.mcap_reader import Progress, mcap_info, read_mcap_log
 from auvlog.ingest.quality import QualityReport, range_check
 from auvlog.ingest.timebase import assemble
@@ -61,18 +68,31 @@ def resolve_log(path: str | Path) -> Path:
 
 
 def sniff_format(path: Path) -> str:
-    """``mcap``, ``parquet`` or ``csv`` from the file's first bytes."""
+    """``mcap``, ``parquet``, ``dataflash`` (ArduPilot ``.BIN``), ``tlog`` (MAVLink telemetry)
+    or ``csv``, from the file's first bytes (and its suffix for a clear error)."""
     if not path.exists():
         raise LogFormatError("file not found", path=path)
     with path.open("rb") as f:
-        head = f.read(8)
+        head = f.read(4096)
     if head.startswith(MCAP_MAGIC[:5]):
         return "mcap"
     if head.startswith(b"PAR1"):
         return "parquet"
-    if path.suffix.lower() == ".mcap":
+    ardupilot = sniff_ardupilot(head[:16])
+    if ardupilot:
+        return ardupilot
+    suffix = path.suffix.lower()
+    if suffix == ".mcap":
         raise LogFormatError("not an MCAP file (bad magic bytes)" if head else "empty file",
                              path=path)
+    if suffix == ".bin":
+        if DATAFLASH_MAGIC in head:  # leading bytes before the first FMT: counted as corrupt
+            return "dataflash"
+        raise LogFormatError("not an ArduPilot DataFlash log (no FMT record at the start)"
+                             if head else "empty file", path=path)
+    if suffix == ".tlog":
+        raise LogFormatError("not a MAVLink telemetry log (no 8-byte timestamp followed by a "
+                             "MAVLink packet at the start)" if head else "empty file", path=path)
     return "csv"
 
 
@@ -88,12 +108,13 @@ def ingest(
     vehicle: Vehicle | str | Path | None = None,
     progress: Progress | None = None,
 ) -> IngestResult:
-    """Read a CSV or MCAP log into the canonical schema.
+    """Read a CSV, MCAP or ArduPilot (``.BIN``, ``.tlog``) log into the canonical schema.
 
     ``mapping`` is a TOML mapping file (or a parsed :class:`Mapping`); without one, a CSV
-    needs canonical headers (``u[m/s]``) and an MCAP canonical JSON field names.
-    ``rate_hz`` resamples onto a uniform time base (MCAP default: the fastest mapped topic;
-    CSV default: its own timestamps). ``vehicle`` (default: the bundled AUV-R) sets the
+    needs canonical headers (``u[m/s]``) and an MCAP canonical JSON field names; an ArduPilot
+    log always needs one (``docs/examples/ardusub-*.map.toml``).
+    ``rate_hz`` resamples onto a uniform time base (MCAP and ArduPilot default: the fastest
+    mapped message; CSV default: its own timestamps). ``vehicle`` (default: the bundled AUV-R) sets the
     thruster speed limit of the range check. ``progress(done_bytes, total_bytes)`` is called
     on long reads. ``strict`` raises :class:`~auvlog.errors.QualityError` on any problem.
     """
@@ -142,10 +163,19 @@ def ingest(
 
 def _read(path: Path, fmt: str, mapping: Mapping | None, rate_hz: float | None,
           report: QualityReport, progress: Progress | None):
+    stream_info: dict[str, dict] = {}
+    if mapping is not None and fmt not in ("dataflash", "tlog"):
+        for name, ch in mapping.channels.items():
+            if not ch.unit:  # left out for an extra: only a log that declares units fills it
+                raise MappingError("an extra column needs a `unit`", path=mapping.path,
+                                   field=f"extra.{name}.unit")
     if fmt == "mcap":
         streams, mapping = read_mcap_log(path, mapping, progress)
         report.rows_read = sum(s.count for s in streams)
         absolute = True
+    elif fmt in ("dataflash", "tlog"):
+        streams, mapping, absolute, stream_info = read_ardupilot_log(path, fmt, mapping, report,
+                                                                      progress)
     else:
         stream, mapping, absolute = read_csv_log(path, mapping, report)
         streams = [stream]
@@ -154,6 +184,8 @@ def _read(path: Path, fmt: str, mapping: Mapping | None, rate_hz: float | None,
         raise LogFormatError(f"rate must be a positive number of Hz, got {rate!r}", path=path,
                              field="rate_hz")
     frame, t0, rate_used = assemble(streams, mapping, rate, str(path), report)
+    for name, extra in stream_info.items():  # e.g. the tlog sender used, declared units
+        report.streams.setdefault(name, {}).update(extra)
     return frame, t0, rate_used, mapping, absolute
 
 
@@ -208,12 +240,15 @@ def _csv_info(path: Path) -> dict[str, Any]:
 
 
 def info(log: str | Path) -> dict[str, Any]:
-    """Describe a log: MCAP topics, types, counts and rates; Parquet channels with units,
+    """Describe a log: MCAP topics, types, counts and rates; ArduPilot message types, counts,
+    rates, fields with units, firmware and corrupt records; Parquet channels with units,
     duration, start time, gaps and quality; CSV columns and rows."""
     path = resolve_log(log)
     fmt = sniff_format(path)
     if fmt == "mcap":
         return mcap_info(path)
+    if fmt in ("dataflash", "tlog"):
+        return ardupilot_info(path, fmt)
     if fmt == "parquet":
         return _parquet_info(path)
     return _csv_info(path)

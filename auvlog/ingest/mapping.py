@@ -22,6 +22,8 @@ A mapping file (see docs/log-schema.md)::
 
     [channels.u]
     column = "speed_kn"        # CSV; MCAP: source = "/nav/state:twist.linear.x"
+                               # ArduPilot .BIN/.tlog: source = "ATT:Yaw", "BARO[1]:Alt",
+                               # "ATTITUDE.yaw" (unit default: the log's own declaration)
     unit = "knot"              # any pint unit of the channel's dimension
     scale = 1.0                # value = sign * to_SI(raw * scale + offset)
     offset = 0.0
@@ -80,6 +82,7 @@ class ChannelMap:
     offset: float = 0.0
     sign: float = 1.0
     max_gap_s: float | None = None  # None: the mapping's [resample] max_gap_s
+    unit_given: bool = True  # False: `unit` left out (SI, or the unit an ArduPilot log declares)
 
     @property
     def si_scale_offset(self) -> tuple[float, float]:
@@ -89,7 +92,7 @@ class ChannelMap:
 
     @property
     def topic(self) -> str:
-        """MCAP topic of ``source``."""
+        """MCAP topic (or ArduPilot message, ``BARO[1]``) of ``source``."""
         return split_source(self.source or "", self.name)[0]
 
     @property
@@ -122,11 +125,23 @@ class Mapping:
         return self.max_gap_s if ch.max_gap_s is None else ch.max_gap_s
 
 
+_DOTTED_MESSAGE = re.compile(r"^([A-Z][A-Z0-9_]*(?:\[[^\[\]]+\])?)\.(.+)$")
+
+
 def split_source(source: str, name: str = "", file: str | None = None) -> tuple[str, str]:
-    """``"/topic:field.path"`` -> ``("/topic", "field.path")``."""
+    """``"/topic:field.path"`` -> ``("/topic", "field.path")``.
+
+    ArduPilot messages may also be written ``"MSG.field"`` (``"ATTITUDE.yaw"``,
+    ``"BARO[1].Alt"``): a source without ``:`` whose first part is an upper-case name.
+    """
     topic, sep, path = source.rpartition(":")
+    if not sep:
+        m = _DOTTED_MESSAGE.match(source)
+        if m:
+            return m.group(1), m.group(2)
     if not sep or not topic or not path:
-        raise MappingError(f"source {source!r} must look like '/topic:field.path'", path=file,
+        raise MappingError(f"source {source!r} must look like '/topic:field.path' (MCAP) or "
+                           f"'MSG:Field' / 'MSG.field' (ArduPilot)", path=file,
                            field=f"channels.{name}.source")
     return topic, path
 
@@ -194,7 +209,8 @@ def _string(table: dict, key: str, where: str, path: str, default: str | None) -
     return value
 
 
-def _si_base_unit(unit: str, path: str, where: str) -> str:
+def si_base_unit(unit: str, path: str | None, where: str) -> str:
+    """SI base units of a pint unit (``"mAh"`` -> ``"A * s"``), ``"dimensionless"`` for none."""
     try:
         q = registry().Quantity(1.0, unit).to_base_units()
     except Exception:
@@ -212,19 +228,23 @@ def _channel(name: str, table: Any, path: str, extra: bool) -> ChannelMap:
     if source is not None:
         _, fpath = split_source(source, name, path)
         parse_field_path(fpath, where=f"{where}.source", file=path)
+    unit_given = "unit" in table
     if extra:
         unit = _string(table, "unit", where, path, None)
-        if unit is None:
+        si_given = _string(table, "si_unit", where, path, None)
+        if unit is None and source is None:
             raise MappingError("an extra column needs a `unit`", path=path, field=f"{where}.unit")
-        si_unit = _string(table, "si_unit", where, path, None) or _si_base_unit(
-            unit, path, f"{where}.unit"
-        )
+        if unit is None:  # a log that declares its units (ArduPilot) fills it in; MCAP fails
+            unit, si_unit = "", si_given or ""
+        else:
+            si_unit = si_given or si_base_unit(unit, path, f"{where}.unit")
         kind, angle = "continuous", False
     else:
         spec = CHANNELS[name]
         si_unit, kind, angle = spec.unit, spec.kind, name in ANGLE_CHANNELS
         unit = _string(table, "unit", where, path, si_unit) or si_unit
-    conversion(unit, si_unit, path=path, field=f"{where}.unit")
+    if unit:
+        conversion(unit, si_unit, path=path, field=f"{where}.unit")
     sign = _number(table, "sign", where, path, 1.0)
     if sign not in (1.0, -1.0):
         raise MappingError(f"must be 1 or -1, got {sign!r}", path=path, field=f"{where}.sign")
@@ -243,6 +263,7 @@ def _channel(name: str, table: Any, path: str, extra: bool) -> ChannelMap:
         offset=float(_number(table, "offset", where, path, 0.0)),  # type: ignore[arg-type]
         sign=float(sign),  # type: ignore[arg-type]
         max_gap_s=_number(table, "max_gap_s", where, path, None, positive=True, allow_inf=True),
+        unit_given=unit_given,
     )
 
 

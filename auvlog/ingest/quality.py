@@ -37,6 +37,9 @@ class QualityReport:
     range_limits: dict[str, float] = field(default_factory=dict)
     gap_samples: dict[str, int] = field(default_factory=dict)  # left NaN on the time base
     streams: dict[str, dict[str, Any]] = field(default_factory=dict)  # per topic: count, rate
+    bad_data: int = 0  # corrupt records: MAVLink BAD_DATA (CRC failures), unframed BIN bytes
+    bad_data_detail: dict[str, int] = field(default_factory=dict)  # reason -> count
+    unknown_messages: dict[str, int] = field(default_factory=dict)  # types not in the dialect
 
     @property
     def problems(self) -> list[str]:
@@ -58,6 +61,12 @@ class QualityReport:
             out.append(f"{len(self.gaps)} gaps > {self.gap_threshold_s:g} s")
         if self.clock_jumps:
             out.append(f"{len(self.clock_jumps)} clock jumps > {self.clock_jump_threshold_s:g} s")
+        if self.bad_data:
+            out.append(f"{self.bad_data} corrupt records (BAD_DATA: CRC failures or unframed "
+                       f"bytes), not decoded")
+        unknown = sum(self.unknown_messages.values())
+        if unknown:
+            out.append(f"{unknown} messages of unknown types, not decoded")
         for name, n in self.out_of_range.items():
             if n:
                 out.append(f"{n} values of {name} out of range (|{name}| > "
