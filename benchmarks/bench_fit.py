@@ -11,6 +11,10 @@ thrusters (target: under 10 s on a 2-core machine). The script ends with the lin
 from __future__ import annotations
 
 import contextlib
+import json
+import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -73,9 +77,36 @@ def time_thruster_fit() -> tuple[float, int]:
     return seconds, fit.evaluations
 
 
+def plain_cost_per_row_evaluation() -> float:
+    """Seconds per (model evaluation x log row) of the same thruster fit with numba's JIT
+    disabled (NUMBA_DISABLE_JIT=1, a subprocess): the plain-Python baseline, on 30 s of log."""
+    code = (
+        "import time, json\n"
+        "from auvlog.fit.thruster import fit_thruster\n"
+        "from auvlog.sim import simulate\n"
+        "from auvlog.synth import true_vehicle\n"
+        "from auvlog.vehicle import REPO_ROOT, load_vehicle\n"
+        "v = load_vehicle()\n"
+        "f = simulate(REPO_ROOT / 'scenarios' / 'field-test-1.toml', vehicle=v, plant=true_vehicle(v),\n"
+        "             duration_s=30.0, noise=True, seed=1).frame.iloc[::10].reset_index(drop=True)\n"
+        "t0 = time.perf_counter(); fit = fit_thruster([f], v, thrusters=(1,), fit=('K_1',))\n"
+        "print(json.dumps({'s': time.perf_counter() - t0, 'e': fit.evaluations, 'rows': len(f)}))\n"
+    )
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True,
+                         text=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return r["s"] / (r["e"] * r["rows"])
+
+
 def main() -> None:
     thrust_curve_s = time_thrust_curve()
     thruster_fit_s, evaluations = time_thruster_fit()
+    compiled = thruster_fit_s / (evaluations * 6001)
+    plain = plain_cost_per_row_evaluation()
+    print(f"thruster-fit model cost per evaluation per log row: compiled {compiled * 1e9:.0f} ns, "
+          f"plain Python (NUMBA_DISABLE_JIT=1) {plain * 1e9:.0f} ns: ratio {plain / compiled:.0f}x "
+          "(the plain run fits one thruster, the compiled one two per group: the ratio understates)")
     print(f"RESULT thrust_curve_s={thrust_curve_s:.4f} thruster_fit_s={thruster_fit_s:.3f} "
           f"evaluations={evaluations}")
 
