@@ -1,12 +1,32 @@
-"""Atomic file output: write to a temporary file in the target folder, then rename."""
+"""File input and output: TOML input files with one-line errors, and atomic output (write to a
+temporary file in the target folder, then rename)."""
 
 from __future__ import annotations
 
 import contextlib
 import os
 import tempfile
+import tomllib
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
+
+from auvlog.errors import AuvlogError
+
+
+def read_toml(path: str | Path, error: type[AuvlogError]) -> tuple[dict[str, Any], str]:
+    """Parse a TOML file: ``(table, text)``. A missing, unreadable or invalid file raises
+    ``error`` naming the file."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error("file not found", path=path) from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise error(f"cannot read: {err}", path=path) from None
+    try:
+        return tomllib.loads(text), text
+    except tomllib.TOMLDecodeError as err:
+        raise error(f"not valid TOML: {err}", path=path) from None
 
 
 @contextlib.contextmanager

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ import numpy as np
 
 from auvlog.controllers.setpoints import SETPOINT_COLUMNS
 from auvlog.errors import ScenarioError
+from auvlog.io import read_toml
 from auvlog.units import conversion
 
 SETPOINTS = {"u_d": "m/s", "psi_d": "rad", "z_d": "m", "theta_d": "rad"}
@@ -126,16 +126,8 @@ def _setpoint(name: str, t: Any, path: str) -> Setpoint:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file."""
-    p = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError("file not found", path=p) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"cannot read ({err})", path=p) from None
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"not valid TOML ({err})", path=p) from None
-    return scenario_from_dict(data, p)
+    data, _ = read_toml(path, ScenarioError)
+    return scenario_from_dict(data, str(path))
 
 
 _TOP = {"name", "description", "duration_s", "dt_s", "control_rate_hz", "saturation",

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from auvlog.errors import VehicleFileError
+from auvlog.io import atomic_write_text, read_toml
 
 FORMAT = "auvlog-vehicle/1"
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -295,16 +295,7 @@ def vehicle_from_dict(data: dict[str, Any], path: str = "<vehicle>") -> Vehicle:
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
     """Load and validate a vehicle file; ``None`` loads the bundled AUV-R (vehicles/auv-r.toml)."""
     path = Path(path) if path is not None else default_vehicle_path()
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise VehicleFileError("file not found", path=path) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise VehicleFileError(f"cannot read: {err}", path=path) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise VehicleFileError(f"not valid TOML: {err}", path=path) from None
+    data, _ = read_toml(path, VehicleFileError)
     return vehicle_from_dict(data, str(path))
 
 
@@ -363,6 +354,4 @@ def vehicle_to_toml(vehicle: Vehicle) -> str:
 
 def write_vehicle(vehicle: Vehicle, path: str | Path) -> Path:
     """Write a vehicle file atomically (temp file, then rename)."""
-    from auvlog.io import atomic_write_text
-
     return atomic_write_text(path, vehicle_to_toml(vehicle))

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import csv
 import re
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from auvlog.errors import LogFormatError, MappingError
+from auvlog.io import read_toml
 from auvlog.table import read_table
 from auvlog.units import registry, to_si
 
@@ -63,12 +63,7 @@ T200_MAPPING: dict[str, Any] = {
 def load_mapping(path: str | Path) -> dict[str, Any]:
     """Read a TOML tank mapping (keys: :data:`MAPPING_KEYS`)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise MappingError("file not found", path=path) from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise MappingError(f"not a readable TOML mapping: {err}", path=path) from None
+    data, _ = read_toml(path, MappingError)
     for key in data:
         if key not in MAPPING_KEYS:
             raise MappingError(

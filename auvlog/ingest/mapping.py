@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from auvlog.errors import MappingError
+from auvlog.io import read_toml
 from auvlog.schema import ANGLE_CHANNELS, CHANNELS
 from auvlog.units import conversion, registry
 
@@ -333,17 +334,7 @@ def mapping_from_dict(data: dict[str, Any], path: str = "<mapping>", text: str =
 
 def load_mapping(path: str | Path) -> Mapping:
     """Read and validate a TOML mapping file."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MappingError("file not found", path=path) from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise MappingError(f"cannot read: {err}", path=path) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise MappingError(f"not valid TOML: {err}", path=path) from None
+    data, text = read_toml(path, MappingError)
     return mapping_from_dict(data, str(path), text)
 
 
