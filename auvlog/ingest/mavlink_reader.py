@@ -128,6 +128,12 @@ def _instance_error(name: str, field_: str, values: list[Any], where: str, file:
         f"choose one, e.g. '{name}[{values[0]}]:...'", path=file, field=where)
 
 
+def _field_error(name: str, field_: str, fields: list[str], ch: ChannelMap, file: str
+                 ) -> MappingError:
+    return MappingError(f"{name} has no field {field_!r} (fields: {', '.join(fields)})",
+                        path=file, field=f"{_section(ch)}.{ch.name}.source")
+
+
 @dataclass
 class _Request:
     """The mapped channels read from one message (and instance)."""
@@ -479,9 +485,7 @@ def _read_dataflash(path: Path, mapping: Mapping, report: Any, progress: Progres
             for ch, ops in req.channels:
                 col = str(ops[0])
                 if col not in t.columns:
-                    raise MappingError(f"{req.name} has no field {col!r} (fields: "
-                                       f"{', '.join(t.columns)})", path=path,
-                                       field=f"{_section(ch)}.{ch.name}.source")
+                    raise _field_error(req.name, col, list(t.columns), ch, path)
                 try:
                     raw = log.column(t, col, rows)
                 except TypeError:
@@ -764,9 +768,7 @@ def _read_tlog(path: Path, mapping: Mapping, report: Any, progress: Progress | N
         for ch, ops in req.channels:
             fname = str(ops[0])
             if fname not in cls.fieldnames:
-                raise MappingError(f"{req.name} has no field {fname!r} (fields: "
-                                   f"{', '.join(cls.fieldnames)})", path=path,
-                                   field=f"{_section(ch)}.{ch.name}.source")
+                raise _field_error(req.name, fname, list(cls.fieldnames), ch, path)
             raw = np.array([_value(m[2], ops) for m in msgs], dtype=np.float64)
             if np.isnan(raw).all():
                 raise MappingError(f"{req.name}.{ch.field_path} is not a number in any of "
