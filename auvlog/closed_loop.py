@@ -2,8 +2,9 @@
 
 Plant state s (18) = [u, v, w, q, r, x, y, z, theta, psi, n_1..n_4, loss_1..loss_4].
 At each control tick the controller sets the commanded thrusts T_pd and the motor law
-(speed loop or eq. 42) turns them into motor torques Q_m at the *measured* shaft speed, as a
-digital ESC does; Q_m is held until the next tick. One row of ``COLUMNS`` is logged per tick.
+(speed loop or eq. 42) turns them into motor torques Q_m at the shaft speed the ESC
+measures (its own sensor, or the logged one), as a digital ESC does; Q_m is held until the
+next tick. One row of ``COLUMNS`` is logged per tick.
 """
 
 from __future__ import annotations
@@ -111,13 +112,16 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     dual observer each thrust command F gets its loss estimate added, limited to
     [0, max_loss_fraction |F|] in the direction of F (a guard the paper does not have: an
     estimate that grows with the command it corrects can otherwise run away).
-    ``noise`` (ticks, 14) is added to the measured [u, v, w, q, r, x, y, z, theta, psi,
-    n_1..n_4]. ``out`` (ticks, N_COLUMNS).
+    ``noise`` (ticks, 18) is added to the measured [u, v, w, q, r, x, y, z, theta, psi,
+    n_1..n_4] (columns 0..13, what is logged) and to the speed the ESC reads from its own
+    sensor (columns 14..17; a copy of 10..13 when the ESC reads the logged speed).
+    ``out`` (ticks, N_COLUMNS).
     """
     n_ticks = sp.shape[0]
     dtc = dt * sub
     y = np.empty(10)
     n_meas = np.empty(4)
+    n_esc = np.empty(4)
     n_prev = np.zeros(4)
     T_cmd = np.zeros(5)
     T_prev = np.zeros(5)
@@ -137,6 +141,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
             y[j] = s[j] + noise[k, j]
         for i in range(4):
             n_meas[i] = s[10 + i] + noise[k, 10 + i]
+            n_esc[i] = s[10 + i] + noise[k, 14 + i]
         # observers over the last interval: inputs held, measurement at its end
         if k > 0:
             td_observer_step(xo, y, T_prev, dtc, h_max, P, G_td, work_td)
@@ -161,7 +166,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
                 lim = TH[MAX_THRUST, i]
                 F = min(max(F, -lim), lim)
             T_pd[i] = F
-            Q_m[i] = motor_torque(F, n_meas[i], P, TH, i)
+            Q_m[i] = motor_torque(F, n_esc[i], P, TH, i)
         # log
         t = k * dtc
         out[k, 0] = t

@@ -93,6 +93,7 @@ def simulate(
     feedforward: bool | None = None,
     gain_observer: str | None = None,
     plant: Vehicle | str | Path | None = None,
+    esc_speed_noise_std: float | None = None,
 ) -> SimResult:
     """Run ``controller`` (smc, ssc, smc-dob) on ``scenario``.
 
@@ -101,6 +102,8 @@ def simulate(
     ``plant`` (default: ``vehicle``) is the vehicle as it really is: its thruster constants,
     motor and loss truth drive the plant while the controller, the ESC's motor law and the
     observers keep ``vehicle``'s. ``noise`` adds the scenario's seeded measurement noise.
+    ``esc_speed_noise_std`` [rev/s]: the ESC reads its own speed sensor with this noise,
+    independent of the logged n (with ``noise``); None: the ESC reads the logged speed.
     Returns the logged run (one row per control tick).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -125,12 +128,16 @@ def simulate(
     s = np.zeros(N_STATE)
     for j, name in enumerate(MEASURED):
         s[j] = sc.initial.get(name, 0.0)
-    noise_arr = np.zeros((n_ticks, 14))
+    noise_arr = np.zeros((n_ticks, 18))
     used_seed = sc.seed if seed is None else seed
     if noise:
         rng = np.random.default_rng(used_seed)
         std = np.array([sc.noise_std.get(c, 0.0) for c in MEASURED] + [sc.noise_std.get("n", 0.0)] * 4)
-        noise_arr = rng.standard_normal((n_ticks, 14)) * std
+        noise_arr[:, :14] = rng.standard_normal((n_ticks, 14)) * std
+        if esc_speed_noise_std is not None:
+            noise_arr[:, 14:] = rng.standard_normal((n_ticks, 4)) * esc_speed_noise_std
+    if not noise or esc_speed_noise_std is None:
+        noise_arr[:, 14:] = noise_arr[:, 10:14]
     xo = td_initial_state(s[:10])
     xg = np.zeros(8)
     out = np.empty((n_ticks, N_COLUMNS))
@@ -161,6 +168,8 @@ def simulate(
         "vehicle": veh.name,
         "vehicle_file": veh.source,
         "plant_vehicle_file": true_veh.source,
+        "esc_speed_sensor": "logged n" if esc_speed_noise_std is None or not noise
+        else f"own, noise std {esc_speed_noise_std:g} rev/s",
         "auvlog_version": __version__,
     }
     return SimResult(frame=frame, metadata=meta)
