@@ -161,16 +161,21 @@ def _json_schema(fields: list[tuple[str, str, str, float]]) -> dict:
 
 
 def write_multirate_mcap(frame: pd.DataFrame, path: str | Path, start_utc: str,
-                         map_path: str | Path | None = None, seed: int = 0
-                         ) -> tuple[Path, Path]:
+                         map_path: str | Path | None = None, seed: int = 0, *,
+                         rates_hz: Mapping[str, float] | None = None, jitter_s: float = 2e-3,
+                         drop_prob: float = 0.0) -> tuple[Path, Path]:
     """Write ``frame`` as a JSON MCAP with topics at different rates, plus its mapping.
 
-    /nav/state 20 Hz, /thrusters/* and /control/wrench 10 Hz (arrays and nested objects),
-    /setpoint on change. Each topic samples the latest frame row (sample and hold) with
-    up to 2 ms of timestamp jitter. The mapping goes to ``map_path`` (default
-    ``<path>.map.toml`` beside the file). Returns ``(mcap_path, map_path)``.
+    /nav/state 20 Hz, /thrusters/* and /control/wrench 10 Hz (arrays and nested objects;
+    ``rates_hz`` overrides per topic), /setpoint on change. Each topic samples the latest
+    frame row (sample and hold) with up to ``jitter_s`` of timestamp jitter; with
+    ``drop_prob`` each periodic message after a topic's first is lost with that probability
+    (sequence numbers stay contiguous, as recorders number what they write). The mapping
+    goes to ``map_path`` (default ``<path>.map.toml`` beside the file). Returns
+    ``(mcap_path, map_path)``.
     """
     rng = np.random.default_rng(seed)
+    drop_rng = np.random.default_rng([seed, 1])
     path = Path(path)
     map_path = Path(map_path) if map_path else path.with_suffix(".map.toml")
     t = frame["t"].to_numpy(dtype=float)
@@ -178,6 +183,8 @@ def write_multirate_mcap(frame: pd.DataFrame, path: str | Path, start_utc: str,
     msgs: list[tuple[int, str, bytes]] = []
     topics = {}
     for topic, (rate, fields) in _MCAP_TOPICS.items():
+        if rate is not None and rates_hz and topic in rates_hz:
+            rate = rates_hz[topic]
         fields = [f for f in fields if f[1] in frame.columns]
         if not fields:
             continue
@@ -191,7 +198,11 @@ def write_multirate_mcap(frame: pd.DataFrame, path: str | Path, start_utc: str,
         else:
             times = np.arange(t[0], t[-1] + 1e-9, 1.0 / rate)
             rows = np.searchsorted(t, times + 1e-9, side="right") - 1
-            times = times + rng.uniform(0, 2e-3, len(times))
+            times = times + rng.uniform(0, jitter_s, len(times))
+            if drop_prob > 0:
+                keep = drop_rng.random(len(times)) >= drop_prob
+                keep[0] = True
+                rows, times = rows[keep], times[keep]
         for row, tk in zip(rows, times, strict=True):
             msg: dict = {}
             for (p, _, _, _), v in zip(fields, values[row], strict=True):
