@@ -145,6 +145,7 @@ class Draw:
     esc_speed_noise: float
     ranges: Ranges = field(default_factory=Ranges)
     attempt: int = 0
+    variant: int = 0
 
     def truth_dict(self) -> dict[str, Any]:
         """The draw's truth and settings, JSON-ready (for ``draw.json``)."""
@@ -153,6 +154,7 @@ class Draw:
         return {
             "seed": self.seed,
             "attempt": self.attempt,
+            "mission_variant": self.variant,
             "auvlog_version": __version__,
             "plant": {"C_n": t.C_n, "K_1": t.K_1, "K_2": t.K_2, "K_n": t.K_n, "J_m": t.J_m,
                       "tau": t.tau, "bollard_C_n": [c * (1 - self.plant.loss_truth.lam0)
@@ -266,6 +268,16 @@ def draw(seed: int, ranges: Ranges | None = None, nominal: Vehicle | None = None
                 esc_speed_noise=esc_noise, ranges=ranges, attempt=attempt)
 
 
+def another_mission(d: Draw, variant: int = 1) -> Draw:
+    """The same vehicle, ESC and logger on another mission (e.g. a validation log)."""
+    rng = np.random.default_rng([d.seed, d.attempt, variant, 20261218])
+    scale = float(rng.uniform(*d.ranges.nav_noise_scale))
+    mission = _mission(rng, d.ranges, d.seed, scale, d.logger.rpm_noise)
+    mission = dataclasses.replace(mission, name=f"{mission.name}-{variant}",
+                                  seed=mission.seed + 7919 * variant)
+    return dataclasses.replace(d, mission=mission, variant=variant)
+
+
 @dataclass
 class DrawLog:
     """A draw's ingested log, its truth on the same clock (``t`` in s) and the files."""
@@ -344,11 +356,15 @@ def _lost_control(run: pd.DataFrame) -> bool:
 
 def fly(d: Draw) -> tuple[Draw, pd.DataFrame, dict[str, Any]]:
     """Simulate the draw's mission (smc-dob on the known vehicle, the plant as drawn, the ESC
-    on its own speed sensor); a lost mission is redrawn (``attempt`` + 1) up to
-    :data:`MAX_ATTEMPTS` times. Returns the draw flown, its 100 Hz run and the run's settings."""
-    for attempt in range(d.attempt, MAX_ATTEMPTS):
-        if attempt != d.attempt:
-            d = draw(d.seed, d.ranges, attempt=attempt)
+    on its own speed sensor); a lost mission is redrawn up to :data:`MAX_ATTEMPTS` times:
+    the whole draw (``attempt`` + 1), or for :func:`another_mission` only the mission
+    (``variant`` + 1, same vehicle). Returns the draw flown, its 100 Hz run and settings."""
+    first = d
+    for k in range(MAX_ATTEMPTS):
+        if k and first.variant:
+            d = another_mission(first, first.variant + k)
+        elif k:
+            d = draw(first.seed, first.ranges, attempt=first.attempt + k)
         run = simulate(d.mission, "smc-dob", vehicle=d.known, plant=d.plant, noise=True,
                        seed=d.seed, esc_speed_noise_std=d.esc_speed_noise)
         if not _lost_control(run.frame):

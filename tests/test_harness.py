@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from auvlog.harness import LOST_PITCH_RAD, Ranges, draw, fly, run_draw, tank_series
+from auvlog.harness import LOST_PITCH_RAD, Ranges, another_mission, draw, fly, run_draw, tank_series
 from auvlog.vehicle import load_vehicle
 
 SEEDS = (71, 72)  # not used in developing any estimator
@@ -100,3 +100,11 @@ def test_tank_series_settles_at_the_bollard_constant():
         assert math.isclose(hold["thrust"].mean(), bollard, rel_tol=0.01)
     assert isinstance(tk, pd.DataFrame) and set(tk.columns) == {"t", "thruster", "n", "thrust",
                                                                  "V", "I"}
+
+
+def test_another_mission_keeps_the_vehicle():
+    d = draw(SEEDS[0])
+    v, run, _ = fly(another_mission(d))
+    assert v.plant == d.plant and v.known == d.known and v.variant >= 1
+    assert v.mission.setpoints != d.mission.setpoints
+    assert np.nanmax(np.abs(run["theta"])) < LOST_PITCH_RAD
