@@ -101,11 +101,11 @@ def test_pitch_restoring_term(vehicle):
     assert out[3] == pytest.approx(-0.0187 * 44.1 * 9.81 * math.sin(0.2) / (8.098 + 5.43))
 
 
-def _coast(dt: float, vehicle) -> float:
-    """Surge coast-down with thrusters stopped; returns u(10 s)."""
+def _coast(dt: float, vehicle, u0: float = 1.0) -> float:
+    """Surge coast-down from ``u0`` with thrusters stopped; returns u(10 s)."""
     arrays = pack(vehicle, misalignment=False, loss=False)
     s = np.zeros(N_STATE)
-    s[0] = 1.0
+    s[0] = u0
     work = np.empty((6, N_STATE))
     for _ in range(round(10.0 / dt)):
         rk4_step(s, np.zeros(4), dt, arrays.P, arrays.TH, arrays.HD, work)
@@ -121,3 +121,39 @@ def test_rk4_fourth_order_on_coast_down(vehicle):
     e2 = abs(_coast(0.5, vehicle) - exact)
     assert 12.0 < e1 / e2 < 20.0
     assert abs(_coast(0.01, vehicle) - exact) < 1e-10
+
+
+def test_reverse_coast_down_decelerates(vehicle):
+    """Drag X_uu u|u| opposes the motion both ways: backing at u0 = -1 m/s coasts down as
+    u(t) = u0 / (1 + a |u0| t), the mirror of the forward run (X_uu u^2 as printed in eq. 4
+    would speed the vehicle up backwards)."""
+    a = 6.44 / (44.1 + 2.52)
+    assert _coast(0.01, vehicle, u0=-1.0) == pytest.approx(-1.0 / (1.0 + a * 10.0), abs=1e-10)
+    P = pack(vehicle).P
+    out = np.empty(5)
+    free_accel(-0.5, 0.0, 0.0, 0.0, 0.0, 0.0, P, out)
+    assert out[0] == pytest.approx(6.44 * 0.25 / (44.1 + 2.52))
+
+
+@pytest.mark.parametrize("controller", ["smc", "ssc"])
+def test_pitch_error_is_wrapped(vehicle, controller):
+    """A pitch set-point 2 pi away from the measured pitch is no error at all."""
+    from auvlog.controllers.smc import smc_control, smc_gains
+    from auvlog.controllers.ssc import ssc_control, ssc_gains
+
+    P = pack(vehicle).P
+    y = np.array([0.5, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 2.0, 0.05, 0.3])
+    forces = []
+    for theta_d in (0.1, 0.1 + 2 * math.pi, 0.1 - 2 * math.pi):
+        sp = np.zeros(11)
+        sp[[0, 2, 5, 8]] = 0.5, 0.3, 2.0, theta_d
+        out = np.empty(5)
+        if controller == "smc":
+            smc_control(y, sp, 0.0, np.zeros(4), P, smc_gains(vehicle.control.smc), True,
+                        np.empty(5), out)
+        else:
+            ssc_control(y, sp, np.zeros(2), ssc_gains(vehicle.control.ssc), True, out)
+        forces.append(out[3])
+    assert forces[0] != 0.0
+    assert forces[1] == pytest.approx(forces[0], rel=1e-9)
+    assert forces[2] == pytest.approx(forces[0], rel=1e-9)

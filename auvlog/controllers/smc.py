@@ -59,7 +59,7 @@ def smc_control(y, sp, int_eu, d_hat, P, G, feedforward, f, out):
     out[4] = P[M_R] * (dr - f[4]) - d_hat[3]
 
     # pitch: theta_dot = q
-    e_th = theta - sp[8]
+    e_th = wrap_angle(theta - sp[8])
     de_th = q - ff * sp[9]
     S4 = k_th * e_th + de_th
     dq = -k7 * math.tanh(S4) - k8 * S4 - k_th * de_th + ff * sp[10]

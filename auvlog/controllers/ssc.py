@@ -4,7 +4,7 @@ Per channel, F = -F_max (2 / (1 + exp(-k_1 e - k_2 de - k_i int e)) - 1): a sigm
 (plus integral) argument, the form used for AUVs at Harbin Engineering University (Liu
 Xueming, 2000; see docs/model.md for the formula and citation). It uses no model.
 Channels: surge (e_u and its integral), heave (depth error, its rate and integral),
-pitch, yaw (wrapped error and rate). The integral is clamped (anti-windup) so that
+pitch and yaw (wrapped errors, and rates). The integral is clamped (anti-windup) so that
 |k_i int e| <= 2.
 """
 
@@ -42,7 +42,7 @@ def ssc_control(y, sp, integ, G, feedforward, out):
     out[0] = _splane(u - sp[0], 0.0, integ[0], G, 0)
     out[1] = 0.0
     out[2] = _splane(z - sp[5], -u * st + w * ct - ff * sp[6], integ[1], G, 1)
-    out[3] = _splane(theta - sp[8], q - ff * sp[9], 0.0, G, 2)
+    out[3] = _splane(wrap_angle(theta - sp[8]), q - ff * sp[9], 0.0, G, 2)
     out[4] = _splane(wrap_angle(psi - sp[2]), r / ct - ff * sp[3], 0.0, G, 3)
 
 

@@ -52,8 +52,9 @@ def free_accel(u, v, w, q, r, theta, P, out):
     ``out`` (5,) receives [du, dv, dw, dq, dr] in m/s^2, rad/s^2.
     """
     m = P[MASS]
-    # (m - X_udot) du = X_uu u^2 + X_vv v^2 + X_ww w^2 + X_qq q^2 + X_rr r^2
-    out[0] = (P[X_UU] * u * u + P[X_VV] * v * v + P[X_WW] * w * w + P[X_QQ] * q * q
+    # (m - X_udot) du = X_uu u|u| + X_vv v^2 + X_ww w^2 + X_qq q^2 + X_rr r^2
+    # (eq. 4 prints X_uu u^2; u|u| keeps the drag opposing the motion when u < 0)
+    out[0] = (P[X_UU] * u * abs(u) + P[X_VV] * v * v + P[X_WW] * w * w + P[X_QQ] * q * q
               + P[X_RR] * r * r) / P[M_U]
     # (m - Y_vdot) dv = -(m - Y_ur) u r + Y_v u v + Y_v|v| v|v|
     out[1] = (-(m - P[Y_UR]) * u * r + P[Y_V] * u * v + P[Y_VV] * v * abs(v)) / P[M_V]
