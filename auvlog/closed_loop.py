@@ -4,6 +4,10 @@ Plant state s (18) = [u, v, w, q, r, x, y, z, theta, psi, n_1..n_4, loss_1..loss
 At each control tick the controller sets the commanded thrusts T_pd and the motor law
 (speed loop or eq. 42) turns them into motor torques Q_m at the *measured* shaft speed, as a
 digital ESC does; Q_m is held until the next tick. One row of ``COLUMNS`` is logged per tick.
+
+A run that loses control stops: before each tick the plant state is checked against
+:data:`BOUNDS` (any non-finite state, a body speed, a rate or the pitch beyond its bound),
+and the kernel returns how many ticks it ran.
 """
 
 from __future__ import annotations
@@ -45,6 +49,43 @@ COLUMNS = (
     "u_d", "psi_d", "z_d", "theta_d",
 )
 N_COLUMNS = len(COLUMNS)
+
+MAX_SPEED_M_S = 20.0
+"""|u|, |v|, |w| beyond this (m/s; ten times the AUV-R's top speed) is lost control."""
+MAX_RATE_RAD_S = 2.0 * math.pi
+"""|q|, |r| beyond one turn per second (rad/s) is lost control."""
+MAX_PITCH_RAD = math.radians(80.0)
+"""|theta| beyond 80 deg is lost control: eq. (3)'s psi_dot = r / cos(theta) is singular at
+90 deg, so the 5-DOF Euler-angle model cannot follow a vehicle past vertical."""
+BOUNDS = {"u": MAX_SPEED_M_S, "v": MAX_SPEED_M_S, "w": MAX_SPEED_M_S, "q": MAX_RATE_RAD_S,
+          "r": MAX_RATE_RAD_S, "theta": MAX_PITCH_RAD}
+"""State -> the bound (SI) beyond which a run has lost control."""
+
+
+@njit(cache=True)
+def out_of_bounds(s):
+    """True if any plant state is non-finite or a speed, rate or the pitch is beyond BOUNDS."""
+    for j in range(N_STATE):
+        if not math.isfinite(s[j]):
+            return True
+    for j in range(3):
+        if abs(s[j]) > MAX_SPEED_M_S:
+            return True
+    return abs(s[3]) > MAX_RATE_RAD_S or abs(s[4]) > MAX_RATE_RAD_S or abs(s[8]) > MAX_PITCH_RAD
+
+
+def bounds_violation(s: np.ndarray) -> str:
+    """Which bound the plant state ``s`` breaks, in words ('' if none)."""
+    if not np.isfinite(s).all():
+        return "non-finite state"
+    for name, lim in BOUNDS.items():
+        x = abs(float(s[MEASURED.index(name)]))
+        if x > lim:
+            if name == "theta":
+                return f"|theta| = {math.degrees(x):.1f} deg > {math.degrees(lim):.0f} deg"
+            unit = "rad/s" if name in ("q", "r") else "m/s"
+            return f"|{name}| = {x:.3g} {unit} > {lim:.3g} {unit}"
+    return ""
 
 
 @njit(cache=True)
@@ -103,7 +144,7 @@ def rk4_step(s, Q_m, dt, P, TH, HD, work):
 def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, saturate,
                     P_plant, TH_plant, P, TH, HD, pinvH, G_smc, G_ssc, G_td, K_gain,
                     max_loss_fraction, h_max, out):
-    """Run ``sp.shape[0]`` control ticks; state arrays are advanced in place.
+    """Run up to ``sp.shape[0]`` control ticks; state arrays are advanced in place.
 
     controller: 0 smc, 1 ssc, 2 smc-dob. ``P_plant``, ``TH_plant`` and ``HD`` are the true
     vehicle (loss truth, thruster constants, misalignment); the controller, the ESC's motor
@@ -113,6 +154,9 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     estimate that grows with the command it corrects can otherwise run away).
     ``noise`` (ticks, 14) is added to the measured [u, v, w, q, r, x, y, z, theta, psi,
     n_1..n_4]. ``out`` (ticks, N_COLUMNS).
+
+    Returns the number of ticks run: fewer than ``sp.shape[0]`` when the plant state left
+    :data:`BOUNDS` (``out_of_bounds``); rows from there on are not written.
     """
     n_ticks = sp.shape[0]
     dtc = dt * sub
@@ -132,6 +176,8 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     work_g = np.empty((6, 8))
     dob = controller == 2
     for k in range(n_ticks):
+        if out_of_bounds(s):
+            return k
         # measure
         for j in range(10):
             y[j] = s[j] + noise[k, j]
@@ -216,4 +262,4 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
         # plant over the control interval with T_pd held
         for _ in range(sub):
             rk4_step(s, Q_m, dt, P_plant, TH_plant, HD, work)
-    return math.nan if n_ticks == 0 else out[n_ticks - 1, 0]
+    return n_ticks

@@ -4,13 +4,16 @@ A log records what the vehicle was asked to do (set-point channels ``u_d``, ``ps
 ``z_d``, ``theta_d``) and how it started. :func:`scenario_from_log` turns that into a
 :class:`~auvlog.scenario.Scenario` (each set-point a sequence of held steps, detected from
 the log; the initial state from the log's first valid samples); :func:`rerun` simulates
-smc, ssc and smc-dob on it with a vehicle (typically the fitted one), and
-:func:`itae_comparison` scores the log and every rerun with ITAE (eq. 54) per set-point
+smc, ssc and smc-dob on it with a vehicle (typically the fitted one, after the
+plausibility gate of :mod:`auvlog.plausibility`) with the vehicle's thrust and torque limits,
+and :func:`itae_comparison` scores the log and every rerun with ITAE (eq. 54) per set-point
 segment and over the whole mission.
 
 Times are s since the log start, set-points SI (m/s, rad, m, rad). ITAE per segment counts
 time from the segment's start, so every step is judged as a response of its own; the
-overall ITAE counts time from the log start (eq. 54 as printed).
+overall ITAE counts time from the log start (eq. 54 as printed). Over a log with gaps the
+ITAE is taken over the finite samples and its coverage is given beside it; a rerun that
+lost control has no ITAE for the segments it did not finish, nor overall.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import pandas as pd
 
 from auvlog.angles import wrap_angles
 from auvlog.errors import MissingChannelError
-from auvlog.metrics import ANGLES, TRACKED, itae, tracking_errors
+from auvlog.metrics import ANGLES, TRACKED, itae_over_finite, tracking_errors
 from auvlog.scenario import INITIAL, SETPOINTS, Scenario, Setpoint
 from auvlog.sim import SimResult, simulate
 from auvlog.vehicle import Vehicle, load_vehicle
@@ -123,6 +126,7 @@ def scenario_from_log(
     uncertainty: bool = True,
     dt_s: float = 0.01,
     control_rate_hz: float = 100.0,
+    saturation: bool = True,
 ) -> LogScenario:
     """Rebuild the mission's scenario from a canonical log frame.
 
@@ -130,7 +134,9 @@ def scenario_from_log(
     A missing one is assumed: ``theta_d`` = 0; ``u_d``, ``z_d``, ``psi_d`` held at the median
     of the measured channel (said in ``notes``). Initial state: the first finite sample of
     u, v, w, q, r, x, y, z, theta, psi (0 where absent); thrusters start stopped.
-    ``uncertainty`` switches the plant's misalignment and thrust loss (the vehicle's) on.
+    ``uncertainty`` switches the plant's misalignment and thrust loss (the vehicle's) on;
+    ``saturation`` clips every thrust command at the vehicle's ``max_thrust_N``, as the real
+    thrusters do (a torque limit, ``torque_limit_Nm`` > 0, always applies).
     Raises :class:`MissingChannelError` if the frame has no time or fewer than 2 rows.
     """
     if "t" not in frame or len(frame) < 2:
@@ -177,6 +183,7 @@ def scenario_from_log(
         dt_s=dt_s,
         control_rate_hz=control_rate_hz,
         uncertainty=uncertainty,
+        saturation=saturation,
         initial=initial,
         setpoints=setpoints,
         source="<log>",
@@ -210,39 +217,58 @@ def rerun(
 ) -> dict[str, SimResult]:
     """Simulate each controller on the log's set-points: ``{controller: SimResult}``.
 
-    ``vehicle`` is the plant and the controllers' nominal model (pass the fitted vehicle;
-    ``None`` loads the bundled AUV-R). ``scenario`` defaults to :func:`scenario_from_log`.
+    ``vehicle`` is the plant and the controllers' nominal model (``None`` loads the bundled
+    AUV-R). Pass a fitted vehicle through :func:`~auvlog.plausibility.gate_fitted` first
+    (the report does), so that no implausible fitted value reaches the plant.
+    ``scenario`` defaults to :func:`scenario_from_log` (thrust saturation on); each result's
+    ``metadata`` also gives the ``max_thrust_N`` (None without saturation) and
+    ``torque_limit_Nm`` (0 = none) the rerun applied.
     ``progress`` is called with a short message before each run.
     """
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
     ls = scenario or scenario_from_log(frame, uncertainty=uncertainty)
+    limits = {"max_thrust_N": list(veh.thrusters.max_thrust_N) if ls.scenario.saturation
+              else None, "torque_limit_Nm": list(veh.thrusters.torque_limit_Nm)}
     out: dict[str, SimResult] = {}
     for c in controllers:
         if progress is not None:
             progress(f"rerun {c}")
-        out[c] = simulate(ls.scenario, c, vehicle=veh, uncertainty=ls.scenario.uncertainty)
+        res = simulate(ls.scenario, c, vehicle=veh, uncertainty=ls.scenario.uncertainty)
+        out[c] = SimResult(res.frame, {**res.metadata, **limits})
     return out
 
 
+COVERAGE_PREFIX = "coverage_"
+"""segment_itae's column of the fraction of a span covered by finite samples, per channel."""
+
+
 def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
-                 degrees: bool = True) -> pd.DataFrame:
+                 degrees: bool = True, lost_control_at_s: float | None = None) -> pd.DataFrame:
     """ITAE (eq. 54) of u, psi, theta, z per segment and overall.
 
-    Rows: ``segment`` = "all", 1, 2, ... with ``start_s``, ``end_s`` and one column per
-    tracked channel present (units: m/s s^2, deg s^2 (rad s^2 if not ``degrees``), m s^2).
-    Time in each segment counts from its start; "all" from the first sample.
+    Rows: ``segment`` = "all", 1, 2, ... with ``start_s``, ``end_s``, one column per
+    tracked channel present (units: m/s s^2, deg s^2 (rad s^2 if not ``degrees``), m s^2)
+    and ``coverage_<channel>``: the fraction of the span with finite samples. Where it is
+    below 1 (gaps) the ITAE is over the finite samples only
+    (:func:`~auvlog.metrics.itae_over_finite`). Time in each segment counts from its
+    start; "all" from the first sample. ``lost_control_at_s`` (a rerun that stopped):
+    the segments not finished by then and "all" get NaN, coverage 0.
     """
     t = frame["t"].to_numpy(dtype=float)
     t = t - t[0]
     errs = tracking_errors(frame)
     scale = {x: (math.degrees(1.0) if degrees and x in ANGLES else 1.0) for x in errs}
-    rows = [{"segment": "all", "start_s": 0.0, "end_s": float(t[-1]),
-             **{x: itae(t, e * scale[x]) for x, e in errs.items()}}]
-    for seg in segments:
-        m = (t >= seg.start_s) & (t <= seg.end_s)
-        row: dict[str, object] = {"segment": seg.index, "start_s": seg.start_s, "end_s": seg.end_s}
+    spans: list[tuple[object, float, float]] = [("all", 0.0, float(t[-1]))]
+    spans += [(seg.index, seg.start_s, seg.end_s) for seg in segments]
+    rows = []
+    for label, start, stop in spans:
+        m = (t >= start) & (t <= stop)
+        done = lost_control_at_s is None or (label != "all" and stop < lost_control_at_s)
+        row: dict[str, object] = {"segment": label, "start_s": start, "end_s": stop}
         for x, e in errs.items():
-            row[x] = itae(t[m], e[m] * scale[x]) if m.sum() > 1 else math.nan
+            p = itae_over_finite(t[m], e[m] * scale[x]) if done and m.sum() > 1 else None
+            row[x] = math.nan if p is None else p.value
+            row[COVERAGE_PREFIX + x] = 0.0 if p is None else p.coverage
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -251,15 +277,23 @@ def itae_comparison(log: pd.DataFrame | None, reruns: dict[str, SimResult],
                     segments: Sequence[Segment], *, degrees: bool = True) -> pd.DataFrame:
     """ITAE of the log (``source = "log"``) and each rerun, per segment and overall.
 
-    Long format: columns ``source``, ``segment``, ``start_s``, ``end_s``, u, psi, theta, z.
+    Long format: columns ``source``, ``segment``, ``start_s``, ``end_s``, u, psi, theta, z,
+    their ``coverage_<channel>`` (see :func:`segment_itae`) and ``lost_control_at_s``
+    (NaN unless that rerun lost control).
     """
     parts = []
     if log is not None and "t" in log:
-        parts.append(segment_itae(log, segments, degrees=degrees).assign(source="log"))
+        parts.append(segment_itae(log, segments, degrees=degrees).assign(
+            source="log", lost_control_at_s=math.nan))
     for name, res in reruns.items():
-        parts.append(segment_itae(res.frame, segments, degrees=degrees).assign(source=name))
+        lost = res.metadata.get("lost_control_at_s")
+        parts.append(segment_itae(res.frame, segments, degrees=degrees,
+                                  lost_control_at_s=lost).assign(
+            source=name, lost_control_at_s=math.nan if lost is None else lost))
     if not parts:
         return pd.DataFrame(columns=["source", "segment", "start_s", "end_s"])
     df = pd.concat(parts, ignore_index=True)
-    cols = ["source", "segment", "start_s", "end_s", *[c for c in TRACKED if c in df]]
+    chans = [c for c in TRACKED if c in df]
+    cols = ["source", "segment", "start_s", "end_s", *chans,
+            *[COVERAGE_PREFIX + c for c in chans], "lost_control_at_s"]
     return df[cols]

@@ -16,7 +16,15 @@ import numpy as np
 import pandas as pd
 
 from auvlog import __version__
-from auvlog.closed_loop import COLUMNS, MEASURED, N_COLUMNS, N_STATE, run_closed_loop
+from auvlog.closed_loop import (
+    COLUMNS,
+    MEASURED,
+    N_COLUMNS,
+    N_STATE,
+    bounds_violation,
+    out_of_bounds,
+    run_closed_loop,
+)
 from auvlog.controllers import CONTROLLERS
 from auvlog.controllers.smc import smc_gains
 from auvlog.controllers.ssc import ssc_gains
@@ -131,18 +139,22 @@ def simulate(
         rng = np.random.default_rng(used_seed)
         std = np.array([sc.noise_std.get(c, 0.0) for c in MEASURED] + [sc.noise_std.get("n", 0.0)] * 4)
         noise_arr = rng.standard_normal((n_ticks, 14)) * std
+    if out_of_bounds(s):
+        raise ScenarioError(f"initial state outside the simulator's bounds: {bounds_violation(s)}",
+                            path=sc.source, field="initial")
     xo = td_initial_state(s[:10])
     xg = np.zeros(8)
     out = np.empty((n_ticks, N_COLUMNS))
     gain_set = gain_observer or sc.gain_observer
-    run_closed_loop(
+    n_run = run_closed_loop(
         s, xo, xg, sp, noise_arr, sc.dt_s, sub, CONTROLLERS[controller], ff, sc.saturation,
         arrays.P, arrays.TH, nominal.P, nominal.TH, arrays.HD, nominal.pinvH,
         smc_gains(veh.control.smc), ssc_gains(veh.control.ssc),
         td_gains(veh.observers.td, sc.td_innovation), gain_gains(veh.observers.gain, gain_set),
         veh.observers.gain.max_loss_fraction, H_MAX_OBSERVER, out,
     )
-    frame = pd.DataFrame(out, columns=list(COLUMNS))
+    frame = pd.DataFrame(out[:n_run], columns=list(COLUMNS))
+    lost = n_run < n_ticks
     meta = {
         "scenario": sc.name,
         "scenario_file": sc.source,
@@ -154,6 +166,8 @@ def simulate(
         "td_innovation": sc.td_innovation or veh.observers.td.innovation,
         "saturation": sc.saturation,
         "duration_s": dur,
+        "lost_control_at_s": float(t[n_run]) if lost else None,
+        "lost_control": bounds_violation(s) if lost else None,
         "dt_s": sc.dt_s,
         "control_rate_hz": sc.control_rate_hz,
         "noise": bool(noise),

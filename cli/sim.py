@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from auvlog.compare import RUNS, compare
+from auvlog.compare import GAIN_SETS, RUNS, compare
 from auvlog.controllers import CONTROLLERS
 from auvlog.errors import ScenarioError
-from auvlog.metrics import itae_table
+from auvlog.metrics import itae_coverage_table
 from auvlog.sim import simulate
 from auvlog.table import read_table
 from auvlog_cli.common import echo_json, handle_errors
@@ -71,25 +72,48 @@ def simulate_cmd(
                f"{m['duration_s']:g} s, {m['control_law']} -> {out} ({len(run.frame)} rows)")
 
 
+def _null(x: float | None) -> float | None:
+    """JSON has no NaN: a value that is not finite becomes null."""
+    return x if x is not None and math.isfinite(x) else None
+
+
 @handle_errors
 def itae_cmd(
     run: Annotated[Path, typer.Argument(help="A Parquet run or canonical log with set-points.")],
     deg: Deg = False,
     json: Json = False,
 ) -> None:
-    """Print ITAE (eq. 54: integral of t |e| dt) of speed, yaw, pitch and depth."""
-    frame, _ = read_table(run)
-    if "t" not in frame:
-        raise ScenarioError("no time column 't'", path=run, field="t")
-    table = itae_table(frame, degrees=deg)
+    """Print ITAE (eq. 54: integral of t |e| dt) of speed, yaw, pitch and depth.
+
+    A channel with non-finite samples (gaps) has no ITAE; its ITAE over the finite samples
+    is printed with the fraction of the time span they cover.
+    """
+    frame, meta = read_table(run)
+    if "t" not in frame or len(frame) < 2:
+        raise ScenarioError("no time column 't' or fewer than 2 rows", path=run, field="t")
+    table = itae_coverage_table(frame, degrees=deg)
+    lost = (meta.get("simulation") or {}).get("lost_control_at_s")
     units = "deg" if deg else "si"
     duration = float(frame["t"].iloc[-1] - frame["t"].iloc[0])
     if json:
-        echo_json({"duration_s": duration, "units": units, "itae": table})
+        echo_json({
+            "duration_s": duration, "units": units, "lost_control_at_s": lost,
+            "itae": {k: _null(v.value) if v.complete and lost is None else None
+                     for k, v in table.items()},
+            "itae_over_finite": {k: _null(v.value) for k, v in table.items()},
+            "coverage": {k: v.coverage for k, v in table.items()},
+        })
         return
     typer.echo(f"ITAE over {duration:g} s")
+    if lost is not None:
+        typer.echo(f"  lost control at t = {lost:g} s: no ITAE (the run stopped there)")
+        return
     for k, v in table.items():
-        typer.echo(f"  {k:>5}  {v:12.4g}  {UNIT_TEXT[units][k]}")
+        if v.complete:
+            typer.echo(f"  {k:>5}  {v.value:12.4g}  {UNIT_TEXT[units][k]}")
+        else:
+            typer.echo(f"  {k:>5}  {'NaN':>12}  samples finite over {100 * v.coverage:.1f} % "
+                       f"of the span; ITAE over them {v.value:.4g} {UNIT_TEXT[units][k]}")
 
 
 @handle_errors
@@ -99,22 +123,37 @@ def compare_cmd(
     json: Json = False,
     duration: Duration = None,
     vehicle: VehicleOpt = None,
+    gain_set: Annotated[
+        str | None,
+        typer.Option("--gain-set", help="Gain-observer gains (eq. 43): designed or paper "
+                     "(Table 2); default: the scenario's."),
+    ] = None,
 ) -> None:
     """The paper's comparison (Tables 3-6): SMC without uncertainty, then SMC, S-plane and
-    SMC with the dual observer under uncertainty; prints ITAE of u, psi, theta, z."""
-    result = compare(scenario, vehicle=vehicle, duration_s=duration, degrees=deg)
+    SMC with the dual observer under uncertainty; prints ITAE of u, psi, theta, z, or the
+    time a run lost control."""
+    if gain_set is not None and gain_set not in GAIN_SETS:
+        raise ScenarioError(f"unknown gain set {gain_set!r}, expected one of "
+                            f"{', '.join(GAIN_SETS)}", field="--gain-set")
+    result = compare(scenario, vehicle=vehicle, duration_s=duration, degrees=deg,
+                     gain_set=gain_set)
     if json:
-        echo_json({k: result[k] for k in ("duration_s", "units", "itae")})
+        echo_json(result)
         return
     units = UNIT_TEXT[result["units"]]
     typer.echo(f"{result['scenario']}: ITAE (eq. 54) over {result['duration_s']:g} s, "
-               f"{result['control_law']}")
+               f"{result['control_law']}, gain observer: {result['gain_set']}, "
+               f"saturation {'on' if result['saturation'] else 'off'}")
     header = f"{'':24}" + "".join(f"{k:>14}" for k in ("u", "psi", "theta", "z"))
     typer.echo(header)
     typer.echo(f"{'':24}" + "".join(f"{'[' + units[k] + ']':>14}" for k in ("u", "psi", "theta", "z")))
     for name in RUNS:
         row = result["itae"][name]
-        typer.echo(f"{PAPER_LABELS[name]:24}" + "".join(f"{row[k]:14.4g}" for k in row))
+        if row is None:
+            typer.echo(f"{PAPER_LABELS[name]:24}  lost control at t = "
+                       f"{result['lost_control_at_s'][name]:g} s ({result['lost_control'][name]})")
+        else:
+            typer.echo(f"{PAPER_LABELS[name]:24}" + "".join(f"{row[k]:14.4g}" for k in row))
 
 
 def register(app: typer.Typer) -> None:

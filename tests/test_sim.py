@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import REPO, SCENARIOS
 
-from auvlog.metrics import itae, itae_table, tracking_errors
+from auvlog.metrics import itae, itae_over_finite, itae_table, tracking_errors
 from auvlog.scenario import scenario_from_dict
 from auvlog.sim import simulate
 
@@ -23,9 +23,26 @@ def test_itae_of_known_signals():
     assert itae(t, np.ones_like(t)) == pytest.approx(50.0, rel=1e-9)  # int t dt = T^2 / 2
     assert itae(t, -t) == pytest.approx(1000.0 / 3.0, rel=1e-6)  # int t^2 dt = T^3 / 3
     assert itae(t + 5.0, np.ones_like(t)) == pytest.approx(50.0, rel=1e-9)  # time from t[0]
+    full = itae_over_finite(t, np.ones_like(t))
+    assert full.complete and full.coverage == 1.0 and full.value == pytest.approx(50.0)
+
+
+def test_itae_of_a_signal_with_nan_is_nan_with_its_coverage():
+    """A gap (or a diverged run) makes eq. (54) NaN, never smaller; over the finite part the
+    integral is 50 - int_4^6 t dt = 40 and covers 8 s of the 10 s."""
+    t = np.linspace(0.0, 10.0, 100001)
     gap = np.ones_like(t)
-    gap[(t > 4.0) & (t < 6.0)] = np.nan  # a gap contributes nothing: 50 - int_4^6 t dt = 40
-    assert itae(t, gap) == pytest.approx(40.0, rel=1e-3)
+    gap[(t > 4.0) & (t < 6.0)] = np.nan
+    assert np.isnan(itae(t, gap))
+    part = itae_over_finite(t, gap)
+    assert part.value == pytest.approx(40.0, rel=1e-3)
+    assert part.coverage == pytest.approx(0.8, abs=1e-3)
+    assert not part.complete
+    one = np.ones_like(t)
+    one[-1] = np.inf
+    assert np.isnan(itae(t, one))
+    assert np.isnan(itae(t[:1], one[:1]))
+    assert np.isnan(itae_over_finite(t, np.full_like(t, np.nan)).value)
 
 
 def test_trim_thrust_balances_drag():

@@ -28,9 +28,11 @@ from auvlog import __version__
 from auvlog.errors import AuvlogError, LogFormatError
 from auvlog.io import atomic_path
 from auvlog.metrics import TRACKED
+from auvlog.plausibility import GateResult, Refusal, gate_fitted
 from auvlog.report import figures as figs
 from auvlog.rerun import (
     CONTROLLER_NAMES,
+    COVERAGE_PREFIX,
     LogScenario,
     Segment,
     itae_comparison,
@@ -71,8 +73,6 @@ GAP_WARN_FRACTION = 0.05
 FIT_R2_WARN = 0.98
 FIT_CI_WARN = 0.10
 """A fitted constant whose 95 % half-interval exceeds this fraction of its value is poor."""
-DIVERGED = {"theta": math.radians(80.0), "z": 50.0}
-"""A rerun whose |theta| (rad) or |z - z_d| (m) exceeds these has diverged."""
 
 SECTIONS = (
     ("summary", "Mission summary"),
@@ -265,7 +265,8 @@ def nan_runs(frame: pd.DataFrame, channels: tuple[str, ...], min_s: float = 1.0)
 
 # ----------------------------------------------------------------------------- formatting
 def fmt(v: Any, digits: int = 4) -> str:
-    """A number for a table: significant digits, thousands separated; '-' for NaN/None."""
+    """A number for a table: significant digits, thousands separated (3 significant digits
+    in e-notation from 1e9 on); '-' for NaN/None."""
     if v is None:
         return "–"
     if isinstance(v, str):
@@ -278,6 +279,8 @@ def fmt(v: Any, digits: int = 4) -> str:
     if x == 0:
         return "0"
     mag = math.floor(math.log10(abs(x)))
+    if mag >= 9:
+        return f"{x:.3g}"
     if mag >= digits:
         return f"{x:,.0f}"
     dec = max(digits - 1 - mag, 0)
@@ -315,6 +318,7 @@ class _Context:
     loss_columns: dict[str, str] = field(default_factory=dict)
     scenario: LogScenario | None = None
     reruns: dict[str, SimResult] = field(default_factory=dict)
+    gate: GateResult | None = None
     tank_fits: dict[Any, Any] | None = None
     warnings: list[Notice] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
@@ -454,6 +458,26 @@ def _fit_misalignment(ctx: _Context) -> None:
                  "reruns keep the vehicle file's values", "misalignment")
 
 
+def _refusal_text(r: Refusal) -> tuple[str, str]:
+    """The refused and the used value of a gate refusal, in display units."""
+    if r.key.startswith("misalignment.gamma_rad"):
+        return (f"{fmt(math.degrees(r.value), 3)} deg" if math.isfinite(r.value) else "–",
+                f"{fmt(math.degrees(r.used), 3)} deg")
+    unit = " m" if r.key.startswith("misalignment.l_m") else ""
+    return f"{fmt(r.value)}{unit}", f"{fmt(r.used)}{unit}"
+
+
+def _gate(ctx: _Context) -> None:
+    """The plausibility gate (auvlog.plausibility) between the fits and the reruns: a fitted
+    value that is not plausible is refused, said, and replaced by the vehicle file's."""
+    ctx.gate = gate_fitted(ctx.fitted, ctx.vehicle)
+    ctx.fitted = ctx.gate.vehicle
+    for r in ctx.gate.refused:
+        value, used = _refusal_text(r)
+        ctx.warn("warning", f"implausible fitted {r.label} = {value} refused ({r.reason}); "
+                 f"the reruns use the vehicle file's {used}", "rerun")
+
+
 def _tank(ctx: _Context, tank: str | Path, mapping: str | Path | None) -> None:
     from auvlog.fit.tank import load_tank
     from auvlog.fit.thrust_curve import fit_thrust_curve
@@ -543,6 +567,7 @@ def build_report(
     tick("replaying the observers" + (" and the smoother" if smoother else ""))
     _replay(ctx, smoother)
     _fit_misalignment(ctx)
+    _gate(ctx)
     try:
         ctx.scenario = scenario_from_log(loaded.frame)
     except AuvlogError as err:
@@ -556,8 +581,11 @@ def build_report(
                 progress(msg, min(step, total), total)
 
         tick("rerunning the controllers")
-        ctx.reruns = rerun(loaded.frame, ctx.fitted, controllers, scenario=ctx.scenario,
-                           progress=rp)
+        try:
+            ctx.reruns = rerun(loaded.frame, ctx.fitted, controllers, scenario=ctx.scenario,
+                               progress=rp)
+        except AuvlogError as err:
+            ctx.warn("missing", f"no rerun: {err}", "rerun")
     else:
         tick("no rerun")
     tick("drawing the figures")
@@ -588,6 +616,9 @@ def build_report(
             "controllers": list(controllers),
             "control_law": (next(iter(ctx.reruns.values())).metadata.get("control_law")
                             if ctx.reruns else None),
+            "refused": [r.to_dict() for r in ctx.gate.refused] if ctx.gate else [],
+            "lost_control_at_s": {k: r.metadata.get("lost_control_at_s")
+                                  for k, r in ctx.reruns.items()},
         },
     )
 
@@ -714,7 +745,8 @@ def _quality(ctx: _Context) -> Section:
             f"{len(ctx.gaps)} gap(s), {fmt(gap_total)} s in all ({100 * frac:.1f} % of the "
             "mission), shaded red in every time plot. Nothing is interpolated across a gap; the "
             "observers restart from their last estimate after it, so force and loss estimates "
-            "just after a gap are transients, not thruster behaviour. ITAE skips gap samples.")
+            "just after a gap are transients, not thruster behaviour. ITAE over a span with gaps "
+            "is given over the finite samples, with the fraction of the span they cover.")
         if frac > GAP_WARN_FRACTION:
             ctx.warn("warning", f"gaps cover {100 * frac:.0f} % of the mission: tracking ITAE "
                      "and loss estimates describe only the logged part", "quality")
@@ -768,8 +800,9 @@ def _itae_table(table: pd.DataFrame, caption: str) -> Table:
     for _, r in table.iterrows():
         seg = "all" if r["segment"] == "all" else f"S{r['segment']}"
         rows.append([seg, f"{fmt(r['start_s'])}–{fmt(r['end_s'])} s",
-                     *[fmt(r[c]) for c in chans]])
-    return Table(["segment", "span", *[_ITAE_UNITS[c] for c in chans]], rows, caption)
+                     *[_itae_cell(r, c) for c in chans]])
+    return Table(["segment", "span", *[_ITAE_UNITS[c] for c in chans]], rows,
+                 caption + _COVERAGE_NOTE)
 
 
 def _forces(ctx: _Context) -> Section:
@@ -986,26 +1019,26 @@ def _rerun(ctx: _Context) -> Section:
         sec.figures.append(ReportFigure(figs.empty_figure("no rerun"), "No rerun."))
         return sec
     f = ctx.frame
-    law = next(iter(ctx.reruns.values())).metadata.get("control_law", "")
+    meta = next(iter(ctx.reruns.values())).metadata
+    limits = ", ".join(f"{fmt(x)}" for x in meta.get("max_thrust_N") or []) or "none"
+    torque = ", ".join(fmt(x) for x in meta.get("torque_limit_Nm", []))
     sec.text.append(
         f"Each controller is simulated on the mission's set-points from the logged initial "
         f"state, with the {'fitted ' if ctx.tank_fits else ''}vehicle as plant (its "
         f"misalignment and thrust-loss model switched on) and as the controllers' nominal "
-        f"model; control law: {law}. The rerun has no measurement noise and no currents, so it "
-        "shows what each controller does with this vehicle, not a replica of the mission.")
+        f"model; control law: {meta.get('control_law', '')}; gain observer: "
+        f"{meta.get('gain_observer', '')}. Thrust commands are clipped at the vehicle's "
+        f"max_thrust_N ({limits} N) and motor torques at its torque_limit_Nm ({torque} N·m, "
+        "0 = none). The rerun has no measurement noise and no currents, so it shows what each "
+        "controller does with this vehicle, not a replica of the mission.")
     cut: dict[str, float] = {}
     for name, r in ctx.reruns.items():
-        rf = r.frame
-        th = np.abs(rf["theta"].to_numpy())
-        dz = np.abs(rf["z"].to_numpy() - rf["z_d"].to_numpy())
-        bad = ~np.isfinite(th) | (th > DIVERGED["theta"]) | (dz > DIVERGED["z"])
-        if bad.any():
-            t_bad = float(rf["t"].to_numpy()[int(np.argmax(bad))])
-            cut[name] = t_bad
-            ctx.warn("warning", f"the {name} rerun loses control at t = {t_bad:.0f} s (|θ| > "
-                     f"{math.degrees(DIVERGED['theta']):.0f} deg or depth error > "
-                     f"{DIVERGED['z']:.0f} m): its ITAE measures a failure, not tracking",
-                     "rerun")
+        t_lost = r.metadata.get("lost_control_at_s")
+        if t_lost is not None:
+            cut[name] = float(t_lost)
+            ctx.warn("warning", f"the {name} rerun lost control at t = {fmt(t_lost)} s "
+                     f"({r.metadata.get('lost_control')}): it stops there and has no overall "
+                     "ITAE", "rerun")
     sec.figures.append(ReportFigure(
         figs.rerun_figure(f, {k: r.frame for k, r in ctx.reruns.items()}, ctx.starts, cut=cut),
         "Reruns overlaid on the log (grey); set-points dashed. A rerun that loses control is "
@@ -1014,7 +1047,30 @@ def _rerun(ctx: _Context) -> Section:
     sec.figures.append(ReportFigure(figs.itae_figure(comp),
                                     "Overall ITAE per channel (log scale, lower is better)."))
     sec.tables.append(_comparison_table(comp))
+    if ctx.gate is not None and ctx.gate.refused:
+        rows = [[r.label, *_refusal_text(r), r.reason] for r in ctx.gate.refused]
+        sec.tables.append(Table(["value", "fitted (refused)", "used (vehicle file)", "why"], rows,
+                                "Fitted values the plausibility gate refused (auvlog."
+                                "plausibility: |γ| ≤ 10 deg, |l| ≤ 0.1 m, thruster and motor "
+                                "constants within a factor 3 of the vehicle file)."))
     return sec
+
+
+def _itae_cell(r: pd.Series, c: str) -> str:
+    """An ITAE cell: the value, its coverage where gaps left part of the span out, or the
+    time the run lost control."""
+    lost = r.get("lost_control_at_s", math.nan)
+    v = float(r[c])
+    if not math.isfinite(v) and math.isfinite(lost):
+        return f"lost control at {fmt(lost)} s"
+    cov = float(r.get(COVERAGE_PREFIX + c, 1.0))
+    if math.isfinite(v) and cov < 1.0:
+        return f"{fmt(v)} ({100 * cov:.1f} % covered)"
+    return fmt(v)
+
+
+_COVERAGE_NOTE = (" 'x % covered': the log has gaps (NaN samples) in that span; the ITAE is "
+                  "over the finite samples, which cover x % of it.")
 
 
 def _comparison_table(comp: pd.DataFrame) -> Table:
@@ -1025,7 +1081,7 @@ def _comparison_table(comp: pd.DataFrame) -> Table:
         start = len(rows)
         for _, r in grp.iterrows():
             label = "all" if seg == "all" else f"S{seg}"
-            rows.append([label, str(r["source"]), *[fmt(r[c]) for c in chans]])
+            rows.append([label, str(r["source"]), *[_itae_cell(r, c) for c in chans]])
         ctrl = grp[grp["source"] != "log"]
         for j, c in enumerate(chans):
             vals = ctrl[c].to_numpy(dtype=float)
@@ -1035,7 +1091,7 @@ def _comparison_table(comp: pd.DataFrame) -> Table:
                 hl.add((start + pos, 2 + j))
     return Table(["segment", "source", *[_ITAE_UNITS[c] for c in chans]], rows,
                  "ITAE of the mission (log) and of each rerun, per segment and overall; the "
-                 "best rerun per segment and channel is bold.", hl)
+                 "best rerun per segment and channel is bold." + _COVERAGE_NOTE, hl)
 
 
 # ----------------------------------------------------------------------------- output

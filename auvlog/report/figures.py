@@ -8,7 +8,9 @@ Every function returns a :class:`matplotlib.figure.Figure` sized for a laptop sc
   3 front vertical, 4 back vertical);
 * simulator truth (only in simulated logs) is dotted;
 * gaps in the log are shaded red, set-point steps are thin vertical lines labelled S1, S2, ...;
-* time in s since the log start; yaw and pitch in deg, depth positive down (axis inverted).
+* time in s since the log start; yaw and pitch in deg, depth positive down (axis inverted);
+* a sample that is not finite or beyond :data:`PLOT_MAX` is not drawn (:func:`plottable`),
+  so a log or a rerun that diverged cannot break a figure.
 
 Draw and save figures inside :func:`style` so that fonts and sizes match.
 """
@@ -39,6 +41,8 @@ ESTIMATE_COLORS = {"commanded": "#222222", "observer": "#0077BB", "smoother": "#
                    "gain observer": "#0077BB", "truth": "#555555"}
 
 WIDTH_IN = 10.0
+PLOT_MAX = 1e15
+"""Largest |value| drawn (any SI unit); beyond it a sample is a divergence, not data."""
 MAX_POINTS = 4000
 """Longest series drawn; longer ones are thinned by a stride (the figure is 1000 px wide)."""
 
@@ -94,10 +98,16 @@ def thin(n: int, max_points: int = MAX_POINTS) -> slice:
     return slice(None, None, max(1, math.ceil(n / max_points)))
 
 
+def plottable(x: np.ndarray) -> np.ndarray:
+    """``x`` with every sample that is not finite or beyond :data:`PLOT_MAX` set to NaN."""
+    x = np.asarray(x, dtype=float)
+    return np.where(np.isfinite(x) & (np.abs(x) <= PLOT_MAX), x, np.nan)
+
+
 def _col(frame: pd.DataFrame | None, name: str) -> np.ndarray | None:
     if frame is None or name not in frame:
         return None
-    x = frame[name].to_numpy(dtype=float)
+    x = plottable(frame[name].to_numpy(dtype=float))
     return x if np.isfinite(x).any() else None
 
 
@@ -298,7 +308,7 @@ def rerun_figure(frame: pd.DataFrame | None, reruns: Mapping[str, pd.DataFrame],
             t = frame["t"].to_numpy(dtype=float)
             t = t - t[0]
             s = thin(len(t))
-            y = frame[ch].to_numpy(dtype=float) * scale
+            y = plottable(frame[ch].to_numpy(dtype=float)) * scale
             y = break_wraps(y) if ch == "psi" else y
             (h,) = ax.plot(t[s], y[s], color="#9a9a9a", lw=1.4, label="log")
             handles["log"] = h
@@ -316,7 +326,7 @@ def rerun_figure(frame: pd.DataFrame | None, reruns: Mapping[str, pd.DataFrame],
         series = []
         for name, rf in reruns.items():
             t = rf["t"].to_numpy(dtype=float)
-            raw = rf[ch].to_numpy(dtype=float)
+            raw = plottable(rf[ch].to_numpy(dtype=float))
             y = break_wraps(np.degrees(wrap_angles(raw))) if ch == "psi" else raw * scale
             if name in cut:
                 keep = t <= cut[name]
@@ -347,7 +357,9 @@ def rerun_figure(frame: pd.DataFrame | None, reruns: Mapping[str, pd.DataFrame],
 
 def itae_figure(table: pd.DataFrame) -> Figure:
     """Overall ITAE per channel (one panel each): one dot per source on a log axis, lower is
-    better, the value printed beside it."""
+    better, the value printed beside it (with its coverage where gaps left samples out).
+    A source that lost control (``lost_control_at_s``) or whose ITAE is not finite or beyond
+    :data:`PLOT_MAX` is written, not drawn."""
     chans = [c for c in ("u", "psi", "z", "theta") if c in table]
     units = {"u": "m/s·s²", "psi": "deg·s²", "z": "m·s²", "theta": "deg·s²"}
     names = {"u": "speed", "psi": "yaw", "z": "depth", "theta": "pitch"}
@@ -355,19 +367,27 @@ def itae_figure(table: pd.DataFrame) -> Figure:
         return empty_figure("no tracked channel")
     overall = table[table["segment"] == "all"]
     srcs = list(overall["source"])
+    lost = (overall["lost_control_at_s"].to_numpy(dtype=float) if "lost_control_at_s" in overall
+            else np.full(len(srcs), np.nan))
     fig = _figure(0.9 + 0.32 * len(srcs))
     axes = fig.subplots(1, len(chans), squeeze=False, sharey=True)[0]
     pos = np.arange(len(srcs))[::-1]
     for ax, ch in zip(axes, chans, strict=True):
         vals = overall[ch].to_numpy(dtype=float)
-        ok = np.isfinite(vals) & (vals > 0)
-        for p, v, src, good in zip(pos, vals, srcs, ok, strict=True):
+        cov_col = f"coverage_{ch}"
+        cov = overall[cov_col].to_numpy(dtype=float) if cov_col in overall else np.ones(len(vals))
+        ok = np.isfinite(vals) & (vals > 0) & (vals <= PLOT_MAX)
+        for p, v, src, good, c, t_lost in zip(pos, vals, srcs, ok, cov, lost, strict=True):
             if not good:
-                ax.text(1, p, " –", va="center", transform=ax.get_yaxis_transform())
+                note = (f"lost control at {t_lost:.4g} s" if np.isfinite(t_lost)
+                        else f"{v:.3g} (off scale)" if np.isfinite(v) and v > PLOT_MAX else "–")
+                ax.text(0.02, p, f" {note}", va="center", fontsize=8,
+                        transform=ax.get_yaxis_transform())
                 continue
             color = CONTROLLER_COLORS.get(src, "#888888")
             ax.plot([v], [p], "o", ms=8, color=color)
-            ax.annotate(f"{v:.3g}", (v, p), xytext=(7, 0), textcoords="offset points",
+            label = f"{v:.3g}" + (f" ({100 * c:.0f} %)" if c < 1.0 else "")
+            ax.annotate(label, (v, p), xytext=(7, 0), textcoords="offset points",
                         va="center", fontsize=8)
         if ok.any():
             lo, hi = vals[ok].min(), vals[ok].max()
