@@ -205,3 +205,78 @@ def test_sample_logs(log: Path, tmp_path: Path) -> None:
         assert s.figures, s.key
     html = write_report(rep, tmp_path / "r.html").read_text(encoding="utf-8")
     assert not EXTERNAL.search(html)
+
+
+def test_rerun_applies_thrust_and_torque_limits(log_frame: pd.DataFrame) -> None:
+    """Reruns clip every thrust command at max_thrust_N and every motor torque at
+    torque_limit_Nm, and say so in their metadata; without saturation the command goes
+    beyond the limit on this mission (so the limit mattered)."""
+    from auvlog.vehicle import load_vehicle
+
+    veh = load_vehicle(VEHICLE).with_values(thrusters={"max_thrust_N": (6.0,) * 4,
+                                                       "torque_limit_Nm": (1.5,) * 4})
+    limited = rerun(log_frame, veh, ("smc",), scenario=scenario_from_log(log_frame))["smc"]
+    f = limited.frame
+    assert limited.metadata["saturation"] is True
+    assert limited.metadata["max_thrust_N"] == [6.0] * 4
+    assert limited.metadata["torque_limit_Nm"] == [1.5] * 4
+    T = f[[f"T_pd_{i}" for i in range(1, 5)]].abs().to_numpy()
+    Q = f[[f"Q_m_{i}" for i in range(1, 5)]].abs().to_numpy()
+    assert T.max() == pytest.approx(6.0) and Q.max() == pytest.approx(1.5)
+    free = rerun(log_frame, veh, ("smc",),
+                 scenario=scenario_from_log(log_frame, saturation=False))["smc"]
+    assert free.metadata["max_thrust_N"] is None
+    assert free.frame[[f"T_pd_{i}" for i in range(1, 5)]].abs().to_numpy().max() > 6.5
+
+
+def test_segment_itae_states_coverage_and_lost_control(log_frame: pd.DataFrame) -> None:
+    from auvlog.rerun import segment_itae
+
+    ls = scenario_from_log(log_frame)
+    gappy = log_frame.copy()
+    t = gappy["t"].to_numpy()
+    gappy.loc[(t > 60.0) & (t < 70.0), "psi"] = np.nan  # 10 s of S2 (50-100 s)
+    tab = segment_itae(gappy, ls.segments).set_index("segment")
+    assert tab.loc[2, "coverage_psi"] == pytest.approx(0.8, abs=0.01)
+    assert tab.loc["all", "coverage_psi"] == pytest.approx(1 - 10 / 150, abs=0.01)
+    assert np.isfinite(tab.loc[2, "psi"]) and tab.loc[1, "coverage_psi"] == 1.0
+    assert (tab["coverage_u"] == 1.0).all()
+    lost = segment_itae(log_frame, ls.segments, lost_control_at_s=60.0).set_index("segment")
+    assert np.isfinite(lost.loc[1, "psi"])  # S1 ended before the loss
+    assert lost.loc[[2, 3, "all"], ["u", "psi", "z", "theta"]].isna().all().all()
+
+
+def test_itae_figure_with_huge_values_does_not_overflow() -> None:
+    """An ITAE of 1e289 (a rerun that kept integrating after divergence) made matplotlib's
+    log axis raise OverflowError; such values are written, not drawn."""
+    from auvlog.report.figures import itae_figure
+    from auvlog.report.html import figure_png
+
+    table = pd.DataFrame({"source": ["log", "smc", "ssc"], "segment": ["all"] * 3,
+                          "u": [1e289, 2.0, math.inf], "psi": [1.0, np.nan, 3.0],
+                          "z": [1.0, 2.0, 3.0], "theta": [1.0, 2.0, 3.0],
+                          "lost_control_at_s": [np.nan, 2.18, np.nan]})
+    fig = itae_figure(table)
+    texts = " ".join(t.get_text() for ax in fig.axes for t in ax.texts)
+    assert "1e+289 (off scale)" in texts and "lost control at 2.18 s" in texts
+    assert figure_png(fig)[:4] == b"\x89PNG"
+
+
+def test_report_survives_non_finite_and_huge_values(log_frame: pd.DataFrame,
+                                                    tmp_path: Path) -> None:
+    """A replay whose log holds inf, -inf, NaN and 1e300 in navigation, forces, thruster
+    and estimate channels: the report is built and written, every figure drawn."""
+    bad = log_frame.copy()
+    for col, rows, value in (("u", slice(100, 110), math.inf), ("theta", 200, 1e300),
+                             ("z", slice(300, 305), -math.inf), ("n_1", 400, np.nan),
+                             ("X", 500, 1e300), ("T_pd_2", slice(600, 620), math.inf),
+                             ("d_hat_3", 700, -1e300), ("psi", 800, 1e300),
+                             ("loss_hat_1", slice(900, 910), 1e300)):
+        bad.loc[rows, col] = value
+    rep = build_report(bad, VEHICLE, smoother=False, controllers=("smc",))
+    for s in rep.sections:
+        assert s.figures, s.key
+    assert write_report(rep, tmp_path / "bad.html").stat().st_size > 10_000
+    assert write_report(rep, tmp_path / "bad.pdf", format="pdf").read_bytes()[:5] == b"%PDF-"
+    tracking = rep.section("tracking").tables[0].rows
+    assert "% covered" in " ".join(tracking[0])  # gaps said, not skipped silently

@@ -146,4 +146,40 @@ def test_loss_compensation_guard_prevents_runaway(vehicle):
     guarded = simulate(sc, "smc-dob", vehicle=vehicle, plant=plant, duration_s=450.0).frame
     runaway = simulate(sc, "smc-dob", vehicle=unguarded, plant=plant, duration_s=450.0).frame
     assert guarded["u"].abs().max() < 1.6
-    assert not (runaway["u"].abs() < 2.0).all()  # NaN or beyond 2 m/s
+    assert not (runaway["u"].abs() < 2.0).all()  # beyond 2 m/s before the run stops
+
+
+def test_a_run_that_loses_control_stops_and_says_when():
+    """Table 2's l = 0.2 m pitches plain SMC past 80 deg in the first seconds: the compiled
+    loop stops at the first tick beyond the bounds and the frame ends before it."""
+    from auvlog.closed_loop import BOUNDS
+
+    run = simulate(SCENARIOS / "table2-stress.toml", "smc", duration_s=10.0)
+    lost = run.metadata["lost_control_at_s"]
+    assert lost is not None and 1.0 < lost < 5.0
+    assert "theta" in run.metadata["lost_control"]
+    f = run.frame
+    assert f["t"].iloc[-1] == pytest.approx(lost - 0.01)
+    assert np.isfinite(f.to_numpy()).all()
+    assert (f["theta"].abs() <= BOUNDS["theta"]).all()
+    assert f["theta"].abs().max() > np.radians(70.0)  # it was on its way out
+    ok = simulate(EQ53, "smc", duration_s=10.0)
+    assert ok.metadata["lost_control_at_s"] is None and len(ok.frame) == 1001
+
+
+def test_initial_state_beyond_the_bounds_is_refused():
+    from auvlog.errors import ScenarioError
+
+    sc = scenario_from_dict({"duration_s": 1.0, "initial": {"theta": 1.5}})
+    with pytest.raises(ScenarioError, match="initial"):
+        simulate(sc, "smc")
+
+
+def test_reverse_trim_thrust_balances_drag():
+    """Backing at u = -0.8 m/s the drag X_uu u|u| = +4.12 N pushes forward; the thrusters
+    balance it with F_1 + F_2 = -4.12 N (with X_uu u^2 they would have to pull forward)."""
+    sc = scenario_from_dict({"duration_s": 200.0, "setpoints": {"u_d": {"value": -0.8}},
+                             "uncertainty": {"enabled": False}})
+    f = simulate(sc, "smc").frame.iloc[-1]
+    assert f["u"] == pytest.approx(-0.8, abs=1e-3)
+    assert f["F_1"] + f["F_2"] == pytest.approx(-6.44 * 0.8**2, rel=1e-3)
