@@ -118,7 +118,7 @@ def test_simulate_then_itae(tmp_path):
     obj = json.loads(runner.invoke(app, ["itae", str(gappy), "--json"]).stdout)
     assert obj["itae"]["psi"] is None and obj["itae"]["u"] is not None
     assert obj["coverage"]["psi"] == pytest.approx(0.75, abs=0.01)
-    assert 0 < obj["itae_over_finite"]["psi"]
+    assert obj["itae_over_finite"]["psi"] > 0
     text = runner.invoke(app, ["itae", str(gappy)]).stdout
     assert "samples finite over 75.0 % of the span" in text
 
