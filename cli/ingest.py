@@ -69,6 +69,13 @@ def ingest_cmd(
         typer.echo(f"  gap {a:.3f} .. {b:.3f} s")
 
 
+def _dropped(stream: dict[str, Any]) -> str:
+    """``, 3 dropped`` for a stream that lost messages, ``, irregular`` if not countable."""
+    if stream.get("regular") is False:
+        return ", irregular"
+    return f", {stream['dropped']} dropped" if stream.get("dropped") else ""
+
+
 def _print_info(d: dict[str, Any]) -> None:
     typer.echo(f"{d['path']} ({d['format']})")
     if d["format"] == "mcap":
@@ -76,7 +83,7 @@ def _print_info(d: dict[str, Any]) -> None:
                    f"messages, {d['duration_s']:.3f} s from {d['start_time_utc']}")
         for t in d["topics"]:
             typer.echo(f"  {t['topic']:<28} {t['type']:<34} {t['message_encoding']:<5} "
-                       f"{t['messages']:>8} msgs {t['rate_hz']:>9.3f} Hz")
+                       f"{t['messages']:>8} msgs {t['rate_hz']:>9.3f} Hz{_dropped(t)}")
     elif d["format"] in ("dataflash", "tlog"):
         _print_ardupilot(d)
     elif d["format"] == "parquet":
@@ -112,8 +119,8 @@ def _print_ardupilot(d: dict[str, Any]) -> None:
         senders = t.get("senders") or {}
         if len(senders) > 1:
             extra += f" from {','.join(senders)}"
-        typer.echo(f"  {t['name']:<22} {t['messages']:>7} msgs {t['rate_hz']:>9.3f} Hz{extra}  "
-                   f"{fields}")
+        typer.echo(f"  {t['name']:<22} {t['messages']:>7} msgs {t['rate_hz']:>9.3f} Hz"
+                   f"{_dropped(t)}{extra}  {fields}")
 
 
 def info_cmd(

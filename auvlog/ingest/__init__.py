@@ -8,6 +8,7 @@ since the log start, plus a quality report.
 
 from __future__ import annotations
 
+import json
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -16,6 +17,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from auvlog import __version__
 from auvlog.errors import LogFormatError, MappingError
@@ -31,7 +34,7 @@ from auvlog.ingest.mcap_reader import Progress, mcap_info, read_mcap_log
 from auvlog.ingest.quality import QualityReport, range_check
 from auvlog.ingest.timebase import assemble
 from auvlog.provenance import sha256
-from auvlog.table import read_table, write_table
+from auvlog.table import META_KEY, write_table
 from auvlog.vehicle import Vehicle, load_vehicle
 
 __all__ = ["IngestResult", "QualityReport", "info", "ingest", "ingest_to_parquet"]
@@ -203,25 +206,57 @@ def _median_rate(t: np.ndarray) -> float:
 
 
 def _parquet_info(path: Path) -> dict[str, Any]:
-    frame, meta = read_table(path)
+    """From the Parquet footer (schema, row counts, column statistics), not the data; only a
+    table without a recorded rate or statistics has the columns it needs read."""
+    try:
+        pf = pq.ParquetFile(path)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise LogFormatError(f"not a readable Parquet file ({err})", path=path) from None
+    md = pf.metadata
+    raw = (pf.schema_arrow.metadata or {}).get(META_KEY)
+    meta: dict[str, Any] = json.loads(raw) if raw else {}
     units = meta.get("units", {})
-    t = frame["t"].to_numpy(dtype=float) if "t" in frame else np.empty(0)
+    names = pf.schema_arrow.names
+    nulls = dict.fromkeys(names, 0)
+    t_lo, t_hi = np.inf, -np.inf
+    need: set[str] = set()
+    for g in range(md.num_row_groups):
+        rg = md.row_group(g)
+        for k, name in enumerate(names):
+            st = rg.column(k).statistics
+            if st is None or not st.has_null_count or (
+                    name == "t" and rg.num_rows and not st.has_min_max):
+                need.add(name)
+                continue
+            nulls[name] += st.null_count
+            if name == "t" and rg.num_rows:
+                t_lo, t_hi = min(t_lo, st.min), max(t_hi, st.max)
     quality = meta.get("quality")
+    streams = (quality or {}).get("streams") or {}
+    rate = meta.get("rate_hz") or (next(iter(streams.values())).get("rate_hz")
+                                   if len(streams) == 1 else None)
+    if "t" in names and rate is None:
+        need.add("t")
+    if need:
+        cols = pq.read_table(path, columns=sorted(need))
+        for name in need:
+            nulls[name] = cols[name].null_count
+        if "t" in need:
+            t = cols["t"].to_numpy(zero_copy_only=False).astype(float)
+            t_lo, t_hi = (float(t.min()), float(t.max())) if len(t) else (np.inf, -np.inf)
+            rate = rate if rate is not None else _median_rate(t)
     return {
         "format": "parquet",
         "path": str(path),
-        "rows": len(frame),
+        "rows": md.num_rows,
         "start_time_utc": meta.get("start_time_utc"),
-        "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
-        "rate_hz": _median_rate(t),
+        "duration_s": float(t_hi - t_lo) if t_hi >= t_lo else 0.0,
+        "rate_hz": rate or 0.0,
         "source": meta.get("source"),
         "source_sha256": meta.get("source_sha256"),
         "auvlog_version": meta.get("auvlog_version"),
-        "channels": [
-            {"name": c, "unit": units.get(c, ""),
-             "valid": int(frame[c].notna().sum()), "missing": int(frame[c].isna().sum())}
-            for c in frame.columns
-        ],
+        "channels": [{"name": c, "unit": units.get(c, ""), "valid": md.num_rows - nulls[c],
+                      "missing": nulls[c]} for c in names],
         "gaps": (quality or {}).get("gaps", []),
         "quality": quality,
     }

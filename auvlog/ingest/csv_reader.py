@@ -19,6 +19,7 @@ from auvlog.units import conversion
 
 _HEAD_BYTES = 1 << 16
 _OTHER_DELIMITERS = (",", ";", "\t", "|", " ")
+_MAX_NS = 2.0**62  # |time| in ns beyond this (year 2116) is not a time
 
 
 def parse_utc(text: str, *, path: str | None = None, field: str | None = None) -> int:
@@ -135,7 +136,10 @@ def _time_ns(table: pa.Table, mapping: Mapping, path: Path) -> tuple[np.ndarray,
     if pa.types.is_integer(arr.type) and float(factor).is_integer():
         ns = arr.fill_null(0).to_numpy().astype(np.int64) * int(factor)
     else:
-        raw = np.nan_to_num(arr.to_numpy(zero_copy_only=False).astype(float))
+        raw = arr.to_numpy(zero_copy_only=False).astype(float)
+        with np.errstate(invalid="ignore", over="ignore"):
+            valid &= np.abs(raw * factor) < _MAX_NS  # inf or beyond int64 ns: no time
+        raw = np.where(valid, raw, 0.0)
         ref = float(raw[np.argmax(valid)])  # scale differences: epoch seconds * 1e9 loses ns
         ns = np.where(valid, np.round((raw - ref) * factor), 0).astype(np.int64) + round(
             ref * factor)

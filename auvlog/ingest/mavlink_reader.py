@@ -34,7 +34,14 @@ from typing import Any
 import numpy as np
 
 from auvlog.errors import LogFormatError, MappingError
-from auvlog.ingest.mapping import ChannelMap, Mapping, parse_field_path, si_base_unit
+from auvlog.ingest.mapping import (
+    DEFAULT_CLOCK_JUMP_S,
+    ChannelMap,
+    Mapping,
+    parse_field_path,
+    si_base_unit,
+)
+from auvlog.ingest.quality import UNSURVEYED, drop_survey
 from auvlog.ingest.timebase import Stream
 from auvlog.schema import CHANNELS
 from auvlog.units import conversion, registry
@@ -533,6 +540,14 @@ def _firmware(texts: list[str]) -> str | None:
     return next((s for s in texts if _FIRMWARE.match(s)), None)
 
 
+def _survey(time_ns: np.ndarray, interleaved: bool) -> dict[str, Any]:
+    """Dropped messages of one message type; not surveyed when several instances or senders
+    interleave (``ingest`` surveys each mapped instance)."""
+    if interleaved:
+        return {"period_s": None, "regular": None, **UNSURVEYED}
+    return drop_survey(np.unique(time_ns), clock_jump_s=DEFAULT_CLOCK_JUMP_S)
+
+
 def dataflash_info(path: Path) -> dict[str, Any]:
     """Message types of a DataFlash log: counts, rates, fields with units, firmware, time."""
     log = scan_dataflash(path)
@@ -570,7 +585,8 @@ def dataflash_info(path: Path) -> dict[str, Any]:
         span = (ts[-1] - ts[0]) / 1e6 if len(ts) > 1 else 0.0
         types.append({**e, "rate_hz": round((len(ts) - 1) / span, 6) if span > 0 else 0.0,
                       "first_s": None if not len(ts) else ts[0] / 1e6,
-                      "last_s": None if not len(ts) else ts[-1] / 1e6})
+                      "last_s": None if not len(ts) else ts[-1] / 1e6,
+                      **_survey(ts * 1000, len(e["instances"] or {}) > 1)})
     offset = _gps_offset_ns(log)
     from auvlog.ingest import utc_iso
 
@@ -829,6 +845,8 @@ def tlog_info(path: Path) -> dict[str, Any]:
             "instances": dict(sorted(log.instances[name].items())) if name in log.instances
             else None,
             "fields": [{"name": f, "unit": _mav_label(cls, f)} for f in cls.fieldnames],
+            **_survey(ts * 1000, len(log.instances.get(name, ())) > 1
+                      or len(log.senders[name]) > 1),
         })
     from auvlog.ingest import utc_iso
 

@@ -14,6 +14,7 @@ import io
 import json
 import math
 import struct
+from array import array
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +33,14 @@ from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_
 from mcap_ros2.decoder import DecoderFactory
 
 from auvlog.errors import LogFormatError, MappingError
-from auvlog.ingest.mapping import EPOCH_NS_PER_UNIT, ChannelMap, Mapping, parse_field_path
+from auvlog.ingest.mapping import (
+    DEFAULT_CLOCK_JUMP_S,
+    EPOCH_NS_PER_UNIT,
+    ChannelMap,
+    Mapping,
+    parse_field_path,
+)
+from auvlog.ingest.quality import drop_survey
 from auvlog.ingest.timebase import Stream
 from auvlog.schema import CHANNELS
 
@@ -41,6 +49,8 @@ Progress = Callable[[int, int], None]
 _LEN = struct.Struct("<Q").unpack_from
 _MSG = struct.Struct("<HIQQ").unpack_from  # channel id, sequence, log time, publish time
 _MSG_HEAD = 9 + 22
+_MAX_S = 2.0**62 / 1e9  # a time in s beyond this (year 2116) is not a time
+_INDEX_HEAD = struct.Struct("<HI").unpack_from  # message index: channel id, records length
 Leaf = tuple[str | int, ...]
 
 
@@ -368,18 +378,18 @@ def _stream(parts: list[_Topic], chans: list[ChannelMap], mapping: Mapping, path
     if first.time_leaves:
         if len(first.time_leaves) == 2:
             sec, nsec = col(first.time_leaves[0]), col(first.time_leaves[1])
-            ok = ~(np.isnan(sec) | np.isnan(nsec))
+            ok = (np.abs(sec) < _MAX_S) & (np.abs(nsec) < _MAX_S)  # no NaN, inf or 1e308
             time_ns = np.where(ok, np.nan_to_num(sec), 0).astype(np.int64) * 10**9 + np.where(
                 ok, np.nan_to_num(nsec), 0).astype(np.int64)
         else:
             raw = col(first.time_leaves[0])
-            ok = ~np.isnan(raw)
             factor = EPOCH_NS_PER_UNIT[mapping.time_format]
+            ok = np.abs(raw) < _MAX_S * 1e9 / factor
             time_ns = np.round(np.nan_to_num(raw) * factor).astype(np.int64)
         if count and not ok.any():  # a message type without it (Float64MultiArray)
             time_ns, ok, time_from = col("log_time"), np.ones(len(ok), bool), "log_time"
         if not ok.all():
-            raise LogFormatError(f"{np.count_nonzero(~ok)} messages without a time field",
+            raise LogFormatError(f"{np.count_nonzero(~ok)} messages without a valid time field",
                                  path=path, field=where)
     columns: dict[str, np.ndarray] = {}
     for ch in chans:
@@ -401,41 +411,95 @@ def _stream(parts: list[_Topic], chans: list[ChannelMap], mapping: Mapping, path
 
 
 # ----------------------------------------------------------------------------- info
+def _indexed_times(f: Any, summary: Any) -> dict[int, np.ndarray] | None:
+    """Log times per channel from the message index records after each chunk (read, not a
+    message decompressed), or None if the index does not cover every message."""
+    stats = summary.statistics if summary is not None else None
+    if stats is None or not summary.chunk_indexes:
+        return None
+    parts: dict[int, list[np.ndarray]] = {}
+    for ci in summary.chunk_indexes:
+        if not ci.message_index_offsets:
+            return None
+        f.seek(ci.chunk_start_offset + ci.chunk_length)
+        buf = f.read(ci.message_index_length)
+        off = 0
+        while off + 9 <= len(buf):
+            (length,) = _LEN(buf, off + 1)
+            if buf[off] == Opcode.MESSAGE_INDEX and length >= 6:
+                cid, size = _INDEX_HEAD(buf, off + 9)
+                if size % 16 or size > length - 6:
+                    return None
+                records = np.frombuffer(buf, "<u8", count=size // 8, offset=off + 15)
+                stamp, where = records[::2], records[1::2]
+                if len(stamp) and (stamp.min() < ci.message_start_time or stamp.max() >
+                                   ci.message_end_time or where.max() >= ci.uncompressed_size):
+                    return None  # the index is not CRC-checked: a damaged one is not trusted
+                parts.setdefault(cid, []).append(stamp.astype(np.int64))
+            off += 9 + length
+        if off != len(buf) or len(buf) != ci.message_index_length:
+            return None
+    times = {cid: np.sort(np.concatenate(p)) for cid, p in parts.items()}
+    counts = stats.channel_message_counts or {}
+    if sum(len(t) for t in times.values()) != stats.message_count or any(
+            counts.get(cid, len(t)) != len(t) for cid, t in times.items()):
+        return None  # messages outside chunks, or an index that disagrees with the statistics
+    return times
+
+
+def _scanned(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], dict[int, np.ndarray]]:
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    stamps: dict[int, array] = {}
+    for rec in iter_records(path):
+        if isinstance(rec, tuple):
+            a = stamps.get(rec[0])
+            if a is None:
+                a = stamps[rec[0]] = array("q")
+            a.append(rec[1])
+        elif isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        else:
+            channels[rec.id] = rec
+    return schemas, channels, {c: np.sort(np.frombuffer(a, np.int64)) for c, a in stamps.items()}
+
+
 def mcap_info(path: Path) -> dict[str, Any]:
-    """Topics, message types, counts and rates of any MCAP file (nothing decoded)."""
+    """Topics, message types, counts, rates and dropped messages of any MCAP file.
+
+    With a summary section the counts and times come from the statistics and message indexes
+    (nothing decompressed); a file without one (or with an incomplete index) is scanned.
+    """
     if not path.exists():
         raise LogFormatError("file not found", path=path)
     if path.stat().st_size == 0:
         raise LogFormatError("empty file", path=path)
     with path.open("rb") as f:
+        reader = make_reader(f)
         try:
-            header = make_reader(f).get_header()
+            header = reader.get_header()
         except (McapError, struct.error, ValueError, EOFError) as err:
             raise _corrupt(path, err) from None
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    stats: dict[int, list[int]] = {}  # count, first, last
-    for rec in iter_records(path):
-        if isinstance(rec, tuple):
-            s = stats.get(rec[0])
-            if s is None:
-                stats[rec[0]] = [1, rec[1], rec[1]]
-            else:
-                s[0] += 1
-                s[1] = min(s[1], rec[1])
-                s[2] = max(s[2], rec[1])
-        elif isinstance(rec, Schema):
-            schemas[rec.id] = rec
-        else:
-            channels[rec.id] = rec
-    starts = [s[1] for s in stats.values()]
+        try:
+            summary = reader.get_summary()
+            times = _indexed_times(f, summary)
+        except (McapError, struct.error, ValueError, EOFError, OSError):
+            summary, times = None, None  # a broken summary: the scan below says what is wrong
+    if times is not None:
+        schemas, channels, source = summary.schemas, summary.channels, "summary"
+    else:
+        schemas, channels, times = _scanned(path)
+        source = "scan"
+    starts = [int(t[0]) for t in times.values() if len(t)]
     t0 = min(starts) if starts else None
-    t1 = max(s[2] for s in stats.values()) if starts else None
+    t1 = max(int(t[-1]) for t in times.values() if len(t)) if starts else None
     topics = []
     for cid, ch in sorted(channels.items()):
-        count, first, last = stats.get(cid, [0, None, None])
+        ts = times.get(cid, np.empty(0, np.int64))
+        count = len(ts)
         sc = schemas.get(ch.schema_id)
-        span = (last - first) / 1e9 if count > 1 else 0.0
+        span = (ts[-1] - ts[0]) / 1e9 if count > 1 else 0.0
+        survey = drop_survey(np.unique(ts), clock_jump_s=DEFAULT_CLOCK_JUMP_S)
         topics.append({
             "topic": ch.topic,
             "type": sc.name if sc else "",
@@ -443,8 +507,9 @@ def mcap_info(path: Path) -> dict[str, Any]:
             "message_encoding": ch.message_encoding,
             "messages": count,
             "rate_hz": round((count - 1) / span, 6) if span > 0 else 0.0,
-            "first_s": None if first is None else (first - t0) / 1e9,
-            "last_s": None if last is None else (last - t0) / 1e9,
+            "first_s": None if not count else (int(ts[0]) - t0) / 1e9,
+            "last_s": None if not count else (int(ts[-1]) - t0) / 1e9,
+            **survey,
         })
     from auvlog.ingest import utc_iso
 
@@ -454,8 +519,9 @@ def mcap_info(path: Path) -> dict[str, Any]:
         "bytes": path.stat().st_size,
         "profile": header.profile,
         "library": header.library,
+        "read_from": source,
         "start_time_utc": None if t0 is None else utc_iso(t0),
         "duration_s": 0.0 if t0 is None else (t1 - t0) / 1e9,
-        "messages": sum(s[0] for s in stats.values()),
+        "messages": sum(len(t) for t in times.values()),
         "topics": topics,
     }

@@ -16,6 +16,11 @@ from auvlog.errors import LogFormatError, QualityError
 from auvlog.schema import N_THRUSTERS
 
 THETA_LIMIT_RAD = math.pi / 2
+DROP_FACTOR = 1.5  # an interval of at least this many nominal periods has dropped samples
+# |value| (SI) above this is not a measurement but inf, an overflow or a sentinel such as
+# float32 max (3.4e38); it stays below epoch ns (1.7e18) so stamps kept as extras survive
+INVALID_ABS = 1e20
+UNSURVEYED = {"expected": None, "dropped": None, "drop_intervals": None}
 
 
 @dataclass
@@ -29,6 +34,7 @@ class QualityReport:
     non_monotonic_time: int = 0  # backward time steps, repaired by a stable sort
     empty_cells: dict[str, int] = field(default_factory=dict)
     bad_cells: dict[str, int] = field(default_factory=dict)  # not a number: kept as NaN
+    invalid_values: dict[str, int] = field(default_factory=dict)  # inf, |x| > 1e20: NaN
     gap_threshold_s: float = 1.0
     gaps: list[tuple[float, float]] = field(default_factory=list)
     clock_jump_threshold_s: float = 60.0
@@ -57,6 +63,21 @@ class QualityReport:
         bad = sum(self.bad_cells.values())
         if bad:
             out.append(f"{bad} cells that are not numbers (kept as NaN)")
+        invalid = sum(self.invalid_values.values())
+        if invalid:
+            out.append(f"{invalid} invalid values (inf or |x| > {INVALID_ABS:g}) set to missing")
+        dropped = {k: s["dropped"] for k, s in self.streams.items() if s.get("dropped")}
+        if dropped:
+            worst = sorted(dropped, key=lambda k: -dropped[k])
+            shown = ", ".join(f"{k} {dropped[k]}" for k in worst[:3]) + (
+                ", ..." if len(worst) > 3 else "")
+            out.append(f"{sum(dropped.values())} dropped samples (intervals >= "
+                       f"{DROP_FACTOR:g} periods: {shown})")
+        irregular = [k for k, s in self.streams.items() if s.get("regular") is False]
+        if irregular:
+            out.append(f"{len(irregular)} streams too irregular to count dropped samples "
+                       f"({', '.join(irregular[:3])}{', ...' if len(irregular) > 3 else ''}; "
+                       f"max_gap_s = inf if sent on change)")
         if self.gaps:
             out.append(f"{len(self.gaps)} gaps > {self.gap_threshold_s:g} s")
         if self.clock_jumps:
@@ -150,6 +171,39 @@ def clean_time(time_ns: np.ndarray, valid: np.ndarray | None, *, max_gap_s: floa
         else:
             gaps.append((int(t[k]), int(t[k + 1])))
     return TimeFix(idx, without, len(dup), len(back), gaps, jumps)
+
+
+def drop_survey(time_ns: np.ndarray, *, clock_jump_s: float) -> dict[str, Any]:
+    """Nominal period, expected and dropped samples of one stream (sorted, unique int64 ns).
+
+    The nominal period P is the median interval. An interval dt >= 1.5 P (and not a clock
+    jump, longer than ``clock_jump_s``) lost round(dt / P) - 1 samples; ``expected`` is the
+    samples received plus those dropped. A stream is ``regular`` if at least half its
+    intervals lie within 0.5 P .. 1.5 P and it dropped no more samples than it has; an
+    irregular one (bursts, events, a link that lost most of it) gets no counts (None).
+    """
+    n = len(time_ns)
+    if n < 2:
+        return {"period_s": None, "regular": True, "expected": n, "dropped": 0,
+                "drop_intervals": 0}
+    step = np.diff(time_ns)
+    period = float(np.median(step))
+    late = step >= DROP_FACTOR * period
+    long = step[late & (step <= clock_jump_s * 1e9)]
+    dropped = int(np.sum(np.floor(long / period + 0.5) - 1))
+    in_band = np.count_nonzero(~late & (step >= 0.5 * period))
+    if 2 * in_band < len(step) or dropped > n:
+        return {"period_s": period / 1e9, "regular": False, **UNSURVEYED}
+    return {"period_s": period / 1e9, "regular": True, "expected": n + dropped,
+            "dropped": dropped, "drop_intervals": len(long)}
+
+
+def invalid_to_nan(values: np.ndarray) -> tuple[np.ndarray, int]:
+    """``values`` with inf and |x| > :data:`INVALID_ABS` set to NaN, and how many were."""
+    with np.errstate(invalid="ignore"):
+        bad = np.abs(values) > INVALID_ABS
+    n = int(np.count_nonzero(bad))
+    return (np.where(bad, np.nan, values), n) if n else (values, 0)
 
 
 def speed_limits(vehicle: Any) -> dict[str, float]:

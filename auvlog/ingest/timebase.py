@@ -3,7 +3,9 @@
 Continuous signals are linearly interpolated, command channels (set-points, controller
 outputs, commanded thrust) are held (zero-order hold), angles are interpolated on the
 unwrapped signal and rewrapped to (-pi, pi]. Nothing is interpolated or held across a gap
-longer than the channel's ``max_gap_s``: those samples stay NaN and are counted.
+longer than the channel's ``max_gap_s``: those samples stay NaN and are counted. Each
+stream's intervals of 1.5 nominal periods or more are counted as dropped samples, and values
+that are inf or absurdly large are counted as invalid and set to NaN.
 """
 
 from __future__ import annotations
@@ -16,7 +18,13 @@ import pandas as pd
 from auvlog.angles import wrap_angles
 from auvlog.errors import LogFormatError
 from auvlog.ingest.mapping import Mapping
-from auvlog.ingest.quality import QualityReport, clean_time
+from auvlog.ingest.quality import (
+    UNSURVEYED,
+    QualityReport,
+    clean_time,
+    drop_survey,
+    invalid_to_nan,
+)
 from auvlog.schema import CHANNELS
 
 
@@ -77,7 +85,11 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
     jumps_ns: list[tuple[int, int]] = []
     for s in streams:
         for name, col in s.columns.items():
-            empty = int(np.count_nonzero(np.isnan(col))) - report.bad_cells.get(name, 0)
+            s.columns[name], invalid = invalid_to_nan(col)
+            if invalid:
+                report.invalid_values[name] = report.invalid_values.get(name, 0) + invalid
+            empty = int(np.count_nonzero(np.isnan(s.columns[name]))) - invalid - \
+                report.bad_cells.get(name, 0)
             report.empty_cells[name] = report.empty_cells.get(name, 0) + empty
         if s.count == 0:
             report.streams[s.name] = {"messages": 0, "rate_hz": 0.0}
@@ -96,7 +108,9 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
         t = s.time_ns[keep]
         cleaned.append((Stream(s.name, t, {c: v[keep] for c, v in s.columns.items()},
                                s.time_field, s.count), t))
-        report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t),
+        survey = drop_survey(t, clock_jump_s=mapping.clock_jump_s) if np.isfinite(gap) else {
+            "period_s": None, "regular": None, **UNSURVEYED}  # published on change: no period
+        report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t), **survey,
                                   **({"time": s.time_from} if s.time_from else {})}
     if not cleaned:
         raise LogFormatError("no samples in the mapped channels", path=path)
