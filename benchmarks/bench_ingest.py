@@ -1,164 +1,184 @@
-"""Ingest throughput on generated data, each figure beside a naive baseline in the same run.
+"""Ingest throughput and memory on realistic logs, beside the plain library reads of the same
+files in the same run.
 
-    python benchmarks/bench_ingest.py [--rows 500000] [--msgs 300000]
+    python benchmarks/bench_ingest.py [--rows 500000] [--mcap-copies 7] [--hours 10]
+                                      [--repeat 5]
 
-CSV: a 30-column numeric CSV (epoch-ms time + 29 channels) through ``auvlog.ingest`` vs a
-``csv.reader`` loop converting every cell. MCAP: JSON messages (10 numeric fields, nested)
-through ``auvlog.ingest`` vs ``mcap.reader.make_reader`` + ``json.loads`` + per-message
-dict appends. Peak memory: the MCAP ingest's peak RSS in a fresh process, for the file and
-for one twice as long (streaming: the peak should not double). Ends with one line
-``RESULT csv_rows_per_s=<n> mcap_msgs_per_s=<n> peak_mb=<n>``.
+CSV: ``sample_logs/field-test-1.csv`` (speed in knots, heading in degrees 0..360, rpm, mV,
+a few duplicated stamps, empty cells and a gap) tiled to ``--rows`` rows, through
+``auvlog.ingest.ingest`` with its mapping (unit conversion, de-duplication, quality report,
+SHA-256) vs ``pyarrow.csv.read_csv`` and ``pandas.read_csv`` of the same file (parsing only).
+MCAP: ``sample_logs/field-test-2.mcap`` (nested JSON on six topics, arrays, headings in
+degrees, jitter, set-points on change) copied end to end ``--mcap-copies`` times, through
+``ingest`` vs ``mcap``'s ``iter_messages`` + ``json.loads`` of every message. Times are
+medians of ``--repeat`` interleaved runs.
+Memory: a ``--hours`` h log at 100 Hz (3.6 M rows for 10 h, written in chunks) through
+``ingest_to_parquet`` in a fresh process, peak RSS (VmHWM) beside ``pyarrow.csv.read_csv``
+of the same file in another.
+
+Ends with ``RESULT csv_rows_per_s= csv_vs_pyarrow= mcap_msgs_per_s= mcap_vs_iter_json=
+peak_mb=``: ``csv_vs_pyarrow`` is ingest time / read_csv time (1.0 = as fast as parsing
+alone), ``mcap_vs_iter_json`` is ingest throughput / iter_messages + json.loads throughput.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
-import multiprocessing as mp
-import resource
+import os
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pyarrow.csv as pcsv
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from auvlog.ingest import ingest
-from auvlog.ingest.mapping import mapping_from_dict
+from auvlog.ingest.mapping import load_mapping
 
-CHANNELS = ["u", "v", "w", "p", "q", "r", "x", "y", "z", "phi", "theta", "psi",
-            *[f"{k}_{i}" for k in ("n", "V", "I") for i in range(1, 5)],
-            "X", "Z", "M", "N", "u_d"]
-FIELDS = [("twist.u", "u"), ("twist.v", "v"), ("twist.w", "w"), ("twist.q", "q"),
-          ("twist.r", "r"), ("pose.x", "x"), ("pose.y", "y"), ("pose.depth", "z"),
-          ("pose.pitch", "theta"), ("pose.yaw", "psi")]
+LOGS = Path(__file__).resolve().parents[1] / "sample_logs"
+CSV_LOG, CSV_MAP = LOGS / "field-test-1.csv", LOGS / "field-test-1.map.toml"
+MCAP_LOG, MCAP_MAP = LOGS / "field-test-2.mcap", LOGS / "field-test-2.map.toml"
 
 
-def make_csv(path: Path, rows: int) -> dict:
-    rng = np.random.default_rng(0)
-    cols = {"stamp_ms": 1_717_236_000_000 + np.arange(rows, dtype=np.int64) * 20}
-    for c in CHANNELS:
-        cols[f"col_{c}"] = np.round(rng.normal(0, 0.3, rows), 5)
-    pcsv.write_csv(pa.table(cols), path)
-    return {"time": {"column": "stamp_ms", "format": "epoch_ms"},
-            "channels": {c: {"column": f"col_{c}"} for c in CHANNELS}}
+def write_realistic_csv(path: Path, rows: int, rate_hz: float = 10.0,
+                        chunk_rows: int = 200_000) -> Path:
+    """field-test-1.csv tiled to ``rows`` rows at ``rate_hz`` (its stamps rescaled, its
+    duplicated stamps, empty cells and gap kept in every tile), written in chunks."""
+    tile = pcsv.read_csv(CSV_LOG, convert_options=pcsv.ConvertOptions(
+        column_types={"stamp_ms": pa.int64()}))
+    stamp = tile["stamp_ms"].to_numpy()
+    rel = np.round((stamp - stamp[0]) * 10.0 / rate_hz).astype(np.int64)
+    span = int(rel[-1]) + round(1000 / rate_hz)
+    rest = tile.drop_columns(["stamp_ms"])
+    with pcsv.CSVWriter(path, tile.schema,
+                        write_options=pcsv.WriteOptions(quoting_style="none")) as out:
+        done = 0
+        while done < rows:
+            n = min(chunk_rows, rows - done)
+            idx = np.arange(done, done + n)
+            tiles, pos = np.divmod(idx, tile.num_rows)
+            stamps = stamp[0] + tiles * span + rel[pos]
+            chunk = rest.take(pa.array(pos)).add_column(0, "stamp_ms", pa.array(stamps))
+            out.write_table(chunk)
+            done += n
+    return path
 
 
-def make_mcap(path: Path, msgs: int) -> dict:
-    rng = np.random.default_rng(1)
-    vals = np.round(rng.normal(0, 0.3, (msgs, len(FIELDS))), 5)
+def write_realistic_mcap(path: Path, copies: int) -> Path:
+    """field-test-2.mcap's messages repeated ``copies`` times, end to end in time."""
+    with MCAP_LOG.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        msgs = [(c.id, m.log_time, m.data) for _, c, m in reader.iter_messages()]
+    span = summary.statistics.message_end_time - summary.statistics.message_start_time + 50_000_000
     with path.open("wb") as f:
         w = Writer(f)
-        w.start()
-        sid = w.register_schema("nav", "jsonschema", b'{"type": "object"}')
-        cid = w.register_channel("/nav/state", "json", sid)
-        for k in range(msgs):
-            v = vals[k]
-            msg = {"twist": {"u": v[0], "v": v[1], "w": v[2], "q": v[3], "r": v[4]},
-                   "pose": {"x": v[5], "y": v[6], "depth": v[7], "pitch": v[8], "yaw": v[9]}}
-            ns = 1_717_236_000_000_000_000 + k * 50_000_000
-            w.add_message(cid, log_time=ns, publish_time=ns, data=json.dumps(msg).encode())
+        w.start(profile="", library="bench_ingest")
+        ids = {}
+        for cid, ch in summary.channels.items():
+            sc = summary.schemas[ch.schema_id]
+            ids[cid] = w.register_channel(ch.topic, ch.message_encoding,
+                                          w.register_schema(sc.name, sc.encoding, sc.data))
+        for k in range(copies):
+            for cid, t, data in msgs:
+                w.add_message(ids[cid], log_time=t + k * span, publish_time=t + k * span,
+                              data=data)
         w.finish()
-    return {"channels": {c: {"source": f"/nav/state:{p}"} for p, c in FIELDS}}
+    return path
 
 
-def naive_csv(path: Path, limit: int) -> float:
-    t0 = time.perf_counter()
+def iter_json(path: Path) -> int:
+    """The MCAP baseline: every message through mcap's reader and json.loads."""
     n = 0
-    with path.open(newline="") as f:
-        rd = csv.reader(f)
-        names = next(rd)
-        cols: dict[str, list[float]] = {k: [] for k in names}
-        for row in rd:
-            for k, v in zip(names, row, strict=True):
-                cols[k].append(float(v))
-            n += 1
-            if n >= limit:
-                break
-    return n / (time.perf_counter() - t0)
-
-
-def naive_mcap(path: Path, limit: int) -> float:
-    t0 = time.perf_counter()
-    n = 0
-    rows: list[dict] = []
     with path.open("rb") as f:
         for _, _, m in make_reader(f).iter_messages(log_time_order=False):
-            d = json.loads(m.data)
-            rows.append({"t": m.log_time, **d["twist"], **d["pose"]})
+            json.loads(m.data)
             n += 1
-            if n >= limit:
-                break
-    return n / (time.perf_counter() - t0)
+    return n
 
 
-def best_of(fn, repeat: int = 3) -> float:
-    return min(_timed(fn) for _ in range(repeat))
+def medians(fns: dict[str, Callable[[], object]], repeat: int) -> dict[str, float]:
+    """Median wall time of each function, the runs interleaved so that load drifts are shared."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t0)
+    return {k: statistics.median(v) for k, v in times.items()}
 
 
-def _timed(fn) -> float:
-    t0 = time.perf_counter()
-    fn()
-    return time.perf_counter() - t0
+_PEAK = """
+import sys
+from pathlib import Path
+{call}
+hwm = next(l for l in Path("/proc/self/status").read_text().splitlines() if l.startswith("VmHWM"))
+print(int(hwm.split()[1]) / 1024)
+"""
 
 
-def _hwm_kb() -> int:
-    """Peak resident set of this process, kB (VmHWM; reset by exec, unlike ru_maxrss)."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1])
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-
-
-def _peak_child(path: str, mapping: dict, q) -> None:
-    before = _hwm_kb()
-    ingest(path, mapping_from_dict(mapping))
-    q.put((before, _hwm_kb()))
-
-
-def peak_mb(path: Path, mapping: dict) -> tuple[float, float]:
-    """(baseline RSS after imports, peak RSS during ingest), MB, in a fresh process."""
-    ctx = mp.get_context("spawn")
-    q = ctx.Queue()
-    p = ctx.Process(target=_peak_child, args=(str(path), mapping, q))
-    p.start()
-    before, after = q.get()
-    p.join()
-    return before / 1024, after / 1024
+def peak_mb(call: str) -> float:
+    """Peak RSS (MB) of a fresh Python process running ``call``."""
+    out = subprocess.run([sys.executable, "-c", _PEAK.format(call=call)], check=True,
+                         capture_output=True, text=True)
+    return float(out.stdout.split()[-1])
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=500_000)
-    ap.add_argument("--msgs", type=int, default=300_000)
+    ap.add_argument("--mcap-copies", type=int, default=7)
+    ap.add_argument("--hours", type=float, default=10.0)
+    ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
+    print(f"load before: {os.getloadavg()[0]:.2f} (1 min), {os.cpu_count()} CPUs")
+    csv_map, mcap_map = load_mapping(CSV_MAP), load_mapping(MCAP_MAP)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        csv_path, mcap_path, mcap2 = tmp / "b.csv", tmp / "b.mcap", tmp / "b2.mcap"
-        csv_map = mapping_from_dict(make_csv(csv_path, args.rows))
-        mcap_dict = make_mcap(mcap_path, args.msgs)
-        make_mcap(mcap2, 2 * args.msgs)
-        mcap_map = mapping_from_dict(mcap_dict)
-        mb = csv_path.stat().st_size / 2**20
-        print(f"CSV  {args.rows} rows x 30 columns, {mb:.0f} MB")
-        csv_rate = args.rows / best_of(lambda: ingest(csv_path, csv_map))
-        base = naive_csv(csv_path, min(args.rows, 100_000))
-        print(f"  auvlog ingest     {csv_rate:>12,.0f} rows/s")
-        print(f"  csv.reader loop   {base:>12,.0f} rows/s   ({csv_rate / base:.0f}x)")
-        print(f"MCAP {args.msgs} JSON messages, {mcap_path.stat().st_size / 2**20:.0f} MB")
-        mcap_rate = args.msgs / best_of(lambda: ingest(mcap_path, mcap_map))
-        base = naive_mcap(mcap_path, min(args.msgs, 100_000))
-        print(f"  auvlog ingest     {mcap_rate:>12,.0f} msgs/s")
-        print(f"  make_reader+json  {base:>12,.0f} msgs/s   ({mcap_rate / base:.1f}x)")
-        b1, p1 = peak_mb(mcap_path, mcap_dict)
-        b2, p2 = peak_mb(mcap2, mcap_dict)
-        print(f"  peak RSS: {p1:.0f} MB for {args.msgs} msgs, {p2:.0f} MB for {2 * args.msgs} "
-              f"(after imports {b1:.0f} MB; growth {p1 - b1:.0f} -> {p2 - b2:.0f} MB)")
-    print(f"RESULT csv_rows_per_s={csv_rate:.0f} mcap_msgs_per_s={mcap_rate:.0f} peak_mb={p1:.0f}")
+        csv_path = write_realistic_csv(tmp / "log.csv", args.rows)
+        mcap_path = write_realistic_mcap(tmp / "log.mcap", args.mcap_copies)
+        rows = pcsv.read_csv(csv_path).num_rows
+        print(f"CSV  {rows} rows x {len(csv_map.channels) + 1} columns, "
+              f"{csv_path.stat().st_size / 2**20:.0f} MB")
+        t = medians({"pyarrow": lambda: pcsv.read_csv(csv_path),
+                     "pandas": lambda: pd.read_csv(csv_path),
+                     "auvlog": lambda: ingest(csv_path, csv_map)}, args.repeat)
+        csv_rate, csv_ratio = rows / t["auvlog"], t["auvlog"] / t["pyarrow"]
+        print(f"  pyarrow.csv.read_csv  {t['pyarrow']:7.3f} s")
+        print(f"  pandas.read_csv       {t['pandas']:7.3f} s")
+        print(f"  auvlog ingest         {t['auvlog']:7.3f} s  {csv_rate:12,.0f} rows/s  "
+              f"{csv_ratio:.2f}x pyarrow, {t['auvlog'] / t['pandas']:.2f}x pandas")
+        msgs = iter_json(mcap_path)
+        print(f"MCAP {msgs} JSON messages on 6 topics, {mcap_path.stat().st_size / 2**20:.0f} MB")
+        t = medians({"iter_json": lambda: iter_json(mcap_path),
+                     "auvlog": lambda: ingest(mcap_path, mcap_map)}, args.repeat)
+        mcap_rate, mcap_ratio = msgs / t["auvlog"], t["iter_json"] / t["auvlog"]
+        print(f"  iter_messages + json  {t['iter_json']:7.3f} s  {msgs / t['iter_json']:12,.0f} msgs/s")
+        print(f"  auvlog ingest         {t['auvlog']:7.3f} s  {mcap_rate:12,.0f} msgs/s  "
+              f"({mcap_ratio:.1f}x)")
+        long_rows = round(args.hours * 3600 * 100)
+        long_path = write_realistic_csv(tmp / "long.csv", long_rows, rate_hz=100.0)
+        csv_path.unlink()
+        mcap_path.unlink()
+        print(f"memory: {args.hours:g} h at 100 Hz, {long_rows} rows, "
+              f"{long_path.stat().st_size / 2**20:.0f} MB")
+        ours = peak_mb(f"from auvlog.ingest import ingest_to_parquet\n"
+                       f"ingest_to_parquet({str(long_path)!r}, {str(tmp / 'long.parquet')!r}, "
+                       f"mapping={str(CSV_MAP)!r})")
+        base = peak_mb(f"import pyarrow.csv\npyarrow.csv.read_csv({str(long_path)!r})")
+        print(f"  peak RSS: ingest_to_parquet {ours:.0f} MB, pyarrow.csv.read_csv {base:.0f} MB")
+    print(f"load after: {os.getloadavg()[0]:.2f}")
+    print(f"RESULT csv_rows_per_s={csv_rate:.0f} csv_vs_pyarrow={csv_ratio:.2f} "
+          f"mcap_msgs_per_s={mcap_rate:.0f} mcap_vs_iter_json={mcap_ratio:.2f} peak_mb={ours:.0f}")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,11 @@
 """MCAP logs, read as a stream: JSON channels and ROS 2 CDR channels (mcap-ros2-support).
 
-Records come from mcap's :class:`~mcap.stream_reader.StreamReader` one at a time (chunks
-are decompressed and CRC-checked by mcap); message records inside a chunk are split with
-``struct`` (mcap's per-record objects cap throughput near 200k msgs/s). Raw payloads are
-buffered per topic in batches and decoded in bulk: JSON with pyarrow's JSON reader into
-columns, CDR through :class:`mcap_ros2.decoder.DecoderFactory`. Only numeric columns are
-kept, so memory grows with the mapped samples, not with the file.
+The records are read here, not by mcap's StreamReader (which parses every message index
+entry and builds an object per message): chunks are decompressed and CRC-checked, the
+data section CRC is checked, and the message headers of a chunk are parsed in bulk with
+numpy. Raw payloads are buffered per topic in batches and decoded in bulk: JSON with
+pyarrow's JSON reader into columns, CDR through :class:`mcap_ros2.decoder.DecoderFactory`.
+Only numeric columns are kept, so memory grows with the mapped samples, not with the file.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import io
 import json
 import math
 import struct
-from array import array
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,9 +28,9 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Channel, Chunk, Message, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader, get_chunk_data_stream
+from mcap.records import Channel, Schema
 from mcap_ros2.decoder import DecoderFactory
+from numba import njit
 
 from auvlog.errors import LogFormatError, MappingError
 from auvlog.ingest.mapping import (
@@ -46,9 +46,10 @@ from auvlog.schema import CHANNELS
 
 BATCH = 1 << 15  # messages buffered per topic before bulk decoding
 Progress = Callable[[int, int], None]
+MAGIC = b"\x89MCAP0\r\n"
 _LEN = struct.Struct("<Q").unpack_from
-_MSG = struct.Struct("<HIQQ").unpack_from  # channel id, sequence, log time, publish time
-_MSG_HEAD = 9 + 22
+_CRC = struct.Struct("<I").unpack_from
+_CHUNK_HEAD = struct.Struct("<QQQI").unpack_from  # start, end, uncompressed size and CRC
 _MAX_S = 2.0**62 / 1e9  # a time in s beyond this (year 2116) is not a time
 _INDEX_HEAD = struct.Struct("<HI").unpack_from  # message index: channel id, records length
 Leaf = tuple[str | int, ...]
@@ -61,24 +62,88 @@ def _corrupt(path: Path, err: Exception) -> LogFormatError:
     return LogFormatError(f"{kind} MCAP file ({detail})", path=path)
 
 
-def iter_records(path: Path, progress: Progress | None = None) -> Iterator[Any]:
-    """Stream the records of an MCAP file: Schema, Channel and ``(channel_id, log_time,
-    publish_time, data)`` tuples for messages (chunks are opened and CRC-checked)."""
+@dataclass
+class Messages:
+    """The message records of one chunk (or one message outside chunks): per message its
+    channel id, log and publish time (int64 ns) and where its payload lies in ``buf``."""
+
+    buf: bytes
+    channel: np.ndarray
+    log_time: np.ndarray
+    publish_time: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+
+    def payloads(self, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The payloads of the messages at indices ``sel`` joined by newlines (uint8), and
+        where each starts."""
+        return _gather(np.frombuffer(self.buf, np.uint8), self.start[sel], self.end[sel])
+
+    def payload(self, k: int) -> bytes:
+        """The payload of message ``k``."""
+        return self.buf[int(self.start[k]):int(self.end[k])]
+
+
+@njit(cache=True, nogil=True)
+def _gather(raw: np.ndarray, start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    total = 0
+    for i in range(len(start)):
+        total += end[i] - start[i] + 1
+    out = np.empty(total, np.uint8)
+    at = np.empty(len(start), np.int64)
+    p = 0
+    for i in range(len(start)):
+        at[i] = p
+        n = end[i] - start[i]
+        out[p:p + n] = raw[start[i]:end[i]]
+        out[p + n] = 10  # b"\n"
+        p += n + 1
+    return out, at
+
+
+@njit(cache=True, nogil=True)
+def _scan(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Opcodes, offsets and lengths of the records in a chunk, and the offset where the
+    scan stopped (``len(raw)`` unless a record runs past the end)."""
+    n = len(raw)
+    cap = n // 64 + 16
+    ops = np.empty(cap, np.uint8)
+    offs = np.empty(cap, np.int64)
+    lens = np.empty(cap, np.int64)
+    k = off = 0
+    while off + 9 <= n:
+        length = 0
+        for b in range(8):
+            length |= np.int64(raw[off + 1 + b]) << (8 * b)
+        if length < 0 or length > n - off - 9:
+            break
+        if k == cap:
+            cap *= 2
+            ops, offs, lens = _grow(ops, cap), _grow(offs, cap), _grow(lens, cap)
+        ops[k], offs[k], lens[k] = raw[off], off, length
+        k += 1
+        off += 9 + length
+    return ops[:k], offs[:k], lens[:k], off
+
+
+@njit(cache=True)
+def _grow(a: np.ndarray, cap: int) -> np.ndarray:
+    out = np.empty(cap, a.dtype)
+    out[:len(a)] = a
+    return out
+
+
+def iter_records(path: Path, progress: Progress | None = None
+                 ) -> Iterator[Schema | Channel | Messages]:
+    """Stream an MCAP file's Schema and Channel records and its messages, one
+    :class:`Messages` batch per chunk. Chunks are decompressed and CRC-checked, as is the data
+    section; message indexes and the summary are not parsed."""
     total = path.stat().st_size
     with path.open("rb") as f:
         try:
-            for rec in StreamReader(f, emit_chunks=True, validate_crcs=True).records:
-                if isinstance(rec, Chunk):
-                    stream, size = get_chunk_data_stream(rec, validate_crc=True)
-                    yield from _chunk_records(stream.read(size), path)
-                    if progress:
-                        progress(f.tell(), total)
-                elif isinstance(rec, Message):
-                    yield (rec.channel_id, rec.log_time, rec.publish_time, rec.data)
-                elif isinstance(rec, Schema | Channel):
-                    yield rec
-        except (McapError, CRCValidationError, struct.error, EOFError, ValueError,
-                UnicodeDecodeError, MemoryError) as err:
+            yield from _records(f, total, progress)
+        except (McapError, struct.error, EOFError, ValueError, UnicodeDecodeError,
+                MemoryError) as err:
             raise _corrupt(path, err) from None
         except Exception as err:  # zstd/lz4 raise their own error types on corrupt chunks
             if type(err).__module__.split(".")[0] in ("zstandard", "lz4", "_zstd"):
@@ -88,21 +153,86 @@ def iter_records(path: Path, progress: Progress | None = None) -> Iterator[Any]:
         progress(total, total)
 
 
-def _chunk_records(buf: bytes, path: Path) -> Iterator[Any]:
-    off, n = 0, len(buf)
-    while off < n:
-        op = buf[off]
-        (length,) = _LEN(buf, off + 1)
-        end = off + 9 + length
-        if end > n:
-            raise LogFormatError("corrupt MCAP file (record runs past its chunk)", path=path)
-        if op == Opcode.MESSAGE:
-            cid, _, log_time, pub_time = _MSG(buf, off + 9)
-            yield (cid, log_time, pub_time, buf[off + _MSG_HEAD:end])
+def _records(f: Any, total: int, progress: Progress | None
+             ) -> Iterator[Schema | Channel | Messages]:
+    magic = f.read(8)
+    if magic != MAGIC:
+        raise McapError("bad magic bytes")
+    crc = zlib.crc32(magic)
+    while True:
+        head = f.read(9)
+        if len(head) < 9:
+            raise EOFError("ends before its data end record")
+        op, (length,) = head[0], _LEN(head, 1)
+        if length > total - f.tell():
+            raise EOFError(f"a record of {length} bytes runs past the end")
+        body = f.read(length)
+        if op == Opcode.DATA_END:
+            (want,) = _CRC(body, 0) if len(body) >= 4 else (0,)
+            if want and want != crc:
+                raise McapError(f"data section CRC {crc:#010x}, expected {want:#010x}")
+            return
+        if op == Opcode.FOOTER:
+            return
+        crc = zlib.crc32(body, zlib.crc32(head, crc))
+        if op == Opcode.CHUNK:
+            yield from _chunk(body)
+            if progress:
+                progress(f.tell(), total)
+        elif op == Opcode.MESSAGE:
+            yield _messages(body, np.array([-9]), np.array([len(body)]))
         elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-            rd = ReadDataStream(io.BytesIO(buf[off + 9:end]))
-            yield Schema.read(rd) if op == Opcode.SCHEMA else Channel.read(rd)
-        off = end
+            yield _schema_or_channel(op, body)
+
+
+def _schema_or_channel(op: int, body: bytes) -> Schema | Channel:
+    rd = ReadDataStream(io.BytesIO(body))
+    return Schema.read(rd) if op == Opcode.SCHEMA else Channel.read(rd)
+
+
+def _chunk(body: bytes) -> Iterator[Schema | Channel | Messages]:
+    _, _, size, want = _CHUNK_HEAD(body, 0)
+    (n,) = _CRC(body, 28)
+    compression = body[32:32 + n].decode()
+    (length,) = _LEN(body, 32 + n)
+    data = body[40 + n:40 + n + length]
+    if len(data) != length:
+        raise EOFError("chunk shorter than its length")
+    if compression == "zstd":
+        import zstandard
+
+        data = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    elif compression == "lz4":
+        import lz4.frame
+
+        data = lz4.frame.decompress(data)
+    elif compression:
+        raise McapError(f"unsupported chunk compression {compression!r}")
+    if len(data) != size or (want and zlib.crc32(data) != want):
+        raise McapError("chunk CRC or size check failed")
+    ops, offsets, lengths, stop = _scan(np.frombuffer(data, np.uint8))
+    if stop != len(data):
+        raise McapError("a record runs past the end of its chunk")
+    for k in np.flatnonzero((ops == Opcode.SCHEMA) | (ops == Opcode.CHANNEL)).tolist():
+        yield _schema_or_channel(int(ops[k]), data[offsets[k] + 9:offsets[k] + 9 + lengths[k]])
+    msg = ops == Opcode.MESSAGE
+    if msg.any():
+        yield _messages(data, offsets[msg], lengths[msg])
+
+
+def _messages(buf: bytes, offsets: np.ndarray, lengths: np.ndarray) -> Messages:
+    """Parse the message headers of the records at ``offsets`` (of ``lengths``) in bulk."""
+    o = np.asarray(offsets, dtype=np.int64) + 9
+    length = np.asarray(lengths, dtype=np.int64)
+    if len(length) and length.min() < 22:
+        raise McapError("a message record shorter than its header")
+    raw = np.frombuffer(buf, np.uint8)
+
+    def field(at: int, dtype: str) -> np.ndarray:
+        width = np.dtype(dtype).itemsize
+        return raw[(o + at)[:, None] + np.arange(width)].view(dtype).ravel()
+
+    return Messages(buf, field(0, "<u2"), field(6, "<i8"), field(14, "<i8"), o + 22, o + length)
 
 
 # ----------------------------------------------------------------------------- extraction
@@ -177,49 +307,70 @@ class _Topic:
     leaves: list[Leaf]
     time_leaves: list[Leaf]  # [] for log/publish time
     use_publish: bool
-    times: list[int] = field(default_factory=list)
-    datas: list[bytes] = field(default_factory=list)
+    times: list[np.ndarray] = field(default_factory=list)
+    blobs: list[np.ndarray] = field(default_factory=list)  # payloads, newline-separated
+    starts: list[np.ndarray] = field(default_factory=list)  # where each payload starts
+    buffered: int = 0
     parts: list[dict[Leaf | str, np.ndarray]] = field(default_factory=list)
     sample: Any = None
     count: int = 0
 
-    def add(self, log_time: int, pub_time: int, data: bytes) -> None:
-        self.times.append(pub_time if self.use_publish else log_time)
-        self.datas.append(data)
-        if len(self.datas) >= BATCH:
+    def add(self, batch: Messages, sel: np.ndarray) -> None:
+        """Buffer the messages ``sel`` of ``batch``; decode when a batch is full."""
+        self.times.append((batch.publish_time if self.use_publish else batch.log_time)[sel])
+        blob, at = batch.payloads(sel)
+        self.starts.append(at + sum(len(b) for b in self.blobs))
+        self.blobs.append(blob)
+        self.buffered += len(sel)
+        if self.buffered >= BATCH:
             self.flush()
 
     def flush(self) -> None:
-        if not self.datas:
+        if not self.buffered:
             return
         wanted = self.leaves + self.time_leaves
-        cols = self._json(wanted) if self.encoding == "json" else self._python(wanted)
-        cols["log_time"] = np.array(self.times, dtype=np.int64)
+        blob = np.concatenate(self.blobs)
+        starts = np.concatenate(self.starts)
+        cols = (self._json(blob, starts, wanted) if self.encoding == "json"
+                else self._python(self._split(blob, starts), wanted))
+        cols["log_time"] = np.concatenate(self.times)
         self.parts.append(cols)
-        self.count += len(self.datas)
-        self.times, self.datas = [], []
+        self.count += self.buffered
+        self.times, self.blobs, self.starts, self.buffered = [], [], [], 0
 
-    def _json(self, wanted: list[Leaf]) -> dict[Leaf | str, np.ndarray]:
-        blob = b"\n".join(self.datas)
-        if blob.count(b"\n") != len(self.datas) - 1:  # pretty-printed JSON
-            blob = b"\n".join(d.replace(b"\n", b" ") for d in self.datas)
+    @staticmethod
+    def _split(blob: np.ndarray, starts: np.ndarray) -> list[bytes]:
+        data = blob.tobytes()
+        ends = [*(starts[1:] - 1).tolist(), len(data) - 1]
+        return [data[a:b] for a, b in zip(starts.tolist(), ends, strict=True)]
+
+    def _json(self, blob: np.ndarray, starts: np.ndarray, wanted: list[Leaf]
+              ) -> dict[Leaf | str, np.ndarray]:
+        n = len(starts)
         if self.sample is None:
-            self.sample = _loads(self.datas[0])
+            first = blob[:starts[1] - 1] if n > 1 else blob[:-1]
+            self.sample = _loads(first.tobytes())
+        datas = None
+        text = pa.py_buffer(blob)
+        if np.count_nonzero(blob == 10) != n:  # pretty-printed JSON: one line per message
+            datas = self._split(blob, starts)
+            text = pa.py_buffer(b"\n".join(d.replace(b"\n", b" ") for d in datas))
         try:
             table = pj.read_json(
-                io.BytesIO(blob),
+                pa.BufferReader(text),
                 parse_options=pj.ParseOptions(explicit_schema=_arrow_schema(wanted),
                                               unexpected_field_behavior="ignore"),
             )
-            if table.num_rows != len(self.datas):
+            if table.num_rows != n:
                 raise ValueError("row count")
             return {leaf: _arrow_leaf(table, leaf) for leaf in wanted}
         except (pa.ArrowException, ValueError, IndexError, KeyError):
-            return self._python(wanted)  # odd messages (text, nulls, short arrays): per message
+            # odd messages (text, nulls, short arrays): one at a time
+            return self._python(datas or self._split(blob, starts), wanted)
 
-    def _python(self, wanted: list[Leaf]) -> dict[Leaf | str, np.ndarray]:
-        out = np.full((len(wanted), len(self.datas)), np.nan)
-        for j, data in enumerate(self.datas):
+    def _python(self, datas: list[bytes], wanted: list[Leaf]) -> dict[Leaf | str, np.ndarray]:
+        out = np.full((len(wanted), len(datas)), np.nan)
+        for j, data in enumerate(datas):
             obj = self._decode(data, j)
             if self.sample is None:
                 self.sample = obj
@@ -287,10 +438,13 @@ def auto_mapping(path: Path) -> Mapping:
     for rec in iter_records(path):
         if isinstance(rec, Channel):
             channels[rec.id] = rec
-        elif isinstance(rec, tuple) and rec[0] not in first:
-            ch = channels.get(rec[0])
-            first[rec[0]] = _loads(rec[3]) if ch is not None and ch.message_encoding == "json" \
-                else None
+        elif isinstance(rec, Messages):
+            ids, at = np.unique(rec.channel, return_index=True)
+            for cid, k in zip(ids.tolist(), at.tolist(), strict=True):
+                ch = channels.get(cid)
+                if cid not in first:
+                    first[cid] = _loads(rec.payload(k)) if (
+                        ch is not None and ch.message_encoding == "json") else None
             if expected is not None and len(first) >= expected:
                 break
     found: dict[str, dict[str, str]] = {}
@@ -336,10 +490,11 @@ def read_mcap_log(path: Path, mapping: Mapping | None, progress: Progress | None
     topics: dict[int, _Topic] = {}
     factory = DecoderFactory()
     for rec in iter_records(path, progress):
-        if isinstance(rec, tuple):
-            t = topics.get(rec[0])
-            if t is not None:
-                t.add(rec[1], rec[2], rec[3])
+        if isinstance(rec, Messages):
+            for cid, t in topics.items():
+                sel = np.flatnonzero(rec.channel == cid)
+                if len(sel):
+                    t.add(rec, sel)
         elif isinstance(rec, Schema):
             schemas[rec.id] = rec
         elif rec.topic in by_topic and rec.id not in topics:
@@ -450,18 +605,19 @@ def _indexed_times(f: Any, summary: Any) -> dict[int, np.ndarray] | None:
 def _scanned(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], dict[int, np.ndarray]]:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
-    stamps: dict[int, array] = {}
+    stamps: dict[int, list[np.ndarray]] = {}
     for rec in iter_records(path):
-        if isinstance(rec, tuple):
-            a = stamps.get(rec[0])
-            if a is None:
-                a = stamps[rec[0]] = array("q")
-            a.append(rec[1])
+        if isinstance(rec, Messages):
+            order = np.argsort(rec.channel, kind="stable")
+            ids, at = np.unique(rec.channel[order], return_index=True)
+            for cid, part in zip(ids.tolist(), np.split(rec.log_time[order], at[1:]),
+                                 strict=True):
+                stamps.setdefault(cid, []).append(part)
         elif isinstance(rec, Schema):
             schemas[rec.id] = rec
         else:
             channels[rec.id] = rec
-    return schemas, channels, {c: np.sort(np.frombuffer(a, np.int64)) for c, a in stamps.items()}
+    return schemas, channels, {c: np.sort(np.concatenate(a)) for c, a in stamps.items()}
 
 
 def mcap_info(path: Path) -> dict[str, Any]:

@@ -40,15 +40,18 @@ class Stream:
     time_from: str = ""  # MCAP: log_time, publish_time or the field path used
 
 
-def _resample(ts: np.ndarray, ys: np.ndarray, grid: np.ndarray, *, hold: bool, angle: bool,
-              max_gap: float) -> tuple[np.ndarray, int]:
-    """Values of one channel on ``grid`` and the number of grid samples lost to gaps."""
+def _resample(ts: np.ndarray, ys: np.ndarray, grid: np.ndarray, j_all: np.ndarray, *,
+              hold: bool, angle: bool, max_gap: float) -> tuple[np.ndarray, int]:
+    """Values of one channel on ``grid`` and the number of grid samples lost to gaps.
+    ``j_all`` is ``searchsorted(ts, grid, "right")``, shared by the channels of a stream."""
     ok = ~np.isnan(ys)
-    ts, ys = ts[ok], ys[ok]
+    j = j_all
+    if not ok.all():
+        ts, ys = ts[ok], ys[ok]
+        j = np.searchsorted(ts, grid, side="right")  # ts[j-1] <= grid < ts[j]
     out = np.full(len(grid), np.nan)
     if len(ts) == 0:
         return out, 0
-    j = np.searchsorted(ts, grid, side="right")  # ts[j-1] <= grid < ts[j]
     has_left, has_right = j > 0, j < len(ts)
     li, ri = np.maximum(j - 1, 0), np.minimum(j, len(ts) - 1)
     exact = has_left & (grid == ts[li])
@@ -146,10 +149,11 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
     data = {"t": grid}
     for s, t in cleaned:
         ts = (t - t0) / 1e9
+        j_all = np.searchsorted(ts, grid, side="right")
         for c, col in s.columns.items():
             ch = mapping.channels[c]
-            data[c], lost = _resample(ts, col, grid, hold=ch.kind == "command", angle=ch.angle,
-                                      max_gap=mapping.gap_of(ch))
+            data[c], lost = _resample(ts, col, grid, j_all, hold=ch.kind == "command",
+                                      angle=ch.angle, max_gap=mapping.gap_of(ch))
             report.gap_samples[c] = lost
     frame = pd.DataFrame({k: data[k] for k in ["t", *order] if k in data}, copy=False)
     return _wrap(frame, mapping), t0, rate
