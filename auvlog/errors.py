@@ -13,10 +13,18 @@ class AuvlogError(Exception):
     """Base class of every error auvlog raises on bad input."""
 
     def __init__(self, message: str, *, path: str | Path | None = None, field: str | None = None):
+        self.message = message
         self.path = None if path is None else str(path)
         self.field = field
         parts = [p for p in (self.path, field) if p]
         super().__init__(": ".join([*parts, message]))
+
+    def naming(self, path: str | Path) -> AuvlogError:
+        """This error naming ``path`` if it names no file yet (a library function given a
+        frame does not know where the frame came from; its caller does)."""
+        if self.path is not None:
+            return self
+        return type(self)(self.message, path=path, field=self.field)
 
 
 class VehicleFileError(AuvlogError, ValueError):
@@ -48,3 +56,15 @@ class MissingChannelError(AuvlogError, KeyError):
 
 class FitError(AuvlogError, ValueError):
     """Identification failed or the data cannot support it."""
+
+
+class TableError(LogFormatError):
+    """A Parquet table's columns or its ``auvlog`` metadata have the wrong type or value."""
+
+
+class OptionError(AuvlogError, ValueError):
+    """A command option or function argument is out of range (``--max-gap 0``, ``--seed -1``)."""
+
+
+class OutputError(AuvlogError):
+    """An output cannot be written: it is an input, not a regular file, or not writable."""

@@ -40,11 +40,12 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from auvlog.errors import LogFormatError, MissingChannelError
+from auvlog.errors import LogFormatError, MissingChannelError, OptionError
 from auvlog.model.params import C_N, D_PROP, K_E, K_Q, K_T, MOTOR_LAW, R_A, ModelArrays, pack
 from auvlog.model.thruster import motor_torque
 from auvlog.observers.gain import gain_gains, gain_observer_step
 from auvlog.observers.td import TD_STATE, td_gains, td_observer_step
+from auvlog.validate import Check
 from auvlog.vehicle import Vehicle
 
 TWO_PI = 2.0 * math.pi
@@ -306,6 +307,36 @@ def check_time(t: np.ndarray) -> None:
                              f"{t[k - 1]!r})", field="t")
 
 
+MAX_SUBSTEPS = 50_000_000
+"""Most observer RK4 sub-steps of one replay (a few minutes; 140 h of a 10 Hz log)."""
+MAX_SMOOTHER_BINS = 2_000_000
+"""Most smoother grid bins of one replay (55 h at the default 0.1 s grid)."""
+
+
+def check_replay_size(t: np.ndarray, max_gap_s: float, h_max: float, smoother: bool,
+                      h_smoother: float) -> None:
+    """Refuse, before any work, a replay whose observers would take more than
+    :data:`MAX_SUBSTEPS` sub-steps (intervals up to ``max_gap_s`` are integrated in steps
+    of ``h_max``) or whose smoother grid would exceed :data:`MAX_SMOOTHER_BINS`."""
+    dt = np.diff(t)
+    joined = dt <= max_gap_s
+    substeps = float(np.ceil(dt[joined] / h_max).sum()) + float((~joined).sum())
+    if substeps > MAX_SUBSTEPS:
+        raise OptionError(
+            f"{substeps:.3g} observer sub-steps of {h_max:g} s (sample intervals up to "
+            f"{max_gap_s:g} s are integrated), more than {MAX_SUBSTEPS:.0e}: lower it so that "
+            "long gaps restart the observers", field="max_gap_s")
+    if smoother:
+        starts = np.concatenate([[0], np.flatnonzero(~joined) + 1])
+        ends = np.concatenate([np.flatnonzero(~joined), [t.size - 1]])
+        bins = float(np.floor((t[ends] - t[starts]) / h_smoother).sum()) + starts.size
+        if bins > MAX_SMOOTHER_BINS:
+            raise OptionError(
+                f"the smoother's {h_smoother:g} s grid over segments joined across gaps up to "
+                f"{max_gap_s:g} s has {bins:.3g} bins, more than {MAX_SMOOTHER_BINS:.0e}: "
+                "lower it, or run without the smoother", field="max_gap_s")
+
+
 # ----------------------------------------------------------------------------- replay
 def replay(
     frame: pd.DataFrame,
@@ -346,8 +377,9 @@ def replay(
     """
     if only not in (None, "td", "gain"):
         raise ValueError(f"only must be None, 'td' or 'gain', got {only!r}")
-    if not max_gap_s > 0 or not h_max > 0:
-        raise ValueError("max_gap_s and h_max must be > 0")
+    opts = Check(OptionError)
+    max_gap_s = opts.number(max_gap_s, "max_gap_s", positive=True, allow_inf=True)
+    h_max = opts.number(h_max, "h_max", positive=True)
     run_td = only in (None, "td")
     run_g = only in (None, "gain")
     if "t" not in frame.columns:
@@ -363,6 +395,9 @@ def replay(
     t = _column(frame, "t")
     check_time(t)
     n = len(frame)
+    if n < 2:
+        raise LogFormatError(f"the log has {n} row; a replay needs at least 2", field="t")
+    check_replay_size(t, max_gap_s, h_max, smoother, (smoother_options or {}).get("h", 0.1))
     warnings: list[str] = []
 
     Y = np.zeros((n, 10))

@@ -8,7 +8,7 @@ sines (``sine = {amplitude, omega_rad_s, phase_rad, offset}``), each with an opt
 from __future__ import annotations
 
 import itertools
-import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,8 @@ from auvlog.controllers.setpoints import SETPOINT_COLUMNS
 from auvlog.errors import ScenarioError
 from auvlog.io import read_toml
 from auvlog.units import conversion
+from auvlog.validate import Check
+from auvlog.vehicle import REPO_ROOT
 
 SETPOINTS = {"u_d": "m/s", "psi_d": "rad", "z_d": "m", "theta_d": "rad"}
 INITIAL = ("u", "v", "w", "q", "r", "x", "y", "z", "theta", "psi")
@@ -84,43 +86,54 @@ class Scenario:
         return out
 
 
-def _num(v: Any, where: str, path: str, positive: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise ScenarioError(f"expected a finite number, got {v!r}", path=path, field=where)
-    if positive and v <= 0:
-        raise ScenarioError(f"must be > 0, got {v!r}", path=path, field=where)
-    return float(v)
+MAX_TICKS = 1_000_000
+"""Longest run in control ticks (about 0.8 GiB of arrays; 2.8 h at 100 Hz)."""
+MAX_PLANT_STEPS = 200_000_000
+"""Most plant RK4 steps in one run (a few minutes of computing)."""
 
 
-def _setpoint(name: str, t: Any, path: str) -> Setpoint:
+def check_run_size(duration_s: float, dt_s: float, control_rate_hz: float,
+                   path: str | Path | None, field: str = "duration_s") -> None:
+    """Refuse, before anything is allocated, a run longer than :data:`MAX_TICKS` control
+    ticks or :data:`MAX_PLANT_STEPS` plant steps."""
+    ticks = duration_s * control_rate_hz
+    steps = duration_s / dt_s
+    if ticks > MAX_TICKS or steps > MAX_PLANT_STEPS:
+        raise ScenarioError(
+            f"{duration_s:g} s at dt_s = {dt_s:g} s and {control_rate_hz:g} Hz is {ticks:.3g} "
+            f"control ticks and {steps:.3g} plant steps, more than a run may have "
+            f"({MAX_TICKS:.0e} ticks, {MAX_PLANT_STEPS:.0e} steps): shorten it", path=path,
+            field=field)
+
+
+def _setpoint(name: str, t: Any, check: Check) -> Setpoint:
     where = f"setpoints.{name}"
-    if not isinstance(t, dict):
-        raise ScenarioError("expected a table", path=path, field=where)
-    unknown = set(t) - {"value", "steps", "sine", "unit"}
-    if unknown:
-        raise ScenarioError(f"unknown key {sorted(unknown)[0]!r}", path=path, field=where)
-    scale, offset = conversion(t.get("unit", SETPOINTS[name]), SETPOINTS[name], path=path,
-                               field=f"{where}.unit")
+    t = check.keys(t, ("value", "steps", "sine", "unit"), where)
+    unit = check.string(t.get("unit", SETPOINTS[name]), f"{where}.unit", nonempty=True)
+    scale, offset = conversion(unit, SETPOINTS[name], path=check.path, field=f"{where}.unit")
 
     def si(v: Any, w: str) -> float:
-        return _num(v, w, path) * scale + offset
+        return check.number(v, w) * scale + offset
 
+    raw_steps = t.get("steps", [])
+    if not isinstance(raw_steps, list):
+        check.fail("expected a list of [time_s, value]", f"{where}.steps")
     steps = []
-    for j, step in enumerate(t.get("steps", [])):
+    for j, step in enumerate(raw_steps):
+        w = f"{where}.steps[{j}]"
         if not isinstance(step, list) or len(step) != 2:
-            raise ScenarioError("expected [time_s, value]", path=path, field=f"{where}.steps[{j}]")
-        steps.append((_num(step[0], f"{where}.steps[{j}]", path), si(step[1], f"{where}.steps[{j}]")))
+            check.fail("expected [time_s, value]", w)
+        steps.append((check.number(step[0], w), si(step[1], w)))
     if any(b[0] <= a[0] for a, b in itertools.pairwise(steps)):
-        raise ScenarioError("step times must increase", path=path, field=f"{where}.steps")
-    sine = t.get("sine", {})
-    if not isinstance(sine, dict):
-        raise ScenarioError("expected a table", path=path, field=f"{where}.sine")
+        check.fail("step times must increase", f"{where}.steps")
+    sine = check.keys(t.get("sine", {}), ("amplitude", "omega_rad_s", "phase_rad"),
+                      f"{where}.sine")
     return Setpoint(
         value=si(t.get("value", steps[0][1] if steps else 0.0), f"{where}.value"),
         steps=tuple(steps),
-        amplitude=_num(sine.get("amplitude", 0.0), f"{where}.sine.amplitude", path) * scale,
-        omega=_num(sine.get("omega_rad_s", 0.0), f"{where}.sine.omega_rad_s", path),
-        phase=_num(sine.get("phase_rad", 0.0), f"{where}.sine.phase_rad", path),
+        amplitude=check.number(sine.get("amplitude", 0.0), f"{where}.sine.amplitude") * scale,
+        omega=check.number(sine.get("omega_rad_s", 0.0), f"{where}.sine.omega_rad_s"),
+        phase=check.number(sine.get("phase_rad", 0.0), f"{where}.sine.phase_rad"),
     )
 
 
@@ -130,74 +143,72 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario_from_dict(data, str(path))
 
 
-_TOP = {"name", "description", "duration_s", "dt_s", "control_rate_hz", "saturation",
+_TOP = ("name", "description", "duration_s", "dt_s", "control_rate_hz", "saturation",
         "feedforward", "gain_observer", "td_innovation", "vehicle", "seed",
-        "uncertainty", "initial", "setpoints", "noise"}
+        "uncertainty", "initial", "setpoints", "noise")
+VEHICLES_DIR = REPO_ROOT / "vehicles"
+
+
+def _vehicle_path(value: Any, check: Check, path: str) -> str | None:
+    """The scenario's ``vehicle``: a path relative to the scenario's folder that stays in
+    that folder (or below it) or in the bundled vehicles/ folder."""
+    if value is None:
+        return None
+    rel = check.string(value, "vehicle", nonempty=True)
+    if Path(rel).is_absolute():
+        check.fail(f"expected a path relative to the scenario's folder, got {rel!r}", "vehicle")
+    base = Path(os.path.realpath(Path(path).parent))
+    real = Path(os.path.realpath(base / rel))
+    if not any(real.is_relative_to(root) for root in (base, VEHICLES_DIR.resolve())):
+        check.fail(f"{rel!r} leaves the scenario's folder: a scenario's vehicle must be in "
+                   "its folder (or below it) or in vehicles/; give others with --vehicle",
+                   "vehicle")
+    return rel
 
 
 def scenario_from_dict(data: dict[str, Any], path: str = "<scenario>") -> Scenario:
     """Validate a parsed scenario table."""
-    unknown = set(data) - _TOP
-    if unknown:
-        raise ScenarioError("unknown key (typo?)", path=path, field=sorted(unknown)[0])
+    check = Check(ScenarioError, path)
+    data = check.keys(data, _TOP, None)
     if "duration_s" not in data:
-        raise ScenarioError("missing key", path=path, field="duration_s")
-    dt = _num(data.get("dt_s", 0.01), "dt_s", path, positive=True)
-    rate = _num(data.get("control_rate_hz", 100.0), "control_rate_hz", path, positive=True)
+        check.fail("missing key", "duration_s")
+    duration = check.number(data["duration_s"], "duration_s", positive=True)
+    dt = check.number(data.get("dt_s", 0.01), "dt_s", positive=True)
+    rate = check.number(data.get("control_rate_hz", 100.0), "control_rate_hz", positive=True)
     sub = 1.0 / (rate * dt)
     if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
-        raise ScenarioError(f"1/control_rate_hz must be a multiple of dt_s ({dt})", path=path,
-                            field="control_rate_hz")
-    unc = data.get("uncertainty", {})
-    if not isinstance(unc, dict):
-        raise ScenarioError("expected a table", path=path, field="uncertainty")
+        check.fail(f"1/control_rate_hz must be a multiple of dt_s ({dt})", "control_rate_hz")
+    check_run_size(duration, dt, rate, path)
+    unc = check.keys(data.get("uncertainty", {}), ("enabled", "gamma_rad", "l_m"), "uncertainty")
     gamma = unc.get("gamma_rad")
     lm = unc.get("l_m")
-    if gamma is not None and (not isinstance(gamma, list) or len(gamma) != 8):
-        raise ScenarioError("expected 8 angles (rad)", path=path, field="uncertainty.gamma_rad")
-    if lm is not None and (not isinstance(lm, list) or len(lm) != 12):
-        raise ScenarioError("expected 12 offsets (m)", path=path, field="uncertainty.l_m")
-    initial = data.get("initial", {})
-    for k in initial:
-        if k not in INITIAL:
-            raise ScenarioError(f"unknown state {k!r}, expected one of {INITIAL}", path=path,
-                                field=f"initial.{k}")
-    sps = data.get("setpoints", {})
-    for k in sps:
-        if k not in SETPOINTS:
-            raise ScenarioError(f"unknown set-point, expected one of {tuple(SETPOINTS)}",
-                                path=path, field=f"setpoints.{k}")
-    noise = data.get("noise", {})
-    std = noise.get("std", {}) if isinstance(noise, dict) else {}
-    for k in std:
-        if k not in (*INITIAL, "n"):
-            raise ScenarioError("unknown measured channel", path=path, field=f"noise.std.{k}")
-    gain_obs = data.get("gain_observer", "designed")
-    if gain_obs not in ("designed", "paper"):
-        raise ScenarioError("expected 'designed' or 'paper'", path=path, field="gain_observer")
+    initial = check.keys(data.get("initial", {}), INITIAL, "initial")
+    sps = check.keys(data.get("setpoints", {}), tuple(SETPOINTS), "setpoints")
+    noise = check.keys(data.get("noise", {}), ("seed", "std"), "noise")
+    std = check.keys(noise.get("std", {}), (*INITIAL, "n"), "noise.std")
+    seed_field = "noise.seed" if "seed" in noise else "seed"
+    seed = check.integer(noise.get("seed", data.get("seed", 0)), seed_field, lo=0,
+                         hi=2**63 - 1)
     innov = data.get("td_innovation")
-    if innov not in (None, "rate", "angle"):
-        raise ScenarioError("expected 'rate' or 'angle'", path=path, field="td_innovation")
-    for key in ("saturation", "feedforward"):
-        if not isinstance(data.get(key, False), bool):
-            raise ScenarioError("expected true or false", path=path, field=key)
     return Scenario(
-        name=str(data.get("name", Path(path).stem)),
-        description=str(data.get("description", "")),
-        duration_s=_num(data["duration_s"], "duration_s", path, positive=True),
+        name=check.string(data.get("name", Path(path).stem), "name"),
+        description=check.string(data.get("description", ""), "description"),
+        duration_s=duration,
         dt_s=dt,
         control_rate_hz=rate,
-        uncertainty=bool(unc.get("enabled", True)),
-        saturation=data.get("saturation", False),
-        feedforward=data.get("feedforward", True),
-        gain_observer=gain_obs,
-        td_innovation=innov,
-        gamma_rad=None if gamma is None else tuple(_num(g, "uncertainty.gamma_rad", path) for g in gamma),
-        l_m=None if lm is None else tuple(_num(g, "uncertainty.l_m", path) for g in lm),
-        initial={k: _num(v, f"initial.{k}", path) for k, v in initial.items()},
-        setpoints={k: _setpoint(k, v, path) for k, v in sps.items()},
-        noise_std={k: _num(v, f"noise.std.{k}", path) for k, v in std.items()},
-        seed=int(noise.get("seed", data.get("seed", 0))) if isinstance(noise, dict) else 0,
-        vehicle=data.get("vehicle"),
+        uncertainty=check.boolean(unc.get("enabled", True), "uncertainty.enabled"),
+        saturation=check.boolean(data.get("saturation", False), "saturation"),
+        feedforward=check.boolean(data.get("feedforward", True), "feedforward"),
+        gain_observer=check.string(data.get("gain_observer", "designed"), "gain_observer",
+                                   choices=("designed", "paper")),
+        td_innovation=None if innov is None else check.string(innov, "td_innovation",
+                                                              choices=("rate", "angle")),
+        gamma_rad=None if gamma is None else check.numbers(gamma, "uncertainty.gamma_rad", 8),
+        l_m=None if lm is None else check.numbers(lm, "uncertainty.l_m", 12),
+        initial={k: check.number(v, f"initial.{k}") for k, v in initial.items()},
+        setpoints={k: _setpoint(k, v, check) for k, v in sps.items()},
+        noise_std={k: check.number(v, f"noise.std.{k}", nonneg=True) for k, v in std.items()},
+        seed=seed,
+        vehicle=_vehicle_path(data.get("vehicle"), check, path),
         source=path,
     )

@@ -20,13 +20,14 @@ from auvlog.closed_loop import COLUMNS, MEASURED, N_COLUMNS, N_STATE, run_closed
 from auvlog.controllers import CONTROLLERS
 from auvlog.controllers.smc import smc_gains
 from auvlog.controllers.ssc import ssc_gains
-from auvlog.errors import ScenarioError
+from auvlog.errors import OptionError, ScenarioError
 from auvlog.model.params import pack
 from auvlog.observers.gain import gain_gains
 from auvlog.observers.td import td_gains, td_initial_state
-from auvlog.scenario import Scenario, load_scenario
+from auvlog.scenario import Scenario, check_run_size, load_scenario
 from auvlog.schema import CHANNELS
 from auvlog.table import write_table
+from auvlog.validate import Check
 from auvlog.vehicle import Vehicle, load_vehicle
 
 H_MAX_OBSERVER = 0.01
@@ -110,9 +111,11 @@ def simulate(
     veh = resolve_vehicle(sc, vehicle)
     unc = sc.uncertainty if uncertainty is None else uncertainty
     ff = sc.feedforward if feedforward is None else feedforward
-    dur = sc.duration_s if duration_s is None else float(duration_s)
-    if not dur > 0:
-        raise ScenarioError(f"duration must be > 0 s, got {dur}", field="duration")
+    opts = Check(OptionError)
+    dur = sc.duration_s if duration_s is None else opts.number(duration_s, "duration_s",
+                                                                positive=True)
+    check_run_size(dur, sc.dt_s, sc.control_rate_hz, sc.source)
+    used_seed = sc.seed if seed is None else opts.integer(seed, "seed", lo=0, hi=2**63 - 1)
     true_veh = veh if plant is None else (plant if isinstance(plant, Vehicle) else load_vehicle(plant))
     arrays = pack(plant_vehicle(true_veh, sc), misalignment=unc, loss=unc)
     nominal = pack(veh, misalignment=False, loss=False)
@@ -126,7 +129,6 @@ def simulate(
     for j, name in enumerate(MEASURED):
         s[j] = sc.initial.get(name, 0.0)
     noise_arr = np.zeros((n_ticks, 14))
-    used_seed = sc.seed if seed is None else seed
     if noise:
         rng = np.random.default_rng(used_seed)
         std = np.array([sc.noise_std.get(c, 0.0) for c in MEASURED] + [sc.noise_std.get("n", 0.0)] * 4)

@@ -11,14 +11,16 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from auvlog import __version__
-from auvlog.errors import LogFormatError
-from auvlog.io import atomic_write
+from auvlog.errors import MappingError, TableError
+from auvlog.io import atomic_write, check_input, load_json
 from auvlog.schema import CHANNELS
+from auvlog.validate import Check
 
 META_KEY = b"auvlog"
 
@@ -58,14 +60,101 @@ def write_table(
 
 
 def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Read a table written by :func:`write_table`: ``(frame, metadata)``."""
-    path = Path(path)
-    if not path.exists():
-        raise LogFormatError("file not found", path=path)
+    """Read a table written by :func:`write_table`: ``(frame, metadata)``.
+
+    Every column must hold numbers (``t``, if present, finite ones) and the ``auvlog``
+    metadata must have the types :func:`check_metadata` expects; anything else raises
+    :class:`~auvlog.errors.TableError` naming the file and the column or key.
+    """
+    path = check_input(path, TableError)
     try:
         table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as err:
-        raise LogFormatError(f"not a readable Parquet file ({err})", path=path) from None
+    except (pa.ArrowException, OSError, ValueError) as err:
+        detail = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise TableError(f"not a readable Parquet file ({detail})", path=path) from None
     raw = (table.schema.metadata or {}).get(META_KEY)
-    meta: dict[str, Any] = json.loads(raw) if raw else {}
-    return table.to_pandas(), meta
+    meta = check_metadata(load_json(raw, TableError, path, "metadata") if raw else {}, path)
+    names = table.column_names
+    for name in names:
+        if names.count(name) > 1:
+            raise TableError("column appears twice", path=path, field=name)
+    for column in table.schema:
+        ty = column.type
+        if not (pa.types.is_integer(ty) or pa.types.is_floating(ty) or pa.types.is_boolean(ty)):
+            raise TableError(f"expected a column of numbers, got {ty}", path=path,
+                             field=column.name)
+    frame = table.to_pandas()
+    if "t" in frame:
+        t = frame["t"].to_numpy(dtype=float)
+        bad = ~np.isfinite(t)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise TableError(f"row {k}: t = {t[k]!r}, expected finite times (s)", path=path,
+                             field="t")
+    return frame, meta
+
+
+_META_STRINGS = ("auvlog_version", "source", "source_format", "source_sha256", "mapping",
+                 "mapping_path", "vehicle", "truth", "truth_of", "truth_file")
+_META_TABLES = ("mapping_resolved", "replay", "simulation")
+_QUALITY_COUNTS = ("rows_read", "rows_without_time", "duplicate_timestamps_removed",
+                   "non_monotonic_time", "gap_count", "bad_data")
+_QUALITY_COUNT_MAPS = ("empty_cells", "bad_cells", "out_of_range", "gap_samples",
+                       "bad_data_detail", "unknown_messages")
+_QUALITY_PAIRS = ("gaps", "clock_jumps")
+
+
+def check_metadata(meta: Any, path: str | Path | None = None) -> dict[str, Any]:
+    """Validate a table's ``auvlog`` metadata: a JSON object whose ``units`` map columns to
+    unit strings, ``start_time_utc`` is an ISO 8601 time, ``rate_hz`` a positive number,
+    ``quality`` a quality report (counts, gaps as [start, end] pairs, problems as strings)
+    and the other known keys strings or tables. Unknown keys are kept."""
+    c = Check(TableError, path)
+    meta = c.table(meta, "metadata")
+    for unit_of, unit in c.table(meta.get("units", {}), "metadata.units").items():
+        c.string(unit, f"metadata.units.{unit_of}")
+    for key in _META_STRINGS:
+        c.optional_string(meta.get(key), f"metadata.{key}")
+    for key in _META_TABLES:
+        if meta.get(key) is not None:
+            c.table(meta[key], f"metadata.{key}")
+    start = c.optional_string(meta.get("start_time_utc"), "metadata.start_time_utc")
+    if start is not None:
+        from auvlog.ingest.csv_reader import parse_utc  # auvlog.ingest imports this module
+
+        try:
+            parse_utc(start)
+        except (MappingError, OverflowError, ValueError):
+            c.fail(f"expected an ISO 8601 time, got {start!r}", "metadata.start_time_utc")
+    if meta.get("rate_hz") is not None:
+        c.number(meta["rate_hz"], "metadata.rate_hz", positive=True)
+    if meta.get("quality") is not None:
+        _check_quality(c, meta["quality"])
+    return meta
+
+
+def _check_quality(c: Check, q: Any) -> None:
+    q = c.table(q, "metadata.quality")
+    for key in _QUALITY_COUNTS:
+        if key in q:
+            c.integer(q[key], f"metadata.quality.{key}", lo=0)
+    for key in _QUALITY_COUNT_MAPS:
+        for name, n in c.table(q.get(key, {}), f"metadata.quality.{key}").items():
+            c.integer(n, f"metadata.quality.{key}.{name}", lo=0)
+    for name, x in c.table(q.get("range_limits", {}), "metadata.quality.range_limits").items():
+        c.number(x, f"metadata.quality.range_limits.{name}", allow_inf=True)
+    for key in ("gap_threshold_s", "clock_jump_threshold_s"):
+        if key in q:
+            c.number(q[key], f"metadata.quality.{key}", positive=True, allow_inf=True)
+    for key in _QUALITY_PAIRS:
+        pairs = q.get(key, [])
+        if not isinstance(pairs, list):
+            c.fail("expected a list of [start_s, end_s] pairs", f"metadata.quality.{key}")
+        for i, pair in enumerate(pairs):
+            c.numbers(pair, f"metadata.quality.{key}[{i}]", 2)
+    problems = q.get("problems", [])
+    if not isinstance(problems, list):
+        c.fail("expected a list of strings", "metadata.quality.problems")
+    for i, text in enumerate(problems):
+        c.string(text, f"metadata.quality.problems[{i}]")
+    c.table(q.get("streams", {}), "metadata.quality.streams")

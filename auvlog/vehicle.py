@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from auvlog.errors import VehicleFileError
-from auvlog.io import atomic_write_text, read_toml
+from auvlog.io import atomic_write_text, read_toml, toml_dumps
 
 FORMAT = "auvlog-vehicle/1"
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -264,6 +265,8 @@ def _build(cls: type, table: Any, path: str, prefix: str) -> Any:
         elif hint is float:
             kwargs[f.name] = _check_number(value, check, where, path)
         elif typing.get_origin(hint) in (dict, types.GenericAlias) or hint == dict[str, Any]:
+            if not isinstance(value, dict):
+                raise VehicleFileError(f"expected a table, got {value!r}", path=path, field=where)
             kwargs[f.name] = dict(value)
         else:  # pragma: no cover - a new field type without a loader
             raise TypeError(f"no loader for {hint}")
@@ -305,51 +308,31 @@ def default_vehicle_path() -> Path:
 
 
 # ----------------------------------------------------------------------------- writing
-def _toml_value(value: Any) -> str:
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(float(value)) if isinstance(value, float) else str(value)
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} to TOML")
-
-
-def _emit_table(name: str, obj: Any, lines: list[str]) -> None:
-    scalars: list[str] = []
-    nested: list[tuple[str, Any]] = []
-    if isinstance(obj, dict):
-        items = list(obj.items())
-    else:
-        items = [(f.name, getattr(obj, f.name)) for f in dataclasses.fields(obj)]
-    for key, value in items:
-        if dataclasses.is_dataclass(value) or isinstance(value, dict):
-            nested.append((f"{name}.{key}", value))
-        else:
-            scalars.append(f"{key} = {_toml_value(value)}")
-    if scalars:
-        lines += ["", f"[{name}]", *scalars]
-    for sub, value in nested:
-        _emit_table(sub, value, lines)
+def vehicle_to_dict(vehicle: Vehicle) -> dict[str, Any]:
+    """The vehicle as the table :func:`vehicle_from_dict` reads (no ``source``)."""
+    out: dict[str, Any] = {"format": FORMAT, "name": vehicle.name,
+                           "description": vehicle.description}
+    for f in dataclasses.fields(vehicle):
+        value = getattr(vehicle, f.name)
+        if f.name in ("name", "description", "source") or (f.name == "provenance" and not value):
+            continue
+        out[f.name] = value if isinstance(value, dict) else dataclasses.asdict(value)
+    return out
 
 
 def vehicle_to_toml(vehicle: Vehicle) -> str:
-    """Serialise a vehicle to the TOML format that :func:`load_vehicle` reads."""
-    lines = [
-        f"format = {_toml_value(FORMAT)}",
-        f"name = {_toml_value(vehicle.name)}",
-        f"description = {_toml_value(vehicle.description)}",
-    ]
-    for f in dataclasses.fields(vehicle):
-        value = getattr(vehicle, f.name)
-        if f.name in ("name", "description", "source"):
-            continue
-        if f.name == "provenance" and not value:
-            continue
-        _emit_table(f.name, value, lines)
-    return "\n".join(lines) + "\n"
+    """Serialise a vehicle to the TOML format that :func:`load_vehicle` reads; the text is
+    parsed and validated again before it is returned, so it always loads."""
+    try:
+        text = toml_dumps(vehicle_to_dict(vehicle))
+    except TypeError as err:
+        raise VehicleFileError(f"cannot be written to TOML: {err}", path=vehicle.source or None,
+                               field="provenance") from None
+    try:
+        vehicle_from_dict(tomllib.loads(text), vehicle.source or "<vehicle>")
+    except (tomllib.TOMLDecodeError, VehicleFileError) as err:
+        raise VehicleFileError(f"would not load again ({err})", path=vehicle.source or None) from None
+    return text
 
 
 def write_vehicle(vehicle: Vehicle, path: str | Path) -> Path:

@@ -12,9 +12,10 @@ import typer
 from auvlog.errors import MappingError
 from auvlog.fit.tank import load_t200, load_tank
 from auvlog.fit.thrust_curve import ThrustCurveFit, fit_thrust_curve, fits_to_json
+from auvlog.io import atomic_path, check_outputs, transaction
 from auvlog.provenance import provenance as make_provenance
 from auvlog.schema import N_THRUSTERS
-from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.common import echo, echo_json, handle_errors
 
 fit_app = typer.Typer(
     help="Identify thruster constants from tank tests and lake logs.", no_args_is_help=True
@@ -197,6 +198,7 @@ def thrust_curve(
     json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Fit F = C_n n|n| (eq. 38, n in rev/s) per thruster by weighted least squares."""
+    check_outputs({"--plot": plot, "--write-vehicle": write_vehicle}, (tank, map_, vehicle))
     if preset is Preset.t200:
         if map_ or id_col or rpm_col or thrust_col or speed_unit or thrust_unit:
             raise MappingError(
@@ -244,22 +246,21 @@ def thrust_curve(
     reason = data.attrs.get("excluded_reason")
     if json:
         if reason:
-            typer.echo(f"excluded: {reason}", err=True)
+            echo(f"excluded: {reason}", err=True)
         echo_json(fits_to_json(fits))
     else:
         if reason:
-            typer.echo(f"excluded: {reason}")
-        typer.echo(_report(fits))
-    if fig is not None and plot is not None:
-        from auvlog.io import atomic_path
+            echo(f"excluded: {reason}")
+        echo(_report(fits))
+    from auvlog.vehicle import write_vehicle as _write
 
-        with atomic_path(plot) as tmp:
-            fig.savefig(tmp, format=plot.suffix.lstrip(".").lower(), dpi=120)
-        if not json:
-            typer.echo(f"wrote {plot}")
-    if new_vehicle is not None and write_vehicle is not None:
-        from auvlog.vehicle import write_vehicle as _write
-
-        _write(new_vehicle, write_vehicle)
-        if not json:
-            typer.echo(f"wrote {write_vehicle} (C_n from the eq. 38 fit)")
+    with transaction():  # the figure and the vehicle, both or neither
+        if fig is not None and plot is not None:
+            with atomic_path(plot) as tmp:
+                fig.savefig(tmp, format=plot.suffix.lstrip(".").lower(), dpi=120)
+        if new_vehicle is not None and write_vehicle is not None:
+            _write(new_vehicle, write_vehicle)
+    if not json and fig is not None:
+        echo(f"wrote {plot}")
+    if not json and new_vehicle is not None:
+        echo(f"wrote {write_vehicle} (C_n from the eq. 38 fit)")

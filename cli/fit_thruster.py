@@ -8,10 +8,11 @@ from typing import Annotated, Any
 import typer
 
 from auvlog.fit.thruster import DEFAULT_FIT, UNITS, ThrusterFit, fit_thruster, validate
+from auvlog.io import check_outputs
 from auvlog.provenance import provenance as make_provenance
 from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
-from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.common import echo, echo_json, handle_errors
 from auvlog_cli.fit import fit_app
 
 
@@ -77,6 +78,7 @@ def thruster(
 ) -> None:
     """Fit K_1, K_2, tau, C_n and the loss scale (eqs. 39, 41, 4) per thruster from logged
     torque (current, or T_pd through the vehicle file's motor law), n, u and w."""
+    check_outputs({"--write-vehicle": write_vehicle}, (vehicle, *logs, *(validate_logs or ())))
     base = load_vehicle(vehicle)
     frames = _read(logs)
     fit = fit_thruster(
@@ -90,7 +92,7 @@ def thruster(
         out["validation"] = val or {}
         echo_json(out)
     else:
-        typer.echo(_report(fit, val))
+        echo(_report(fit, val))
     if write_vehicle is not None:
         from auvlog.vehicle import write_vehicle as _write
 
@@ -108,7 +110,7 @@ def thruster(
         }
         _write(fit.fitted_vehicle(prov), write_vehicle)
         if not json:
-            typer.echo(f"wrote {write_vehicle}")
+            echo(f"wrote {write_vehicle}")
 
 
 def register(app: typer.Typer) -> None:

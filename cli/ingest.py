@@ -10,7 +10,8 @@ import typer
 
 from auvlog.ingest import info, ingest_to_parquet
 from auvlog.ingest.export import export_table
-from auvlog_cli.common import echo_json, handle_errors
+from auvlog.io import check_outputs
+from auvlog_cli.common import echo, echo_json, handle_errors, sanitize
 
 _PROGRESS_MIN_BYTES = 32 << 20
 
@@ -23,7 +24,8 @@ def _progress(path: Path):
         return None, None
     if size < _PROGRESS_MIN_BYTES or not sys.stderr.isatty():
         return None, None
-    bar = typer.progressbar(length=size, label=f"reading {path.name}", file=sys.stderr)
+    bar = typer.progressbar(length=size, label=sanitize(f"reading {path.name}"),
+                           file=sys.stderr)
     state = {"done": 0}
 
     def update(done: int, total: int) -> None:
@@ -50,6 +52,7 @@ def ingest_cmd(
         "--vehicle", help="Vehicle TOML for the thruster speed limit (default: AUV-R).")] = None,
 ) -> None:
     """Turn a field log into the canonical, unit-checked table with a quality report."""
+    check_outputs({"--out": out}, (log, map_, vehicle))
     bar, update = _progress(log)
     kwargs: dict[str, Any] = {"mapping": map_, "rate_hz": rate, "strict": strict,
                               "vehicle": vehicle, "progress": update}
@@ -61,46 +64,46 @@ def ingest_cmd(
     q = result.quality
     frame = result.frame
     duration = float(frame["t"].iloc[-1]) if len(frame) else 0.0
-    typer.echo(f"{log} -> {out}: {len(frame)} rows x {frame.shape[1] - 1} channels, "
+    echo(f"{log} -> {out}: {len(frame)} rows x {frame.shape[1] - 1} channels, "
                f"{duration:.3f} s, start {result.metadata['start_time_utc'] or 'unknown'}, "
                f"rate {result.metadata['rate_hz'] or 'as logged'}")
-    typer.echo(f"quality: {q.rows_read} rows read; " + ("; ".join(q.problems) or "no problems"))
+    echo(f"quality: {q.rows_read} rows read; " + ("; ".join(q.problems) or "no problems"))
     for a, b in q.gaps[:10]:
-        typer.echo(f"  gap {a:.3f} .. {b:.3f} s")
+        echo(f"  gap {a:.3f} .. {b:.3f} s")
 
 
 def _print_info(d: dict[str, Any]) -> None:
-    typer.echo(f"{d['path']} ({d['format']})")
+    echo(f"{d['path']} ({d['format']})")
     if d["format"] == "mcap":
-        typer.echo(f"  library {d['library']!r}, profile {d['profile']!r}, {d['messages']} "
+        echo(f"  library {d['library']!r}, profile {d['profile']!r}, {d['messages']} "
                    f"messages, {d['duration_s']:.3f} s from {d['start_time_utc']}")
         for t in d["topics"]:
-            typer.echo(f"  {t['topic']:<28} {t['type']:<34} {t['message_encoding']:<5} "
+            echo(f"  {t['topic']:<28} {t['type']:<34} {t['message_encoding']:<5} "
                        f"{t['messages']:>8} msgs {t['rate_hz']:>9.3f} Hz")
     elif d["format"] in ("dataflash", "tlog"):
         _print_ardupilot(d)
     elif d["format"] == "parquet":
-        typer.echo(f"  {d['rows']} rows, {d['duration_s']:.3f} s at {d['rate_hz']} Hz from "
+        echo(f"  {d['rows']} rows, {d['duration_s']:.3f} s at {d['rate_hz']} Hz from "
                    f"{d['start_time_utc']}, source {d['source']}")
         for c in d["channels"]:
-            typer.echo(f"  {c['name']:<12} {c['unit']:<8} {c['valid']:>8} valid "
+            echo(f"  {c['name']:<12} {c['unit']:<8} {c['valid']:>8} valid "
                        f"{c['missing']:>6} missing")
         q = d.get("quality") or {}
-        typer.echo("  quality: " + ("; ".join(q.get("problems", [])) or "no problems"))
+        echo("  quality: " + ("; ".join(q.get("problems", [])) or "no problems"))
         for a, b in d["gaps"][:10]:
-            typer.echo(f"  gap {a:.3f} .. {b:.3f} s")
+            echo(f"  gap {a:.3f} .. {b:.3f} s")
     else:
-        typer.echo(f"  {d['rows']} rows, columns: {', '.join(d['columns'])}")
+        echo(f"  {d['rows']} rows, columns: {', '.join(d['columns'])}")
 
 
 def _print_ardupilot(d: dict[str, Any]) -> None:
     start = d["start_time_utc"] or "unknown (no GPS time)"
-    typer.echo(f"  firmware {d['firmware'] or 'unknown'!s}"
+    echo(f"  firmware {d['firmware'] or 'unknown'!s}"
                + (f", frame {d['frame']}" if d.get("frame") else "")
                + f", {d['messages']} messages of {d['types']} types, {d['duration_s']:.3f} s, "
                f"start {start}; time: {d['time']}")
     bad = d["bad_data"]
-    typer.echo(f"  corrupt records (BAD_DATA): {bad}"
+    echo(f"  corrupt records (BAD_DATA): {bad}"
                + "".join(f"; {k} {v}" for k, v in (d.get("bad_data_detail") or {}).items())
                + (f"; unknown messages: {sum(d['unknown_messages'].values())}"
                   if d["unknown_messages"] else ""))
@@ -112,7 +115,7 @@ def _print_ardupilot(d: dict[str, Any]) -> None:
         senders = t.get("senders") or {}
         if len(senders) > 1:
             extra += f" from {','.join(senders)}"
-        typer.echo(f"  {t['name']:<22} {t['messages']:>7} msgs {t['rate_hz']:>9.3f} Hz{extra}  "
+        echo(f"  {t['name']:<22} {t['messages']:>7} msgs {t['rate_hz']:>9.3f} Hz{extra}  "
                    f"{fields}")
 
 
@@ -138,8 +141,9 @@ def export_cmd(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output file.")],
 ) -> None:
     """Export a table as CSV or JSON-encoded MCAP."""
+    check_outputs({"--out": out}, (log,))
     export_table(log, to, out)
-    typer.echo(f"{log} -> {out}")
+    echo(f"{log} -> {out}")
 
 
 def register(app: typer.Typer) -> None:

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.common import echo, echo_json, handle_errors, naming
 
 
 class Only(StrEnum):
@@ -74,41 +74,49 @@ def replay_cmd(
              "to score the estimates against (simulator runs carry their truth)")] = None,
 ) -> None:
     """Replay the TD (29-32) and gain (43) observers, smooth the thrust loss, fit misalignment."""
-    from auvlog.errors import AuvlogError
+    from auvlog.errors import AuvlogError, OptionError
     from auvlog.fit.misalignment import fit_misalignment
+    from auvlog.io import check_outputs, transaction
     from auvlog.replay import attach_truth, replay
     from auvlog.table import read_table, write_table
+    from auvlog.validate import Check
     from auvlog.vehicle import load_vehicle
     from auvlog.vehicle import write_vehicle as _write_vehicle
 
+    Check(OptionError).number(max_gap, "--max-gap", positive=True, allow_inf=True)
+    check_outputs({"--out": out, "--write-vehicle": write_vehicle}, (log, vehicle, truth))
     frame, log_meta = read_table(log)
     veh = load_vehicle(vehicle)
     if truth is not None:
-        frame = attach_truth(frame, read_table(truth)[0])
+        with naming(truth):
+            frame = attach_truth(frame, read_table(truth)[0])
 
     def progress(msg: str) -> None:
         if not as_json:
-            typer.echo(msg, err=True)
+            echo(msg, err=True)
 
     run_smoother = smoother and only != Only.td
-    res = replay(frame, veh, only=only.value if only else None, gain_set=gain_set.value,
-                 max_gap_s=max_gap, smoother=run_smoother, progress=progress)
+    with naming(log):
+        res = replay(frame, veh, only=only.value if only else None, gain_set=gain_set.value,
+                     max_gap_s=max_gap, smoother=run_smoother, progress=progress)
     fit = None
     if only != Only.gain and all(c in frame.columns for c in ("X", "Z", "M", "N")):
         try:
             fit = fit_misalignment(frame, res.frame, veh)
         except AuvlogError as err:
             res.warnings.append(f"misalignment fit skipped: {err}")
-    if write_vehicle is not None:
-        if fit is None:
-            raise typer.BadParameter("no misalignment fit (needs the TD observers)",
-                                     param_hint="--write-vehicle")
-        _write_vehicle(fit.vehicle(veh, source=str(log)), write_vehicle)
-    write_table(res.frame, out, units=res.units,
-                metadata={"start_time_utc": log_meta.get("start_time_utc"),
-                          "truth": None if truth is None else str(truth),
-                          "replay": {**res.settings, "log": str(log), "vehicle": str(vehicle),
-                                     "rmse": res.rmse, "warnings": res.warnings}})
+    if write_vehicle is not None and fit is None:
+        raise OptionError("no misalignment fit (it needs the TD observers and X, Z, M, N; see "
+                          "the warnings without --write-vehicle)", path=log,
+                          field="--write-vehicle")
+    with transaction():  # the vehicle and the table, both or neither
+        if write_vehicle is not None and fit is not None:
+            _write_vehicle(fit.vehicle(veh, source=str(log)), write_vehicle)
+        write_table(res.frame, out, units=res.units,
+                    metadata={"start_time_utc": log_meta.get("start_time_utc"),
+                              "truth": None if truth is None else str(truth),
+                              "replay": {**res.settings, "log": str(log), "vehicle": str(vehicle),
+                                         "rmse": res.rmse, "warnings": res.warnings}})
     if as_json:
         echo_json({
             "log": str(log), "out": str(out), "samples": len(res.frame),
@@ -120,10 +128,10 @@ def replay_cmd(
             "warnings": res.warnings,
         })
     else:
-        typer.echo(_summary(res, fit))
-        typer.echo(f"wrote {out}")
+        echo(_summary(res, fit))
+        echo(f"wrote {out}")
         if write_vehicle is not None:
-            typer.echo(f"wrote {write_vehicle}")
+            echo(f"wrote {write_vehicle}")
 
 
 def register(app: typer.Typer) -> None:

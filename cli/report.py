@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from auvlog_cli.common import handle_errors
+from auvlog_cli.common import echo, handle_errors
 
 
 class Format(StrEnum):
@@ -42,23 +42,25 @@ def report(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
 ) -> None:
     """Write the post-mission report of LOG and print its path."""
+    from auvlog.io import check_outputs
     from auvlog.report import build_report, write_report
 
+    check_outputs({"--out": out}, (log, vehicle, tank, map_, tank_map))
     fmt = format.value if format is not None else ("pdf" if out.suffix.lower() == ".pdf"
                                                    else "html")
     t0 = time.perf_counter()
 
     def progress(message: str, step: int, total: int) -> None:
         if not quiet:
-            typer.echo(f"[{step}/{total}] {message} ({time.perf_counter() - t0:.1f} s)",
+            echo(f"[{step}/{total}] {message} ({time.perf_counter() - t0:.1f} s)",
                        err=True)
 
     rep = build_report(log, vehicle, tank, progress, mapping=map_, tank_mapping=tank_map,
                        smoother=smoother)
     if not quiet:
-        typer.echo(f"writing {fmt}", err=True)
+        echo(f"writing {fmt}", err=True)
     path = write_report(rep, out, format=fmt)
     for w in rep.warnings:
         if w.level == "warning" and not quiet:
-            typer.echo(f"warning: {w.message}", err=True)
-    typer.echo(str(path))
+            echo(f"warning: {w.message}", err=True)
+    echo(str(path))

@@ -9,11 +9,13 @@ import typer
 
 from auvlog.compare import RUNS, compare
 from auvlog.controllers import CONTROLLERS
-from auvlog.errors import ScenarioError
+from auvlog.errors import OptionError, TableError
+from auvlog.io import check_outputs
 from auvlog.metrics import itae_table
 from auvlog.sim import simulate
 from auvlog.table import read_table
-from auvlog_cli.common import echo_json, handle_errors
+from auvlog.validate import Check
+from auvlog_cli.common import echo, echo_json, handle_errors
 
 PAPER_LABELS = {
     "smc_nominal": "SMC, no uncertainty",
@@ -38,6 +40,14 @@ Deg = Annotated[bool, typer.Option("--deg", help="Angles' ITAE in deg s^2 instea
 Json = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
 
 
+def _check_options(duration: float | None, seed: int | None) -> None:
+    opts = Check(OptionError)
+    if duration is not None:
+        opts.number(duration, "--duration", positive=True)
+    if seed is not None:
+        opts.integer(seed, "--seed", lo=0, hi=2**63 - 1)
+
+
 @handle_errors
 def simulate_cmd(
     scenario: Scenario,
@@ -60,14 +70,16 @@ def simulate_cmd(
 ) -> None:
     """Run one controller on a scenario and write the time series (SI, units in the file)."""
     if controller not in CONTROLLERS:
-        raise ScenarioError(f"unknown controller {controller!r}, expected one of "
-                            f"{', '.join(CONTROLLERS)}", field="--controller")
+        raise OptionError(f"unknown controller {controller!r}, expected one of "
+                          f"{', '.join(CONTROLLERS)}", field="--controller")
+    _check_options(duration, seed)
+    check_outputs({"--out": out}, (scenario, vehicle))
     run = simulate(scenario, controller, vehicle=vehicle, uncertainty=uncertainty,
                    duration_s=duration, noise=noise, seed=seed,
                    feedforward=False if paper_law else None)
     run.write(out)
     m = run.metadata
-    typer.echo(f"{m['scenario']}: {controller}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
+    echo(f"{m['scenario']}: {controller}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
                f"{m['duration_s']:g} s, {m['control_law']} -> {out} ({len(run.frame)} rows)")
 
 
@@ -79,17 +91,21 @@ def itae_cmd(
 ) -> None:
     """Print ITAE (eq. 54: integral of t |e| dt) of speed, yaw, pitch and depth."""
     frame, _ = read_table(run)
-    if "t" not in frame:
-        raise ScenarioError("no time column 't'", path=run, field="t")
+    if "t" not in frame or len(frame) < 2:
+        raise TableError("expected a time column 't' and at least 2 rows", path=run, field="t")
     table = itae_table(frame, degrees=deg)
+    if not table:
+        raise TableError("no tracked channel with its set-point (u and u_d, psi and psi_d, "
+                         "theta and theta_d, z and z_d): nothing to score", path=run,
+                         field="u_d")
     units = "deg" if deg else "si"
     duration = float(frame["t"].iloc[-1] - frame["t"].iloc[0])
     if json:
         echo_json({"duration_s": duration, "units": units, "itae": table})
         return
-    typer.echo(f"ITAE over {duration:g} s")
+    echo(f"ITAE over {duration:g} s")
     for k, v in table.items():
-        typer.echo(f"  {k:>5}  {v:12.4g}  {UNIT_TEXT[units][k]}")
+        echo(f"  {k:>5}  {v:12.4g}  {UNIT_TEXT[units][k]}")
 
 
 @handle_errors
@@ -102,19 +118,20 @@ def compare_cmd(
 ) -> None:
     """The paper's comparison (Tables 3-6): SMC without uncertainty, then SMC, S-plane and
     SMC with the dual observer under uncertainty; prints ITAE of u, psi, theta, z."""
+    _check_options(duration, None)
     result = compare(scenario, vehicle=vehicle, duration_s=duration, degrees=deg)
     if json:
         echo_json({k: result[k] for k in ("duration_s", "units", "itae")})
         return
     units = UNIT_TEXT[result["units"]]
-    typer.echo(f"{result['scenario']}: ITAE (eq. 54) over {result['duration_s']:g} s, "
+    echo(f"{result['scenario']}: ITAE (eq. 54) over {result['duration_s']:g} s, "
                f"{result['control_law']}")
     header = f"{'':24}" + "".join(f"{k:>14}" for k in ("u", "psi", "theta", "z"))
-    typer.echo(header)
-    typer.echo(f"{'':24}" + "".join(f"{'[' + units[k] + ']':>14}" for k in ("u", "psi", "theta", "z")))
+    echo(header)
+    echo(f"{'':24}" + "".join(f"{'[' + units[k] + ']':>14}" for k in ("u", "psi", "theta", "z")))
     for name in RUNS:
         row = result["itae"][name]
-        typer.echo(f"{PAPER_LABELS[name]:24}" + "".join(f"{row[k]:14.4g}" for k in row))
+        echo(f"{PAPER_LABELS[name]:24}" + "".join(f"{row[k]:14.4g}" for k in row))
 
 
 def register(app: typer.Typer) -> None:

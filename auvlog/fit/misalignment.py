@@ -187,6 +187,8 @@ def fit_misalignment(
     Ys, Xs = [], []
     for s in np.unique(seg[seg >= 0]):
         m = np.flatnonzero(seg == s)
+        if m.size <= nwin:  # shorter than the averaging window: no usable sample
+            continue
         ys = _moving_average(y[m], nwin)
         xs = _moving_average(Treg[m], nwin)
         ok = (t[m] >= t[m[0]] + skip_s) & (t[m] <= t[m[-1]] - nwin * dt)

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from auvlog.errors import LogFormatError, MappingError
-from auvlog.io import read_toml
+from auvlog.io import check_input, read_toml
 from auvlog.table import read_table
 from auvlog.units import registry, to_si
 
@@ -89,10 +89,7 @@ def load_mapping(path: str | Path) -> dict[str, Any]:
 
 def _read_raw(path: Path) -> tuple[pd.DataFrame, dict[str, str]]:
     """Frame with stripped column names, and units from Parquet metadata (if any)."""
-    if not path.exists():
-        raise LogFormatError("file not found", path=path)
-    if path.is_dir():
-        raise LogFormatError("is a folder, expected a CSV or Parquet file", path=path)
+    check_input(path, LogFormatError)  # a FIFO or a device would block or never end
     units: dict[str, str] = {}
     if path.suffix.lower() in (".parquet", ".pq"):
         frame, meta = read_table(path)

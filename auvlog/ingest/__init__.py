@@ -8,6 +8,7 @@ since the log start, plus a quality report.
 
 from __future__ import annotations
 
+import csv
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -30,6 +31,7 @@ from auvlog.ingest.mavlink_reader import (
 from auvlog.ingest.mcap_reader import Progress, mcap_info, read_mcap_log
 from auvlog.ingest.quality import QualityReport, range_check
 from auvlog.ingest.timebase import assemble
+from auvlog.io import check_input
 from auvlog.provenance import sha256
 from auvlog.table import read_table, write_table
 from auvlog.vehicle import Vehicle, load_vehicle
@@ -70,8 +72,7 @@ def resolve_log(path: str | Path) -> Path:
 def sniff_format(path: Path) -> str:
     """``mcap``, ``parquet``, ``dataflash`` (ArduPilot ``.BIN``), ``tlog`` (MAVLink telemetry)
     or ``csv``, from the file's first bytes (and its suffix for a clear error)."""
-    if not path.exists():
-        raise LogFormatError("file not found", path=path)
+    check_input(path, LogFormatError)  # a FIFO or a device would block or never end
     with path.open("rb") as f:
         head = f.read(4096)
     if head.startswith(MCAP_MAGIC[:5]):
@@ -230,7 +231,16 @@ def _parquet_info(path: Path) -> dict[str, Any]:
 def _csv_info(path: Path) -> dict[str, Any]:
     header = read_header(path, "utf-8", ",")
     with path.open("rb") as f:
-        rows = sum(buf.count(b"\n") for buf in iter(lambda: f.read(1 << 20), b""))
+        first = [line for _, line in zip(range(6), f, strict=False)]
+        rows = len(first) + sum(buf.count(b"\n") for buf in iter(lambda: f.read(1 << 20), b""))
+    widths = [len(r) for r in csv.reader(b.decode("utf-8", "replace") for b in first[1:]) if r]
+    if len(header) < 2 or not widths or any(w != len(header) for w in widths):
+        what = (f"its first line has {len(header)} field" if len(header) < 2 else
+                "no data rows" if not widths else
+                f"rows of {sorted(set(widths))} fields under a header of {len(header)}")
+        raise LogFormatError(f"not a CSV log ({what}); expected a header line and rows of "
+                             "comma-separated values, an MCAP, ArduPilot or Parquet file",
+                             path=path)
     try:
         channels = {n: c.unit for n, c in header_mapping(header, str(path)).channels.items()}
     except MappingError:  # a foreign header: no canonical channels to report

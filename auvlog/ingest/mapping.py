@@ -37,6 +37,7 @@ A mapping file (see docs/log-schema.md)::
 
 from __future__ import annotations
 
+import codecs
 import difflib
 import math
 import re
@@ -308,10 +309,17 @@ def mapping_from_dict(data: dict[str, Any], path: str = "<mapping>", text: str =
                            field="csv.delimiter")
     encoding = _string(csv, "encoding", "csv", path, "utf-8") or "utf-8"
     try:
+        text_codec = codecs.lookup(encoding)._is_text_encoding
         "".encode(encoding)
-    except LookupError:
-        raise MappingError(f"unknown encoding {encoding!r}", path=path,
-                           field="csv.encoding") from None
+        b"".decode(encoding)
+    except (LookupError, UnicodeError):
+        text_codec = False
+    if not text_codec:
+        raise MappingError(f"unknown text encoding {encoding!r} (e.g. utf-8, latin-1, cp1252)",
+                           path=path, field="csv.encoding")
+    if not channels:
+        raise MappingError("maps no channel: give [channels.NAME] (docs/log-schema.md) or "
+                           "[extra.NAME]", path=path, field="channels")
     return Mapping(
         channels=channels,
         time_column=_string(time, "column", "time", path, None),
@@ -372,4 +380,8 @@ def header_mapping(columns: list[str], path: str) -> Mapping:
             path=path,
             field="t",
         )
+    if not channels:
+        raise MappingError(
+            "no mapping given and no canonical channel in the header (names like u[m/s], "
+            "docs/log-schema.md): give --map MAPPING.toml", path=path, field="header")
     return mapping_from_dict({"time": time, "channels": channels}, f"{path} (header)")

@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 
 from auvlog import __version__
 from auvlog.errors import AuvlogError, LogFormatError
-from auvlog.io import atomic_path
+from auvlog.io import atomic_path, check_input
 from auvlog.metrics import TRACKED
 from auvlog.report import figures as figs
 from auvlog.rerun import (
@@ -193,9 +193,7 @@ def load_log(log: Any, *, mapping: str | Path | None = None,
         meta = dict(getattr(log, "metadata", {}) or {})
         return LoadedLog(log.frame, str(meta.get("source", "<ingest>")), meta, q,
                          None if start is None else str(start))
-    path = Path(log)
-    if not path.exists():
-        raise LogFormatError("file not found", path=path)
+    path = check_input(log, LogFormatError)  # a FIFO or a device would block the read
     with path.open("rb") as fh:
         head = fh.read(4)
     if head == b"PAR1":
@@ -206,9 +204,12 @@ def load_log(log: Any, *, mapping: str | Path | None = None,
     except ImportError:  # pragma: no cover - ingest is part of the package
         raise LogFormatError("cannot read raw logs: auvlog.ingest is not available; give a "
                              "Parquet table", path=path) from None
-    res = ingest(path, mapping=mapping or find_mapping(path), vehicle=vehicle)
+    found = None if mapping else find_mapping(path)
+    res = ingest(path, mapping=mapping or found, vehicle=vehicle)
     start = res.start_time_utc.isoformat() if res.start_time_utc is not None else None
     frame, meta = res.frame, dict(res.metadata)
+    if found is not None:
+        meta["mapping_found"] = found.name
     truth = path.with_name(path.stem + ".truth.parquet")
     if truth.exists():
         frame = with_truth(frame, read_table(truth)[0])
@@ -474,6 +475,9 @@ def _tank(ctx: _Context, tank: str | Path, mapping: str | Path | None) -> None:
     else:
         ctx.warn("warning", f"tank fit failed: {err}", "constants")
         return
+    if mp is not None and not mapping:
+        ctx.warn("info", f"tank mapping {Path(mp).name} found beside the tank file and used "
+                 "(--tank-map gives another)", "constants")
     ctx.tank_fits = fits
     C_n = list(ctx.fitted.thrusters.C_n)
     ids = [k for k in fits if str(k).isdigit() and 1 <= int(str(k)) <= N_THRUSTERS]
@@ -534,6 +538,13 @@ def build_report(
     gaps = [tuple(map(float, g)) for g in q.get("gaps", [])] if q else infer_gaps(loaded.frame)
     gaps = gaps + [g for g in nan_runs(loaded.frame, ("u", "psi", "z", "theta")) if g not in gaps]
     ctx = _Context(log=loaded, vehicle=veh, fitted=veh, gaps=gaps)  # type: ignore[arg-type]
+    # files found beside the log are used, and said so (docs/report.md)
+    if loaded.metadata.get("mapping_found"):
+        ctx.warn("info", f"mapping {loaded.metadata['mapping_found']} found beside the log and "
+                 "used (--map gives another)", "quality")
+    if loaded.metadata.get("truth_file"):
+        ctx.warn("info", f"truth {loaded.metadata['truth_file']} found beside the log: the "
+                 "estimates are scored against it", "loss")
 
     if tank is not None:
         tick("fitting the thrust curve")
