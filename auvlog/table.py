@@ -89,7 +89,7 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
         bad = ~np.isfinite(t)
         if bad.any():
             k = int(np.argmax(bad))
-            raise TableError(f"row {k}: t = {t[k]!r}, expected finite times (s)", path=path,
+            raise TableError(f"row {k}: t = {float(t[k])!r}, expected finite times (s)", path=path,
                              field="t")
     return frame, meta
 

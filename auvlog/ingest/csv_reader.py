@@ -132,6 +132,12 @@ def _time_ns(table: pa.Table, mapping: Mapping, path: Path) -> tuple[np.ndarray,
         factor = EPOCH_NS_PER_UNIT[fmt]
     else:
         factor = conversion(mapping.time_unit, "s")[0] * 1e9
+    as_float = arr.to_numpy(zero_copy_only=False).astype(float)
+    out = valid & ~(np.abs(as_float * factor) < 9.2e18)  # int64 ns: 1970 +- 292 years
+    if out.any():
+        k = int(np.argmax(out))
+        raise LogFormatError(f"row {k + 1}: time {float(as_float[k])!r} ({fmt}) is out of range (int64 "
+                             "ns: within 292 years of 1970)", path=path, field=where)
     if pa.types.is_integer(arr.type) and float(factor).is_integer():
         ns = arr.fill_null(0).to_numpy().astype(np.int64) * int(factor)
     else:

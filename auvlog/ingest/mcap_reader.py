@@ -172,6 +172,7 @@ class _Topic:
     parts: list[dict[Leaf | str, np.ndarray]] = field(default_factory=list)
     sample: Any = None
     count: int = 0
+    path: str = ""
 
     def add(self, log_time: int, pub_time: int, data: bytes) -> None:
         self.times.append(pub_time if self.use_publish else log_time)
@@ -184,7 +185,11 @@ class _Topic:
             return
         wanted = self.leaves + self.time_leaves
         cols = self._json(wanted) if self.encoding == "json" else self._python(wanted)
-        cols["log_time"] = np.array(self.times, dtype=np.int64)
+        try:
+            cols["log_time"] = np.array(self.times, dtype=np.int64)
+        except OverflowError:
+            raise LogFormatError("a message time is at or beyond 2^63 ns (year 2262)",
+                                 path=self.path, field=self.topic) from None
         self.parts.append(cols)
         self.count += len(self.datas)
         self.times, self.datas = [], []
@@ -339,7 +344,7 @@ def read_mcap_log(path: Path, mapping: Mapping | None, progress: Progress | None
                 leaf for ch in by_topic[rec.topic]
                 for leaf in _leaves(parse_field_path(ch.field_path, file=mapping.path))))
             topics[rec.id] = _Topic(rec.topic, enc, dec, leaves, time_leaves,
-                                    time_src == "publish_time")
+                                    time_src == "publish_time", path=str(path))
         else:
             seen.setdefault(rec.topic, rec)
     for name, ch in mapping.channels.items():
@@ -431,6 +436,9 @@ def mcap_info(path: Path) -> dict[str, Any]:
     starts = [s[1] for s in stats.values()]
     t0 = min(starts) if starts else None
     t1 = max(s[2] for s in stats.values()) if starts else None
+    if t1 is not None and t1 >= 2**63:
+        raise LogFormatError(f"a message log_time ({t1}) is at or beyond 2^63 ns (year 2262)",
+                             path=path)
     topics = []
     for cid, ch in sorted(channels.items()):
         count, first, last = stats.get(cid, [0, None, None])
