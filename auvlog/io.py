@@ -50,6 +50,8 @@ class _Input:
 
 _INPUTS: contextvars.ContextVar[list[_Input] | None] = contextvars.ContextVar("inputs",
                                                                              default=None)
+_OPTIONS: contextvars.ContextVar[dict[str, str] | None] = contextvars.ContextVar("options",
+                                                                               default=None)
 _PENDING: contextvars.ContextVar[list[tuple[Path, Path]] | None] = contextvars.ContextVar(
     "pending", default=None)
 
@@ -59,11 +61,12 @@ _PENDING: contextvars.ContextVar[list[tuple[Path, Path]] | None] = contextvars.C
 def tracking_inputs() -> Iterator[None]:
     """Record every input checked in the block; outputs may then not overwrite one (a
     command of the CLI runs inside one of these)."""
-    token = _INPUTS.set([])
+    token, names = _INPUTS.set([]), _OPTIONS.set({})
     try:
         yield
     finally:
         _INPUTS.reset(token)
+        _OPTIONS.reset(names)
 
 
 def _kind(mode: int) -> str:
@@ -214,8 +217,10 @@ def toml_dumps(data: dict[str, Any]) -> str:
 def check_output(path: str | Path, option: str | None = None) -> Path:
     """``path`` as a :class:`Path` if a command may write it: not an input of the running
     command, not a symbolic link, a regular file if it exists, in a folder (or where one
-    can be made). Raises :class:`OutputError` naming ``path`` and ``option``."""
+    can be made). Raises :class:`OutputError` naming ``path`` and ``option`` (by default
+    the option :func:`check_outputs` declared for it)."""
     p = Path(path)
+    option = option or (_OPTIONS.get() or {}).get(os.path.realpath(p))
     try:
         st = os.lstat(p)
     except FileNotFoundError:
@@ -257,6 +262,9 @@ def check_outputs(outputs: dict[str, str | Path | None],
         if real in seen:
             raise OutputError(f"is also the {seen[real]} output", path=path, field=option)
         seen[real] = option
+    names = _OPTIONS.get()
+    if names is not None:
+        names.update(seen)
 
 
 def _file_mode() -> int:

@@ -9,6 +9,7 @@ import json
 import os
 import re
 import signal
+import sys
 import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -41,6 +42,13 @@ def sanitize(text: str, *, one_line: bool = False) -> str:
 def echo(text: str = "", *, err: bool = False) -> None:
     """Print one sanitised message (names from logs may hold escape sequences)."""
     typer.echo(sanitize(text), err=err)
+
+
+def note(text: str) -> None:
+    """A progress line on stderr, only when stderr is a terminal (a script capturing stderr
+    sees nothing but the error line of a failure)."""
+    if sys.stderr.isatty():
+        echo(text, err=True)
 
 
 def echo_json(obj: Any) -> None:

@@ -12,7 +12,7 @@ from auvlog.io import check_outputs
 from auvlog.provenance import provenance as make_provenance
 from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
-from auvlog_cli.common import echo, echo_json, handle_errors
+from auvlog_cli.common import echo, echo_json, handle_errors, naming
 from auvlog_cli.fit import fit_app
 
 
@@ -81,12 +81,14 @@ def thruster(
     check_outputs({"--write-vehicle": write_vehicle}, (vehicle, *logs, *(validate_logs or ())))
     base = load_vehicle(vehicle)
     frames = _read(logs)
-    fit = fit_thruster(
-        frames, base, fit=tuple(param or DEFAULT_FIT),
-        thrusters=tuple(thruster_ids) if thruster_ids else None, bootstrap=bootstrap, seed=seed,
-        torque=torque,
-    )
-    val = validate(fit, _read(validate_logs), torque=torque) if validate_logs else None
+    with naming(" + ".join(map(str, logs))):
+        fit = fit_thruster(
+            frames, base, fit=tuple(param or DEFAULT_FIT),
+            thrusters=tuple(thruster_ids) if thruster_ids else None, bootstrap=bootstrap,
+            seed=seed, torque=torque,
+        )
+    with naming(" + ".join(map(str, validate_logs or ()))):
+        val = validate(fit, _read(validate_logs), torque=torque) if validate_logs else None
     if json:
         out = fit.to_dict()
         out["validation"] = val or {}

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from auvlog_cli.common import echo, echo_json, handle_errors, naming
+from auvlog_cli.common import echo, echo_json, handle_errors, naming, note
 
 
 class Only(StrEnum):
@@ -91,9 +91,14 @@ def replay_cmd(
         with naming(truth):
             frame = attach_truth(frame, read_table(truth)[0])
 
+    if write_vehicle is not None and (only == Only.gain or not all(
+            c in frame.columns for c in ("X", "Z", "M", "N"))):
+        raise OptionError("no misalignment fit without the TD observers and the commanded "
+                          "forces X, Z, M, N", path=log, field="--write-vehicle")
+
     def progress(msg: str) -> None:
         if not as_json:
-            echo(msg, err=True)
+            note(msg)
 
     run_smoother = smoother and only != Only.td
     with naming(log):

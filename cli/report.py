@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from auvlog_cli.common import echo, handle_errors
+from auvlog_cli.common import echo, handle_errors, note
 
 
 class Format(StrEnum):
@@ -52,13 +52,12 @@ def report(
 
     def progress(message: str, step: int, total: int) -> None:
         if not quiet:
-            echo(f"[{step}/{total}] {message} ({time.perf_counter() - t0:.1f} s)",
-                       err=True)
+            note(f"[{step}/{total}] {message} ({time.perf_counter() - t0:.1f} s)")
 
     rep = build_report(log, vehicle, tank, progress, mapping=map_, tank_mapping=tank_map,
                        smoother=smoother)
     if not quiet:
-        echo(f"writing {fmt}", err=True)
+        note(f"writing {fmt}")
     path = write_report(rep, out, format=fmt)
     for w in rep.warnings:
         if w.level == "warning" and not quiet:

@@ -11,7 +11,7 @@ from auvlog.errors import OptionError, OutputError
 from auvlog.io import transaction
 from auvlog.synth import make_sample_logs
 from auvlog.validate import Check
-from auvlog_cli.common import echo, handle_errors
+from auvlog_cli.common import echo, handle_errors, note
 
 
 @handle_errors
@@ -29,7 +29,7 @@ def synth_cmd(
         raise OutputError("exists and is not a folder", path=out_dir, field="OUT_DIR")
     with transaction():
         files = make_sample_logs(out_dir, seed=seed, rate_hz=rate,
-                                 progress=lambda m: echo(f"  {m} ...", err=True))
+                                 progress=lambda m: note(f"  {m} ..."))
     for f in files:
         echo(f"wrote {f} ({Path(f).stat().st_size / 1e3:.0f} kB)")
 

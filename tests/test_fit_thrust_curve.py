@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import needs
 from scipy import stats
 from typer.testing import CliRunner
 
@@ -22,7 +23,7 @@ from auvlog_cli.app import app
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 T200 = SHARED / "data" / "real" / "t200-bluerobotics-2019"
-needs_t200 = pytest.mark.skipif(not T200.is_dir(), reason=f"shared T200 data not at {T200}")
+needs_t200 = needs(T200.is_dir(), f"shared T200 data at {T200}")
 
 TRUE_C = {1: 0.80, 2: 0.87, 3: 0.95, 4: 1.02}  # N/(rev/s)^2
 

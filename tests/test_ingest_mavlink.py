@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import require
 from typer.testing import CliRunner
 
 from auvlog.errors import AuvlogError, LogFormatError, MappingError, QualityError
@@ -34,8 +35,7 @@ runner = CliRunner()
 
 @pytest.fixture(scope="module")
 def real() -> Path:
-    if not (REAL / "small.BIN").exists():
-        pytest.skip("shared ArduSub logs not present")
+    require((REAL / "small.BIN").exists(), "shared ArduSub logs")
     return REAL
 
 

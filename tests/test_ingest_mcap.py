@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import needs
 from mcap.reader import make_reader
 from mcap.writer import Writer
 from test_ingest_csv import START, angle_err, fake_frame
@@ -210,7 +211,7 @@ def test_ros2_bag_written_by_rosbags(tmp_path):
     assert res.start_time_utc.isoformat() == "2024-06-01T10:00:00+00:00"
 
 
-@pytest.mark.skipif(not FIXTURES.exists(), reason="shared fixtures not present")
+@needs(FIXTURES.exists(), "shared MCAP fixtures")
 def test_info_on_files_written_by_libmcap_and_go():
     talker = info(FIXTURES / "talker" / "talker.mcap")
     assert talker["library"].startswith("mcap go")
@@ -225,7 +226,7 @@ def test_info_on_files_written_by_libmcap_and_go():
                    "/array_topic": ("test_msgs/msg/Arrays", 4)}
 
 
-@pytest.mark.skipif(not FIXTURES.exists(), reason="shared fixtures not present")
+@needs(FIXTURES.exists(), "shared MCAP fixtures")
 def test_ingest_libmcap_cdr_fixture():
     m = mapping_from_dict({"resample": {"rate_hz": 100},
                            "extra": {"i32": {"source": "/test_topic:int32_value",

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import needs
 from typer.testing import CliRunner
 
 from auvlog.report import SECTIONS, build_report, report_summary, write_report
@@ -196,8 +197,8 @@ def _sample_logs() -> list[Path]:
                   and not p.name.startswith("tank"))
 
 
-@pytest.mark.parametrize("log", _sample_logs() or [pytest.param(None, marks=pytest.mark.skip(
-    reason="no sample_logs/ yet"))], ids=lambda p: getattr(p, "name", "none"))
+@pytest.mark.parametrize("log", _sample_logs() or [pytest.param(None, marks=needs(
+    False, "sample_logs/ with mappings"))], ids=lambda p: getattr(p, "name", "none"))
 def test_sample_logs(log: Path, tmp_path: Path) -> None:
     tank = SAMPLE_LOGS / "tank-test.csv"
     rep = build_report(log, VEHICLE, tank=tank if tank.exists() else None, smoother=False)

@@ -6,7 +6,8 @@ the machine. Chromium itself calls home even with background networking disabled
 time, component update, accounts): those requests are recognised by their host and method
 (:data:`BROWSER_SERVICES`) and also appear for an empty page; every other request counts as
 the page's. Web fonts are never excused. A control page with one external image proves the
-detector works. Skipped if chromium is absent (.ci/install-chromium.sh installs it).
+detector works. Skipped if chromium is absent (.ci/install-chromium.sh installs it); in CI
+(CI=true) that is a failure.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import needs
 
 from auvlog.report import build_report, write_report
 from auvlog.scenario import scenario_from_dict
@@ -29,7 +31,7 @@ from auvlog.sim import simulate
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if Path("/usr/bin/chromium").exists()
                                         else None)
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed")
+pytestmark = needs(CHROMIUM is not None, "chromium (.ci/install-chromium.sh)")
 
 
 BROWSER_SERVICES = re.compile(

@@ -14,7 +14,7 @@ import pandas as pd
 from mcap.writer import Writer
 
 from auvlog import __version__
-from auvlog.errors import AuvlogError
+from auvlog.errors import LogFormatError, OptionError
 from auvlog.ingest.csv_reader import parse_utc
 from auvlog.io import atomic_path
 from auvlog.schema import N_THRUSTERS
@@ -51,12 +51,26 @@ def _json_value(v: Any) -> Any:
     return None if v is None else str(v)
 
 
-def _write_mcap(frame: pd.DataFrame, meta: dict[str, Any], units: dict[str, str],
-                tmp: Path) -> None:
+def _log_times(frame: pd.DataFrame, meta: dict[str, Any], path: str | Path) -> tuple[
+        np.ndarray, np.ndarray]:
+    """``(t, log_ns)``: MCAP log times (uint64 ns, start time + t) of the rows; times
+    before 1970 or past 2262 raise :class:`LogFormatError`."""
     start = meta.get("start_time_utc")
     start_ns = parse_utc(start) if start else 0
     t = frame["t"].to_numpy(dtype=float) if "t" in frame else np.arange(len(frame), dtype=float)
-    log_ns = start_ns + np.round(t * 1e9).astype(np.int64)
+    ns = start_ns + t * 1e9
+    bad = ~((ns >= 0) & (ns < 9.2e18))
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise LogFormatError(f"row {k}: t = {float(t[k])!r} s after the start "
+                             f"{start or '1970-01-01'} is not an MCAP log time (1970..2262)",
+                             path=path, field="t")
+    return t, start_ns + np.round(t * 1e9).astype(np.int64)
+
+
+def _write_mcap(frame: pd.DataFrame, meta: dict[str, Any], units: dict[str, str],
+                tmp: Path, t: np.ndarray, log_ns: np.ndarray) -> None:
+    start = meta.get("start_time_utc")
     with tmp.open("wb") as f:
         w = Writer(f)
         w.start(profile="", library=f"auvlog {__version__}")
@@ -87,13 +101,14 @@ def _write_mcap(frame: pd.DataFrame, meta: dict[str, Any], units: dict[str, str]
 def export_table(parquet: str | Path, to: str, out: str | Path) -> Path:
     """Write the table at ``parquet`` as ``to`` = ``csv`` or ``mcap`` to ``out`` (atomic)."""
     if to not in FORMATS:
-        raise AuvlogError(f"unknown export format {to!r}: use csv or mcap", field="to")
+        raise OptionError(f"unknown export format {to!r}: use csv or mcap", field="to")
     frame, meta = read_table(parquet)
     units: dict[str, str] = meta.get("units", {})
+    times = _log_times(frame, meta, parquet) if to == "mcap" else None
     with atomic_path(out) as tmp:
-        if to == "csv":
+        if times is None:
             renamed = frame.rename(columns={c: csv_header(c, units.get(c)) for c in frame})
             renamed.to_csv(tmp, index=False, na_rep="", float_format="%.10g")
         else:
-            _write_mcap(frame, meta, units, tmp)
+            _write_mcap(frame, meta, units, tmp, *times)
     return Path(out)
