@@ -220,7 +220,7 @@ def check_output(path: str | Path, option: str | None = None) -> Path:
     can be made). Raises :class:`OutputError` naming ``path`` and ``option`` (by default
     the option :func:`check_outputs` declared for it)."""
     p = Path(path)
-    option = option or (_OPTIONS.get() or {}).get(os.path.realpath(p))
+    option = option or _option_of(p)
     try:
         st = os.lstat(p)
     except FileNotFoundError:
@@ -244,6 +244,11 @@ def check_output(path: str | Path, option: str | None = None) -> Path:
     if not parent.is_dir():
         raise OutputError(f"cannot write: {parent} is not a folder", path=p, field=option)
     return p
+
+
+def _option_of(path: Path) -> str | None:
+    """The option :func:`check_outputs` declared ``path`` as, if any."""
+    return (_OPTIONS.get() or {}).get(os.path.realpath(path))
 
 
 def check_outputs(outputs: dict[str, str | Path | None],
@@ -313,7 +318,8 @@ def _commit(files: list[tuple[Path, Path]]) -> None:
                             os.replace(b, t)
                         elif not had:
                             t.unlink(missing_ok=True)
-                    raise OutputError(f"cannot write: {err.strerror}", path=target) from None
+                    raise OutputError(f"cannot write: {err.strerror}", path=target,
+                                      field=_option_of(target)) from None
     finally:
         for _, backup, _ in done:
             if backup is not None:
@@ -355,7 +361,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     except OSError as err:
-        raise OutputError(f"cannot write: {err.strerror}", path=target) from None
+        raise OutputError(f"cannot write: {err.strerror}", path=target,
+                          field=_option_of(target)) from None
     tmp_path = Path(tmp)
     try:
         os.fchmod(fd, _file_mode())
@@ -364,7 +371,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             yield tmp_path
         except OSError as err:
             detail = err.strerror or str(err).replace(str(tmp_path), str(target))
-            raise OutputError(f"cannot write: {detail}", path=target) from None
+            raise OutputError(f"cannot write: {detail}", path=target,
+                              field=_option_of(target)) from None
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise

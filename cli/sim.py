@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -98,6 +99,9 @@ def itae_cmd(
         raise TableError("no tracked channel with its set-point (u and u_d, psi and psi_d, "
                          "theta and theta_d, z and z_d): nothing to score", path=run,
                          field="u_d")
+    if not any(math.isfinite(v) for v in table.values()):
+        raise TableError("no finite tracking error in any channel (all samples NaN?)",
+                         path=run, field=", ".join(table))
     units = "deg" if deg else "si"
     duration = float(frame["t"].iloc[-1] - frame["t"].iloc[0])
     if json:

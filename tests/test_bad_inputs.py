@@ -12,6 +12,7 @@ with the owner in the reason (the lead flips them after merging).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import re
@@ -22,6 +23,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
@@ -74,6 +76,8 @@ class Case:
     build: Callable[[Path], list[str]]
     file: str | None  # a name the error line must contain (None: an option, no file)
     field: str  # text naming the field or option
+    xfail: str | None = None  # owner and reason, for a case another helper fixes
+    seconds: float = 30.0  # longer counts as a hang
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -180,8 +184,9 @@ def _cases() -> list[Case]:
     c: list[Case] = []
 
     def add(name: str, kind: str, file: str | None, field: str,
-            build: Callable[[Path], list[str]]) -> None:
-        c.append(Case(name, kind, build, file, field))
+            build: Callable[[Path], list[str]], xfail: str | None = None,
+            seconds: float = 30.0) -> None:
+        c.append(Case(name, kind, build, file, field, xfail, seconds))
 
     # --- Parquet inputs whose metadata is not JSON or has the wrong types
     for cmd in ("info", "replay", "export", "report"):
@@ -368,6 +373,22 @@ def _cases() -> list[Case]:
         lambda ws: ["itae", _frame(ws, "nosp.parquet", _log(ws)[["t", "u", "psi", "z"]])])
     add("itae: a 1-row table", "silent", "one-itae.parquet", "t",
         lambda ws: ["itae", _frame(ws, "one-itae.parquet", _log(ws).iloc[:1])])
+    # --- owned by other helpers: xfail(strict=True) until their branches are merged
+    add("ingest --strict: a CSV value 1e999 (inf)", "silent", "inf.csv", "quality",
+        lambda ws: _ingest_csv(ws, _write(ws, "inf.csv", "t,u\n0,1\n1,1e999\n2,1\n"), None,
+                               "--strict"),
+        xfail="ingest-performance helper: inf/1e308/1e999 values count as invalid")
+    add("ingest --strict: an MCAP JSON value 1e999", "silent", "inf.mcap", "quality",
+        lambda ws: ["ingest", _mcap(ws, "inf.mcap", payload=b'{"u": 1e999, "psi": 0.1}'),
+                    "--out", str(ws / "existing.parquet"), "--strict"],
+        xfail="ingest-performance helper: inf/1e308/1e999 values count as invalid")
+    add("ingest: an MCAP chunk inflating 2 kB to 64 MiB", "hang", "bomb.mcap", "",
+        lambda ws: ["ingest", _bomb(ws), "--out", str(ws / "existing.parquet")],
+        xfail="ingest-performance helper: bound MCAP chunk inflation", seconds=5.0)
+    add("itae: every tracked error NaN scores 0", "silent", "nan-itae.parquet", "u",
+        lambda ws: ["itae", _frame(ws, "nan-itae.parquet", _log(ws).assign(
+            u=np.nan, psi=np.nan, z=np.nan, theta=np.nan))],
+        xfail="reruns helper: itae NaN-honest")
     add("synth onto an existing file", "traceback", "afile", "OUT_DIR",
         lambda ws: ["synth", _write(ws, "afile", "x")])
     # --- errors that named no file
@@ -508,6 +529,35 @@ def _cases() -> list[Case]:
     return c
 
 
+def _bomb(ws: Path, size: int = 64 << 20) -> str:
+    """An MCAP whose one zstd chunk inflates ~2 kB of data to ``size`` bytes of zeros."""
+    import io
+    import struct
+
+    import zstandard
+    from mcap.writer import CompressionType
+
+    zobj = zstandard.ZstdCompressor().compressobj(size=size)
+    comp = b"".join(zobj.compress(bytes(1 << 20)) for _ in range(size >> 20)) + zobj.flush()
+    buf = io.BytesIO()
+    w = Writer(buf, compression=CompressionType.ZSTD)
+    w.start()
+    cid = w.register_channel("/nav", "json", w.register_schema("s", "jsonschema", b"{}"))
+    w.add_message(cid, log_time=1, publish_time=1, data=b'{"u": 1.0}')
+    w.finish()
+    raw = buf.getvalue()
+    i = raw.index(b"\x06", 8)  # the chunk record: opcode, length, then its fields
+    start, end, _, _ = struct.unpack_from("<QQQI", raw, i + 9)
+    name_len = struct.unpack_from("<I", raw, i + 37)[0]
+    at = i + 41 + name_len
+    old_len = struct.unpack_from("<Q", raw, at)[0]
+    body = (struct.pack("<QQQI", start, end, size, 0) + raw[i + 37:at]
+            + struct.pack("<Q", len(comp)) + comp)
+    chunk = b"\x06" + struct.pack("<Q", len(body)) + body
+    (ws / "bomb.mcap").write_bytes(raw[:i] + chunk + raw[at + 8 + old_len:])
+    return str(ws / "bomb.mcap")
+
+
 def _hardlink(ws: Path) -> str:
     p = ws / "hard.parquet"
     if not p.exists():
@@ -562,14 +612,15 @@ def _snapshot(ws: Path) -> dict[str, str]:
     return out
 
 
-@pytest.fixture
-def deadline() -> Iterator[None]:
-    """Fail a case that blocks for 30 s (a FIFO read) instead of hanging the suite."""
+@contextlib.contextmanager
+def deadline(seconds: float) -> Iterator[None]:
+    """Raise :class:`Hang` if the block runs longer than ``seconds`` (a FIFO read, a bomb)
+    instead of hanging the suite."""
     def on_alarm(_signum: int, _frame: object) -> None:
-        raise Hang("the command blocked for 30 s")
+        raise Hang(f"the command ran for more than {seconds:g} s")
 
     old = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, 30.0)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
     try:
         yield
     finally:
@@ -594,11 +645,14 @@ def check_one_line_error(res, file: str | None, field: str) -> str:
     return line
 
 
-@pytest.mark.parametrize("case", CASES, ids=[f"{k.kind}: {k.name}" for k in CASES])
-def test_bad_input(case: Case, ws: Path, deadline: None) -> None:
+@pytest.mark.parametrize("case", [
+    pytest.param(k, id=f"{k.kind}: {k.name}", marks=[pytest.mark.xfail(strict=True, reason=k.xfail)]
+                 if k.xfail else []) for k in CASES])
+def test_bad_input(case: Case, ws: Path) -> None:
     argv = case.build(ws)
     before = _snapshot(ws)
-    res = runner.invoke(app, argv)
+    with deadline(case.seconds):
+        res = runner.invoke(app, argv)
     check_one_line_error(res, case.file, case.field)
     after = _snapshot(ws)
     assert after == before, {k: (before.get(k), after.get(k)) for k in set(before) | set(after)
