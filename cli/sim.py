@@ -10,11 +10,13 @@ import typer
 
 from auvlog.compare import GAIN_SETS, RUNS, compare
 from auvlog.controllers import CONTROLLERS
-from auvlog.errors import ScenarioError
+from auvlog.errors import OptionError, TableError
+from auvlog.io import check_outputs
 from auvlog.metrics import itae_coverage_table
 from auvlog.sim import simulate
 from auvlog.table import read_table
-from auvlog_cli.common import echo_json, handle_errors
+from auvlog.validate import Check
+from auvlog_cli.common import echo, echo_json, handle_errors
 
 PAPER_LABELS = {
     "smc_nominal": "SMC, no uncertainty",
@@ -39,6 +41,14 @@ Deg = Annotated[bool, typer.Option("--deg", help="Angles' ITAE in deg s^2 instea
 Json = Annotated[bool, typer.Option("--json", help="Print one JSON object.")]
 
 
+def _check_options(duration: float | None, seed: int | None) -> None:
+    opts = Check(OptionError)
+    if duration is not None:
+        opts.number(duration, "--duration", positive=True)
+    if seed is not None:
+        opts.integer(seed, "--seed", lo=0, hi=2**63 - 1)
+
+
 @handle_errors
 def simulate_cmd(
     scenario: Scenario,
@@ -61,14 +71,16 @@ def simulate_cmd(
 ) -> None:
     """Run one controller on a scenario and write the time series (SI, units in the file)."""
     if controller not in CONTROLLERS:
-        raise ScenarioError(f"unknown controller {controller!r}, expected one of "
-                            f"{', '.join(CONTROLLERS)}", field="--controller")
+        raise OptionError(f"unknown controller {controller!r}, expected one of "
+                          f"{', '.join(CONTROLLERS)}", field="--controller")
+    _check_options(duration, seed)
+    check_outputs({"--out": out}, (scenario, vehicle))
     run = simulate(scenario, controller, vehicle=vehicle, uncertainty=uncertainty,
                    duration_s=duration, noise=noise, seed=seed,
                    feedforward=False if paper_law else None)
     run.write(out)
     m = run.metadata
-    typer.echo(f"{m['scenario']}: {controller}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
+    echo(f"{m['scenario']}: {controller}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
                f"{m['duration_s']:g} s, {m['control_law']} -> {out} ({len(run.frame)} rows)")
 
 
@@ -90,8 +102,15 @@ def itae_cmd(
     """
     frame, meta = read_table(run)
     if "t" not in frame or len(frame) < 2:
-        raise ScenarioError("no time column 't' or fewer than 2 rows", path=run, field="t")
+        raise TableError("expected a time column 't' and at least 2 rows", path=run, field="t")
     table = itae_coverage_table(frame, degrees=deg)
+    if not table:
+        raise TableError("no tracked channel with its set-point (u and u_d, psi and psi_d, "
+                         "theta and theta_d, z and z_d): nothing to score", path=run,
+                         field="u_d")
+    if not any(math.isfinite(v.value) for v in table.values()):
+        raise TableError("no finite tracking error in any channel (all samples NaN?)",
+                         path=run, field=", ".join(table))
     lost = (meta.get("simulation") or {}).get("lost_control_at_s")
     units = "deg" if deg else "si"
     duration = float(frame["t"].iloc[-1] - frame["t"].iloc[0])
@@ -104,15 +123,15 @@ def itae_cmd(
             "coverage": {k: v.coverage for k, v in table.items()},
         })
         return
-    typer.echo(f"ITAE over {duration:g} s")
+    echo(f"ITAE over {duration:g} s")
     if lost is not None:
-        typer.echo(f"  lost control at t = {lost:g} s: no ITAE (the run stopped there)")
+        echo(f"  lost control at t = {lost:g} s: no ITAE (the run stopped there)")
         return
     for k, v in table.items():
         if v.complete:
-            typer.echo(f"  {k:>5}  {v.value:12.4g}  {UNIT_TEXT[units][k]}")
+            echo(f"  {k:>5}  {v.value:12.4g}  {UNIT_TEXT[units][k]}")
         else:
-            typer.echo(f"  {k:>5}  {'NaN':>12}  samples finite over {100 * v.coverage:.1f} % "
+            echo(f"  {k:>5}  {'NaN':>12}  samples finite over {100 * v.coverage:.1f} % "
                        f"of the span; ITAE over them {v.value:.4g} {UNIT_TEXT[units][k]}")
 
 
@@ -133,27 +152,28 @@ def compare_cmd(
     SMC with the dual observer under uncertainty; prints ITAE of u, psi, theta, z, or the
     time a run lost control."""
     if gain_set is not None and gain_set not in GAIN_SETS:
-        raise ScenarioError(f"unknown gain set {gain_set!r}, expected one of "
-                            f"{', '.join(GAIN_SETS)}", field="--gain-set")
+        raise OptionError(f"unknown gain set {gain_set!r}, expected one of "
+                          f"{', '.join(GAIN_SETS)}", field="--gain-set")
+    _check_options(duration, None)
     result = compare(scenario, vehicle=vehicle, duration_s=duration, degrees=deg,
                      gain_set=gain_set)
     if json:
         echo_json(result)
         return
     units = UNIT_TEXT[result["units"]]
-    typer.echo(f"{result['scenario']}: ITAE (eq. 54) over {result['duration_s']:g} s, "
+    echo(f"{result['scenario']}: ITAE (eq. 54) over {result['duration_s']:g} s, "
                f"{result['control_law']}, gain observer: {result['gain_set']}, "
                f"saturation {'on' if result['saturation'] else 'off'}")
     header = f"{'':24}" + "".join(f"{k:>14}" for k in ("u", "psi", "theta", "z"))
-    typer.echo(header)
-    typer.echo(f"{'':24}" + "".join(f"{'[' + units[k] + ']':>14}" for k in ("u", "psi", "theta", "z")))
+    echo(header)
+    echo(f"{'':24}" + "".join(f"{'[' + units[k] + ']':>14}" for k in ("u", "psi", "theta", "z")))
     for name in RUNS:
         row = result["itae"][name]
         if row is None:
-            typer.echo(f"{PAPER_LABELS[name]:24}  lost control at t = "
+            echo(f"{PAPER_LABELS[name]:24}  lost control at t = "
                        f"{result['lost_control_at_s'][name]:g} s ({result['lost_control'][name]})")
         else:
-            typer.echo(f"{PAPER_LABELS[name]:24}" + "".join(f"{row[k]:14.4g}" for k in row))
+            echo(f"{PAPER_LABELS[name]:24}" + "".join(f"{row[k]:14.4g}" for k in row))
 
 
 def register(app: typer.Typer) -> None:

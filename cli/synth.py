@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from auvlog_cli.common import handle_errors
+from auvlog.errors import OptionError, OutputError
+from auvlog.io import transaction
+from auvlog.validate import Check
+from auvlog_cli.common import echo, handle_errors, note
 
 
 @handle_errors
@@ -24,24 +29,44 @@ def synth_cmd(
 ) -> None:
     """Simulate the paper's field tests and a bollard test on a vehicle whose thrusters differ
     from the nominal, and write them as foreign logs (CSV, MCAP, tank CSV) with their truth;
-    or, with --draws, fresh draws of the robustness harness."""
-    say = lambda m: typer.echo(f"  {m} ...", err=True)  # noqa: E731
+    or, with --draws, fresh draws of the robustness harness. The sample set is committed
+    together at the end, each draw folder as a whole: an error or an interrupt writes none."""
+    Check(OptionError).integer(seed, "--seed", lo=0, hi=2**63 - 2 - draws)
+    Check(OptionError).number(rate, "--rate", at_least=1.0, at_most=100.0)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError("exists and is not a folder", path=out_dir, field="OUT_DIR")
     if draws:
-        from auvlog.harness import draw, run_draw
-
-        for s in range(seed, seed + draws):
-            say(f"draw {s}")
-            log = run_draw(draw(s), Path(out_dir) / f"draw-{s}", tank=tank)
-            d = log.draw
-            typer.echo(f"wrote {Path(out_dir) / f'draw-{s}'}: {d.logger.format} at "
-                       f"{d.logger.rate_hz:g} Hz, {d.mission.description}"
-                       + (f" (redrawn {d.attempt}x: lost control)" if d.attempt else ""))
+        _write_draws(out_dir, seed, draws, tank)
         return
     from auvlog.synth import make_sample_logs
 
-    files = make_sample_logs(out_dir, seed=seed, rate_hz=rate, progress=say)
+    with transaction():
+        files = make_sample_logs(out_dir, seed=seed, rate_hz=rate,
+                                 progress=lambda m: note(f"  {m} ..."))
     for f in files:
-        typer.echo(f"wrote {f} ({Path(f).stat().st_size / 1e3:.0f} kB)")
+        echo(f"wrote {f} ({Path(f).stat().st_size / 1e3:.0f} kB)")
+
+
+def _write_draws(out_dir: Path, seed: int, draws: int, tank: bool) -> None:
+    """Each draw is written and ingested in a temporary folder, then renamed into place."""
+    from auvlog.harness import draw, run_draw
+
+    for s in range(seed, seed + draws):
+        final = out_dir / f"draw-{s}"
+        if final.exists():
+            raise OutputError("exists: remove it or choose another --seed", path=final,
+                              field="OUT_DIR")
+        note(f"  draw {s} ...")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".draw-{s}.", dir=out_dir))
+        try:
+            d = run_draw(draw(s), tmp, tank=tank).draw
+            tmp.rename(final)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        echo(f"wrote {final}: {d.logger.format} at {d.logger.rate_hz:g} Hz, "
+             f"{d.mission.description}"
+             + (f" (redrawn {d.attempt}x: lost control)" if d.attempt else ""))
 
 
 def register(app: typer.Typer) -> None:
