@@ -27,7 +27,7 @@ import pandas as pd
 
 from auvlog.angles import wrap_angles
 from auvlog.errors import MissingChannelError
-from auvlog.metrics import ANGLES, TRACKED, itae_over_finite, tracking_errors
+from auvlog.metrics import ANGLES, TRACKED, gap_threshold_s, itae_over_finite, tracking_errors
 from auvlog.scenario import INITIAL, SETPOINTS, Scenario, Setpoint
 from auvlog.sim import SimResult, simulate
 from auvlog.vehicle import Vehicle, load_vehicle
@@ -249,15 +249,17 @@ def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
     Rows: ``segment`` = "all", 1, 2, ... with ``start_s``, ``end_s``, one column per
     tracked channel present (units: m/s s^2, deg s^2 (rad s^2 if not ``degrees``), m s^2)
     and ``coverage_<channel>``: the fraction of the span with finite samples. Where it is
-    below 1 (gaps) the ITAE is over the finite samples only
-    (:func:`~auvlog.metrics.itae_over_finite`). Time in each segment counts from its
-    start; "all" from the first sample. ``lost_control_at_s`` (a rerun that stopped):
-    the segments not finished by then and "all" get NaN, coverage 0.
+    below 1 (NaN samples, or a gap in the time base: :func:`~auvlog.metrics.gap_threshold_s`)
+    the ITAE is over the finite samples only (:func:`~auvlog.metrics.itae_over_finite`).
+    Time in each segment counts from its start; "all" from the first sample.
+    ``lost_control_at_s`` (a rerun that stopped): the segments not finished by then and
+    "all" get NaN, coverage 0.
     """
     t = frame["t"].to_numpy(dtype=float)
     t = t - t[0]
     errs = tracking_errors(frame)
     scale = {x: (math.degrees(1.0) if degrees and x in ANGLES else 1.0) for x in errs}
+    step = gap_threshold_s(t)
     spans: list[tuple[object, float, float]] = [("all", 0.0, float(t[-1]))]
     spans += [(seg.index, seg.start_s, seg.end_s) for seg in segments]
     rows = []
@@ -266,7 +268,8 @@ def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
         done = lost_control_at_s is None or (label != "all" and stop < lost_control_at_s)
         row: dict[str, object] = {"segment": label, "start_s": start, "end_s": stop}
         for x, e in errs.items():
-            p = itae_over_finite(t[m], e[m] * scale[x]) if done and m.sum() > 1 else None
+            p = (itae_over_finite(t[m], e[m] * scale[x], max_step_s=step)
+                 if done and m.sum() > 1 else None)
             row[x] = math.nan if p is None else p.value
             row[COVERAGE_PREFIX + x] = 0.0 if p is None else p.coverage
         rows.append(row)

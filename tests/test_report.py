@@ -241,6 +241,9 @@ def test_segment_itae_states_coverage_and_lost_control(log_frame: pd.DataFrame) 
     assert tab.loc["all", "coverage_psi"] == pytest.approx(1 - 10 / 150, abs=0.01)
     assert np.isfinite(tab.loc[2, "psi"]) and tab.loc[1, "coverage_psi"] == 1.0
     assert (tab["coverage_u"] == 1.0).all()
+    holed = log_frame[~((log_frame["t"] > 110.0) & (log_frame["t"] < 120.0))]  # rows missing
+    tab = segment_itae(holed, ls.segments).set_index("segment")
+    assert tab.loc[3, "coverage_u"] == pytest.approx(0.8, abs=0.01)  # S3: 100-150 s
     lost = segment_itae(log_frame, ls.segments, lost_control_at_s=60.0).set_index("segment")
     assert np.isfinite(lost.loc[1, "psi"])  # S1 ended before the loss
     assert lost.loc[[2, 3, "all"], ["u", "psi", "z", "theta"]].isna().all().all()

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import REPO, SCENARIOS
 
-from auvlog.metrics import itae, itae_over_finite, itae_table, tracking_errors
+from auvlog.metrics import gap_threshold_s, itae, itae_over_finite, itae_table, tracking_errors
 from auvlog.scenario import scenario_from_dict
 from auvlog.sim import simulate
 
@@ -43,6 +43,12 @@ def test_itae_of_a_signal_with_nan_is_nan_with_its_coverage():
     assert np.isnan(itae(t, one))
     assert np.isnan(itae(t[:1], one[:1]))
     assert np.isnan(itae_over_finite(t, np.full_like(t, np.nan)).value)
+    # rows missing (a gap in the time base) are not bridged when max_step_s says so
+    rows = ~((t > 4.0) & (t < 6.0))
+    bridged = itae_over_finite(t[rows], np.ones(rows.sum()))
+    assert bridged.complete and bridged.value == pytest.approx(50.0, rel=1e-3)
+    cut = itae_over_finite(t[rows], np.ones(rows.sum()), max_step_s=gap_threshold_s(t[rows]))
+    assert cut.value == pytest.approx(40.0, rel=1e-3) and cut.coverage == pytest.approx(0.8, abs=1e-3)
 
 
 def test_trim_thrust_balances_drag():

@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from auvlog import __version__
 from auvlog.errors import AuvlogError, LogFormatError
 from auvlog.io import atomic_path
-from auvlog.metrics import TRACKED
+from auvlog.metrics import TRACKED, gap_threshold_s
 from auvlog.plausibility import GateResult, Refusal, gate_fitted
 from auvlog.report import figures as figs
 from auvlog.rerun import (
@@ -234,16 +234,15 @@ def with_truth(frame: pd.DataFrame, truth: pd.DataFrame, tol_s: float = 0.06) ->
     return out
 
 
-def infer_gaps(frame: pd.DataFrame, factor: float = 5.0, min_s: float = 1.0) -> list[
-        tuple[float, float]]:
-    """Gaps (s) in a time base: steps longer than ``factor`` x the median step and ``min_s``."""
+def infer_gaps(frame: pd.DataFrame) -> list[tuple[float, float]]:
+    """Gaps (s) in a time base: steps longer than :func:`~auvlog.metrics.gap_threshold_s`
+    (5 x the median step and 1 s), the same steps the ITAE does not bridge."""
     t = frame["t"].to_numpy(dtype=float)
     t = t - t[0]
     if len(t) < 3:
         return []
     d = np.diff(t)
-    lim = max(factor * float(np.median(d)), min_s)
-    return [(float(t[k]), float(t[k + 1])) for k in np.flatnonzero(d > lim)]
+    return [(float(t[k]), float(t[k + 1])) for k in np.flatnonzero(d > gap_threshold_s(t))]
 
 
 def nan_runs(frame: pd.DataFrame, channels: tuple[str, ...], min_s: float = 1.0) -> list[
@@ -1069,8 +1068,8 @@ def _itae_cell(r: pd.Series, c: str) -> str:
     return fmt(v)
 
 
-_COVERAGE_NOTE = (" 'x % covered': the log has gaps (NaN samples) in that span; the ITAE is "
-                  "over the finite samples, which cover x % of it.")
+_COVERAGE_NOTE = (" 'x % covered': the log has gaps (NaN samples or rows missing) in that "
+                  "span; the ITAE is over the finite samples, which cover x % of it.")
 
 
 def _comparison_table(comp: pd.DataFrame) -> Table:
