@@ -68,8 +68,10 @@ def simulate_cmd(
                    feedforward=False if paper_law else None)
     run.write(out)
     m = run.metadata
+    ran = (f"{m['duration_s']:g} s" if m["lost_control_at_s"] is None else
+           f"lost control at t = {m['lost_control_at_s']:g} s ({m['lost_control']})")
     typer.echo(f"{m['scenario']}: {controller}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
-               f"{m['duration_s']:g} s, {m['control_law']} -> {out} ({len(run.frame)} rows)")
+               f"{ran}, {m['control_law']} -> {out} ({len(run.frame)} rows)")
 
 
 def _null(x: float | None) -> float | None:

@@ -283,3 +283,11 @@ def test_report_survives_non_finite_and_huge_values(log_frame: pd.DataFrame,
     assert write_report(rep, tmp_path / "bad.pdf", format="pdf").read_bytes()[:5] == b"%PDF-"
     tracking = rep.section("tracking").tables[0].rows
     assert "% covered" in " ".join(tracking[0])  # gaps said, not skipped silently
+
+
+def test_report_on_a_log_shorter_than_the_smoothing_window(log_frame: pd.DataFrame,
+                                                           tmp_path: Path) -> None:
+    """A run that lost control after 2 s is a short log: the 5 s running means of the force
+    figures must not outgrow it (np.convolve 'same' returns the longer of the two)."""
+    rep = build_report(log_frame.iloc[:30], VEHICLE, smoother=False, controllers=("smc",))
+    assert write_report(rep, tmp_path / "short.html").exists()

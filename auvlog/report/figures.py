@@ -117,7 +117,7 @@ def running_mean(t: np.ndarray, y: np.ndarray, window_s: float) -> np.ndarray:
     if len(t) < 3:
         return y
     dt = float(np.nanmedian(np.diff(t)))
-    k = round(window_s / dt) if dt > 0 else 1
+    k = min(round(window_s / dt), len(y)) if dt > 0 else 1  # a log shorter than the window
     if k < 2:
         return y
     ok = np.isfinite(y)
