@@ -242,6 +242,9 @@ def test_segment_itae_states_coverage_and_lost_control(log_frame: pd.DataFrame) 
     assert tab.loc["all", "coverage_psi"] == pytest.approx(1 - 10 / 150, abs=0.01)
     assert np.isfinite(tab.loc[2, "psi"]) and tab.loc[1, "coverage_psi"] == 1.0
     assert (tab["coverage_u"] == 1.0).all()
+    holed = log_frame[~((log_frame["t"] > 110.0) & (log_frame["t"] < 120.0))]  # rows missing
+    tab = segment_itae(holed, ls.segments).set_index("segment")
+    assert tab.loc[3, "coverage_u"] == pytest.approx(0.8, abs=0.01)  # S3: 100-150 s
     lost = segment_itae(log_frame, ls.segments, lost_control_at_s=60.0).set_index("segment")
     assert np.isfinite(lost.loc[1, "psi"])  # S1 ended before the loss
     assert lost.loc[[2, 3, "all"], ["u", "psi", "z", "theta"]].isna().all().all()
@@ -281,3 +284,11 @@ def test_report_survives_non_finite_and_huge_values(log_frame: pd.DataFrame,
     assert write_report(rep, tmp_path / "bad.pdf", format="pdf").read_bytes()[:5] == b"%PDF-"
     tracking = rep.section("tracking").tables[0].rows
     assert "% covered" in " ".join(tracking[0])  # gaps said, not skipped silently
+
+
+def test_report_on_a_log_shorter_than_the_smoothing_window(log_frame: pd.DataFrame,
+                                                           tmp_path: Path) -> None:
+    """A run that lost control after 2 s is a short log: the 5 s running means of the force
+    figures must not outgrow it (np.convolve 'same' returns the longer of the two)."""
+    rep = build_report(log_frame.iloc[:30], VEHICLE, smoother=False, controllers=("smc",))
+    assert write_report(rep, tmp_path / "short.html").exists()
