@@ -27,8 +27,8 @@ from auvlog.model.thruster import (
     shaft_accel,
     thrust,
 )
-from auvlog.observers.gain import gain_observer_step
-from auvlog.observers.td import td_observer_step
+from auvlog.observers.gain import gain_observer_advance
+from auvlog.observers.td import substeps, td_observer_advance
 
 N_STATE = 18
 MEASURED = ("u", "v", "w", "q", "r", "x", "y", "z", "theta", "psi")
@@ -47,8 +47,19 @@ COLUMNS = (
 )
 N_COLUMNS = len(COLUMNS)
 
+MAX_SPEED_M_S = 20.0
+"""|u|, |v|, |w| beyond this (m/s; ten times the AUV-R's top speed) is lost control."""
+MAX_RATE_RAD_S = 2.0 * math.pi
+"""|q|, |r| beyond one turn per second (rad/s) is lost control."""
+MAX_PITCH_RAD = math.radians(80.0)
+"""|theta| beyond 80 deg is lost control: eq. (3)'s psi_dot = r / cos(theta) is singular at
+90 deg, so the 5-DOF Euler-angle model cannot follow a vehicle past vertical."""
+BOUNDS = {"u": MAX_SPEED_M_S, "v": MAX_SPEED_M_S, "w": MAX_SPEED_M_S, "q": MAX_RATE_RAD_S,
+          "r": MAX_RATE_RAD_S, "theta": MAX_PITCH_RAD}
+"""State -> the bound (SI) beyond which a run has lost control."""
 
-@njit(cache=True)
+
+@njit(cache=True, error_model="numpy")
 def plant_rhs(s, Q_m, P, TH, HD, f, ds):
     """ds/dt of the plant: eqs. (3), (4), (38), (41) and the loss truth model."""
     u, v, w, q, r = s[0], s[1], s[2], s[3], s[4]
@@ -81,11 +92,12 @@ def plant_rhs(s, Q_m, P, TH, HD, f, ds):
         ds[5 + j] = f[j]
 
 
-@njit(cache=True)
-def rk4_step(s, Q_m, dt, P, TH, HD, work):
-    """One classical RK4 step of the plant with motor torques ``Q_m`` held; ``work`` is (6, 18)."""
-    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
-    f = work[5, :5]
+@njit(cache=True, error_model="numpy")
+def rk4_advance(s, Q_m, dt, P, TH, HD, f, k1, k2, k3, k4, tmp):
+    """One classical RK4 step of the plant with motor torques ``Q_m`` held.
+
+    ``f`` (5,) and ``k1``..``k4``, ``tmp`` (N_STATE,) are scratch arrays.
+    """
     plant_rhs(s, Q_m, P, TH, HD, f, k1)
     for j in range(N_STATE):
         tmp[j] = s[j] + 0.5 * dt * k1[j]
@@ -100,11 +112,87 @@ def rk4_step(s, Q_m, dt, P, TH, HD, work):
         s[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def rk4_step(s, Q_m, dt, P, TH, HD, work):
+    """One classical RK4 step of the plant with motor torques ``Q_m`` held; ``work`` is (6, 18)."""
+    rk4_advance(s, Q_m, dt, P, TH, HD, work[5, :5], work[0], work[1], work[2], work[3], work[4])
+
+
+@njit(cache=True, error_model="numpy")
+def out_of_bounds(s):
+    """True if any plant state is non-finite or a speed, rate or the pitch is beyond BOUNDS."""
+    for j in range(N_STATE):
+        if not math.isfinite(s[j]):
+            return True
+    for j in range(3):
+        if abs(s[j]) > MAX_SPEED_M_S:
+            return True
+    return abs(s[3]) > MAX_RATE_RAD_S or abs(s[4]) > MAX_RATE_RAD_S or abs(s[8]) > MAX_PITCH_RAD
+
+
+def bounds_violation(s: np.ndarray) -> str:
+    """Which bound the plant state ``s`` breaks, in words ('' if none)."""
+    if not np.isfinite(s).all():
+        return "non-finite state"
+    for name, lim in BOUNDS.items():
+        x = abs(float(s[MEASURED.index(name)]))
+        if x > lim:
+            if name == "theta":
+                return f"|theta| = {math.degrees(x):.1f} deg > {math.degrees(lim):.0f} deg"
+            unit = "rad/s" if name in ("q", "r") else "m/s"
+            return f"|{name}| = {x:.3g} {unit} > {lim:.3g} {unit}"
+    return ""
+
+
+@njit(cache=True, error_model="numpy")
+def _log_row(row, t, y, s, n_meas, T_pd, Q_m, T_cmd, xg, d_hat, sp_k, TH_plant, HD):
+    """Write one row of ``COLUMNS``."""
+    row[0] = t
+    for j in range(10):
+        row[1 + j] = y[j]
+    row[10] = wrap_angle(y[9])
+    c = 11
+    for i in range(4):
+        row[c + i] = n_meas[i]
+        row[c + 4 + i] = T_pd[i]
+        row[c + 8 + i] = motor_voltage(Q_m[i], s[10 + i], TH_plant, i)
+        row[c + 12 + i] = motor_current(Q_m[i], TH_plant, i)
+        row[c + 16 + i] = Q_m[i]
+    c += 20
+    row[c], row[c + 1], row[c + 2], row[c + 3] = T_cmd[0], T_cmd[2], T_cmd[3], T_cmd[4]
+    c += 4
+    c_act = c
+    for j in range(5):
+        acc = 0.0
+        for i in range(4):
+            acc += HD[j, i] * (thrust(s[10 + i], TH_plant, i) - s[14 + i])
+        row[c + j] = acc
+    c += 5
+    for i in range(4):
+        row[c + i] = thrust(s[10 + i], TH_plant, i) - s[14 + i]
+        row[c + 4 + i] = s[14 + i]
+        row[c + 8 + i] = xg[4 + i]
+        row[c + 12 + i] = xg[i]
+    c += 16
+    # true disturbance: applied minus commanded generalized force, DOFs X, Z, M, N
+    row[c] = row[c_act] - T_cmd[0]
+    row[c + 1] = row[c_act + 2] - T_cmd[2]
+    row[c + 2] = row[c_act + 3] - T_cmd[3]
+    row[c + 3] = row[c_act + 4] - T_cmd[4]
+    for j in range(4):
+        row[c + 4 + j] = d_hat[j]
+    c += 8
+    row[c] = sp_k[0]
+    row[c + 1] = wrap_angle(sp_k[2])
+    row[c + 2] = sp_k[5]
+    row[c + 3] = sp_k[8]
+
+
+@njit(cache=True, error_model="numpy")
 def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, saturate,
                     P_plant, TH_plant, P, TH, HD, pinvH, G_smc, G_ssc, G_td, K_gain,
-                    max_loss_fraction, h_max, out):
-    """Run ``sp.shape[0]`` control ticks; state arrays are advanced in place.
+                    max_loss_fraction, h_max, observers, log_every, out, itae):
+    """Run up to ``sp.shape[0]`` control ticks; state arrays are advanced in place.
 
     controller: 0 smc, 1 ssc, 2 smc-dob. ``P_plant``, ``TH_plant`` and ``HD`` are the true
     vehicle (loss truth, thruster constants, misalignment); the controller, the ESC's motor
@@ -112,10 +200,17 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     dual observer each thrust command F gets its loss estimate added, limited to
     [0, max_loss_fraction |F|] in the direction of F (a guard the paper does not have: an
     estimate that grows with the command it corrects can otherwise run away).
-    ``noise`` (ticks, 18) is added to the measured [u, v, w, q, r, x, y, z, theta, psi,
-    n_1..n_4] (columns 0..13, what is logged) and to the speed the ESC reads from its own
-    sensor (columns 14..17; a copy of 10..13 when the ESC reads the logged speed).
-    ``out`` (ticks, N_COLUMNS).
+    ``observers``: run the TD and gain observers (always with smc-dob; under smc and ssc
+    they only ride along for the log). ``noise`` (ticks, 18) is added to the measured
+    [u, v, w, q, r, x, y, z, theta, psi, n_1..n_4] (columns 0..13, what is logged) and to
+    the speed the ESC reads from its own sensor (columns 14..17; a copy of 10..13 when the
+    ESC reads the logged speed).
+
+    Tick k is logged into ``out[k // log_every]`` when ``log_every`` divides k (``out`` may
+    have no rows). ``itae`` (4,) or (0,): accumulates eq. (54) of the logged-frame errors of
+    u, psi, theta, z (trapezoid at the control rate, time from 0), as ``metrics.itae``.
+    Returns the number of ticks run: fewer than ``sp.shape[0]`` when the plant state left
+    :data:`BOUNDS` (``out_of_bounds``); rows from there on are not written.
     """
     n_ticks = sp.shape[0]
     dtc = dt * sub
@@ -126,32 +221,45 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     T_cmd = np.zeros(5)
     T_prev = np.zeros(5)
     T_pd = np.zeros(4)
+    T_pd_prev = np.zeros(4)
     Q_m = np.zeros(4)
+    Q_obs = np.zeros(4)
     d_hat = np.zeros(4)
     zero4 = np.zeros(4)
     integ = np.zeros(2)
     f = np.empty(5)
-    work = np.empty((6, N_STATE))
-    work_td = np.empty((6, 10))
-    work_g = np.empty((6, 8))
+    fp = np.empty(5)
+    k1, k2, k3, k4, tmp = (np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE),
+                           np.empty(N_STATE), np.empty(N_STATE))
     dob = controller == 2
+    n_sub, h = substeps(dtc, h_max)
+    do_itae = itae.shape[0] == 4
+    e_prev = np.zeros(4)
     for k in range(n_ticks):
+        if out_of_bounds(s):
+            return k
         # measure
         for j in range(10):
             y[j] = s[j] + noise[k, j]
         for i in range(4):
             n_meas[i] = s[10 + i] + noise[k, 10 + i]
             n_esc[i] = s[10 + i] + noise[k, 14 + i]
+        # nominal terms f_i (eq. 12) at the measurement: shared by the TD observer and SMC
+        free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
         # observers over the last interval: inputs held, measurement at its end
-        if k > 0:
-            td_observer_step(xo, y, T_prev, dtc, h_max, P, G_td, work_td)
-            gain_observer_step(xg, T_pd, n_prev, n_meas, dtc, h_max, P, TH, K_gain, work_g)
+        if observers and k > 0:
+            td_observer_advance(xo, y, T_prev, f, n_sub, h, P, G_td, k1, k2, k3, k4, tmp)
+            for i in range(4):
+                Q_obs[i] = motor_torque(T_pd_prev[i], n_prev[i], P, TH, i)
+            gain_observer_advance(xg, Q_obs, T_pd_prev, n_prev, n_meas, n_sub, h, P, TH, K_gain,
+                                  k1, k2, k3, k4, tmp, False)
         d_hat[0], d_hat[1], d_hat[2], d_hat[3] = xo[1], xo[3], xo[6], xo[9]
+        sp_k = sp[k]
         # control
         if controller == 1:
-            ssc_control(y, sp[k], integ, G_ssc, feedforward, T_cmd)
+            ssc_control(y, sp_k, integ, G_ssc, feedforward, T_cmd)
         else:
-            smc_control(y, sp[k], integ[0], d_hat if dob else zero4, P, G_smc, feedforward, f,
+            smc_control(y, sp_k, integ[0], d_hat if dob else zero4, P, G_smc, feedforward, f,
                         T_cmd)
         # allocation F = pinv(H) T, plus loss compensation with the dual observer
         for i in range(4):
@@ -167,58 +275,38 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
                 F = min(max(F, -lim), lim)
             T_pd[i] = F
             Q_m[i] = motor_torque(F, n_esc[i], P, TH, i)
-        # log
         t = k * dtc
-        out[k, 0] = t
-        for j in range(10):
-            out[k, 1 + j] = y[j]
-        out[k, 10] = wrap_angle(y[9])
-        c = 11
-        for i in range(4):
-            out[k, c + i] = n_meas[i]
-            out[k, c + 4 + i] = T_pd[i]
-            out[k, c + 8 + i] = motor_voltage(Q_m[i], s[10 + i], TH_plant, i)
-            out[k, c + 12 + i] = motor_current(Q_m[i], TH_plant, i)
-            out[k, c + 16 + i] = Q_m[i]
-        c += 20
-        out[k, c], out[k, c + 1], out[k, c + 2], out[k, c + 3] = T_cmd[0], T_cmd[2], T_cmd[3], T_cmd[4]
-        c += 4
-        c_act = c
-        for j in range(5):
-            acc = 0.0
-            for i in range(4):
-                acc += HD[j, i] * (thrust(s[10 + i], TH_plant, i) - s[14 + i])
-            out[k, c + j] = acc
-        c += 5
-        for i in range(4):
-            out[k, c + i] = thrust(s[10 + i], TH_plant, i) - s[14 + i]
-            out[k, c + 4 + i] = s[14 + i]
-            out[k, c + 8 + i] = xg[4 + i]
-            out[k, c + 12 + i] = xg[i]
-        c += 16
-        # true disturbance: applied minus commanded generalized force, DOFs X, Z, M, N
-        out[k, c] = out[k, c_act] - T_cmd[0]
-        out[k, c + 1] = out[k, c_act + 2] - T_cmd[2]
-        out[k, c + 2] = out[k, c_act + 3] - T_cmd[3]
-        out[k, c + 3] = out[k, c_act + 4] - T_cmd[4]
-        for j in range(4):
-            out[k, c + 4 + j] = d_hat[j]
-        c += 8
-        out[k, c] = sp[k, 0]
-        out[k, c + 1] = wrap_angle(sp[k, 2])
-        out[k, c + 2] = sp[k, 5]
-        out[k, c + 3] = sp[k, 8]
+        if k % log_every == 0 and out.shape[0] > 0:
+            _log_row(out[k // log_every], t, y, s, n_meas, T_pd, Q_m, T_cmd, xg, d_hat, sp_k,
+                     TH_plant, HD)
+        if do_itae:
+            # eq. (54) on the logged errors: psi and psi_d are logged wrapped
+            e_prev[0] = _itae_add(itae, 0, t, y[0] - sp_k[0], e_prev[0], dtc, k)
+            e_prev[1] = _itae_add(itae, 1, t, wrap_angle(wrap_angle(y[9]) - wrap_angle(sp_k[2])),
+                                  e_prev[1], dtc, k)
+            e_prev[2] = _itae_add(itae, 2, t, wrap_angle(y[8] - sp_k[8]), e_prev[2], dtc, k)
+            e_prev[3] = _itae_add(itae, 3, t, y[7] - sp_k[5], e_prev[3], dtc, k)
         # controller integrators (Euler at the control rate)
         if controller == 1:
-            integ[0] = clamp_integral(integ[0] + (y[0] - sp[k, 0]) * dtc, G_ssc[12])
-            integ[1] = clamp_integral(integ[1] + (y[7] - sp[k, 5]) * dtc, G_ssc[13])
+            integ[0] = clamp_integral(integ[0] + (y[0] - sp_k[0]) * dtc, G_ssc[12])
+            integ[1] = clamp_integral(integ[1] + (y[7] - sp_k[5]) * dtc, G_ssc[13])
         else:
-            integ[0] += (y[0] - sp[k, 0]) * dtc
+            integ[0] += (y[0] - sp_k[0]) * dtc
         for j in range(5):
             T_prev[j] = T_cmd[j]
         for i in range(4):
             n_prev[i] = n_meas[i]
+            T_pd_prev[i] = T_pd[i]
         # plant over the control interval with T_pd held
         for _ in range(sub):
-            rk4_step(s, Q_m, dt, P_plant, TH_plant, HD, work)
-    return math.nan if n_ticks == 0 else out[n_ticks - 1, 0]
+            rk4_advance(s, Q_m, dt, P_plant, TH_plant, HD, fp, k1, k2, k3, k4, tmp)
+    return n_ticks
+
+
+@njit(cache=True, error_model="numpy")
+def _itae_add(itae, j, t, e, prev, dtc, k):
+    """Trapezoid step of eq. (54) for channel ``j``; returns t |e| for the next step."""
+    cur = t * abs(e)
+    if k > 0:
+        itae[j] += 0.5 * (prev + cur) * dtc
+    return cur

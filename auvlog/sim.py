@@ -8,6 +8,7 @@ column's unit.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,15 @@ import numpy as np
 import pandas as pd
 
 from auvlog import __version__
-from auvlog.closed_loop import COLUMNS, MEASURED, N_COLUMNS, N_STATE, run_closed_loop
+from auvlog.closed_loop import (
+    COLUMNS,
+    MEASURED,
+    N_COLUMNS,
+    N_STATE,
+    bounds_violation,
+    out_of_bounds,
+    run_closed_loop,
+)
 from auvlog.controllers import CONTROLLERS
 from auvlog.controllers.smc import smc_gains
 from auvlog.controllers.ssc import ssc_gains
@@ -62,6 +71,17 @@ class SimResult:
         return write_table(self.frame, path, units=self.units, metadata={"simulation": self.metadata})
 
 
+def log_decimation(control_rate_hz: float, log_rate_hz: float | None) -> int:
+    """Control ticks per logged row for a log at ``log_rate_hz`` (None: every tick)."""
+    if log_rate_hz is None:
+        return 1
+    every = control_rate_hz / log_rate_hz if log_rate_hz > 0 else math.nan
+    if not (every >= 1 and abs(every - round(every)) < 1e-9):
+        raise ScenarioError(f"log rate must divide the control rate ({control_rate_hz:g} Hz), "
+                            f"got {log_rate_hz:g} Hz", field="log_rate_hz")
+    return round(every)
+
+
 def plant_vehicle(vehicle: Vehicle, scenario: Scenario) -> Vehicle:
     """The vehicle the plant simulates: the scenario may override the misalignment."""
     changes = {}
@@ -94,6 +114,7 @@ def simulate(
     gain_observer: str | None = None,
     plant: Vehicle | str | Path | None = None,
     esc_speed_noise_std: float | None = None,
+    log_rate_hz: float | None = None,
 ) -> SimResult:
     """Run ``controller`` (smc, ssc, smc-dob) on ``scenario``.
 
@@ -104,7 +125,10 @@ def simulate(
     observers keep ``vehicle``'s. ``noise`` adds the scenario's seeded measurement noise.
     ``esc_speed_noise_std`` [rev/s]: the ESC reads its own speed sensor with this noise,
     independent of the logged n (with ``noise``); None: the ESC reads the logged speed.
-    Returns the logged run (one row per control tick).
+    ``log_rate_hz`` (default: the control rate) decimates the log: one row every
+    control_rate / log_rate_hz ticks, which must be a whole number. Returns the logged run;
+    a run that loses control (plant state beyond ``closed_loop.BOUNDS``) stops there and
+    says when in ``metadata["lost_control_at_s"]`` (None when control held).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if controller not in CONTROLLERS:
@@ -138,18 +162,24 @@ def simulate(
             noise_arr[:, 14:] = rng.standard_normal((n_ticks, 4)) * esc_speed_noise_std
     if not noise or esc_speed_noise_std is None:
         noise_arr[:, 14:] = noise_arr[:, 10:14]
+    if out_of_bounds(s):
+        raise ScenarioError(f"initial state outside the simulator's bounds: {bounds_violation(s)}",
+                            path=sc.source, field="initial")
+    log_every = log_decimation(sc.control_rate_hz, log_rate_hz)
     xo = td_initial_state(s[:10])
     xg = np.zeros(8)
-    out = np.empty((n_ticks, N_COLUMNS))
+    out = np.empty(((n_ticks - 1) // log_every + 1, N_COLUMNS))
     gain_set = gain_observer or sc.gain_observer
-    run_closed_loop(
+    n_run = run_closed_loop(
         s, xo, xg, sp, noise_arr, sc.dt_s, sub, CONTROLLERS[controller], ff, sc.saturation,
         arrays.P, arrays.TH, nominal.P, nominal.TH, arrays.HD, nominal.pinvH,
         smc_gains(veh.control.smc), ssc_gains(veh.control.ssc),
         td_gains(veh.observers.td, sc.td_innovation), gain_gains(veh.observers.gain, gain_set),
-        veh.observers.gain.max_loss_fraction, H_MAX_OBSERVER, out,
+        veh.observers.gain.max_loss_fraction, H_MAX_OBSERVER, True, log_every, out, np.empty(0),
     )
-    frame = pd.DataFrame(out, columns=list(COLUMNS))
+    frame = pd.DataFrame(out[:(n_run - 1) // log_every + 1] if n_run else out[:0],
+                         columns=list(COLUMNS), copy=False)
+    lost = n_run < n_ticks
     meta = {
         "scenario": sc.name,
         "scenario_file": sc.source,
@@ -161,8 +191,11 @@ def simulate(
         "td_innovation": sc.td_innovation or veh.observers.td.innovation,
         "saturation": sc.saturation,
         "duration_s": dur,
+        "lost_control_at_s": float(t[n_run]) if lost else None,
+        "lost_control": bounds_violation(s) if lost else None,
         "dt_s": sc.dt_s,
         "control_rate_hz": sc.control_rate_hz,
+        "log_rate_hz": sc.control_rate_hz / log_every,
         "noise": bool(noise),
         "seed": used_seed,
         "vehicle": veh.name,

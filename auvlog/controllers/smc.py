@@ -16,7 +16,6 @@ import numpy as np
 from numba import njit
 
 from auvlog.angles import wrap_angle
-from auvlog.model.dynamics import free_accel
 from auvlog.model.params import M_Q, M_R, M_U, M_W
 from auvlog.vehicle import SmcGains
 
@@ -26,20 +25,20 @@ def smc_gains(g: SmcGains) -> np.ndarray:
     return np.array([g.k_u, g.k_psi, g.k_z, g.k_theta, *g.k])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def smc_control(y, sp, int_eu, d_hat, P, G, feedforward, f, out):
     """Commanded [X, Y, Z, M, N] (N, N m) into ``out``.
 
     ``y`` = [u, v, w, q, r, x, y, z, theta, psi]; ``sp`` a set-point row (SETPOINT_COLUMNS);
     ``int_eu`` = int e_u dt (m); ``d_hat`` = [d_1, d_3, d_4, d_5] estimates to cancel
-    (zeros for plain SMC); ``f`` a (5,) work array.
+    (zeros for plain SMC); ``f`` = ``free_accel`` at ``y``, the nominal terms f_i of eq. (12)
+    (computed once per tick by the caller, which shares them with the TD observer).
     """
-    u, v, w, q, r = y[0], y[1], y[2], y[3], y[4]
+    u, w, q, r = y[0], y[2], y[3], y[4]
     z, theta, psi = y[7], y[8], y[9]
     k_u, k_psi, k_z, k_th = G[0], G[1], G[2], G[3]
     k1, k2, k3, k4, k5, k6, k7, k8 = G[4], G[5], G[6], G[7], G[8], G[9], G[10], G[11]
     ff = 1.0 if feedforward else 0.0
-    free_accel(u, v, w, q, r, theta, P, f)
     ct, st = math.cos(theta), math.sin(theta)
 
     # surge: dS_1 = du - du_d + k_u e_u = -k_1 tanh S_1 - k_2 S_1

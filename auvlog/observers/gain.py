@@ -11,13 +11,12 @@ docs/model.md derives the designed gains in the vehicle file).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit
 
 from auvlog.model.params import J_M, TAU
 from auvlog.model.thruster import TWO_PI, motor_torque, shaft_accel
+from auvlog.observers.td import substeps
 from auvlog.vehicle import GainObserverGains
 
 
@@ -30,7 +29,7 @@ def gain_gains(g: GainObserverGains, which: str = "designed") -> np.ndarray:
     raise ValueError(f"gain set must be 'designed' or 'paper', got {which!r}")
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def gain_rhs(xg, Q_m, T_pd, esc_on_state, n0, n1, frac, P, TH, K, out):
     """Right-hand side of eq. (43) for the four thrusters; ``K`` = [p; m] (2, 4).
 
@@ -46,22 +45,14 @@ def gain_rhs(xg, Q_m, T_pd, esc_on_state, n0, n1, frac, P, TH, K, out):
         out[4 + i] = -xg[4 + i] / TH[TAU, i] + K[1, i] * e
 
 
-@njit(cache=True)
-def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work, esc_on_state=False):
-    """Advance ``xg`` in place over a sample interval ``dt`` (s) by RK4 sub-steps.
+@njit(cache=True, error_model="numpy")
+def gain_observer_advance(xg, Q, T_pd, n0, n1, n_sub, h, P, TH, K, k1, k2, k3, k4, tmp,
+                          esc_on_state):
+    """Advance ``xg`` in place by ``n_sub`` RK4 steps of ``h`` (s) over one sample interval.
 
-    The motor applies the motor law's torque for the held command ``T_pd`` (N) at the speed
-    measured at the start, ``n0``, held over the interval (a digital ESC at the sample rate:
-    exact on board, where the observer runs at the control rate). With ``esc_on_state`` the
-    torque follows the observer's own shaft speed instead (a continuous speed loop), which is
-    the better model when the samples are much slower than the ESC (a 10 Hz log of a 100 Hz
-    ESC). The measured speed goes linearly from ``n0`` to ``n1``. ``work`` is (6, 8) scratch.
+    ``Q`` (4,) the held motor torques (N m, unused with ``esc_on_state``); the measured speed
+    goes linearly from ``n0`` to ``n1``. ``k1``..``k4``, ``tmp`` are (8,) scratch arrays.
     """
-    n_sub = max(1, math.ceil(dt / h_max))
-    h = dt / n_sub
-    k1, k2, k3, k4, tmp, Q = work[0], work[1], work[2], work[3], work[4], work[5, :4]
-    for i in range(4):
-        Q[i] = motor_torque(T_pd[i], n0[i], P, TH, i)
     for s in range(n_sub):
         a = s / n_sub
         b = (s + 0.5) / n_sub
@@ -78,3 +69,22 @@ def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work, esc_on_state
         gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, c, P, TH, K, k4)
         for j in range(8):
             xg[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True, error_model="numpy")
+def gain_observer_step(xg, T_pd, n0, n1, dt, h_max, P, TH, K, work, esc_on_state=False):
+    """Advance ``xg`` in place over a sample interval ``dt`` (s) by RK4 sub-steps.
+
+    The motor applies the motor law's torque for the held command ``T_pd`` (N) at the speed
+    measured at the start, ``n0``, held over the interval (a digital ESC at the sample rate:
+    exact on board, where the observer runs at the control rate). With ``esc_on_state`` the
+    torque follows the observer's own shaft speed instead (a continuous speed loop), which is
+    the better model when the samples are much slower than the ESC (a 10 Hz log of a 100 Hz
+    ESC). The measured speed goes linearly from ``n0`` to ``n1``. ``work`` is (6, 8) scratch.
+    """
+    n_sub, h = substeps(dt, h_max)
+    Q = work[5, :4]
+    for i in range(4):
+        Q[i] = motor_torque(T_pd[i], n0[i], P, TH, i)
+    gain_observer_advance(xg, Q, T_pd, n0, n1, n_sub, h, P, TH, K, work[0], work[1],
+                          work[2], work[3], work[4], esc_on_state)

@@ -35,13 +35,13 @@ def td_gains(g: TdGains, innovation: str | None = None) -> np.ndarray:
     return np.array([*g.b, *g.R, *g.L, 1.0 if mode == "angle" else 0.0])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _phi(x, b):
     """|x|^b arctan(x), the TD nonlinearity of eq. (23)."""
     return abs(x) ** b * math.atan(x) if x != 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def td_rhs(xo, y, T, P, G, f, out):
     """Observer ODE right-hand side; ``y`` = measured [u, v, w, q, r, x, y, z, theta, psi],
     ``T`` = commanded [X, Y, Z, M, N]; ``f`` = the nominal terms ``free_accel`` at ``y``
@@ -72,16 +72,13 @@ def td_rhs(xo, y, T, P, G, f, out):
     out[9] = R5 * R5 * (-G[_L + 6] * _phi(e5, G[_B + 3]) - G[_L + 7] * _phi(xo[9] / R5, G[_B + 3]))
 
 
-@njit(cache=True)
-def td_observer_step(xo, y, T, dt, h_max, P, G, work):
-    """Advance ``xo`` in place over ``dt`` (s) with ``y`` and ``T`` held, by RK4 sub-steps.
+@njit(cache=True, error_model="numpy")
+def td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp):
+    """Advance ``xo`` in place by ``n_sub`` RK4 steps of ``h`` (s), ``y`` and ``T`` held.
 
-    ``work`` is a (6, 10) scratch array.
+    ``f`` = ``free_accel`` at ``y`` (eq. 12), computed once by the caller (the closed loop
+    shares it with the controller); ``k1``..``k4``, ``tmp`` are (10,) scratch arrays.
     """
-    n_sub = max(1, math.ceil(dt / h_max))
-    h = dt / n_sub
-    k1, k2, k3, k4, tmp, f = work[0], work[1], work[2], work[3], work[4], work[5]
-    free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
     for _ in range(n_sub):
         td_rhs(xo, y, T, P, G, f, k1)
         for j in range(_N):
@@ -95,6 +92,25 @@ def td_observer_step(xo, y, T, dt, h_max, P, G, work):
         td_rhs(tmp, y, T, P, G, f, k4)
         for j in range(_N):
             xo[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True, error_model="numpy")
+def substeps(dt, h_max):
+    """RK4 sub-steps over a sample interval ``dt`` (s): (count, length <= ``h_max``)."""
+    n_sub = max(1, math.ceil(dt / h_max))
+    return n_sub, dt / n_sub
+
+
+@njit(cache=True, error_model="numpy")
+def td_observer_step(xo, y, T, dt, h_max, P, G, work):
+    """Advance ``xo`` in place over ``dt`` (s) with ``y`` and ``T`` held, by RK4 sub-steps.
+
+    ``work`` is a (6, 10) scratch array.
+    """
+    n_sub, h = substeps(dt, h_max)
+    f = work[5]
+    free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
+    td_observer_advance(xo, y, T, f, n_sub, h, P, G, work[0], work[1], work[2], work[3], work[4])
 
 
 def td_initial_state(y: np.ndarray) -> np.ndarray:
