@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from auvlog.angles import wrap_angle
 from auvlog.controllers.smc import smc_control
@@ -310,3 +310,31 @@ def _itae_add(itae, j, t, e, prev, dtc, k):
     if k > 0:
         itae[j] += 0.5 * (prev + cur) * dtc
     return cur
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def run_itae_batch(s0, xo0, sp, noise, dt, sub, controller, feedforward, saturate, P_plants,
+                   TH_plants, HDs, P, TH, pinvH, G_smc, G_ssc, G_td, K_gain, max_loss_fraction,
+                   h_max, itae, ticks):
+    """One closed loop per true vehicle d (``P_plants[d]``, ``TH_plants[d]``, ``HDs[d]``),
+    from plant state ``s0`` and TD observer state ``xo0``, in parallel over draws (prange);
+    no frame is logged.
+
+    ``noise`` (draws, ticks, 18), or (1, ticks, 18) shared by every draw. ``itae[d]`` (4,)
+    receives eq. (54) of u, psi, theta, z as :func:`run_closed_loop` accumulates it and
+    ``ticks[d]`` the ticks run (fewer than ``sp.shape[0]``: control lost). The observers run
+    only under smc-dob, the one controller that reads them.
+    """
+    no_rows = np.empty((0, N_COLUMNS))
+    for d in prange(P_plants.shape[0]):
+        s = s0.copy()
+        xo = xo0.copy()
+        xg = np.zeros(8)
+        acc = np.zeros(4)
+        nz = noise[d] if noise.shape[0] > 1 else noise[0]
+        ticks[d] = run_closed_loop(s, xo, xg, sp, nz, dt, sub, controller, feedforward, saturate,
+                                   P_plants[d], TH_plants[d], P, TH, HDs[d], pinvH, G_smc, G_ssc,
+                                   G_td, K_gain, max_loss_fraction, h_max, controller == 2, 1,
+                                   no_rows, acc)
+        for j in range(4):
+            itae[d, j] = acc[j]

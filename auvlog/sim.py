@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
+import numba
 import numpy as np
 import pandas as pd
 
@@ -25,12 +27,13 @@ from auvlog.closed_loop import (
     bounds_violation,
     out_of_bounds,
     run_closed_loop,
+    run_itae_batch,
 )
 from auvlog.controllers import CONTROLLERS
 from auvlog.controllers.smc import smc_gains
 from auvlog.controllers.ssc import ssc_gains
 from auvlog.errors import ScenarioError
-from auvlog.model.params import pack
+from auvlog.model.params import ModelArrays, pack
 from auvlog.observers.gain import gain_gains
 from auvlog.observers.td import td_gains, td_initial_state
 from auvlog.scenario import Scenario, load_scenario
@@ -101,6 +104,97 @@ def resolve_vehicle(scenario: Scenario, vehicle: Vehicle | str | Path | None) ->
     return load_vehicle(vehicle)
 
 
+@dataclass(frozen=True)
+class _Setup:
+    """What one scenario, controller and nominal vehicle give every run of a study."""
+
+    sc: Scenario
+    veh: Vehicle
+    controller: str
+    uncertainty: bool
+    feedforward: bool
+    gain_set: str
+    duration_s: float
+    sub: int
+    t: np.ndarray
+    sp: np.ndarray
+    s0: np.ndarray
+    nominal: ModelArrays
+    gains: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+    def plant_arrays(self, plant: Vehicle) -> ModelArrays:
+        """The packed true vehicle: misalignment and loss truth on with ``uncertainty``."""
+        return pack(plant_vehicle(plant, self.sc), misalignment=self.uncertainty,
+                    loss=self.uncertainty)
+
+    def noise(self, seed: int, esc_speed_noise_std: float | None = None) -> np.ndarray:
+        """(ticks, 18) seeded measurement noise, columns as ``run_closed_loop`` reads them."""
+        n_ticks = len(self.t)
+        arr = np.zeros((n_ticks, 18))
+        rng = np.random.default_rng(seed)
+        std = np.array([self.sc.noise_std.get(c, 0.0) for c in MEASURED]
+                       + [self.sc.noise_std.get("n", 0.0)] * 4)
+        arr[:, :14] = rng.standard_normal((n_ticks, 14)) * std
+        if esc_speed_noise_std is None:
+            arr[:, 14:] = arr[:, 10:14]
+        else:
+            arr[:, 14:] = rng.standard_normal((n_ticks, 4)) * esc_speed_noise_std
+        return arr
+
+    def metadata(self) -> dict[str, Any]:
+        """The settings every run of this setup shares."""
+        return {
+            "scenario": self.sc.name,
+            "scenario_file": self.sc.source,
+            "controller": self.controller,
+            "uncertainty": bool(self.uncertainty),
+            "feedforward": bool(self.feedforward),
+            "control_law": "set-point derivatives fed forward" if self.feedforward
+            else "eq. (20) form",
+            "gain_observer": self.gain_set,
+            "td_innovation": self.sc.td_innovation or self.veh.observers.td.innovation,
+            "saturation": self.sc.saturation,
+            "duration_s": self.duration_s,
+            "dt_s": self.sc.dt_s,
+            "control_rate_hz": self.sc.control_rate_hz,
+            "vehicle": self.veh.name,
+            "vehicle_file": self.veh.source,
+        }
+
+
+def _setup(scenario: Scenario | str | Path, controller: str, vehicle: Vehicle | str | Path | None,
+           uncertainty: bool | None, duration_s: float | None, feedforward: bool | None = None,
+           gain_observer: str | None = None) -> _Setup:
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if controller not in CONTROLLERS:
+        raise ScenarioError(f"unknown controller {controller!r}, expected one of "
+                            f"{', '.join(CONTROLLERS)}", field="controller")
+    veh = resolve_vehicle(sc, vehicle)
+    dur = sc.duration_s if duration_s is None else float(duration_s)
+    if not dur > 0:
+        raise ScenarioError(f"duration must be > 0 s, got {dur}", field="duration")
+    sub = round(1.0 / (sc.control_rate_hz * sc.dt_s))
+    t = np.arange(round(dur / (sub * sc.dt_s)) + 1) * (sub * sc.dt_s)
+    s0 = np.zeros(N_STATE)
+    for j, name in enumerate(MEASURED):
+        s0[j] = sc.initial.get(name, 0.0)
+    if out_of_bounds(s0):
+        raise ScenarioError(f"initial state outside the simulator's bounds: {bounds_violation(s0)}",
+                            path=sc.source, field="initial")
+    gain_set = gain_observer or sc.gain_observer
+    return _Setup(
+        sc=sc, veh=veh, controller=controller,
+        uncertainty=sc.uncertainty if uncertainty is None else uncertainty,
+        feedforward=sc.feedforward if feedforward is None else feedforward,
+        gain_set=gain_set, duration_s=dur, sub=sub, t=t,
+        sp=np.ascontiguousarray(sc.setpoint_table(t)), s0=s0,
+        nominal=pack(veh, misalignment=False, loss=False),
+        gains=(smc_gains(veh.control.smc), ssc_gains(veh.control.ssc),
+               td_gains(veh.observers.td, sc.td_innovation),
+               gain_gains(veh.observers.gain, gain_set)),
+    )
+
+
 def simulate(
     scenario: Scenario | str | Path,
     controller: str = "smc-dob",
@@ -126,86 +220,128 @@ def simulate(
     ``esc_speed_noise_std`` [rev/s]: the ESC reads its own speed sensor with this noise,
     independent of the logged n (with ``noise``); None: the ESC reads the logged speed.
     ``log_rate_hz`` (default: the control rate) decimates the log: one row every
-    control_rate / log_rate_hz ticks, which must be a whole number. Returns the logged run;
-    a run that loses control (plant state beyond ``closed_loop.BOUNDS``) stops there and
-    says when in ``metadata["lost_control_at_s"]`` (None when control held).
+    control_rate / log_rate_hz ticks, which must be a whole number. Under smc and ssc the
+    observers still run, unused by the controller, so that their logged estimates are
+    what they would estimate on board. Returns the logged run; a run that loses control
+    (plant state beyond ``closed_loop.BOUNDS``) stops there and says when in
+    ``metadata["lost_control_at_s"]`` (None when control held).
     """
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    if controller not in CONTROLLERS:
-        raise ScenarioError(f"unknown controller {controller!r}, expected one of "
-                            f"{', '.join(CONTROLLERS)}", field="controller")
-    veh = resolve_vehicle(sc, vehicle)
-    unc = sc.uncertainty if uncertainty is None else uncertainty
-    ff = sc.feedforward if feedforward is None else feedforward
-    dur = sc.duration_s if duration_s is None else float(duration_s)
-    if not dur > 0:
-        raise ScenarioError(f"duration must be > 0 s, got {dur}", field="duration")
+    st = _setup(scenario, controller, vehicle, uncertainty, duration_s, feedforward, gain_observer)
+    sc, veh = st.sc, st.veh
     true_veh = veh if plant is None else (plant if isinstance(plant, Vehicle) else load_vehicle(plant))
-    arrays = pack(plant_vehicle(true_veh, sc), misalignment=unc, loss=unc)
-    nominal = pack(veh, misalignment=False, loss=False)
-    sub = round(1.0 / (sc.control_rate_hz * sc.dt_s))
-    dtc = sub * sc.dt_s
-    n_ticks = round(dur / dtc) + 1
-    t = np.arange(n_ticks) * dtc
-    sp = np.ascontiguousarray(sc.setpoint_table(t))
-
-    s = np.zeros(N_STATE)
-    for j, name in enumerate(MEASURED):
-        s[j] = sc.initial.get(name, 0.0)
-    noise_arr = np.zeros((n_ticks, 18))
+    arrays = st.plant_arrays(true_veh)
+    n_ticks = len(st.t)
     used_seed = sc.seed if seed is None else seed
-    if noise:
-        rng = np.random.default_rng(used_seed)
-        std = np.array([sc.noise_std.get(c, 0.0) for c in MEASURED] + [sc.noise_std.get("n", 0.0)] * 4)
-        noise_arr[:, :14] = rng.standard_normal((n_ticks, 14)) * std
-        if esc_speed_noise_std is not None:
-            noise_arr[:, 14:] = rng.standard_normal((n_ticks, 4)) * esc_speed_noise_std
-    if not noise or esc_speed_noise_std is None:
-        noise_arr[:, 14:] = noise_arr[:, 10:14]
-    if out_of_bounds(s):
-        raise ScenarioError(f"initial state outside the simulator's bounds: {bounds_violation(s)}",
-                            path=sc.source, field="initial")
+    noise_arr = st.noise(used_seed, esc_speed_noise_std) if noise else np.zeros((n_ticks, 18))
     log_every = log_decimation(sc.control_rate_hz, log_rate_hz)
+    s = st.s0.copy()
     xo = td_initial_state(s[:10])
     xg = np.zeros(8)
     out = np.empty(((n_ticks - 1) // log_every + 1, N_COLUMNS))
-    gain_set = gain_observer or sc.gain_observer
     n_run = run_closed_loop(
-        s, xo, xg, sp, noise_arr, sc.dt_s, sub, CONTROLLERS[controller], ff, sc.saturation,
-        arrays.P, arrays.TH, nominal.P, nominal.TH, arrays.HD, nominal.pinvH,
-        smc_gains(veh.control.smc), ssc_gains(veh.control.ssc),
-        td_gains(veh.observers.td, sc.td_innovation), gain_gains(veh.observers.gain, gain_set),
-        veh.observers.gain.max_loss_fraction, H_MAX_OBSERVER, True, log_every, out, np.empty(0),
+        s, xo, xg, st.sp, noise_arr, sc.dt_s, st.sub, CONTROLLERS[controller], st.feedforward,
+        sc.saturation, arrays.P, arrays.TH, st.nominal.P, st.nominal.TH, arrays.HD,
+        st.nominal.pinvH, *st.gains, veh.observers.gain.max_loss_fraction, H_MAX_OBSERVER,
+        True, log_every, out, np.empty(0),
     )
     frame = pd.DataFrame(out[:(n_run - 1) // log_every + 1] if n_run else out[:0],
                          columns=list(COLUMNS), copy=False)
     lost = n_run < n_ticks
     meta = {
-        "scenario": sc.name,
-        "scenario_file": sc.source,
-        "controller": controller,
-        "uncertainty": bool(unc),
-        "feedforward": bool(ff),
-        "control_law": "set-point derivatives fed forward" if ff else "eq. (20) form",
-        "gain_observer": gain_set,
-        "td_innovation": sc.td_innovation or veh.observers.td.innovation,
-        "saturation": sc.saturation,
-        "duration_s": dur,
-        "lost_control_at_s": float(t[n_run]) if lost else None,
+        **st.metadata(),
+        "lost_control_at_s": float(st.t[n_run]) if lost else None,
         "lost_control": bounds_violation(s) if lost else None,
-        "dt_s": sc.dt_s,
-        "control_rate_hz": sc.control_rate_hz,
         "log_rate_hz": sc.control_rate_hz / log_every,
         "noise": bool(noise),
         "seed": used_seed,
-        "vehicle": veh.name,
-        "vehicle_file": veh.source,
         "plant_vehicle_file": true_veh.source,
         "esc_speed_sensor": "logged n" if esc_speed_noise_std is None or not noise
         else f"own, noise std {esc_speed_noise_std:g} rev/s",
         "auvlog_version": __version__,
     }
     return SimResult(frame=frame, metadata=meta)
+
+
+@dataclass(frozen=True)
+class ItaeBatch:
+    """ITAE (eq. 54) of a batch of closed-loop runs, one row per plant.
+
+    ``itae`` (n, 4): u [m/s s^2], psi, theta [rad s^2], z [m s^2], as
+    :func:`auvlog.metrics.itae_table` of the run's frame; NaN rows where control was lost.
+    ``lost_control_at_s`` (n,): when the plant state left ``closed_loop.BOUNDS`` (NaN where
+    control held).
+    """
+
+    itae: np.ndarray
+    lost_control_at_s: np.ndarray
+    metadata: dict[str, Any]
+
+    CHANNELS: ClassVar[tuple[str, ...]] = ("u", "psi", "theta", "z")
+
+
+NOISE_CHUNK = 8
+"""Draws whose noise is generated and run together when ``noise`` is on (memory bound)."""
+
+
+def simulate_itae(
+    scenario: Scenario | str | Path,
+    controller: str,
+    plants: Sequence[Vehicle],
+    *,
+    vehicle: Vehicle | str | Path | None = None,
+    seeds: Sequence[int] | None = None,
+    noise: bool = False,
+    uncertainty: bool | None = None,
+    duration_s: float | None = None,
+) -> ItaeBatch:
+    """ITAE of ``controller`` on ``scenario`` for each true vehicle in ``plants`` (Monte Carlo).
+
+    Each draw is the run ``simulate(scenario, controller, vehicle=vehicle, plant=p,
+    noise=noise, seed=seeds[i], uncertainty=uncertainty, duration_s=duration_s)`` would
+    make, with eq. (54) accumulated in the compiled loop instead of a frame built: one
+    compiled call runs all draws, in parallel over draws with numba's threads
+    (``numba.set_num_threads``). ``seeds`` (default: the scenario's, for every draw) seed
+    the measurement noise when ``noise`` is on. Under smc and ssc the observers, which the
+    controller does not read, are not run.
+    """
+    st = _setup(scenario, controller, vehicle, uncertainty, duration_s)
+    n = len(plants)
+    if seeds is not None and len(seeds) != n:
+        raise ScenarioError(f"{len(seeds)} seeds for {n} plants", field="seeds")
+    used_seeds = [st.sc.seed] * n if seeds is None else [int(x) for x in seeds]
+    packed = [st.plant_arrays(p) for p in plants]
+    P_pl = np.array([a.P for a in packed]).reshape(n, -1)
+    TH_pl = np.array([a.TH for a in packed]).reshape(n, *st.nominal.TH.shape)
+    HD_pl = np.array([a.HD for a in packed]).reshape(n, *st.nominal.HD.shape)
+    itae = np.full((n, 4), np.nan)
+    ticks = np.zeros(n, dtype=np.int64)
+    n_ticks = len(st.t)
+    zero = np.zeros((1, n_ticks, 18))
+    step = NOISE_CHUNK if noise else max(n, 1)
+    for a in range(0, n, step):
+        b = min(n, a + step)
+        nz = np.stack([st.noise(x) for x in used_seeds[a:b]]) if noise else zero
+        run_itae_batch(
+            st.s0, td_initial_state(st.s0[:10]), st.sp, nz, st.sc.dt_s, st.sub,
+            CONTROLLERS[controller], st.feedforward, st.sc.saturation, P_pl[a:b], TH_pl[a:b],
+            HD_pl[a:b], st.nominal.P, st.nominal.TH,
+            st.nominal.pinvH, *st.gains, st.veh.observers.gain.max_loss_fraction,
+            H_MAX_OBSERVER, itae[a:b], ticks[a:b],
+        )
+    lost = ticks < n_ticks
+    itae[lost] = np.nan
+    lost_at = np.where(lost, st.t[np.minimum(ticks, n_ticks - 1)], np.nan)
+    meta = {
+        **st.metadata(),
+        "draws": n,
+        "noise": bool(noise),
+        "seeds": used_seeds if noise else None,
+        "plant_vehicle_files": [p.source for p in plants],
+        "itae_units": {"u": "m/s*s^2", "psi": "rad*s^2", "theta": "rad*s^2", "z": "m*s^2"},
+        "numba_threads": numba.get_num_threads(),
+        "auvlog_version": __version__,
+    }
+    return ItaeBatch(itae=itae, lost_control_at_s=lost_at, metadata=meta)
 
 
 def with_duration(scenario: Scenario, duration_s: float) -> Scenario:
