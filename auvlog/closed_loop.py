@@ -59,7 +59,7 @@ BOUNDS = {"u": MAX_SPEED_M_S, "v": MAX_SPEED_M_S, "w": MAX_SPEED_M_S, "q": MAX_R
 """State -> the bound (SI) beyond which a run has lost control."""
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def plant_rhs(s, Q_m, P, TH, HD, f, ds):
     """ds/dt of the plant: eqs. (3), (4), (38), (41) and the loss truth model."""
     u, v, w, q, r = s[0], s[1], s[2], s[3], s[4]
@@ -92,7 +92,7 @@ def plant_rhs(s, Q_m, P, TH, HD, f, ds):
         ds[5 + j] = f[j]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def rk4_advance(s, Q_m, dt, P, TH, HD, f, k1, k2, k3, k4, tmp):
     """One classical RK4 step of the plant with motor torques ``Q_m`` held.
 
@@ -118,7 +118,7 @@ def rk4_step(s, Q_m, dt, P, TH, HD, work):
     rk4_advance(s, Q_m, dt, P, TH, HD, work[5, :5], work[0], work[1], work[2], work[3], work[4])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def out_of_bounds(s):
     """True if any plant state is non-finite or a speed, rate or the pitch is beyond BOUNDS."""
     for j in range(N_STATE):
@@ -144,7 +144,7 @@ def bounds_violation(s: np.ndarray) -> str:
     return ""
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _log_row(row, t, y, s, n_meas, T_pd, Q_m, T_cmd, xg, d_hat, sp_k, TH_plant, HD):
     """Write one row of ``COLUMNS``."""
     row[0] = t
@@ -218,6 +218,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     n_meas = np.empty(4)
     n_esc = np.empty(4)
     n_prev = np.zeros(4)
+    n_esc_prev = np.zeros(4)
     T_cmd = np.zeros(5)
     T_prev = np.zeros(5)
     T_pd = np.zeros(4)
@@ -250,7 +251,9 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
         if observers and k > 0:
             td_observer_advance(xo, y, T_prev, f, n_sub, h, P, G_td, k1, k2, k3, k4, tmp)
             for i in range(4):
-                Q_obs[i] = motor_torque(T_pd_prev[i], n_prev[i], P, TH, i)
+                # the ESC's torque of the last tick, unless it read its own speed sensor
+                Q_obs[i] = Q_m[i] if n_esc_prev[i] == n_prev[i] else motor_torque(
+                    T_pd_prev[i], n_prev[i], P, TH, i)
             gain_observer_advance(xg, Q_obs, T_pd_prev, n_prev, n_meas, n_sub, h, P, TH, K_gain,
                                   k1, k2, k3, k4, tmp, False)
         d_hat[0], d_hat[1], d_hat[2], d_hat[3] = xo[1], xo[3], xo[6], xo[9]
@@ -296,6 +299,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
             T_prev[j] = T_cmd[j]
         for i in range(4):
             n_prev[i] = n_meas[i]
+            n_esc_prev[i] = n_esc[i]
             T_pd_prev[i] = T_pd[i]
         # plant over the control interval with T_pd held
         for _ in range(sub):
@@ -303,7 +307,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     return n_ticks
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _itae_add(itae, j, t, e, prev, dtc, k):
     """Trapezoid step of eq. (54) for channel ``j``; returns t |e| for the next step."""
     cur = t * abs(e)

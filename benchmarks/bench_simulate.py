@@ -1,53 +1,100 @@
-"""Closed-loop RK4 steps per second: compiled kernel vs the same code as plain Python.
+"""Closed-loop plant steps per second: the compiled kernel vs the same code as plain Python.
 
-SMC with both observers, plant RK4 at 10 ms, control and observers at 100 Hz, the paper's
-eq. (53) scenario. The plain baseline runs the identical kernel with NUMBA_DISABLE_JIT=1
-in a subprocess, in the same run. Ends with one RESULT line.
+The paper's eq. (53) scenario, 600 s: SMC with both observers (smc-dob), plant RK4 at 10 ms,
+control and observers at 100 Hz (60,000 plant steps a run). Measured, medians of several
+runs in this process:
+
+* ``steps_per_s``: ``simulate`` end to end (frame of one row per tick), wall clock;
+  ``cpu_steps_per_s`` the same runs in process CPU time (less sensitive to a loaded machine);
+* ``log1hz_steps_per_s``: ``simulate(..., log_rate_hz=1)``, the kernel with a decimated log;
+* ``batched_steps_per_s``: ``simulate_itae`` over ``DRAWS`` plant draws on one thread, and
+  ``batched_par_steps_per_s`` on all of numba's threads (prange over draws).
+
+The baseline runs the identical kernel with NUMBA_DISABLE_JIT=1 in a subprocess, in the
+same run. Ends with one RESULT line, with the 1-minute load average.
 """
 
 from __future__ import annotations
 
 import os
+import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "paper-eq53.toml"
+DURATION_S = 600.0
+DRAWS = 8
 
 
-def steps_per_second(duration_s: float, repeats: int) -> float:
-    from auvlog.scenario import load_scenario
+def timed(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median wall and CPU seconds of ``fn()`` over ``repeats`` calls."""
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def plain_steps_per_second(duration_s: float) -> float:
     from auvlog.sim import simulate
 
-    sc = load_scenario(SCENARIO)
-    simulate(sc, "smc-dob", duration_s=1.0)  # warm-up (compile or load the cache)
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        run = simulate(sc, "smc-dob", duration_s=duration_s)
-        best = min(best, time.perf_counter() - t0)
-    steps = round(duration_s / sc.dt_s)
-    assert len(run.frame) == steps + 1
-    return steps / best
+    t0 = time.perf_counter()
+    run = simulate(SCENARIO, "smc-dob", duration_s=duration_s)
+    assert len(run.frame) == round(duration_s / 0.01) + 1
+    return round(duration_s / 0.01) / (time.perf_counter() - t0)
 
 
 def main() -> None:
-    if len(sys.argv) > 1 and sys.argv[1] == "--plain":
-        print(steps_per_second(float(sys.argv[2]), 1))
+    if len(sys.argv) > 2 and sys.argv[1] == "--plain":
+        print(plain_steps_per_second(float(sys.argv[2])))
         return
-    compiled = steps_per_second(600.0, 5)
+    import numba
+
+    from auvlog.scenario import load_scenario
+    from auvlog.sim import simulate, simulate_itae
+    from auvlog.vehicle import load_vehicle
+
+    sc = load_scenario(SCENARIO)
+    steps = round(DURATION_S / sc.dt_s)
+    veh = load_vehicle(REPO / "vehicles" / "auv-r.toml")
+    plants = [veh.with_values(thrusters={"C_n": tuple((0.9 + 0.02 * d) * c for c in veh.thrusters.C_n)})
+              for d in range(DRAWS)]
+    simulate(sc, "smc-dob", duration_s=1.0)  # warm-up (compile or load the cache)
+    simulate_itae(sc, "smc-dob", plants[:1], duration_s=1.0)
+    run = simulate(sc, "smc-dob", duration_s=DURATION_S)
+    assert len(run.frame) == steps + 1 and run.metadata["lost_control_at_s"] is None
+    wall, cpu = timed(lambda: simulate(sc, "smc-dob", duration_s=DURATION_S), 7)
+    wall_1hz, _ = timed(lambda: simulate(sc, "smc-dob", duration_s=DURATION_S, log_rate_hz=1.0), 7)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    wall_b1, _ = timed(lambda: simulate_itae(sc, "smc-dob", plants, duration_s=DURATION_S), 3)
+    numba.set_num_threads(threads)
+    wall_bn, _ = timed(lambda: simulate_itae(sc, "smc-dob", plants, duration_s=DURATION_S), 3)
+
     env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
-    out = subprocess.run([sys.executable, __file__, "--plain", "5.0"], env=env, check=True,
+    out = subprocess.run([sys.executable, __file__, "--plain", "3.0"], env=env, check=True,
                          capture_output=True, text=True)
     plain = float(out.stdout.strip().splitlines()[-1])
-    ratio = compiled / plain
-    print(f"compiled: {compiled:,.0f} closed-loop steps/s "
-          f"(600 s of eq. 53 at 10 ms in {60000 / compiled:.3f} s)")
+    load1 = os.getloadavg()[0]
+    compiled = steps / wall
+    batched_1, batched_n = DRAWS * steps / wall_b1, DRAWS * steps / wall_bn
+    print(f"simulate, 600 s of eq. 53 (smc-dob): {compiled:,.0f} steps/s wall "
+          f"({wall:.3f} s a run), {steps / cpu:,.0f} steps/s CPU")
+    print(f"simulate, log at 1 Hz: {steps / wall_1hz:,.0f} steps/s wall")
+    print(f"simulate_itae, {DRAWS} draws: {batched_1:,.0f} steps/s on 1 thread, "
+          f"{batched_n:,.0f} on {threads} ({wall_bn / DRAWS:.3f} s a draw)")
     print(f"plain Python (same kernel, NUMBA_DISABLE_JIT=1): {plain:,.0f} steps/s")
-    print(f"ratio: {ratio:.0f}x")
-    print(f"RESULT steps_per_s={compiled:.0f} baseline_steps_per_s={plain:.0f} ratio={ratio:.1f}")
+    print(f"load average (1 min): {load1:.2f} on {os.cpu_count()} cores")
+    print(f"RESULT steps_per_s={compiled:.0f} baseline_steps_per_s={plain:.0f} "
+          f"ratio={compiled / plain:.1f} cpu_steps_per_s={steps / cpu:.0f} "
+          f"log1hz_steps_per_s={steps / wall_1hz:.0f} batched_steps_per_s={batched_1:.0f} "
+          f"batched_par_steps_per_s={batched_n:.0f} threads={threads} load1={load1:.2f}")
 
 
 if __name__ == "__main__":

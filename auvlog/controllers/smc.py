@@ -25,7 +25,7 @@ def smc_gains(g: SmcGains) -> np.ndarray:
     return np.array([g.k_u, g.k_psi, g.k_z, g.k_theta, *g.k])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def smc_control(y, sp, int_eu, d_hat, P, G, feedforward, f, out):
     """Commanded [X, Y, Z, M, N] (N, N m) into ``out``.
 

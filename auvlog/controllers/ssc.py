@@ -26,13 +26,13 @@ def ssc_gains(g: SscGains) -> np.ndarray:
     return np.array([*g.F_max, *g.k1, *g.k2, *g.ki])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _splane(e, de, ie, G, j):
     x = G[4 + j] * e + G[8 + j] * de + G[12 + j] * ie
     return -G[j] * (2.0 / (1.0 + math.exp(-x)) - 1.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def ssc_control(y, sp, integ, G, feedforward, out):
     """Commanded [X, Y, Z, M, N] into ``out``; ``integ`` = [int e_u, int e_z]."""
     u, w, q, r = y[0], y[2], y[3], y[4]
@@ -46,7 +46,7 @@ def ssc_control(y, sp, integ, G, feedforward, out):
     out[4] = _splane(wrap_angle(psi - sp[2]), r / ct - ff * sp[3], 0.0, G, 3)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def clamp_integral(value, ki):
     """Anti-windup: keep |ki * value| <= INTEGRAL_CLAMP."""
     if ki <= 0.0:

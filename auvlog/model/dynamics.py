@@ -45,7 +45,7 @@ from auvlog.model.params import M_Q as M_Q_
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def free_accel(u, v, w, q, r, theta, P, out):
     """Accelerations of eq. (4) with zero control force: the nominal terms f_1..f_5 (eq. 12).
 
@@ -69,7 +69,7 @@ def free_accel(u, v, w, q, r, theta, P, out):
     out[4] = (P[N_UV] * u * v + P[N_VV] * v * abs(v) + P[N_UR] * u * r) / P[M_R]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def kinematics(u, v, w, q, r, theta, psi, out):
     """Eq. (3): ``out`` (5,) receives [dx, dy, dz, dtheta, dpsi]."""
     ct, st = math.cos(theta), math.sin(theta)

@@ -32,19 +32,19 @@ from auvlog.model.params import (
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def thrust(n, TH, i):
     """Eq. (38): F = C_n n|n| (N), written n|n| so reverse thrust has its sign."""
     return TH[C_N, i] * n * abs(n)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def speed_reference(T_pd, TH, i):
     """Shaft speed (rev/s) that delivers ``T_pd`` (N) by eq. (38): sgn(T) sqrt(|T| / C_n)."""
     return math.copysign(math.sqrt(abs(T_pd) / TH[C_N, i]), T_pd)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def motor_torque(T_pd, n, P, TH, i):
     """Motor command moment Q_m (N m) for commanded thrust ``T_pd`` (N) at shaft speed ``n``.
 
@@ -62,7 +62,7 @@ def motor_torque(T_pd, n, P, TH, i):
     return Q
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def shaft_accel(Q_m, n, loss, TH, i):
     """Eq. (41): dn/dt = (Q_m - K_1 n|n| - K_2 Delta_T - 2 pi K_n n) / (2 pi J_m), rev/s^2."""
     return (Q_m - TH[K_1, i] * n * abs(n) - TH[K_2, i] * loss - TWO_PI * TH[K_N, i] * n) / (
@@ -70,20 +70,20 @@ def shaft_accel(Q_m, n, loss, TH, i):
     )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def loss_truth_rate(loss, n, u, P, TH, i):
     """Simulator truth: dDelta/dt = (lam(u) C_n n|n| - Delta) / tau, lam = lam0 + lam1 |u|."""
     lam = P[LAM0] + P[LAM1] * abs(u)
     return (lam * thrust(n, TH, i) - loss) / TH[TAU, i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def motor_current(Q_m, TH, i):
     """DC motor: I = Q_m / K_t (A), with K_t = K_e in SI."""
     return Q_m / TH[K_E, i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def motor_voltage(Q_m, n, TH, i):
     """DC motor: V = R_a I + K_e 2 pi n (V)."""
     return TH[R_A, i] * motor_current(Q_m, TH, i) + TH[K_E, i] * TWO_PI * n

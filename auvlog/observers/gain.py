@@ -29,7 +29,7 @@ def gain_gains(g: GainObserverGains, which: str = "designed") -> np.ndarray:
     raise ValueError(f"gain set must be 'designed' or 'paper', got {which!r}")
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def gain_rhs(xg, Q_m, T_pd, esc_on_state, n0, n1, frac, P, TH, K, out):
     """Right-hand side of eq. (43) for the four thrusters; ``K`` = [p; m] (2, 4).
 
@@ -45,7 +45,7 @@ def gain_rhs(xg, Q_m, T_pd, esc_on_state, n0, n1, frac, P, TH, K, out):
         out[4 + i] = -xg[4 + i] / TH[TAU, i] + K[1, i] * e
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def gain_observer_advance(xg, Q, T_pd, n0, n1, n_sub, h, P, TH, K, k1, k2, k3, k4, tmp,
                           esc_on_state):
     """Advance ``xg`` in place by ``n_sub`` RK4 steps of ``h`` (s) over one sample interval.

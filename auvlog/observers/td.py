@@ -35,7 +35,7 @@ def td_gains(g: TdGains, innovation: str | None = None) -> np.ndarray:
     return np.array([*g.b, *g.R, *g.L, 1.0 if mode == "angle" else 0.0])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _phi(x, b):
     """|x|^b arctan(x), the TD nonlinearity of eq. (23)."""
     return abs(x) ** b * math.atan(x) if x != 0.0 else 0.0
@@ -46,6 +46,12 @@ def td_rhs(xo, y, T, P, G, f, out):
     """Observer ODE right-hand side; ``y`` = measured [u, v, w, q, r, x, y, z, theta, psi],
     ``T`` = commanded [X, Y, Z, M, N]; ``f`` = the nominal terms ``free_accel`` at ``y``
     (eq. 12), which the caller computes once per interval since ``y`` is held."""
+    _td_rhs(xo, y, math.cos(y[8]), T, P, G, f, out)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _td_rhs(xo, y, ct, T, P, G, f, out):
+    """:func:`td_rhs` with ``ct`` = cos(theta) of ``y``, held with ``y`` over an interval."""
     u, w, q, r = y[0], y[2], y[3], y[4]
     theta, psi = y[8], y[9]
     angle = G[_INNOV] == 1.0
@@ -65,31 +71,32 @@ def td_rhs(xo, y, T, P, G, f, out):
     R4 = G[_R + 2]
     out[6] = R4 * R4 * (-G[_L + 4] * _phi(e4, G[_B + 2]) - G[_L + 5] * _phi(xo[6] / R4, G[_B + 2]))
     # eq. (32): yaw
-    out[7] = xo[8] / math.cos(theta)
+    out[7] = xo[8] / ct
     out[8] = f[4] + (T[4] + xo[9]) / P[M_R]
     e5 = wrap_angle(xo[7] - psi) if angle else xo[8] - r
     R5 = G[_R + 3]
     out[9] = R5 * R5 * (-G[_L + 6] * _phi(e5, G[_B + 3]) - G[_L + 7] * _phi(xo[9] / R5, G[_B + 3]))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp):
     """Advance ``xo`` in place by ``n_sub`` RK4 steps of ``h`` (s), ``y`` and ``T`` held.
 
     ``f`` = ``free_accel`` at ``y`` (eq. 12), computed once by the caller (the closed loop
     shares it with the controller); ``k1``..``k4``, ``tmp`` are (10,) scratch arrays.
     """
+    ct = math.cos(y[8])
     for _ in range(n_sub):
-        td_rhs(xo, y, T, P, G, f, k1)
+        _td_rhs(xo, y, ct, T, P, G, f, k1)
         for j in range(_N):
             tmp[j] = xo[j] + 0.5 * h * k1[j]
-        td_rhs(tmp, y, T, P, G, f, k2)
+        _td_rhs(tmp, y, ct, T, P, G, f, k2)
         for j in range(_N):
             tmp[j] = xo[j] + 0.5 * h * k2[j]
-        td_rhs(tmp, y, T, P, G, f, k3)
+        _td_rhs(tmp, y, ct, T, P, G, f, k3)
         for j in range(_N):
             tmp[j] = xo[j] + h * k3[j]
-        td_rhs(tmp, y, T, P, G, f, k4)
+        _td_rhs(tmp, y, ct, T, P, G, f, k4)
         for j in range(_N):
             xo[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
