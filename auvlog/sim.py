@@ -310,9 +310,9 @@ def simulate_itae(
         raise ScenarioError(f"{len(seeds)} seeds for {n} plants", field="seeds")
     used_seeds = [st.sc.seed] * n if seeds is None else [int(x) for x in seeds]
     packed = [st.plant_arrays(p) for p in plants]
-    P_pl = np.array([a.P for a in packed]).reshape(n, -1)
+    P_pl = np.array([a.P for a in packed]).reshape(n, *st.nominal.P.shape)
     TH_pl = np.array([a.TH for a in packed]).reshape(n, *st.nominal.TH.shape)
-    HD_pl = np.array([a.HD for a in packed]).reshape(n, *st.nominal.HD.shape)
+    HD_pl = np.array([a.HD for a in packed]).reshape(n, *st.nominal.H.shape)
     itae = np.full((n, 4), np.nan)
     ticks = np.zeros(n, dtype=np.int64)
     n_ticks = len(st.t)

@@ -7,19 +7,26 @@ runs in this process:
 * ``steps_per_s``: ``simulate`` end to end (frame of one row per tick), wall clock;
   ``cpu_steps_per_s`` the same runs in process CPU time (less sensitive to a loaded machine);
 * ``log1hz_steps_per_s``: ``simulate(..., log_rate_hz=1)``, the kernel with a decimated log;
-* ``batched_steps_per_s``: ``simulate_itae`` over ``DRAWS`` plant draws on one thread, and
-  ``batched_par_steps_per_s`` on all of numba's threads (prange over draws).
+* ``batched_steps_per_s``: ``simulate_itae`` over ``DRAWS`` plant draws on one thread (and
+  ``batched_cpu_steps_per_s`` in CPU time), ``batched_par_steps_per_s`` on all of numba's
+  threads (prange over draws).
 
 The baseline runs the identical kernel with NUMBA_DISABLE_JIT=1 in a subprocess, in the
-same run. Ends with one RESULT line, with the 1-minute load average.
+same run. ``--against REV`` also times ``simulate`` of the git revision REV (its ``auvlog/``
+exported to a temporary directory, run in a subprocess, interleaved with this tree's runs):
+``against_steps_per_s`` and ``speedup`` (CPU time). Ends with one RESULT line, with the
+1-minute load average.
 """
 
 from __future__ import annotations
 
+import io
 import os
 import statistics
 import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -50,9 +57,39 @@ def plain_steps_per_second(duration_s: float) -> float:
     return round(duration_s / 0.01) / (time.perf_counter() - t0)
 
 
+def run_steps_per_second(repeats: int) -> tuple[float, float]:
+    """Wall and CPU steps/s of ``simulate`` (600 s, smc-dob) with whatever auvlog imports."""
+    from auvlog.sim import simulate
+
+    simulate(SCENARIO, "smc-dob", duration_s=1.0)
+    wall, cpu = timed(lambda: simulate(SCENARIO, "smc-dob", duration_s=DURATION_S), repeats)
+    steps = round(DURATION_S / 0.01)
+    return steps / wall, steps / cpu
+
+
+def against(rev: str, rounds: int = 3) -> tuple[float, float]:
+    """CPU steps/s of revision ``rev`` and of this tree, in interleaved subprocesses."""
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "auvlog"], check=True,
+                                 capture_output=True).stdout
+        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+            tar.extractall(tmp, filter="data")
+        theirs, ours = [], []
+        for _ in range(rounds):
+            for path, acc in ((tmp, theirs), (str(REPO), ours)):
+                env = {**os.environ, "PYTHONPATH": path}
+                out = subprocess.run([sys.executable, __file__, "--steps"], env=env, check=True,
+                                     capture_output=True, text=True, cwd=tmp)
+                acc.append(float(out.stdout.split()[-1]))
+    return statistics.median(theirs), statistics.median(ours)
+
+
 def main() -> None:
     if len(sys.argv) > 2 and sys.argv[1] == "--plain":
         print(plain_steps_per_second(float(sys.argv[2])))
+        return
+    if len(sys.argv) > 1 and sys.argv[1] == "--steps":
+        print(*run_steps_per_second(5))
         return
     import numba
 
@@ -73,7 +110,7 @@ def main() -> None:
     wall_1hz, _ = timed(lambda: simulate(sc, "smc-dob", duration_s=DURATION_S, log_rate_hz=1.0), 7)
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
-    wall_b1, _ = timed(lambda: simulate_itae(sc, "smc-dob", plants, duration_s=DURATION_S), 3)
+    wall_b1, cpu_b1 = timed(lambda: simulate_itae(sc, "smc-dob", plants, duration_s=DURATION_S), 3)
     numba.set_num_threads(threads)
     wall_bn, _ = timed(lambda: simulate_itae(sc, "smc-dob", plants, duration_s=DURATION_S), 3)
 
@@ -87,14 +124,22 @@ def main() -> None:
     print(f"simulate, 600 s of eq. 53 (smc-dob): {compiled:,.0f} steps/s wall "
           f"({wall:.3f} s a run), {steps / cpu:,.0f} steps/s CPU")
     print(f"simulate, log at 1 Hz: {steps / wall_1hz:,.0f} steps/s wall")
-    print(f"simulate_itae, {DRAWS} draws: {batched_1:,.0f} steps/s on 1 thread, "
+    print(f"simulate_itae, {DRAWS} draws: {batched_1:,.0f} steps/s on 1 thread "
+          f"({DRAWS * steps / cpu_b1:,.0f} CPU), "
           f"{batched_n:,.0f} on {threads} ({wall_bn / DRAWS:.3f} s a draw)")
     print(f"plain Python (same kernel, NUMBA_DISABLE_JIT=1): {plain:,.0f} steps/s")
     print(f"load average (1 min): {load1:.2f} on {os.cpu_count()} cores")
+    extra = ""
+    if len(sys.argv) > 2 and sys.argv[1] == "--against":
+        theirs, ours = against(sys.argv[2])
+        print(f"revision {sys.argv[2]}: {theirs:,.0f} steps/s CPU; this tree {ours:,.0f} "
+              f"(interleaved subprocesses): {ours / theirs:.2f}x")
+        extra = f" against={sys.argv[2]} against_steps_per_s={theirs:.0f} speedup={ours / theirs:.2f}"
     print(f"RESULT steps_per_s={compiled:.0f} baseline_steps_per_s={plain:.0f} "
           f"ratio={compiled / plain:.1f} cpu_steps_per_s={steps / cpu:.0f} "
           f"log1hz_steps_per_s={steps / wall_1hz:.0f} batched_steps_per_s={batched_1:.0f} "
-          f"batched_par_steps_per_s={batched_n:.0f} threads={threads} load1={load1:.2f}")
+          f"batched_cpu_steps_per_s={DRAWS * steps / cpu_b1:.0f} "
+          f"batched_par_steps_per_s={batched_n:.0f} threads={threads} load1={load1:.2f}{extra}")
 
 
 if __name__ == "__main__":
