@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from auvlog_cli import fit, fit_thruster, ingest, replay, report, sim, synth
+from auvlog_cli import fit, fit_thruster, fleet, ingest, replay, report, sim, synth
 
 app = typer.Typer(
     name="auvlog",
@@ -15,7 +15,7 @@ app = typer.Typer(
 )
 
 # Each command group lives in its own module and registers its commands here.
-for _module in (sim, fit, fit_thruster, ingest, synth, report, replay):
+for _module in (sim, fit, fit_thruster, ingest, synth, report, replay, fleet):
     _module.register(app)
 
 

@@ -1,0 +1,1 @@
+"""Fleet scale: a catalogue of missions, batches on Dask, Monte Carlo campaigns, trends."""

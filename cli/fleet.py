@@ -1,0 +1,168 @@
+"""``auvlog catalog``, ``auvlog batch``, ``auvlog campaign`` and ``auvlog fleet``: the
+mission catalogue and the work over it (library: :mod:`auvlog.fleet`)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from auvlog.fleet.catalog import DEFAULT_CATALOG, Catalog
+from auvlog_cli.common import echo_json, handle_errors
+
+catalog_app = typer.Typer(help="The mission catalogue (DuckDB): add logs, list, show.",
+                          no_args_is_help=True)
+batch_app = typer.Typer(help="Run ingest, replay, fit or report over catalogued missions on "
+                        "Dask, one task per mission.", no_args_is_help=True)
+fleet_app = typer.Typer(help="Across missions: thruster trends and change detection.",
+                        no_args_is_help=True)
+
+CatalogOpt = Annotated[Path, typer.Option("--catalog", help="Catalogue file (DuckDB); "
+                                          "results go to <stem>.results/ beside it.")]
+WhereOpt = Annotated[str | None, typer.Option(
+    "--where", help="SQL expression over the missions view, e.g. \"vehicle = 'AUV-R' AND "
+    "duration_s > 300\" (run in a sandbox: docs/fleet.md).")]
+SchedulerOpt = Annotated[str | None, typer.Option(
+    "--scheduler", help="Address of a running Dask scheduler (tcp://host:8786); its workers "
+    "must see the same files. Default: a local cluster of --workers processes.")]
+WorkersOpt = Annotated[int | None, typer.Option(
+    "--workers", help="Processes of the local cluster (default 2).")]
+
+LIST_COLUMNS = ("mission_id", "name", "version", "vehicle", "start_utc", "duration_s",
+                "distance_m", "quality_problems", "ingest", "replay", "fit", "report")
+
+
+def _cell(v: Any) -> str:
+    if v is None or v != v:  # None, NaN, NaT
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.1f}"
+    return str(v)
+
+
+# ---------------------------------------------------------------------------- catalog
+def catalog_add(
+    paths: Annotated[list[str], typer.Argument(help="Log files, folders (searched "
+                                               "recursively) or quoted globs.")],
+    catalog: CatalogOpt = DEFAULT_CATALOG,
+    map_: Annotated[Path | None, typer.Option("--map", help="One mapping for all these logs "
+                                              "(default: <stem>.map.toml beside each).")] = None,
+    vehicle: Annotated[Path | None, typer.Option(
+        "--vehicle", help="Vehicle file of these missions (default: vehicle.toml in the log's "
+        "folder, else the bundled AUV-R).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Add logs (any format ingest reads) to the catalogue, keyed by content hash: adding a
+    log again does nothing, a changed file becomes a new version."""
+    with Catalog(catalog) as cat:
+        res = cat.add(list(paths), mapping=map_, vehicle=vehicle)
+    if as_json:
+        echo_json({"added": res.added, "unchanged": res.unchanged})
+        return
+    for r in res.added:
+        typer.echo(f"added {r['path']} ({r['format']}, version {r['version']}, "
+                   f"{r['sha256'][:12]})")
+    typer.echo(f"{len(res.added)} added, {len(res.unchanged)} unchanged -> {catalog}")
+
+
+def catalog_list(
+    catalog: CatalogOpt = DEFAULT_CATALOG,
+    where: WhereOpt = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """List missions: vehicle, start, duration [s], distance [m], quality problems and the
+    status of each derived result."""
+    with Catalog(catalog, create=False) as cat:
+        frame = cat.missions(where)
+    if as_json:
+        echo_json([{k: (None if _cell(v) == "-" else (v.isoformat() if hasattr(v, "isoformat")
+                                                     else v))
+                    for k, v in r.items()} for r in frame.to_dict("records")])
+        return
+    rows = [[_cell(r[c])[:12] if c == "mission_id" else _cell(r[c]) for c in LIST_COLUMNS]
+            for r in frame.to_dict("records")]
+    widths = [max([len(c)] + [len(r[j]) for r in rows]) for j, c in enumerate(LIST_COLUMNS)]
+    typer.echo("  ".join(c.ljust(w) for c, w in zip(LIST_COLUMNS, widths, strict=True)))
+    for r in rows:
+        typer.echo("  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)))
+    typer.echo(f"{len(rows)} mission(s)")
+
+
+def catalog_show(
+    mission: Annotated[str, typer.Argument(help="Mission id (a unique prefix) or name.")],
+    catalog: CatalogOpt = DEFAULT_CATALOG,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Show one mission and every result recorded for it (files, errors, summaries)."""
+    with Catalog(catalog, create=False) as cat:
+        m = cat.mission(mission)
+        root = cat.results_dir
+    if as_json:
+        echo_json(m)
+        return
+    for k, v in m.items():
+        if k != "results":
+            typer.echo(f"{k:<17} {_cell(v)}")
+    for r in m["results"]:
+        where = str(root / r["path"]) if r["path"] else r["error"]
+        typer.echo(f"{r['kind']:<7} {r['status']:<6} {r['config'][:8]}  {where}")
+
+
+# ---------------------------------------------------------------------------- batch
+def _batch(kind: str):
+    def command(
+        catalog: CatalogOpt = DEFAULT_CATALOG,
+        where: WhereOpt = None,
+        scheduler: SchedulerOpt = None,
+        workers: WorkersOpt = None,
+        retry_failed: Annotated[bool, typer.Option(
+            "--retry-failed", help="Also rerun missions whose earlier attempt failed.")] = False,
+        as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    ) -> None:
+        from auvlog.fleet.batch import run_batch
+
+        with Catalog(catalog, create=False) as cat:
+            state: dict[str, Any] = {"bar": None}
+
+            def progress(done: int, total: int, name: str, status: str) -> None:
+                if as_json:
+                    return
+                if state["bar"] is None:
+                    state["bar"] = typer.progressbar(length=total, label=f"{kind}",
+                                                     file=sys.stderr)
+                    state["bar"].__enter__()
+                state["bar"].update(1)
+                if status == "failed":
+                    typer.echo(f"\n{name}: failed", err=True)
+
+            try:
+                res = run_batch(cat, kind, where=where, scheduler=scheduler, workers=workers,
+                                retry_failed=retry_failed, progress=progress)
+            finally:
+                if state["bar"] is not None:
+                    state["bar"].__exit__(None, None, None)
+        if as_json:
+            echo_json(res.to_dict())
+            return
+        for name, err in res.failures:
+            typer.echo(f"failed {name}: {err}")
+        typer.echo(f"{kind}: {res.ok} ok, {res.failed} failed, {res.skipped} already done "
+                   f"({res.elapsed_s:.1f} s, {res.workers} workers)")
+
+    command.__doc__ = (f"{kind.capitalize()} every selected mission that lacks it (one Dask "
+                       "task per mission; results recorded as they finish).")
+    return command
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``catalog``, ``batch`` and ``fleet`` groups and the ``campaign`` command."""
+    catalog_app.command("add")(handle_errors(catalog_add))
+    catalog_app.command("list")(handle_errors(catalog_list))
+    catalog_app.command("show")(handle_errors(catalog_show))
+    for kind in ("ingest", "replay", "fit", "report"):
+        batch_app.command(kind)(handle_errors(_batch(kind)))
+    app.add_typer(catalog_app, name="catalog")
+    app.add_typer(batch_app, name="batch")
+    app.add_typer(fleet_app, name="fleet")
