@@ -103,7 +103,8 @@ def plan(catalog: Catalog, kind: str, *, where: str | None = None,
     for m in missions.itertuples():
         sha = m.mission_id
         names[sha] = m.name
-        cfg = configs(m.mapping_path, m.vehicle_path, cache)
+        mapping = m.mapping_path if isinstance(m.mapping_path, str) else None  # NULL: NaN
+        cfg = configs(mapping, m.vehicle_path, cache)
         rel = {k: f"{k}/{sha[:16]}-{cfg[k][:8]}{RESULT_SUFFIX[k]}" for k in ("ingest", kind)}
         if kind != "ingest" and settled(done.get((sha, kind, cfg[kind]))):
             skipped += 1
@@ -125,7 +126,7 @@ def plan(catalog: Catalog, kind: str, *, where: str | None = None,
             skipped += 1
             continue
         tasks.append(MissionTask(
-            sha256=sha, log_path=m.path, mapping_path=m.mapping_path,
+            sha256=sha, log_path=m.path, mapping_path=mapping,
             vehicle_path=m.vehicle_path, results_dir=str(catalog.results_dir.resolve()),
             ingested=rel["ingest"], outputs=outputs, configs=cfg))
     return tasks, now, skipped, names
@@ -150,7 +151,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     if n < 1:
         raise CatalogError("must be >= 1", field="--workers")
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
+                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
         yield client
 

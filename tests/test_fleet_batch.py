@@ -1,0 +1,149 @@
+"""Batches on a real multi-process Dask LocalCluster (2 workers, processes=True)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from auvlog.fleet.batch import run_batch
+from auvlog.fleet.catalog import Catalog
+from auvlog.table import read_table
+from auvlog_cli.app import app
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLES = REPO / "sample_logs"
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as c:
+        yield c
+
+
+def _short_log(folder: Path, name: str, rows: int) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    lines = (SAMPLES / "field-test-1.csv").read_text().splitlines(keepends=True)
+    log = folder / f"{name}.csv"
+    log.write_text("".join(lines[: rows + 1]))
+    shutil.copy(SAMPLES / "field-test-1.map.toml", folder / f"{name}.map.toml")
+    return log
+
+
+def _no_temporaries(root: Path) -> bool:
+    return not list(root.rglob("*.tmp"))
+
+
+def test_batch_ingest_over_sample_logs_with_a_corrupt_log(tmp_path, cluster):
+    logs = tmp_path / "logs"
+    shutil.copytree(SAMPLES, logs)
+    (logs / "broken.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x00garbage" * 50)
+    done = []
+    with Catalog(tmp_path / "c.duckdb") as cat:
+        cat.add([logs])
+        res = run_batch(cat, "ingest", scheduler=cluster.scheduler_address,
+                        progress=lambda d, n, name, st: done.append((d, n, name, st)))
+        m = cat.missions().set_index("name")
+        assert res.ok == 2 and res.failed == 2  # broken.mcap, and the tank test is no mission
+        assert [d for d, *_ in done] == [1, 2, 3, 4] and {n for _, n, *_ in done} == {4}
+        assert m.loc["field-test-1", "ingest"] == "ok" and m.loc["field-test-2", "ingest"] == "ok"
+        assert m.loc["field-test-1", "duration_s"] == pytest.approx(600.0, abs=0.2)
+        assert m.loc["field-test-1", "distance_m"] == pytest.approx(600.0, rel=0.02)
+        assert m.loc["field-test-2", "start_utc"] == pd.Timestamp("2021-06-14 11:05:00")
+        assert m.loc["broken", "ingest"] == "failed"
+        errors = dict(res.failures)
+        assert "broken.mcap" in errors["broken"] and "\n" not in errors["broken"]
+        for r in cat.results("ingest").itertuples():
+            if r.status == "ok":
+                frame, meta = read_table(cat.result_path(r.path))
+                assert meta["source_sha256"] == r.sha256 and len(frame) > 1000
+        # a finished batch again does no work (no cluster is even contacted)
+        again = run_batch(cat, "ingest", scheduler="tcp://127.0.0.1:9")
+        assert (again.ok, again.failed, again.skipped, again.workers) == (0, 0, 4, 0)
+        # the next stage: a mission that never ingested fails at once with that reason
+        rep = run_batch(cat, "replay", where="name = 'broken'", scheduler="tcp://127.0.0.1:9")
+        assert rep.failed == 1 and rep.failures[0][1].startswith("not ingested: ")
+    assert _no_temporaries(tmp_path)
+
+
+def test_killed_worker_loses_no_result(tmp_path, cluster):
+    from distributed import Client
+
+    folder = tmp_path / "logs"
+    for k in range(4):
+        _short_log(folder, f"dive-{k}", 600 + 50 * k)
+    killed = []
+    with Client(cluster) as client, Catalog(tmp_path / "c.duckdb") as cat:
+        cat.add([folder])
+
+        def kill_one(done: int, total: int, name: str, status: str) -> None:
+            if killed:
+                return
+            busy = [w for w, tasks in client.processing().items() if tasks]
+            target = busy[0] if busy else next(iter(client.scheduler_info()["workers"]))
+            pid = client.run(os.getpid, workers=[target])[target]
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+        res = run_batch(cat, "replay", scheduler=cluster.scheduler_address, progress=kill_one)
+        assert killed
+        assert (res.ok, res.failed) == (4, 0)
+        m = cat.missions()
+        assert (m["ingest"] == "ok").all() and (m["replay"] == "ok").all()
+        for r in cat.results("replay").itertuples():
+            frame, _ = read_table(cat.result_path(r.path))
+            assert "loss_smooth_1" in frame
+        est = cat.estimates("AUV-R")
+        assert set(est["quantity"]) == {"loss_per_thrust"} and len(est) == 4 * 4
+        assert (est["ci_lo"] <= est["value"]).all() and (est["value"] <= est["ci_hi"]).all()
+        assert run_batch(cat, "replay", scheduler=cluster.scheduler_address).skipped == 4
+        client.wait_for_workers(2, timeout=60)  # the nanny restarted the killed one
+    assert _no_temporaries(tmp_path)
+
+
+def test_batch_fit_records_intervals(tmp_path, cluster):
+    _short_log(tmp_path / "logs", "long-dive", 3000)
+    with Catalog(tmp_path / "c.duckdb") as cat:
+        cat.add([tmp_path / "logs"])
+        res = run_batch(cat, "fit", scheduler=cluster.scheduler_address)
+        assert (res.ok, res.failed) == (1, 0), res.failures
+        est = cat.estimates("AUV-R")
+        cn = est[est["quantity"] == "C_n"]
+        assert sorted(cn["thruster"]) == [1, 2, 3, 4]
+        assert ((cn["ci_lo"] <= cn["value"]) & (cn["value"] <= cn["ci_hi"])).all()
+        table = pd.read_parquet(cat.result_path(cat.results("fit")["path"].iloc[0]))
+        assert {"K_1", "tau", "C_n"} <= set(table["quantity"])
+
+
+def test_batch_report(tmp_path, cluster):
+    _short_log(tmp_path / "logs", "dive", 300)
+    with Catalog(tmp_path / "c.duckdb") as cat:
+        cat.add([tmp_path / "logs"])
+        res = run_batch(cat, "report", scheduler=cluster.scheduler_address)
+        assert (res.ok, res.failed) == (1, 0), res.failures
+        html = cat.result_path(cat.results("report")["path"].iloc[0]).read_text()
+        assert html.lstrip().lower().startswith("<!doctype html")
+        assert "http://" not in html and "https://" not in html
+
+
+def test_cli_batch_on_a_local_cluster(tmp_path):
+    runner = CliRunner()
+    _short_log(tmp_path / "logs", "dive", 300)
+    cat = str(tmp_path / "c.duckdb")
+    assert runner.invoke(app, ["catalog", "add", str(tmp_path / "logs"), "--catalog", cat]) \
+        .exit_code == 0
+    res = runner.invoke(app, ["batch", "ingest", "--catalog", cat, "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert "ingest: 1 ok, 0 failed" in res.output
+    res = runner.invoke(app, ["batch", "ingest", "--catalog", cat, "--json"])
+    assert res.exit_code == 0 and '"skipped": 1' in res.output
+    res = runner.invoke(app, ["batch", "ingest", "--catalog", cat, "--where", "x;"])
+    assert res.exit_code == 2 and res.output.startswith("error: --where")
