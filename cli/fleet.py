@@ -156,6 +156,68 @@ def _batch(kind: str):
     return command
 
 
+# ---------------------------------------------------------------------------- campaign
+def campaign(
+    scenario: Annotated[Path | None, typer.Argument(
+        help="Scenario file (default: scenarios/paper-eq53.toml, the paper's Tables 3-6).")
+    ] = None,
+    draws: Annotated[int, typer.Option("--draws", help="Number of drawn vehicles.")] = 100,
+    vary: Annotated[Path | None, typer.Option(
+        "--vary", help="TOML of auvlog.harness.Ranges fields (default: the harness ranges, "
+        "docs/harness.md).")] = None,
+    controllers: Annotated[str, typer.Option(
+        "--controllers", help="Comma-separated: smc, ssc, smc-dob.")] = "smc,ssc,smc-dob",
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the first draw.")] = 0,
+    per_task: Annotated[int, typer.Option("--per-task", help="Draws per Dask task.")] = 10,
+    duration: Annotated[float | None, typer.Option(
+        "--duration", help="Mission length [s] (default: the scenario's).")] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", help="HTML summary (default: <catalog stem>.results/campaigns/<id>.html).")
+    ] = None,
+    catalog: CatalogOpt = DEFAULT_CATALOG,
+    scheduler: SchedulerOpt = None,
+    workers: WorkersOpt = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Monte Carlo over misalignment, thrust loss, thruster constants and sensor noise: ITAE
+    distributions per controller and axis, recorded in the catalogue, with an HTML summary."""
+    from auvlog.fleet.campaign import DEFAULT_SCENARIO, load_ranges, run_campaign
+
+    ranges = load_ranges(vary)  # before the catalogue is opened: a bad spec writes nothing
+    names = tuple(c.strip() for c in controllers.split(",") if c.strip())
+    state: dict[str, Any] = {"bar": None}
+
+    def progress(done: int, total: int) -> None:
+        if as_json:
+            return
+        if state["bar"] is None:
+            state["bar"] = typer.progressbar(length=total, label="tasks", file=sys.stderr)
+            state["bar"].__enter__()
+        state["bar"].update(1)
+
+    with Catalog(catalog) as cat:
+        try:
+            res = run_campaign(cat, scenario or DEFAULT_SCENARIO, draws=draws,
+                               controllers=names, vary=ranges, seed=seed, draws_per_task=per_task,
+                               duration_s=duration, scheduler=scheduler, workers=workers,
+                               out=out, progress=progress)
+        finally:
+            if state["bar"] is not None:
+                state["bar"].__exit__(None, None, None)
+    summary = res.summary()
+    if as_json:
+        echo_json({"campaign": res.campaign_id, "parquet": str(res.parquet),
+                   "html": str(res.html), "elapsed_s": res.elapsed_s,
+                   "summary": summary.to_dict("records")})
+        return
+    typer.echo(f"campaign {res.campaign_id}: {res.tasks_run} task(s) run in "
+               f"{res.elapsed_s:.1f} s on {res.workers} worker(s)")
+    for r in summary.itertuples():
+        typer.echo(f"  {r.controller:<8} {r.axis:<6} held {r.held:>4} lost {r.lost:>4}  "
+                   f"median {r.median:.4g}  5-95 % [{r.p05:.4g}, {r.p95:.4g}] {r.unit}")
+    typer.echo(f"wrote {res.parquet}\nwrote {res.html}")
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``catalog``, ``batch`` and ``fleet`` groups and the ``campaign`` command."""
     catalog_app.command("add")(handle_errors(catalog_add))
@@ -163,6 +225,7 @@ def register(app: typer.Typer) -> None:
     catalog_app.command("show")(handle_errors(catalog_show))
     for kind in ("ingest", "replay", "fit", "report"):
         batch_app.command(kind)(handle_errors(_batch(kind)))
+    app.command("campaign")(handle_errors(campaign))
     app.add_typer(catalog_app, name="catalog")
     app.add_typer(batch_app, name="batch")
     app.add_typer(fleet_app, name="fleet")

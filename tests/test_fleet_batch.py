@@ -147,3 +147,61 @@ def test_cli_batch_on_a_local_cluster(tmp_path):
     assert res.exit_code == 0 and '"skipped": 1' in res.output
     res = runner.invoke(app, ["batch", "ingest", "--catalog", cat, "--where", "x;"])
     assert res.exit_code == 2 and res.output.startswith("error: --where")
+
+
+# ---------------------------------------------------------------------------- campaigns
+def test_campaign_records_resumes_and_reproduces_draws(tmp_path, cluster):
+    from auvlog.fleet.campaign import _simulate_itae, run_campaign
+    from auvlog.harness import draw
+    from auvlog.vehicle import load_vehicle
+
+    with Catalog(tmp_path / "c.duckdb") as cat:
+        kw = {"draws": 3, "controllers": ("ssc", "smc"), "draws_per_task": 2,
+              "duration_s": 10.0, "seed": 40, "scheduler": cluster.scheduler_address}
+        res = run_campaign(cat, **kw)
+        assert res.tasks_run == 4 and len(res.frame) == 6
+        assert sorted(res.frame["seed"].unique()) == [40, 41, 42]
+        assert res.frame["error"].isna().all()
+        assert pd.read_parquet(res.parquet).shape == res.frame.shape
+        page = res.html.read_text()
+        assert "data:image/png;base64," in page and "http" not in page.replace("https", "")
+        summary = res.summary()
+        assert set(summary["controller"]) == {"ssc", "smc"} and len(summary) == 8
+        # draw 42 is the harness draw at seed 42, flown with its noise seed
+        nominal = load_vehicle()
+        direct = _simulate_itae(str(REPO / "scenarios" / "paper-eq53.toml"), "ssc",
+                                [draw(42, nominal=nominal).plant], vehicle=nominal, seeds=[42],
+                                noise=True, uncertainty=True, duration_s=10.0)
+        row = res.frame[(res.frame["controller"] == "ssc") & (res.frame["seed"] == 42)]
+        assert row[["itae_u", "itae_psi", "itae_theta", "itae_z"]].to_numpy()[0] == \
+            pytest.approx(direct.itae[0], rel=1e-9, nan_ok=True)
+        # finished: nothing to run; interrupted (one task's rows lost): only that task reruns
+        assert run_campaign(cat, **kw).tasks_run == 0
+        cat.con.execute("DELETE FROM campaign_itae WHERE controller = 'smc' AND chunk = 1")
+        again = run_campaign(cat, **kw)
+        assert again.tasks_run == 1 and len(again.frame) == 6
+
+
+@pytest.mark.parametrize("text, field", [
+    ("C_m = 0.1\n", "C_m"),
+    ("tau_s = 3.0\n", "tau_s"),
+    ("C_n = -0.1\n", "C_n"),
+    ("lam0 = [0.1, 0.0]\n", "lam0"),
+])
+def test_vary_spec_errors_name_file_and_field(tmp_path, text, field):
+    spec = tmp_path / "vary.toml"
+    spec.write_text(text)
+    res = CliRunner().invoke(app, ["campaign", "--draws", "1", "--vary", str(spec),
+                                   "--catalog", str(tmp_path / "c.duckdb")])
+    assert res.exit_code == 2
+    assert res.output.startswith(f"error: {spec}: {field}:")
+    assert len(res.output.strip().splitlines()) == 1
+    assert not (tmp_path / "c.duckdb").exists()
+
+
+def test_vary_spec_is_read():
+    from auvlog.fleet.campaign import load_ranges
+
+    spec = REPO / "docs" / "examples" / "campaign-mild.toml"
+    r = load_ranges(spec)
+    assert (r.C_n, r.K_1, r.tau_s) == (0.05, 0.05, (2.0, 6.0))

@@ -1,0 +1,138 @@
+"""Self-contained HTML pages of the fleet layer: campaign ITAE distributions and thruster
+trends. Figures are PNG embedded as base64 ``data:`` URIs, CSS inline, no script and no
+external reference: the pages open offline in any browser."""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from auvlog.io import atomic_write_text
+from auvlog.report.html import figure_png
+
+CSS = """
+body { margin: 0 auto; max-width: 1100px; padding: 16px 20px 48px; color: #1d2329;
+  font: 15px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif; }
+h1 { font-size: 23px; } h2 { font-size: 18px; margin-top: 26px; }
+table { border-collapse: collapse; margin: 8px 0 14px; font-size: 13.5px;
+  font-variant-numeric: tabular-nums; }
+th, td { border-bottom: 1px solid #d9dee3; padding: 3px 10px; text-align: left; }
+th { background: #eef1f4; } td.num { text-align: right; }
+.flag { color: #b3261e; font-weight: 600; } .muted { color: #5f6b76; font-size: 13px; }
+img { max-width: 100%; border: 1px solid #d9dee3; border-radius: 4px; }
+"""
+COLORS = {"smc": "#1f77b4", "ssc": "#ff7f0e", "smc-dob": "#2ca02c"}
+
+
+def _img(fig: Figure, alt: str) -> str:
+    data = base64.b64encode(figure_png(fig)).decode("ascii")
+    return f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{data}"></figure>'
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float | np.floating):
+        return "-" if not math.isfinite(v) else f"{v:.4g}"
+    return html.escape(str(v))
+
+
+def _table(frame: pd.DataFrame, flag: str | None = None) -> str:
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in frame.columns)
+    body = []
+    for r in frame.itertuples(index=False):
+        cls = ' class="flag"' if flag is not None and getattr(r, flag) else ""
+        cells = "".join(
+            f'<td class="num">{_fmt(v)}</td>' if isinstance(v, float | int | np.number)
+            and not isinstance(v, bool) else f"<td>{_fmt(v)}</td>" for v in r)
+        body.append(f"<tr{cls}>{cells}</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _page(title: str, subtitle: str, parts: list[str]) -> str:
+    return (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>"
+            f"{html.escape(title)}</title><style>{CSS}</style></head><body><h1>"
+            f"{html.escape(title)}</h1><p class=\"muted\">{html.escape(subtitle)}</p>"
+            + "".join(parts) + "</body></html>\n")
+
+
+def campaign_figure(frame: pd.DataFrame) -> Figure:
+    """Per axis, the ITAE distribution of each controller over the draws that held control
+    (histograms on logarithmic bins)."""
+    from auvlog.fleet.campaign import AXES, AXIS_UNITS
+
+    fig = Figure(figsize=(11, 6.5))
+    axes = fig.subplots(2, 2)
+    held = frame[frame["lost_control_at_s"].isna() & frame["error"].isna()]
+    for ax, a in zip(axes.ravel(), AXES, strict=True):
+        col = held[f"itae_{a}"].to_numpy(dtype=float)
+        col = col[np.isfinite(col) & (col > 0)]
+        if col.size:
+            lo, hi = np.log10(col.min()), np.log10(col.max())
+            bins = np.logspace(lo - 0.05, hi + 0.05, 25)
+            for ctl, g in held.groupby("controller", sort=False):
+                x = g[f"itae_{a}"].to_numpy(dtype=float)
+                ax.hist(x[np.isfinite(x) & (x > 0)], bins=bins, alpha=0.55, label=ctl,
+                        color=COLORS.get(str(ctl)))
+            ax.set_xscale("log")
+        ax.set_title(f"ITAE {a}")
+        ax.set_xlabel(f"ITAE [{AXIS_UNITS[a]}]")
+        ax.set_ylabel("draws")
+    axes[0, 0].legend()
+    fig.tight_layout()
+    return fig
+
+
+def campaign_page(frame: pd.DataFrame, meta: dict[str, Any], out: str | Path) -> Path:
+    """Write the campaign summary page: distributions, the quantile table, the settings."""
+    from auvlog.fleet.campaign import itae_summary
+
+    settings = pd.DataFrame({"setting": list(meta), "value": [str(v) for v in meta.values()]})
+    text = _page(
+        f"Campaign {meta['campaign']}: ITAE over {meta['draws']} draws",
+        f"scenario {meta['scenario']}, {meta['duration_s']:g} s, controllers "
+        f"{meta['controllers']}; ITAE (eq. 54) of the draws that held control",
+        ["<h2>Distributions</h2>", _img(campaign_figure(frame), "ITAE distributions"),
+         "<h2>Quantiles</h2>", _table(itae_summary(frame)),
+         "<h2>Settings</h2>", _table(settings)])
+    return atomic_write_text(out, text)
+
+
+def trend_figure(series: pd.DataFrame, changes: pd.DataFrame) -> Figure:
+    """One panel per quantity, one line per thruster over the missions, with 95 % intervals;
+    a flagged change marked at the mission where it starts."""
+    quantities = list(dict.fromkeys(series["quantity"]))
+    fig = Figure(figsize=(11, 2.6 * max(len(quantities), 1)))
+    axes = np.atleast_1d(fig.subplots(max(len(quantities), 1), 1, sharex=True))
+    for ax, q in zip(axes, quantities, strict=False):
+        for th, g in series[series["quantity"] == q].groupby("thruster"):
+            x = g["index"].to_numpy()
+            y = g["value"].to_numpy(dtype=float)
+            line = ax.plot(x, y, "o-", ms=3, label=f"thruster {th}")[0]
+            ax.fill_between(x, g["ci_lo"].to_numpy(dtype=float), g["ci_hi"].to_numpy(dtype=float),
+                            color=line.get_color(), alpha=0.15)
+            hit = changes[(changes["quantity"] == q) & (changes["thruster"] == th)
+                          & changes["flagged"]]
+            for k in hit["start_index"]:
+                ax.axvline(k - 0.5, color=line.get_color(), ls="--")
+        ax.set_ylabel(q)
+        ax.legend(fontsize=8, ncol=4)
+    axes[-1].set_xlabel("mission (in order of start time)")
+    fig.tight_layout()
+    return fig
+
+
+def trend_page(vehicle: str, series: pd.DataFrame, changes: pd.DataFrame, note: str,
+               out: str | Path) -> Path:
+    """Write the trend page: the figure, the change-detection table, the missions."""
+    missions = series[["index", "name", "start_utc"]].drop_duplicates().sort_values("index")
+    text = _page(f"Thruster trends of {vehicle}", note,
+                 ["<h2>Across missions</h2>", _img(trend_figure(series, changes), "trends"),
+                  "<h2>Change detection</h2>", _table(changes, flag="degrading"),
+                  "<h2>Missions</h2>", _table(missions)])
+    return atomic_write_text(out, text)
