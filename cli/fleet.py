@@ -218,6 +218,37 @@ def campaign(
     typer.echo(f"wrote {res.parquet}\nwrote {res.html}")
 
 
+# ---------------------------------------------------------------------------- fleet trend
+def fleet_trend(
+    vehicle: Annotated[str, typer.Option("--vehicle", help="Vehicle name (as in the vehicle "
+                                         "file; `auvlog catalog list` shows them).")],
+    out: Annotated[Path, typer.Option("--out", help="HTML page to write.")] = Path("fleet.html"),
+    alpha: Annotated[float, typer.Option(
+        "--alpha", help="False-alarm probability of the vehicle with no change (all its "
+        "series together, Bonferroni).")] = 0.01,
+    catalog: CatalogOpt = DEFAULT_CATALOG,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the change tests as JSON.")
+                       ] = False,
+) -> None:
+    """Per thruster: fitted C_n, K_1, tau and the smoothed loss per unit thrust across
+    missions with 95 % intervals; flags a degrading thruster and the mission it started."""
+    from auvlog.fleet.trend import thruster_trends, write_trend_page
+
+    with Catalog(catalog, create=False) as cat:
+        res = thruster_trends(cat, vehicle, alpha=alpha)
+    write_trend_page(res, str(out))
+    if as_json:
+        echo_json({"vehicle": vehicle, "out": str(out), "note": res.note,
+                   "changes": res.changes.to_dict("records")})
+        return
+    typer.echo(res.note)
+    for r in res.changes.itertuples():
+        mark = "DEGRADING" if r.degrading else ("changed" if r.flagged else "-")
+        typer.echo(f"  thruster {r.thruster} {r.quantity:<16} {mark:<9} p {r.p_value:.4f}  "
+                   f"shift {r.shift:+.4g} from mission {r.start_mission}")
+    typer.echo(f"wrote {out}")
+
+
 def register(app: typer.Typer) -> None:
     """Add the ``catalog``, ``batch`` and ``fleet`` groups and the ``campaign`` command."""
     catalog_app.command("add")(handle_errors(catalog_add))
@@ -226,6 +257,7 @@ def register(app: typer.Typer) -> None:
     for kind in ("ingest", "replay", "fit", "report"):
         batch_app.command(kind)(handle_errors(_batch(kind)))
     app.command("campaign")(handle_errors(campaign))
+    fleet_app.command("trend")(handle_errors(fleet_trend))
     app.add_typer(catalog_app, name="catalog")
     app.add_typer(batch_app, name="batch")
     app.add_typer(fleet_app, name="fleet")
