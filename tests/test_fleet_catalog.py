@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from auvlog.fleet.catalog import Catalog, expand_paths, filter_missions
+from auvlog.fleet.catalog import Catalog, check_where, expand_paths
 from auvlog.fleet.errors import CatalogError
 from auvlog_cli.app import app
 
@@ -63,6 +63,8 @@ def test_expand_paths_errors(tmp_path):
     "name IN (SELECT * FROM read_csv('/etc/passwd'))",
     "1=1) UNION SELECT sha256 FROM logs --",
     "no_such_column > 1",
+    "getenv('HOME') IS NOT NULL",
+    "name IN (SELECT name FROM missions) ORDER BY 1",
 ])
 def test_where_is_one_sandboxed_expression(tmp_path, where):
     with Catalog(tmp_path / "c.duckdb") as cat:
@@ -73,17 +75,12 @@ def test_where_is_one_sandboxed_expression(tmp_path, where):
         assert list(cat.missions("format = 'mcap'")["name"]) == ["field-test-2"]
 
 
-def test_filter_of_thousand_missions_is_fast(tmp_path):
-    import time
-
-    import pandas as pd
-
-    frame = pd.DataFrame({"mission_id": [f"{i:064x}" for i in range(1000)],
-                          "duration_s": [float(i) for i in range(1000)]})
-    t0 = time.perf_counter()
-    out = filter_missions(frame, "duration_s >= 900")
-    assert len(out) == 100
-    assert time.perf_counter() - t0 < 1.0  # generous: the benchmark measures it
+def test_where_expressions(tmp_path):
+    with Catalog(tmp_path / "c.duckdb") as cat:
+        cat.add([SAMPLES])
+        assert check_where(cat.con, "format = 'csv'").startswith("SELECT * FROM missions")
+        assert len(cat.missions("lower(name) LIKE 'field%' AND size_bytes > 1e6")) == 2
+        assert len(cat.missions("ingest IS NULL -- not ingested yet")) == 3
 
 
 def test_cli_catalog(tmp_path):

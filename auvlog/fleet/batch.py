@@ -160,7 +160,7 @@ def run_batch(catalog: Catalog, kind: str, *, where: str | None = None,
               scheduler: str | None = None, workers: int | None = None,
               retry_failed: bool = False, progress: Progress | None = None) -> BatchResult:
     """Compute ``kind`` (ingest, replay, fit, report) for every mission selected by
-    ``where`` (SQL over the missions view, :func:`~auvlog.fleet.catalog.filter_missions`)
+    ``where`` (SQL over the missions view, :func:`~auvlog.fleet.catalog.check_where`)
     that lacks it, one Dask task per mission; record each result as it finishes."""
     from distributed import as_completed
 

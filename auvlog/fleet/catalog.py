@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import glob
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -123,6 +124,8 @@ class Catalog:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self.con = duckdb.connect(str(self.path))
+            # the catalogue never reads other files through SQL: none may (see --where)
+            self.con.execute("SET enable_external_access = false")
             self.con.execute(SCHEMA)
         except duckdb.Error as err:
             raise CatalogError(f"not a usable DuckDB catalogue ({_first_line(err)})",
@@ -195,11 +198,16 @@ class Catalog:
         return out
 
     def missions(self, where: str | None = None) -> pd.DataFrame:
-        """The ``missions`` view (docs/fleet.md), optionally filtered by a SQL ``where``
-        expression over its columns (see :func:`filter_missions`), by start time."""
-        frame = self.con.execute("SELECT * FROM missions ORDER BY start_utc NULLS LAST, path, "
-                                 "version").df()
-        return frame if where is None else filter_missions(frame, where)
+        """The ``missions`` view (docs/fleet.md) by start time, optionally filtered by a SQL
+        ``where`` expression over its columns (checked by :func:`check_where`)."""
+        order = " ORDER BY start_utc NULLS LAST, path, version"
+        if where is None:
+            return self.con.execute("SELECT * FROM missions" + order).df()
+        sql = check_where(self.con, where)
+        try:
+            return self.con.execute(sql + order).df()
+        except duckdb.Error as err:
+            raise CatalogError(_first_line(err), field="--where") from None
 
     def mission(self, key: str) -> dict[str, Any]:
         """One mission by its id (any unique prefix of the SHA-256) or its name (the latest
@@ -286,35 +294,64 @@ class Catalog:
                 .fetchall()]
 
 
-def filter_missions(frame: pd.DataFrame, where: str) -> pd.DataFrame:
-    """Rows of the missions ``frame`` for which the SQL expression ``where`` holds.
+DENIED_FUNCTIONS = frozenset({"getenv", "current_setting", "nextval", "currval", "setseed",
+                              "query", "query_table", "txid_current"})
+"""Scalar functions a ``--where`` may not call (they read settings or state)."""
 
-    The expression runs in a sandbox: an in-memory DuckDB holding only a copy of the
-    missions view (no catalogue tables), with external access (files, network, extensions)
-    disabled and its configuration locked, as the single statement
-    ``SELECT mission_id FROM missions WHERE (<where>)``. Anything that is not one SELECT
-    (``;``, DDL, ``COPY``, ``ATTACH``) raises :class:`CatalogError`; so does an expression that
-    fails (unknown column, type error).
+
+def _strip(tree: Any) -> Any:
+    if isinstance(tree, dict):
+        return {k: _strip(v) for k, v in tree.items() if not k.startswith("query_location")}
+    if isinstance(tree, list):
+        return [_strip(v) for v in tree]
+    return tree
+
+
+def _walk(tree: Any) -> Iterator[dict[str, Any]]:
+    if isinstance(tree, dict):
+        yield tree
+        for v in tree.values():
+            yield from _walk(v)
+    elif isinstance(tree, list):
+        for v in tree:
+            yield from _walk(v)
+
+
+def check_where(con: duckdb.DuckDBPyConnection, where: str) -> str:
+    """``SELECT * FROM missions WHERE (<where>)``, once ``where`` is known to be one
+    expression over the view's columns; else :class:`CatalogError`.
+
+    DuckDB parses the statement (``json_serialize_sql``); it must be a single SELECT whose
+    every part but the WHERE clause is that of ``SELECT * FROM missions`` (so no ``;``,
+    UNION, CTE, other table, ORDER or LIMIT), and the clause may hold no subquery and
+    call none of :data:`DENIED_FUNCTIONS`. The catalogue's connection has external access
+    (files, network, extensions, ATTACH) disabled, so no expression can reach another file.
     """
-    sql = f"SELECT mission_id FROM missions WHERE (\n{where}\n)"
-    sandbox = duckdb.connect(":memory:")
-    try:
-        sandbox.register("missions_frame", frame)
-        sandbox.execute("CREATE TABLE missions AS SELECT * FROM missions_frame")
-        sandbox.unregister("missions_frame")
-        sandbox.execute("SET enable_external_access = false")
-        sandbox.execute("SET lock_configuration = true")
-        try:
-            stmts = sandbox.extract_statements(sql)
-            if len(stmts) != 1 or stmts[0].type != duckdb.StatementType.SELECT:
-                raise CatalogError("must be one SQL expression over the missions view",
-                                   field="--where")
-            ids = {r[0] for r in sandbox.execute(sql).fetchall()}
-        except duckdb.Error as err:
-            raise CatalogError(_first_line(err), field="--where") from None
-    finally:
-        sandbox.close()
-    return frame[frame["mission_id"].isin(ids)].reset_index(drop=True)
+    sql = f"SELECT * FROM missions WHERE (\n{where}\n)"
+    bad = CatalogError("must be one SQL expression over the columns of the missions view "
+                       "(no subquery, no other statement)", field="--where")
+    tree = json.loads(con.execute("SELECT json_serialize_sql(?)", [sql]).fetchone()[0])
+    if tree.get("error"):
+        raise CatalogError(tree.get("error_message", "not valid SQL").strip().splitlines()[0],
+                           field="--where")
+    base = json.loads(con.execute("SELECT json_serialize_sql('SELECT * FROM missions WHERE 1')")
+                      .fetchone()[0])["statements"]
+    if len(tree["statements"]) != 1:
+        raise bad
+    node = _strip(tree["statements"][0]["node"])
+    clause = node.pop("where_clause")
+    expected = _strip(base[0]["node"])
+    expected.pop("where_clause")
+    if node != expected:
+        raise bad
+    for part in _walk(clause):
+        if part.get("class") == "SUBQUERY" or "subquery" in part:
+            raise bad
+        if part.get("class") == "FUNCTION" and str(part.get("function_name")).lower() \
+                in DENIED_FUNCTIONS:
+            raise CatalogError(f"function {part['function_name']} is not allowed",
+                               field="--where")
+    return sql
 
 
 def _first_line(err: Exception) -> str:
