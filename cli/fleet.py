@@ -182,8 +182,11 @@ def campaign(
     """Monte Carlo over misalignment, thrust loss, thruster constants and sensor noise: ITAE
     distributions per controller and axis, recorded in the catalogue, with an HTML summary."""
     from auvlog.fleet.campaign import DEFAULT_SCENARIO, load_ranges, run_campaign
+    from auvlog.scenario import load_scenario
 
-    ranges = load_ranges(vary)  # before the catalogue is opened: a bad spec writes nothing
+    # inputs first: a bad scenario or spec leaves no catalogue behind
+    load_scenario(scenario or DEFAULT_SCENARIO)
+    ranges = load_ranges(vary)
     names = tuple(c.strip() for c in controllers.split(",") if c.strip())
     state: dict[str, Any] = {"bar": None}
 
