@@ -29,6 +29,8 @@ th { background: #eef1f4; } td.num { text-align: right; }
 img { max-width: 100%; border: 1px solid #d9dee3; border-radius: 4px; }
 """
 COLORS = {"smc": "#1f77b4", "ssc": "#ff7f0e", "smc-dob": "#2ca02c"}
+TREND_UNITS = {"C_n": "N/(rev/s)^2", "K_1": "N m/(rev/s)^2", "tau": "s", "loss_per_thrust": "-"}
+MAX_TICK_LABELS = 30
 
 
 def _img(fig: Figure, alt: str) -> str:
@@ -106,7 +108,8 @@ def campaign_page(frame: pd.DataFrame, meta: dict[str, Any], out: str | Path) ->
 def trend_figure(series: pd.DataFrame, changes: pd.DataFrame) -> Figure:
     """One panel per quantity, one line per thruster over the missions, with 95 % intervals;
     a flagged change marked at the mission where it starts."""
-    quantities = list(dict.fromkeys(series["quantity"]))
+    present = set(series["quantity"])
+    quantities = [q for q in TREND_UNITS if q in present] + sorted(present - set(TREND_UNITS))
     fig = Figure(figsize=(11, 2.6 * max(len(quantities), 1)))
     axes = np.atleast_1d(fig.subplots(max(len(quantities), 1), 1, sharex=True))
     for ax, q in zip(axes, quantities, strict=False):
@@ -120,8 +123,12 @@ def trend_figure(series: pd.DataFrame, changes: pd.DataFrame) -> Figure:
                           & changes["flagged"]]
             for k in hit["start_index"]:
                 ax.axvline(k - 0.5, color=line.get_color(), ls="--")
-        ax.set_ylabel(q)
+        ax.set_ylabel(f"{q} [{TREND_UNITS.get(q, '?')}]")
         ax.legend(fontsize=8, ncol=4)
+    names = series[["index", "name"]].drop_duplicates().sort_values("index")
+    if len(names) <= MAX_TICK_LABELS:
+        axes[-1].set_xticks(names["index"].to_numpy(), names["name"].tolist(), rotation=45,
+                            ha="right", fontsize=8)
     axes[-1].set_xlabel("mission (in order of start time)")
     fig.tight_layout()
     return fig

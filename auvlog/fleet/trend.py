@@ -87,7 +87,11 @@ class TrendResult:
     @property
     def note(self) -> str:
         n = len(self.changes)
-        return (f"{self.series['mission_id'].nunique()} missions; one-change permutation test "
+        missions = self.series["mission_id"].nunique()
+        if not n:
+            return (f"{missions} missions: too few for a change test (at least "
+                    f"{2 * MIN_SEGMENT + 1} fitted missions per series)")
+        return (f"{missions} missions; one-change permutation test "
                 f"per series at alpha {self.alpha:g} for the vehicle (Bonferroni over {n} "
                 f"series: {self.alpha / max(n, 1):.3g} each); held (unidentified) fits left out")
 
