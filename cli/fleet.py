@@ -42,6 +42,12 @@ def _cell(v: Any) -> str:
     return str(v)
 
 
+def _json_cell(v: Any) -> Any:
+    if v is None or v != v:
+        return None
+    return v.isoformat() if hasattr(v, "isoformat") else v
+
+
 # ---------------------------------------------------------------------------- catalog
 def catalog_add(
     paths: Annotated[list[str], typer.Argument(help="Log files, folders (searched "
@@ -77,9 +83,7 @@ def catalog_list(
     with Catalog(catalog, create=False) as cat:
         frame = cat.missions(where)
     if as_json:
-        echo_json([{k: (None if _cell(v) == "-" else (v.isoformat() if hasattr(v, "isoformat")
-                                                     else v))
-                    for k, v in r.items()} for r in frame.to_dict("records")])
+        echo_json([{k: _json_cell(v) for k, v in r.items()} for r in frame.to_dict("records")])
         return
     rows = [[_cell(r[c])[:12] if c == "mission_id" else _cell(r[c]) for c in LIST_COLUMNS]
             for r in frame.to_dict("records")]
