@@ -151,8 +151,10 @@ def test_cli_batch_on_a_local_cluster(tmp_path):
 
 # ---------------------------------------------------------------------------- campaigns
 def test_campaign_records_resumes_and_reproduces_draws(tmp_path, cluster):
-    from auvlog.fleet.campaign import _simulate_itae, run_campaign
+    from auvlog.fleet.campaign import run_campaign
     from auvlog.harness import draw
+    from auvlog.metrics import itae_table
+    from auvlog.sim import simulate
     from auvlog.vehicle import load_vehicle
 
     with Catalog(tmp_path / "c.duckdb") as cat:
@@ -169,12 +171,13 @@ def test_campaign_records_resumes_and_reproduces_draws(tmp_path, cluster):
         assert set(summary["controller"]) == {"ssc", "smc"} and len(summary) == 8
         # draw 42 is the harness draw at seed 42, flown with its noise seed
         nominal = load_vehicle()
-        direct = _simulate_itae(str(REPO / "scenarios" / "paper-eq53.toml"), "ssc",
-                                [draw(42, nominal=nominal).plant], vehicle=nominal, seeds=[42],
-                                noise=True, uncertainty=True, duration_s=10.0)
+        run = simulate(str(REPO / "scenarios" / "paper-eq53.toml"), "ssc", vehicle=nominal,
+                       plant=draw(42, nominal=nominal).plant, noise=True, seed=42,
+                       uncertainty=True, duration_s=10.0)
+        direct = itae_table(run.frame)
         row = res.frame[(res.frame["controller"] == "ssc") & (res.frame["seed"] == 42)]
         assert row[["itae_u", "itae_psi", "itae_theta", "itae_z"]].to_numpy()[0] == \
-            pytest.approx(direct.itae[0], rel=1e-9, nan_ok=True)
+            pytest.approx([direct[a] for a in ("u", "psi", "theta", "z")], rel=1e-9)
         # finished: nothing to run; interrupted (one task's rows lost): only that task reruns
         assert run_campaign(cat, **kw).tasks_run == 0
         cat.con.execute("DELETE FROM campaign_itae WHERE controller = 'smc' AND chunk = 1")

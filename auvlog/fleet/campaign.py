@@ -26,13 +26,12 @@ import pandas as pd
 from auvlog.controllers import CONTROLLERS
 from auvlog.fleet.catalog import Catalog, utc_now
 from auvlog.fleet.errors import CampaignError
-from auvlog.harness import LOST_PITCH_RAD, Ranges, draw
+from auvlog.harness import Ranges, draw
 from auvlog.io import atomic_write, read_toml
-from auvlog.metrics import itae_table
 from auvlog.provenance import sha256
-from auvlog.scenario import Scenario, load_scenario
-from auvlog.sim import resolve_vehicle, simulate
-from auvlog.vehicle import REPO_ROOT, Vehicle
+from auvlog.scenario import load_scenario
+from auvlog.sim import resolve_vehicle, simulate_itae
+from auvlog.vehicle import REPO_ROOT
 
 DEFAULT_SCENARIO = REPO_ROOT / "scenarios" / "paper-eq53.toml"
 """The paper's Tables 3-6 configuration, eq. (53)."""
@@ -40,40 +39,6 @@ AXES = ("u", "psi", "theta", "z")
 AXIS_UNITS = {"u": "m/s s^2", "psi": "rad s^2", "theta": "rad s^2", "z": "m s^2"}
 Progress = Callable[[int, int], None]
 """``progress(tasks_done, tasks_total)``."""
-
-
-@dataclass(frozen=True)
-class ItaeBatch:
-    """ITAE of a batch of plants: ``itae`` (n, 4) SI for u, psi, theta, z;
-    ``lost_control_at_s`` (n,) time control was lost [s], NaN where it held."""
-
-    itae: np.ndarray
-    lost_control_at_s: np.ndarray
-
-
-def _simulate_itae(scenario: Scenario | str | Path, controller: str, plants: Sequence[Vehicle],
-                   *, vehicle: Vehicle | str | Path | None = None,
-                   seeds: Sequence[int] | None = None, noise: bool = False,
-                   uncertainty: bool | None = None,
-                   duration_s: float | None = None) -> ItaeBatch:
-    """ITAE of ``controller`` on each plant (the batched simulator's signature; this body
-    runs :func:`auvlog.sim.simulate` once per plant). Control is lost when |theta| exceeds
-    :data:`~auvlog.harness.LOST_PITCH_RAD` or the state is non-finite."""
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    n = len(plants)
-    itae = np.full((n, 4), np.nan)
-    lost = np.full(n, np.nan)
-    for j, plant in enumerate(plants):
-        run = simulate(sc, controller, vehicle=vehicle, plant=plant, noise=noise,
-                       seed=None if seeds is None else int(seeds[j]), uncertainty=uncertainty,
-                       duration_s=duration_s).frame
-        table = itae_table(run)
-        itae[j] = [table[a] for a in AXES]
-        nav = run[["u", "w", "q", "r", "theta"]].to_numpy(dtype=float)
-        bad = ~np.isfinite(nav).all(axis=1) | (np.abs(nav[:, 4]) > LOST_PITCH_RAD)
-        if bad.any():
-            lost[j] = float(run["t"].to_numpy()[int(np.argmax(bad))])
-    return ItaeBatch(itae=itae, lost_control_at_s=lost)
 
 
 def load_ranges(path: str | Path | None) -> Ranges:
@@ -112,8 +77,8 @@ def campaign_chunk(scenario: str, controller: str, seeds: list[int], ranges: Ran
     sc = load_scenario(scenario)
     nominal = resolve_vehicle(sc, None)
     plants = [draw(s, ranges, nominal).plant for s in seeds]
-    batch = _simulate_itae(sc, controller, plants, vehicle=nominal, seeds=seeds, noise=True,
-                           uncertainty=True, duration_s=duration_s)
+    batch = simulate_itae(sc, controller, plants, vehicle=nominal, seeds=seeds, noise=True,
+                          uncertainty=True, duration_s=duration_s)
     return {"itae": batch.itae.tolist(), "lost": batch.lost_control_at_s.tolist()}
 
 
