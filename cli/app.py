@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import typer
 
-from auvlog_cli import fit, fit_thruster, ingest, replay, report, sim, synth
+from auvlog_cli import export, fit, fit_thruster, ingest, replay, report, sim, synth
+from auvlog_cli.helpfmt import Group, root
 
 app = typer.Typer(
     name="auvlog",
-    help="Post-trial analysis of AUV logs: ingest, replay observers, fit thrusters, simulate, report.",
+    cls=Group,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    add_completion=False,
 )
+app.callback()(root)
 
 # Each command group lives in its own module and registers its commands here.
-for _module in (sim, fit, fit_thruster, ingest, synth, report, replay):
+for _module in (sim, fit, fit_thruster, ingest, synth, report, replay, export):
     _module.register(app)
 
 

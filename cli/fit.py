@@ -15,9 +15,10 @@ from auvlog.fit.thrust_curve import ThrustCurveFit, fit_thrust_curve, fits_to_js
 from auvlog.provenance import provenance as make_provenance
 from auvlog.schema import N_THRUSTERS
 from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.helpfmt import Command, Group
 
 fit_app = typer.Typer(
-    help="Identify thruster constants from tank tests and lake logs.", no_args_is_help=True
+    cls=Group, help="Identify thruster constants from tank tests and lake logs.", no_args_is_help=True
 )
 
 
@@ -141,7 +142,7 @@ def _vehicle_update(
     return vehicle.with_values(thrusters={"C_n": tuple(C_n)}, provenance=provenance)
 
 
-@fit_app.command("thrust-curve")
+@fit_app.command("thrust-curve", cls=Command)
 @handle_errors
 def thrust_curve(
     tank: Annotated[

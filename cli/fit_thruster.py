@@ -13,6 +13,7 @@ from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
 from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.fit import fit_app
+from auvlog_cli.helpfmt import Command
 
 
 def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
@@ -114,4 +115,4 @@ def thruster(
 def register(app: typer.Typer) -> None:
     """Add ``fit thruster`` to the ``fit`` group (registered by :mod:`auvlog_cli.fit`)."""
     del app
-    fit_app.command("thruster")(handle_errors(thruster))
+    fit_app.command("thruster", cls=Command)(handle_errors(thruster))

@@ -1,4 +1,4 @@
-"""``auvlog ingest``, ``auvlog info`` and ``auvlog export``."""
+"""``auvlog ingest`` and ``auvlog info``."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from typing import Annotated, Any
 import typer
 
 from auvlog.ingest import info, ingest_to_parquet
-from auvlog.ingest.export import export_table
 from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.helpfmt import Command
 
 _PROGRESS_MIN_BYTES = 32 << 20
 
@@ -131,19 +131,7 @@ def info_cmd(
         _print_info(d)
 
 
-def export_cmd(
-    log: Annotated[Path, typer.Argument(help="Parquet table (from ingest, or replay results).")],
-    to: Annotated[str, typer.Option("--to", help="csv (headers like u[m/s]) or mcap "
-                                    "(JSON, opens in Foxglove and PlotJuggler).")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output file.")],
-) -> None:
-    """Export a table as CSV or JSON-encoded MCAP."""
-    export_table(log, to, out)
-    typer.echo(f"{log} -> {out}")
-
-
 def register(app: typer.Typer) -> None:
-    """Add the ingest, info and export commands."""
-    app.command("ingest")(handle_errors(ingest_cmd))
-    app.command("info")(handle_errors(info_cmd))
-    app.command("export")(handle_errors(export_cmd))
+    """Add the ingest and info commands."""
+    app.command("ingest", cls=Command)(handle_errors(ingest_cmd))
+    app.command("info", cls=Command)(handle_errors(info_cmd))

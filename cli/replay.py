@@ -10,6 +10,7 @@ from typing import Annotated, Any
 import typer
 
 from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.helpfmt import Command
 
 
 class Only(StrEnum):
@@ -128,4 +129,4 @@ def replay_cmd(
 
 def register(app: typer.Typer) -> None:
     """Add the ``replay`` command."""
-    app.command("replay")(handle_errors(replay_cmd))
+    app.command("replay", cls=Command)(handle_errors(replay_cmd))

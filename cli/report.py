@@ -10,6 +10,7 @@ from typing import Annotated
 import typer
 
 from auvlog_cli.common import handle_errors
+from auvlog_cli.helpfmt import Command
 
 
 class Format(StrEnum):
@@ -19,7 +20,7 @@ class Format(StrEnum):
 
 def register(app: typer.Typer) -> None:
     """Add ``report`` to the main application."""
-    app.command("report")(report)
+    app.command("report", cls=Command)(report)
 
 
 @handle_errors

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -14,6 +15,7 @@ from auvlog.metrics import itae_table
 from auvlog.sim import simulate
 from auvlog.table import read_table
 from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.helpfmt import Command
 
 PAPER_LABELS = {
     "smc_nominal": "SMC, no uncertainty",
@@ -26,6 +28,7 @@ UNIT_TEXT = {
     "deg": {"u": "m/s s^2", "psi": "deg s^2", "theta": "deg s^2", "z": "m s^2"},
 }
 
+Controller = StrEnum("Controller", {name: name for name in CONTROLLERS})
 Scenario = Annotated[Path, typer.Argument(help="Scenario TOML file (see scenarios/).")]
 VehicleOpt = Annotated[
     Path | None,
@@ -43,8 +46,8 @@ def simulate_cmd(
     scenario: Scenario,
     out: Annotated[Path, typer.Option("--out", help="Output Parquet file (written atomically).")],
     controller: Annotated[
-        str, typer.Option(help="smc (sliding mode), ssc (S-plane) or smc-dob (dual observer).")
-    ] = "smc-dob",
+        Controller, typer.Option(help="smc (sliding mode), ssc (S-plane) or smc-dob (dual observer).")
+    ] = Controller["smc-dob"],
     uncertainty: Annotated[
         bool | None,
         typer.Option("--uncertainty/--no-uncertainty",
@@ -59,15 +62,12 @@ def simulate_cmd(
     vehicle: VehicleOpt = None,
 ) -> None:
     """Run one controller on a scenario and write the time series (SI, units in the file)."""
-    if controller not in CONTROLLERS:
-        raise ScenarioError(f"unknown controller {controller!r}, expected one of "
-                            f"{', '.join(CONTROLLERS)}", field="--controller")
-    run = simulate(scenario, controller, vehicle=vehicle, uncertainty=uncertainty,
+    run = simulate(scenario, controller.value, vehicle=vehicle, uncertainty=uncertainty,
                    duration_s=duration, noise=noise, seed=seed,
                    feedforward=False if paper_law else None)
     run.write(out)
     m = run.metadata
-    typer.echo(f"{m['scenario']}: {controller}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
+    typer.echo(f"{m['scenario']}: {controller.value}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
                f"{m['duration_s']:g} s, {m['control_law']} -> {out} ({len(run.frame)} rows)")
 
 
@@ -118,6 +118,6 @@ def compare_cmd(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("simulate")(simulate_cmd)
-    app.command("itae")(itae_cmd)
-    app.command("compare")(compare_cmd)
+    app.command("simulate", cls=Command)(simulate_cmd)
+    app.command("itae", cls=Command)(itae_cmd)
+    app.command("compare", cls=Command)(compare_cmd)

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from auvlog_cli.common import handle_errors
+from auvlog_cli.helpfmt import Command
 
 
 @handle_errors
@@ -45,4 +46,4 @@ def synth_cmd(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("synth")(synth_cmd)
+    app.command("synth", cls=Command)(synth_cmd)

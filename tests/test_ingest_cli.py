@@ -119,4 +119,4 @@ def test_bad_input_to_info_and_export(logs, tmp_path):
     pq = tmp_path / "ok.parquet"
     runner.invoke(app, ["ingest", str(logs["csv"]), "-m", str(logs["csv_map"]), "-o", str(pq)])
     res = runner.invoke(app, ["export", str(pq), "--to", "xlsx", "--out", str(tmp_path / "x")])
-    assert res.exit_code == 2 and "unknown export format" in res.stderr
+    assert res.exit_code == 2 and "'xlsx' is not one of 'csv', 'mcap'" in res.stderr
