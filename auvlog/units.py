@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -47,3 +48,34 @@ def to_si(values: np.ndarray, unit: str, target: str, **where: str | None) -> np
     scale, offset = conversion(unit, target, **where)
     out = np.asarray(values, dtype=float) * scale
     return out + offset if offset else out
+
+
+NAMED_UNITS = ("V", "A", "Pa", "N", "N*m", "W", "ohm")
+"""Named SI units that replace their base-unit expansion on display (torque over energy: N*m)."""
+
+
+@lru_cache(maxsize=256)
+def display_unit(unit: str) -> str:
+    """A unit as people write it, for headers, listings and metadata.
+
+    Base-unit expansions become the named unit (``kg * m ** 2 / A / s ** 3`` -> ``V``,
+    ``kilogram / meter / second ** 2`` -> ``Pa``, ``kg * m ** 2 / s ** 2`` -> ``N*m``), other
+    expansions pint's compact form (``m / s ** 2`` -> ``m/s**2``, ``dimensionless`` -> ``1``).
+    Strings already written compactly (``m/s``, ``rev/s``, ``N*m``, ``us``) and strings pint
+    cannot read are returned unchanged.
+    """
+    if " " not in unit and "**" not in unit and unit != "dimensionless":
+        return unit
+    ureg = registry()
+    try:
+        u = ureg.Unit(unit)
+    except Exception:  # pint raises several error types for bad strings
+        return unit
+    if u.dimensionless and ureg.Quantity(1.0, u).to("").magnitude == 1.0:
+        return "1"
+    for name in NAMED_UNITS:
+        named = ureg.Unit(name)
+        if named.dimensionality == u.dimensionality and math.isclose(
+                ureg.Quantity(1.0, u).to(named).magnitude, 1.0, rel_tol=1e-12):
+            return name
+    return f"{u:~C}"

@@ -9,6 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from auvlog.ingest import info, ingest_to_parquet
+from auvlog.units import display_unit
 from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.helpfmt import Command
 
@@ -83,7 +84,7 @@ def _print_info(d: dict[str, Any]) -> None:
         typer.echo(f"  {d['rows']} rows, {d['duration_s']:.3f} s at {d['rate_hz']} Hz from "
                    f"{d['start_time_utc']}, source {d['source']}")
         for c in d["channels"]:
-            typer.echo(f"  {c['name']:<12} {c['unit']:<8} {c['valid']:>8} valid "
+            typer.echo(f"  {c['name']:<12} {display_unit(c['unit']):<8} {c['valid']:>8} valid "
                        f"{c['missing']:>6} missing")
         q = d.get("quality") or {}
         typer.echo("  quality: " + ("; ".join(q.get("problems", [])) or "no problems"))

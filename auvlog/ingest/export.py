@@ -19,6 +19,7 @@ from auvlog.ingest.csv_reader import parse_utc
 from auvlog.io import atomic_path
 from auvlog.schema import N_THRUSTERS
 from auvlog.table import read_table
+from auvlog.units import display_unit
 
 FORMATS = ("csv", "mcap")
 GROUPS: dict[str, list[str]] = {
@@ -32,8 +33,8 @@ EXTRA_TOPIC = "/auvlog/extra"
 
 
 def csv_header(column: str, unit: str | None) -> str:
-    """``u`` + ``m/s`` -> ``u[m/s]``."""
-    return f"{column}[{unit}]" if unit else column
+    """``u`` + ``m/s`` -> ``u[m/s]``; ``V_batt`` + ``kg * m ** 2 / A / s ** 3`` -> ``V_batt[V]``."""
+    return f"{column}[{display_unit(unit)}]" if unit else column
 
 
 def _groups(columns: list[str]) -> dict[str, list[str]]:
@@ -89,7 +90,7 @@ def export_table(parquet: str | Path, to: str, out: str | Path) -> Path:
     if to not in FORMATS:
         raise AuvlogError(f"unknown export format {to!r}: use csv or mcap", field="to")
     frame, meta = read_table(parquet)
-    units: dict[str, str] = meta.get("units", {})
+    units = {c: display_unit(u) for c, u in meta.get("units", {}).items()}
     with atomic_path(out) as tmp:
         if to == "csv":
             renamed = frame.rename(columns={c: csv_header(c, units.get(c)) for c in frame})

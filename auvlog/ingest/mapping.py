@@ -48,7 +48,7 @@ from typing import Any
 from auvlog.errors import MappingError
 from auvlog.io import read_toml
 from auvlog.schema import ANGLE_CHANNELS, CHANNELS
-from auvlog.units import conversion, registry
+from auvlog.units import conversion, display_unit, registry
 
 TIME_FORMATS = ("epoch_s", "epoch_ms", "epoch_us", "epoch_ns", "iso8601", "seconds")
 EPOCH_NS_PER_UNIT = {"epoch_s": 10**9, "epoch_ms": 10**6, "epoch_us": 10**3, "epoch_ns": 1}
@@ -211,12 +211,14 @@ def _string(table: dict, key: str, where: str, path: str, default: str | None) -
 
 
 def si_base_unit(unit: str, path: str | None, where: str) -> str:
-    """SI base units of a pint unit (``"mAh"`` -> ``"A * s"``), ``"dimensionless"`` for none."""
+    """SI units of a pint unit as people write them (``"mAh"`` -> ``"A*s"``, ``"mV"`` -> ``"V"``,
+    ``"hPa"`` -> ``"Pa"``), ``"dimensionless"`` for none."""
     try:
         q = registry().Quantity(1.0, unit).to_base_units()
     except Exception:
         raise MappingError(f"unknown unit {unit!r}", path=path, field=where) from None
-    return f"{q.units:~}" or "dimensionless"
+    base = f"{q.units:~}"
+    return display_unit(base) if base else "dimensionless"
 
 
 def _channel(name: str, table: Any, path: str, extra: bool) -> ChannelMap:
