@@ -1,4 +1,4 @@
-"""``auvlog export``: a table as CSV or JSON MCAP for Foxglove and PlotJuggler."""
+"""``auvlog export``: a table as CSV or JSON MCAP, with Foxglove and PlotJuggler layouts."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from auvlog_cli.common import handle_errors
+from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.helpfmt import Command
 
 
@@ -19,15 +19,30 @@ class To(StrEnum):
 
 def export_cmd(
     log: Annotated[Path, typer.Argument(help="Parquet table (from ingest, or replay results).")],
-    to: Annotated[To, typer.Option("--to", help="csv (headers like u[m/s]) or mcap "
-                                   "(JSON, opens in Foxglove and PlotJuggler).")],
+    to: Annotated[To, typer.Option("--to", help="csv (headers like u[m/s], a time_utc column) "
+                                   "or mcap (JSON, opens in Foxglove and PlotJuggler).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output file.")],
+    topic_prefix: Annotated[str, typer.Option(
+        "--topic-prefix", help="MCAP topics under this prefix (/trial2/nav, ...), so that "
+        "several trials open side by side.")] = "/auvlog",
+    layouts: Annotated[bool, typer.Option(
+        "--layouts/--no-layouts", help="Also write <out>.foxglove.json (MCAP) and "
+        "<out>.plotjuggler.xml beside the export.")] = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object: the files, "
+                                          "topics or columns.")] = False,
 ) -> None:
-    """Export a table as CSV or JSON-encoded MCAP."""
+    """Export a table as CSV or JSON-encoded MCAP, with Foxglove and PlotJuggler layouts."""
     from auvlog.ingest.export import export_table
 
-    export_table(log, to.value, out)
-    typer.echo(f"{log} -> {out}")
+    res = export_table(log, to.value, out, topic_prefix=topic_prefix, layouts=layouts)
+    if as_json:
+        echo_json({"log": str(log), **res.to_dict()})
+        return
+    typer.echo(f"{log} -> {out}: {res.rows} rows, " + (
+        f"{len(res.topics)} topics ({', '.join(t['topic'] for t in res.topics)})"
+        if res.topics else f"{len(res.columns)} columns"))
+    for path in res.layouts:
+        typer.echo(f"wrote {path}")
 
 
 def register(app: typer.Typer) -> None:

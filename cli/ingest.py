@@ -49,6 +49,8 @@ def ingest_cmd(
         "--strict", help="Fail (exit 2) on any quality problem instead of reporting it.")] = False,
     vehicle: Annotated[Path | None, typer.Option(
         "--vehicle", help="Vehicle TOML for the thruster speed limit (default: AUV-R).")] = None,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print one JSON object: the table and its quality report.")] = False,
 ) -> None:
     """Turn a field log into the canonical, unit-checked table with a quality report."""
     bar, update = _progress(log)
@@ -62,6 +64,12 @@ def ingest_cmd(
     q = result.quality
     frame = result.frame
     duration = float(frame["t"].iloc[-1]) if len(frame) else 0.0
+    if as_json:
+        echo_json({"log": str(log), "out": str(out), "rows": len(frame),
+                   "channels": {c: display_unit(result.units[c]) for c in frame.columns},
+                   "duration_s": duration, "start_time_utc": result.metadata["start_time_utc"],
+                   "rate_hz": result.metadata["rate_hz"], "quality": q.to_dict()})
+        return
     typer.echo(f"{log} -> {out}: {len(frame)} rows x {frame.shape[1] - 1} channels, "
                f"{duration:.3f} s, start {result.metadata['start_time_utc'] or 'unknown'}, "
                f"rate {result.metadata['rate_hz'] or 'as logged'}")

@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from auvlog_cli.common import handle_errors
+from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.helpfmt import Command
 
 
@@ -41,6 +41,8 @@ def report(
     smoother: Annotated[bool, typer.Option("--smoother/--no-smoother", help="Run the offline "
                                            "loss smoother in the replay.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object: the file, "
+                                          "its sections and warnings.")] = False,
 ) -> None:
     """Write the post-mission report of LOG and print its path."""
     from auvlog.report import build_report, write_report
@@ -59,6 +61,13 @@ def report(
     if not quiet:
         typer.echo(f"writing {fmt}", err=True)
     path = write_report(rep, out, format=fmt)
+    if as_json:
+        echo_json({"out": str(path), "format": fmt, "title": rep.title, "source": rep.source,
+                   "sections": [{"key": s.key, "title": s.title, "status": s.status}
+                                for s in rep.sections],
+                   "warnings": [{"level": w.level, "message": w.message, "section": w.section}
+                                for w in rep.warnings]})
+        return
     for w in rep.warnings:
         if w.level == "warning" and not quiet:
             typer.echo(f"warning: {w.message}", err=True)

@@ -6,12 +6,13 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 
 from auvlog.compare import RUNS, compare
 from auvlog.controllers import CONTROLLERS
 from auvlog.errors import ScenarioError
-from auvlog.metrics import itae_table
+from auvlog.metrics import TRACKED, itae_table
 from auvlog.sim import simulate
 from auvlog.table import read_table
 from auvlog_cli.common import echo_json, handle_errors
@@ -60,6 +61,7 @@ def simulate_cmd(
         bool, typer.Option("--paper-law", help="Drop set-point derivatives as in eq. (20).")
     ] = False,
     vehicle: VehicleOpt = None,
+    json: Json = False,
 ) -> None:
     """Run one controller on a scenario and write the time series (SI, units in the file)."""
     run = simulate(scenario, controller.value, vehicle=vehicle, uncertainty=uncertainty,
@@ -67,6 +69,10 @@ def simulate_cmd(
                    feedforward=False if paper_law else None)
     run.write(out)
     m = run.metadata
+    if json:
+        echo_json({"out": str(out), "rows": len(run.frame), "columns": list(run.frame.columns),
+                   "simulation": m, "itae": itae_table(run.frame)})
+        return
     typer.echo(f"{m['scenario']}: {controller.value}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
                f"{m['duration_s']:g} s, {m['control_law']} -> {out} ({len(run.frame)} rows)")
 
@@ -81,7 +87,11 @@ def itae_cmd(
     frame, _ = read_table(run)
     if "t" not in frame:
         raise ScenarioError("no time column 't'", path=run, field="t")
-    table = itae_table(frame, degrees=deg)
+    table = {k: v for k, v in itae_table(frame, degrees=deg).items()
+             if np.isfinite(frame[k].to_numpy(float) - frame[TRACKED[k]].to_numpy(float)).sum() > 1}
+    if not table:
+        raise ScenarioError("no set-point beside its channel (u_d, psi_d, theta_d or z_d with "
+                            "u, psi, theta or z): nothing to score", path=run, field="u_d")
     units = "deg" if deg else "si"
     duration = float(frame["t"].iloc[-1] - frame["t"].iloc[0])
     if json:

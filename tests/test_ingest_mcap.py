@@ -261,12 +261,12 @@ def test_export_round_trips(multirate, tmp_path):
     pq = tmp_path / "f2.parquet"
     res = ingest_to_parquet(path, pq, mapping=map_path)
     for fmt in ("mcap", "csv"):
-        out = export_table(pq, fmt, tmp_path / f"e.{fmt}")
+        out = export_table(pq, fmt, tmp_path / f"e.{fmt}").out
         back = ingest(out).frame
         assert list(back.columns) == list(res.frame.columns)
         np.testing.assert_allclose(back.to_numpy(float), res.frame.to_numpy(float),
                                    rtol=1e-9, atol=1e-9)
-    assert (tmp_path / "e.csv").read_text().startswith("t[s],u[m/s],v[m/s]")
+    assert (tmp_path / "e.csv").read_text().startswith("t[s],time_utc,u[m/s],v[m/s]")
 
 
 def test_export_any_write_table_output(tmp_path):
@@ -275,7 +275,7 @@ def test_export_any_write_table_output(tmp_path):
     frame = pd.DataFrame({"t": [0.0, 0.1], "u": [1.0, np.nan], "lambda_hat_1": [0.9, 0.8]})
     src = write_table(frame, tmp_path / "replay.parquet", units={"lambda_hat_1": "1"},
                       metadata={"start_time_utc": "2024-06-01T10:00:00+00:00"})
-    out = export_table(src, "mcap", tmp_path / "replay.mcap")
+    out = export_table(src, "mcap", tmp_path / "replay.mcap").out
     with out.open("rb") as fh:
         msgs = [(c.topic, json.loads(m.data)) for _, c, m in make_reader(fh).iter_messages()]
     assert ("/auvlog/extra", {"t": 0.1, "lambda_hat_1": 0.8}) in msgs

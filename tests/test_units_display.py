@@ -42,10 +42,10 @@ def test_extras_show_named_units_everywhere(tmp_path):
     assert res.exit_code == 0
     rows = {line.split()[0]: line.split()[1] for line in res.stdout.splitlines()[2:5]}
     assert rows == {"t": "s", "V_batt": "V", "p_depth_sensor": "Pa"}, res.stdout
-    csv = export_table(pq, "csv", tmp_path / "bat.out.csv")
+    csv = export_table(pq, "csv", tmp_path / "bat.out.csv").out
     header = csv.read_text().splitlines()[0].split(",")
     assert "V_batt[V]" in header and "p_depth_sensor[Pa]" in header
-    with export_table(pq, "mcap", tmp_path / "bat.mcap").open("rb") as f:
+    with export_table(pq, "mcap", tmp_path / "bat.mcap").out.open("rb") as f:
         meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
     assert json.loads(meta["auvlog"]["units"])["V_batt"] == "V"
 
@@ -60,5 +60,5 @@ def test_tables_with_base_unit_expansions_display_named_units(tmp_path):
                      units={"V_batt": "kilogram * meter ** 2 / ampere / second ** 3"})
     res = CliRunner().invoke(app, ["info", str(pq)])
     assert "V_batt       V " in res.stdout, res.stdout
-    csv = export_table(pq, "csv", tmp_path / "old.csv")
+    csv = export_table(pq, "csv", tmp_path / "old.csv").out
     assert csv.read_text().splitlines()[0] == "t[s],V_batt[V]"
