@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from auvlog_cli import export, fit, fit_thruster, ingest, replay, report, sim, synth
+from auvlog_cli import dump, export, fit, fit_thruster, ingest, plot, replay, report, sim, synth
 from auvlog_cli.helpfmt import Group, root
 
 app = typer.Typer(
@@ -16,7 +16,7 @@ app = typer.Typer(
 app.callback()(root)
 
 # Each command group lives in its own module and registers its commands here.
-for _module in (sim, fit, fit_thruster, ingest, synth, report, replay, export):
+for _module in (sim, fit, fit_thruster, ingest, synth, report, replay, export, plot, dump):
     _module.register(app)
 
 

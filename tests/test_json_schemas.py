@@ -83,7 +83,7 @@ def tables(tmp_path_factory):
 
 def test_every_command_has_a_documented_schema():
     commands = {"ingest", "info (Parquet)", "replay", "fit thrust-curve", "fit thruster",
-                "simulate", "itae", "compare", "report", "export", "synth"}
+                "simulate", "itae", "compare", "report", "export", "synth", "plot", "dump"}
     assert commands <= {t.removeprefix("auvlog ") for t in SCHEMAS}
 
 
