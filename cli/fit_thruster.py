@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from auvlog.fit.thruster import DEFAULT_FIT, UNITS, ThrusterFit, fit_thruster, validate
+from auvlog.fit.thruster import DEFAULT_FIT, TORQUE_SOURCES, UNITS, ThrusterFit, fit_thruster, validate
 from auvlog.provenance import provenance as make_provenance
 from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
 from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.fit import fit_app
 from auvlog_cli.helpfmt import Command
+
+Torque = StrEnum("Torque", {name: name for name in TORQUE_SOURCES})
 
 
 def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
@@ -72,8 +75,8 @@ def thruster(
     ] = None,
     seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
     torque: Annotated[
-        str, typer.Option(help="Source of Q_m: auto, current, Q_m, voltage, law (T_pd).")
-    ] = "auto",
+        Torque, typer.Option(help="Source of Q_m: auto, current, Q_m, voltage, law (T_pd).")
+    ] = Torque["auto"],
     json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Fit K_1, K_2, tau, C_n and the loss scale (eqs. 39, 41, 4) per thruster from logged
@@ -83,9 +86,9 @@ def thruster(
     fit = fit_thruster(
         frames, base, fit=tuple(param or DEFAULT_FIT),
         thrusters=tuple(thruster_ids) if thruster_ids else None, bootstrap=bootstrap, seed=seed,
-        torque=torque,
+        torque=torque.value,
     )
-    val = validate(fit, _read(validate_logs), torque=torque) if validate_logs else None
+    val = validate(fit, _read(validate_logs), torque=torque.value) if validate_logs else None
     if json:
         out = fit.to_dict()
         out["validation"] = val or {}

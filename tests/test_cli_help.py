@@ -36,7 +36,8 @@ def _help(*path: str) -> str:
 def test_every_command_uses_the_help_conventions():
     assert isinstance(ROOT, Group)
     for path, cmd in COMMANDS.items():
-        assert isinstance(cmd, Group if hasattr(cmd, "commands") else Command), path
+        assert isinstance(cmd, Group if hasattr(cmd, "commands") else Command), (
+            f"register {path} with cls=Command (groups: cls=Group) from auvlog_cli.helpfmt")
 
 
 @pytest.mark.parametrize("path", [(), *COMMANDS], ids=lambda p: " ".join(p) or "auvlog")
