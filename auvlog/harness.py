@@ -349,9 +349,10 @@ def _truth_frame(run: pd.DataFrame, plant: Vehicle, rate_hz: float = 20.0) -> pd
     return pd.DataFrame(cols)
 
 
-def _lost_control(run: pd.DataFrame) -> bool:
+def _lost_control(run: pd.DataFrame, meta: dict[str, Any]) -> bool:
     nav = run[["u", "w", "q", "r", "theta"]].to_numpy(dtype=float)
-    return bool(not np.isfinite(nav).all() or np.abs(run["theta"]).max() > LOST_PITCH_RAD)
+    return bool(meta.get("lost_control_at_s") is not None or not np.isfinite(nav).all()
+                or np.abs(run["theta"]).max() > LOST_PITCH_RAD)
 
 
 def fly(d: Draw) -> tuple[Draw, pd.DataFrame, dict[str, Any]]:
@@ -367,7 +368,7 @@ def fly(d: Draw) -> tuple[Draw, pd.DataFrame, dict[str, Any]]:
             d = draw(first.seed, first.ranges, attempt=first.attempt + k)
         run = simulate(d.mission, "smc-dob", vehicle=d.known, plant=d.plant, noise=True,
                        seed=d.seed, esc_speed_noise_std=d.esc_speed_noise)
-        if not _lost_control(run.frame):
+        if not _lost_control(run.frame, run.metadata):
             return d, run.frame, run.metadata
     raise RuntimeError(f"harness: no flyable draw for seed {d.seed} in {MAX_ATTEMPTS} attempts")
 
