@@ -24,7 +24,7 @@ def dump_cmd(
         "--out", "-o", help="A folder for one file per message type or topic (ATT.csv, "
         "nav.state.csv), or FILE.csv for one table.")],
     msg: Annotated[list[str] | None, typer.Option(
-        "--msg", help="Only this message type or topic (ATT, BATTERY_STATUS, /nav/state); "
+        "--msg", metavar="TYPE", help="Only this message type or topic (ATT, BATTERY_STATUS, /nav/state); "
         "repeat for more. Default: all.")] = None,
     to: Annotated[To, typer.Option("--to", help="csv (headers like Roll[deg]) or parquet.")
                   ] = To.csv,

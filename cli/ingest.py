@@ -9,7 +9,6 @@ from typing import Annotated, Any
 import typer
 
 from auvlog.ingest import info, ingest_to_parquet
-from auvlog.units import display_unit
 from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.helpfmt import Command
 
@@ -65,6 +64,8 @@ def ingest_cmd(
     frame = result.frame
     duration = float(frame["t"].iloc[-1]) if len(frame) else 0.0
     if as_json:
+        from auvlog.units import display_unit
+
         echo_json({"log": str(log), "out": str(out), "rows": len(frame),
                    "channels": {c: display_unit(result.units[c]) for c in frame.columns},
                    "duration_s": duration, "start_time_utc": result.metadata["start_time_utc"],
@@ -96,6 +97,8 @@ def _print_info(d: dict[str, Any]) -> None:
     elif d["format"] in ("dataflash", "tlog"):
         _print_ardupilot(d)
     elif d["format"] == "parquet":
+        from auvlog.units import display_unit
+
         typer.echo(f"  {d['rows']} rows, {d['duration_s']:.3f} s at {d['rate_hz']} Hz from "
                    f"{d['start_time_utc']}, source {d['source']}")
         for c in d["channels"]:

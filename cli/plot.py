@@ -17,8 +17,9 @@ from auvlog_cli.helpfmt import Command
 def plot_cmd(
     log: Annotated[Path, typer.Argument(help="Parquet table, MCAP (JSON topics) or ArduPilot "
                                         ".BIN / .tlog; no mapping needed.")],
-    channels: Annotated[list[str], typer.Argument(help="Channels: u psi (a table), ATT.Roll "
-                                                  "(ArduPilot), /nav/state.twist.u (MCAP).")],
+    channels: Annotated[list[str], typer.Argument(
+        metavar="CHANNEL...", help="Channels: u psi (a table), ATT.Roll, BARO[1].Alt "
+        "(ArduPilot), /nav/state.twist.u (MCAP).")],
     out: Annotated[Path | None, typer.Option(
         "--out", "-o", help="FILE.html (inline SVG, opens offline), .png or .svg; default "
         "<LOG stem>.html in the current folder.")] = None,

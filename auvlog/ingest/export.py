@@ -228,16 +228,19 @@ def _write_mcap(frame: pd.DataFrame, meta: dict[str, Any], units: dict[str, str]
                     euler_quaternion(*(_column(frame, c) for c in ("phi", "theta", "psi"))))
         notes = warnings_of(meta)
         log_cid = _foxglove(m, f"{prefix}/log", "foxglove.Log") if notes else None
-        k_note = 0
+
+        def emit_notes(until: float) -> None:
+            """The warnings up to ``until`` (s), in time order."""
+            while notes and notes[0][0] <= until:
+                note_t, text = notes.pop(0)
+                note_ns = start_ns + round(note_t * 1e9)
+                m.message(log_cid, f"{prefix}/log", note_ns, 0, {
+                    "timestamp": _stamp(note_ns), "level": LOG_LEVEL_WARNING, "message": text,
+                    "name": f"auvlog {kind}", "file": source, "line": 0})
+
         for k in range(len(frame)):  # interleaved, in time order
             ns = int(log_ns[k])
-            while log_cid is not None and k_note < len(notes) and notes[k_note][0] <= t[k]:
-                note_ns = start_ns + round(notes[k_note][0] * 1e9)
-                m.message(log_cid, f"{prefix}/log", note_ns, k_note, {
-                    "timestamp": _stamp(note_ns), "level": LOG_LEVEL_WARNING,
-                    "message": notes[k_note][1], "name": f"auvlog {kind}", "file": source,
-                    "line": 0})
-                k_note += 1
+            emit_notes(float(t[k]))
             for cid, topic, cols, values in groups:
                 row = {"t": float(t[k]), **{c: _json_value(v) for c, v in
                                            zip(cols, values[k], strict=True)}}
@@ -254,6 +257,7 @@ def _write_mcap(frame: pd.DataFrame, meta: dict[str, Any], units: dict[str, str]
                     "timestamp": _stamp(ns), "parent_frame_id": WORLD_FRAME,
                     "child_frame_id": base_link(prefix), "translation": xyz,
                     "rotation": quat})
+        emit_notes(math.inf)
         m.w.finish()
     return m.topics
 
