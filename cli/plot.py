@@ -7,7 +7,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
 
 from auvlog_cli.common import echo_json, handle_errors
@@ -27,6 +26,8 @@ def plot_cmd(
                                           "each channel's samples and range.")] = False,
 ) -> None:
     """Plot channels of a log against time, one panel each (a quick look, like mavgraph)."""
+    import numpy as np
+
     from auvlog.dump import message_tables
     from auvlog.ingest import sniff_format
     from auvlog.plot import pick_series, quick_look, write_plot
