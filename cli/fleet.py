@@ -11,13 +11,14 @@ import typer
 
 from auvlog.fleet.catalog import DEFAULT_CATALOG, Catalog
 from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.helpfmt import Command, Group
 
 catalog_app = typer.Typer(help="The mission catalogue (DuckDB): add logs, list, show.",
-                          no_args_is_help=True)
+                          no_args_is_help=True, cls=Group)
 batch_app = typer.Typer(help="Run ingest, replay, fit or report over catalogued missions on "
-                        "Dask, one task per mission.", no_args_is_help=True)
+                        "Dask, one task per mission.", no_args_is_help=True, cls=Group)
 fleet_app = typer.Typer(help="Across missions: thruster trends and change detection.",
-                        no_args_is_help=True)
+                        no_args_is_help=True, cls=Group)
 
 CatalogOpt = Annotated[Path, typer.Option("--catalog", help="Catalogue file (DuckDB); "
                                           "results go to <stem>.results/ beside it.")]
@@ -258,13 +259,13 @@ def fleet_trend(
 
 def register(app: typer.Typer) -> None:
     """Add the ``catalog``, ``batch`` and ``fleet`` groups and the ``campaign`` command."""
-    catalog_app.command("add")(handle_errors(catalog_add))
-    catalog_app.command("list")(handle_errors(catalog_list))
-    catalog_app.command("show")(handle_errors(catalog_show))
+    catalog_app.command("add", cls=Command)(handle_errors(catalog_add))
+    catalog_app.command("list", cls=Command)(handle_errors(catalog_list))
+    catalog_app.command("show", cls=Command)(handle_errors(catalog_show))
     for kind in ("ingest", "replay", "fit", "report"):
-        batch_app.command(kind)(handle_errors(_batch(kind)))
-    app.command("campaign")(handle_errors(campaign))
-    fleet_app.command("trend")(handle_errors(fleet_trend))
+        batch_app.command(kind, cls=Command)(handle_errors(_batch(kind)))
+    app.command("campaign", cls=Command)(handle_errors(campaign))
+    fleet_app.command("trend", cls=Command)(handle_errors(fleet_trend))
     app.add_typer(catalog_app, name="catalog")
     app.add_typer(batch_app, name="batch")
     app.add_typer(fleet_app, name="fleet")

@@ -1,4 +1,4 @@
-"""``auvlog ingest``, ``auvlog info`` and ``auvlog export``."""
+"""``auvlog ingest`` and ``auvlog info``."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from typing import Annotated, Any
 import typer
 
 from auvlog.ingest import info, ingest_to_parquet
-from auvlog.ingest.export import export_table
 from auvlog.io import check_outputs
 from auvlog_cli.common import echo, echo_json, handle_errors, sanitize
+from auvlog_cli.helpfmt import Command
 
 _PROGRESS_MIN_BYTES = 32 << 20
 
@@ -50,6 +50,8 @@ def ingest_cmd(
         "--strict", help="Fail (exit 2) on any quality problem instead of reporting it.")] = False,
     vehicle: Annotated[Path | None, typer.Option(
         "--vehicle", help="Vehicle TOML for the thruster speed limit (default: AUV-R).")] = None,
+    as_json: Annotated[bool, typer.Option(
+        "--json", help="Print one JSON object: the table and its quality report.")] = False,
 ) -> None:
     """Turn a field log into the canonical, unit-checked table with a quality report."""
     check_outputs({"--out": out}, (log, map_, vehicle))
@@ -64,6 +66,14 @@ def ingest_cmd(
     q = result.quality
     frame = result.frame
     duration = float(frame["t"].iloc[-1]) if len(frame) else 0.0
+    if as_json:
+        from auvlog.units import display_unit
+
+        echo_json({"log": str(log), "out": str(out), "rows": len(frame),
+                   "channels": {c: display_unit(result.units[c]) for c in frame.columns},
+                   "duration_s": duration, "start_time_utc": result.metadata["start_time_utc"],
+                   "rate_hz": result.metadata["rate_hz"], "quality": q.to_dict()})
+        return
     echo(f"{log} -> {out}: {len(frame)} rows x {frame.shape[1] - 1} channels, "
                f"{duration:.3f} s, start {result.metadata['start_time_utc'] or 'unknown'}, "
                f"rate {result.metadata['rate_hz'] or 'as logged'}")
@@ -90,10 +100,12 @@ def _print_info(d: dict[str, Any]) -> None:
     elif d["format"] in ("dataflash", "tlog"):
         _print_ardupilot(d)
     elif d["format"] == "parquet":
+        from auvlog.units import display_unit
+
         echo(f"  {d['rows']} rows, {d['duration_s']:.3f} s at {d['rate_hz']} Hz from "
                    f"{d['start_time_utc']}, source {d['source']}")
         for c in d["channels"]:
-            echo(f"  {c['name']:<12} {c['unit']:<8} {c['valid']:>8} valid "
+            echo(f"  {c['name']:<12} {display_unit(c['unit']):<8} {c['valid']:>8} valid "
                        f"{c['missing']:>6} missing")
         q = d.get("quality") or {}
         echo("  quality: " + ("; ".join(q.get("problems", [])) or "no problems"))
@@ -141,20 +153,7 @@ def info_cmd(
         _print_info(d)
 
 
-def export_cmd(
-    log: Annotated[Path, typer.Argument(help="Parquet table (from ingest, or replay results).")],
-    to: Annotated[str, typer.Option("--to", help="csv (headers like u[m/s]) or mcap "
-                                    "(JSON, opens in Foxglove and PlotJuggler).")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output file.")],
-) -> None:
-    """Export a table as CSV or JSON-encoded MCAP."""
-    check_outputs({"--out": out}, (log,))
-    export_table(log, to, out)
-    echo(f"{log} -> {out}")
-
-
 def register(app: typer.Typer) -> None:
-    """Add the ingest, info and export commands."""
-    app.command("ingest")(handle_errors(ingest_cmd))
-    app.command("info")(handle_errors(info_cmd))
-    app.command("export")(handle_errors(export_cmd))
+    """Add the ingest and info commands."""
+    app.command("ingest", cls=Command)(handle_errors(ingest_cmd))
+    app.command("info", cls=Command)(handle_errors(info_cmd))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -12,11 +13,12 @@ from auvlog.compare import GAIN_SETS, RUNS, compare
 from auvlog.controllers import CONTROLLERS
 from auvlog.errors import OptionError, TableError
 from auvlog.io import check_outputs
-from auvlog.metrics import itae_coverage_table
+from auvlog.metrics import itae_coverage_table, itae_table
 from auvlog.sim import simulate
 from auvlog.table import read_table
 from auvlog.validate import Check
 from auvlog_cli.common import echo, echo_json, handle_errors
+from auvlog_cli.helpfmt import Command
 
 PAPER_LABELS = {
     "smc_nominal": "SMC, no uncertainty",
@@ -29,6 +31,7 @@ UNIT_TEXT = {
     "deg": {"u": "m/s s^2", "psi": "deg s^2", "theta": "deg s^2", "z": "m s^2"},
 }
 
+Controller = StrEnum("Controller", {name: name for name in CONTROLLERS})
 Scenario = Annotated[Path, typer.Argument(help="Scenario TOML file (see scenarios/).")]
 VehicleOpt = Annotated[
     Path | None,
@@ -54,8 +57,8 @@ def simulate_cmd(
     scenario: Scenario,
     out: Annotated[Path, typer.Option("--out", help="Output Parquet file (written atomically).")],
     controller: Annotated[
-        str, typer.Option(help="smc (sliding mode), ssc (S-plane) or smc-dob (dual observer).")
-    ] = "smc-dob",
+        Controller, typer.Option(help="smc (sliding mode), ssc (S-plane) or smc-dob (dual observer).")
+    ] = Controller["smc-dob"],
     uncertainty: Annotated[
         bool | None,
         typer.Option("--uncertainty/--no-uncertainty",
@@ -68,21 +71,23 @@ def simulate_cmd(
         bool, typer.Option("--paper-law", help="Drop set-point derivatives as in eq. (20).")
     ] = False,
     vehicle: VehicleOpt = None,
+    json: Json = False,
 ) -> None:
     """Run one controller on a scenario and write the time series (SI, units in the file)."""
-    if controller not in CONTROLLERS:
-        raise OptionError(f"unknown controller {controller!r}, expected one of "
-                          f"{', '.join(CONTROLLERS)}", field="--controller")
     _check_options(duration, seed)
     check_outputs({"--out": out}, (scenario, vehicle))
-    run = simulate(scenario, controller, vehicle=vehicle, uncertainty=uncertainty,
+    run = simulate(scenario, controller.value, vehicle=vehicle, uncertainty=uncertainty,
                    duration_s=duration, noise=noise, seed=seed,
                    feedforward=False if paper_law else None)
     run.write(out)
     m = run.metadata
+    if json:
+        echo_json({"out": str(out), "rows": len(run.frame), "columns": list(run.frame.columns),
+                   "simulation": m, "itae": {k: _null(v) for k, v in itae_table(run.frame).items()}})
+        return
     ran = (f"{m['duration_s']:g} s" if m["lost_control_at_s"] is None else
            f"lost control at t = {m['lost_control_at_s']:g} s ({m['lost_control']})")
-    echo(f"{m['scenario']}: {controller}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
+    echo(f"{m['scenario']}: {controller.value}, uncertainty {'on' if m['uncertainty'] else 'off'}, "
          f"{ran}, {m['control_law']} -> {out} ({len(run.frame)} rows)")
 
 
@@ -105,14 +110,10 @@ def itae_cmd(
     frame, meta = read_table(run)
     if "t" not in frame or len(frame) < 2:
         raise TableError("expected a time column 't' and at least 2 rows", path=run, field="t")
-    table = itae_coverage_table(frame, degrees=deg)
+    table = {k: v for k, v in itae_coverage_table(frame, degrees=deg).items() if v.coverage > 0}
     if not table:
-        raise TableError("no tracked channel with its set-point (u and u_d, psi and psi_d, "
-                         "theta and theta_d, z and z_d): nothing to score", path=run,
-                         field="u_d")
-    if not any(math.isfinite(v.value) for v in table.values()):
-        raise TableError("no finite tracking error in any channel (all samples NaN?)",
-                         path=run, field=", ".join(table))
+        raise TableError("no set-point beside its channel (u_d, psi_d, theta_d or z_d with "
+                         "u, psi, theta or z): nothing to score", path=run, field="u_d")
     lost = (meta.get("simulation") or {}).get("lost_control_at_s")
     units = "deg" if deg else "si"
     duration = float(frame["t"].iloc[-1] - frame["t"].iloc[0])
@@ -179,6 +180,6 @@ def compare_cmd(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("simulate")(simulate_cmd)
-    app.command("itae")(itae_cmd)
-    app.command("compare")(compare_cmd)
+    app.command("simulate", cls=Command)(simulate_cmd)
+    app.command("itae", cls=Command)(itae_cmd)
+    app.command("compare", cls=Command)(compare_cmd)
