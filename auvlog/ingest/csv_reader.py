@@ -1,8 +1,12 @@
-"""CSV logs: one vectorized pyarrow read of the mapped columns, then unit conversion to SI."""
+"""CSV logs: the file is read in pieces of whole lines (pyarrow's CSV reader on each, only
+the mapped columns), each converted to SI straight into the output arrays: memory stays flat
+(the output plus one piece) and nothing is copied twice."""
 
 from __future__ import annotations
 
 import csv
+import re
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +23,7 @@ from auvlog.units import conversion
 
 _HEAD_BYTES = 1 << 16
 _OTHER_DELIMITERS = (",", ";", "\t", "|", " ")
+PIECE_BYTES = 1 << 24  # about 16 MB of the file per pyarrow read
 _MAX_NS = 2.0**62  # |time| in ns beyond this (year 2116) is not a time
 
 
@@ -85,11 +90,47 @@ def _delimiter_hint(path: Path, mapping: Mapping, wanted: list[str]) -> str:
     return ""
 
 
-def _read_table(path: Path, mapping: Mapping, columns: list[str], types: dict) -> pa.Table:
+def _ascii_compatible(encoding: str) -> bool:
+    """True if the encoding writes newlines and delimiters as ASCII bytes (utf-8, latin-1,
+    cp1252, ...; not utf-16): such a file can be cut into pieces at b"\\n"."""
+    try:
+        return "\n,;\t| ".encode(encoding) == b"\n,;\t| "
+    except LookupError:
+        return False
+
+
+def _pieces(path: Path, encoding: str) -> Iterator[pa.Buffer | Path]:
+    """The file in pieces of whole lines of about :data:`PIECE_BYTES` (the first one with
+    the header), or the path itself for an encoding that cannot be cut at newline bytes."""
+    if not _ascii_compatible(encoding):
+        yield path
+        return
+    size = PIECE_BYTES
+    with path.open("rb") as f:
+        while True:
+            start = f.tell()
+            buf = f.read(size)
+            if not buf:
+                return
+            cut = len(buf)
+            if cut == size:  # not the end of the file: stop after the last whole line
+                cut = buf.rfind(b"\n") + 1
+                if cut == 0:  # one line longer than a piece
+                    size *= 2
+                    f.seek(start)
+                    continue
+                f.seek(start + cut)
+            yield pa.py_buffer(memoryview(buf)[:cut])
+
+
+def _read_table(source: pa.Buffer | Path, mapping: Mapping, columns: list[str], types: dict,
+                names: list[str] | None, path: Path) -> pa.Table:
+    """One piece (``names``: the header's column names, for pieces after the first)."""
     try:
         return pcsv.read_csv(
-            path,
-            read_options=pcsv.ReadOptions(encoding=mapping.encoding, block_size=1 << 22),
+            pa.BufferReader(source) if isinstance(source, pa.Buffer) else source,
+            read_options=pcsv.ReadOptions(encoding=mapping.encoding, block_size=1 << 22,
+                                          column_names=names),
             parse_options=pcsv.ParseOptions(delimiter=mapping.delimiter),
             convert_options=pcsv.ConvertOptions(include_columns=columns, column_types=types,
                                                 strings_can_be_null=True),
@@ -101,14 +142,25 @@ def _read_table(path: Path, mapping: Mapping, columns: list[str], types: dict) -
         raise LogFormatError(f"cannot parse: {msg}", path=path) from None
 
 
-def _numbers(table: pa.Table, col: str) -> tuple[np.ndarray, np.ndarray | None]:
-    """Float values of a column (nulls -> NaN) and, if it was text, the mask of non-numbers."""
-    arr = table[col]
-    if pa.types.is_floating(arr.type) or pa.types.is_integer(arr.type):
-        return arr.to_numpy().astype(float, copy=False), None
+def _numbers(arr: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
+    """Float values of a column read as text (nulls and non-numbers -> NaN) and the mask of
+    the cells that are not numbers."""
     values = pd.to_numeric(pd.Series(arr.to_numpy(zero_copy_only=False)), errors="coerce")
     bad = values.isna().to_numpy() & ~np.asarray(pc.is_null(arr))
     return values.to_numpy(dtype=float), bad
+
+
+def _text_to_number(arr: pa.ChunkedArray, fmt: str, path: Path, where: str) -> pa.ChunkedArray:
+    """A time column read as text (beside a bad cell elsewhere) as int64 or float64."""
+    for typ in (pa.int64(), pa.float64()):
+        try:
+            return pc.cast(arr, typ)
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+            continue
+    values = arr.drop_null().to_numpy(zero_copy_only=False)
+    bad = values[pd.to_numeric(pd.Series(values), errors="coerce").isna().to_numpy()]
+    raise LogFormatError(f"expected numbers for format {fmt!r}, found text "
+                         f"(e.g. {bad[0] if len(bad) else values[0]!r})", path=path, field=where)
 
 
 def _time_ns(table: pa.Table, mapping: Mapping, path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -126,8 +178,7 @@ def _time_ns(table: pa.Table, mapping: Mapping, path: Path) -> tuple[np.ndarray,
         valid = ts.notna().to_numpy()
         return ts.to_numpy(dtype="datetime64[ns]").astype(np.int64), valid
     if pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type):
-        raise LogFormatError(f"expected numbers for format {fmt!r}, found text "
-                             f"(e.g. {arr.drop_null()[0].as_py()!r})", path=path, field=where)
+        arr = _text_to_number(arr, fmt, path, where)
     valid = ~np.asarray(pc.is_null(arr, nan_is_null=True))
     if fmt in EPOCH_NS_PER_UNIT:
         factor = EPOCH_NS_PER_UNIT[fmt]
@@ -144,6 +195,61 @@ def _time_ns(table: pa.Table, mapping: Mapping, path: Path) -> tuple[np.ndarray,
         ns = np.where(valid, np.round((raw - ref) * factor), 0).astype(np.int64) + round(
             ref * factor)
     return ns, valid
+
+
+class _Columns:
+    """The time (int64 ns) and the channels (float64 SI) filled piece by piece into arrays
+    allocated once (grown, one column at a time, if the row estimate was short)."""
+
+    def __init__(self, names: list[str], rows: int) -> None:
+        self.n, self.cap = 0, rows
+        self.time = np.empty(rows, np.int64)
+        self.cols = {k: np.empty(rows) for k in names}
+
+    def take(self, m: int) -> slice:
+        """The next ``m`` rows."""
+        if self.n + m > self.cap:
+            self.cap = max(2 * self.cap, self.n + m)
+            self.time = _grown(self.time, self.n, self.cap)
+            for k in self.cols:
+                self.cols[k] = _grown(self.cols[k], self.n, self.cap)
+        self.n += m
+        return slice(self.n - m, self.n)
+
+
+def _grown(a: np.ndarray, n: int, cap: int) -> np.ndarray:
+    out = np.empty(cap, a.dtype)
+    out[:n] = a[:n]
+    return out
+
+
+def _fill(out: np.ndarray, arr: pa.ChunkedArray, a: float, b: float,
+          rows: np.ndarray | None) -> np.ndarray | None:
+    """Write ``arr * a + b`` (SI) into ``out``, only the ``rows`` (a mask) if given; returns
+    the mask of cells that are not numbers if ``arr`` was read as text."""
+    if pa.types.is_floating(arr.type) or pa.types.is_integer(arr.type):
+        if rows is None:  # chunk by chunk, straight from the Arrow buffers
+            i = 0
+            for chunk in arr.chunks:
+                src = chunk.to_numpy(zero_copy_only=False)
+                dst = out[i:i + len(src)]
+                if (a, b) == (1.0, 0.0):
+                    dst[:] = src
+                else:
+                    np.multiply(src, a, out=dst)
+                    if b:
+                        dst += b
+                i += len(src)
+            return None
+        values, bad = arr.to_numpy(zero_copy_only=False).astype(float), None
+    else:
+        values, bad = _numbers(arr)
+    if rows is not None:
+        values = values[rows]
+    np.multiply(values, a, out=out)
+    if b:
+        out += b
+    return bad
 
 
 def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> tuple[
@@ -173,27 +279,50 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
             path=path, field=field,
         )
     chan_cols = {c.column: pa.float64() for c in mapping.channels.values()}
-    types = {**chan_cols, **({mapping.time_column: pa.string()}
-                             if mapping.time_format == "iso8601" else {})}
+    time_type = {"iso8601": pa.string(), "seconds": pa.float64(), "epoch_s": pa.float64()}.get(
+        mapping.time_format, pa.int64())
+    types = {**chan_cols, mapping.time_column: time_type}
+    text = dict.fromkeys(types, pa.string())
     columns = list(dict.fromkeys(wanted))
-    try:
-        table = _read_table(path, mapping, columns, types)
-    except pa.ArrowInvalid:  # a cell that is not a number: read as text, count, keep NaN
-        table = _read_table(path, mapping, columns,
-                            {**types, **dict.fromkeys(chan_cols, pa.string())})
-    if table.num_rows == 0:
+    store: _Columns | None = None
+    names: list[str] | None = None  # after the first piece: the header's names
+    size = path.stat().st_size
+    si = {name: ch.si_scale_offset for name, ch in mapping.channels.items()}
+    for piece in _pieces(path, mapping.encoding):
+        try:
+            table = _read_table(piece, mapping, columns, types, names, path)
+        except pa.ArrowInvalid as err:
+            failed = re.search(r"column #(\d+)", str(err))
+            k = int(failed[1]) if failed else -1
+            if 0 <= k < len(header) and header[k] == mapping.time_column and (
+                    types[mapping.time_column] == pa.int64()):
+                types[mapping.time_column] = pa.float64()  # fractional epoch stamps
+            try:
+                table = _read_table(piece, mapping, columns, types, names, path)
+            except pa.ArrowInvalid:  # a cell that is not a number: read as text, count, NaN
+                table = _read_table(piece, mapping, columns, text, names, path)
+        names = header
+        report.rows_read += table.num_rows
+        if not table.num_rows:
+            continue
+        time_ns, valid = _time_ns(table, mapping, path)
+        m = int(np.count_nonzero(valid))
+        report.rows_without_time += table.num_rows - m
+        if store is None:  # rows of the whole file, from the bytes per row of this piece
+            per_row = (piece.size if isinstance(piece, pa.Buffer) else size) / table.num_rows
+            store = _Columns(list(mapping.channels), int(size / per_row * 1.05) + 64)
+        rows = None if m == table.num_rows else valid
+        at = store.take(m)
+        store.time[at] = time_ns if rows is None else time_ns[rows]
+        for name, ch in mapping.channels.items():
+            a, b = si[name]
+            bad = _fill(store.cols[name][at], table[ch.column], a, b, rows)  # type: ignore[index]
+            if bad is not None and bad[valid].any():
+                report.bad_cells[name] = report.bad_cells.get(name, 0) + int(
+                    np.count_nonzero(bad[valid]))
+    if store is None:
         raise LogFormatError("no data rows after the header", path=path)
-    report.rows_read = table.num_rows
-    time_ns, valid = _time_ns(table, mapping, path)
-    report.rows_without_time = int(np.count_nonzero(~valid))
-    keep = slice(None) if valid.all() else valid  # a slice keeps views, no copies
-    cols: dict[str, np.ndarray] = {}
-    for name, ch in mapping.channels.items():
-        a, b = ch.si_scale_offset
-        raw, bad = _numbers(table, ch.column)  # type: ignore[arg-type]
-        if bad is not None and bad[keep].any():
-            report.bad_cells[name] = int(np.count_nonzero(bad[keep]))
-        cols[name] = (raw * a + b if (a, b) != (1.0, 0.0) else raw)[keep]
-    stream = Stream(path.name, time_ns[keep], cols, f"time.column {mapping.time_column!r}",
-                    int(np.count_nonzero(valid)))
+    n = store.n
+    stream = Stream(path.name, store.time[:n], {k: v[:n] for k, v in store.cols.items()},
+                    f"time.column {mapping.time_column!r}", n)
     return stream, mapping, mapping.time_format != "seconds"

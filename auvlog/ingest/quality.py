@@ -140,7 +140,7 @@ def clean_time(time_ns: np.ndarray, valid: np.ndarray | None, *, max_gap_s: floa
     """
     idx = np.arange(len(time_ns)) if valid is None else np.flatnonzero(valid)
     without = len(time_ns) - len(idx)
-    t = time_ns[idx]
+    t = time_ns if valid is None else time_ns[idx]
     if len(t) == 0:
         raise LogFormatError("no rows with a valid time", path=path, field=field)
     step = np.diff(t)
@@ -162,7 +162,7 @@ def clean_time(time_ns: np.ndarray, valid: np.ndarray | None, *, max_gap_s: floa
         mask = np.ones(len(t), dtype=bool)
         mask[dup] = False
         idx, t = idx[mask], t[mask]
-        step = np.diff(t)
+        step = step[step != 0]
     big = np.flatnonzero(step > max_gap_s * 1e9)
     gaps, jumps = [], []
     for k in big:
@@ -199,11 +199,20 @@ def drop_survey(time_ns: np.ndarray, *, clock_jump_s: float) -> dict[str, Any]:
 
 
 def invalid_to_nan(values: np.ndarray) -> tuple[np.ndarray, int]:
-    """``values`` with inf and |x| > :data:`INVALID_ABS` set to NaN, and how many were."""
+    """``values`` with inf and |x| > :data:`INVALID_ABS` set to NaN (in place if writeable),
+    and how many were."""
+    if not len(values) or (np.fmax.reduce(values) <= INVALID_ABS
+                           and np.fmin.reduce(values) >= -INVALID_ABS):
+        return values, 0  # two passes without temporaries: the common case
     with np.errstate(invalid="ignore"):
         bad = np.abs(values) > INVALID_ABS
     n = int(np.count_nonzero(bad))
-    return (np.where(bad, np.nan, values), n) if n else (values, 0)
+    if not n:  # all NaN
+        return values, 0
+    if not values.flags.writeable:
+        values = values.copy()
+    values[bad] = np.nan
+    return values, n
 
 
 def speed_limits(vehicle: Any) -> dict[str, float]:

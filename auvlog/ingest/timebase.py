@@ -27,10 +27,14 @@ from auvlog.ingest.quality import (
 )
 from auvlog.schema import CHANNELS
 
+_BLOCK = 1 << 16  # elements per block of in-place work
+_MAX_RUNS_IN_PLACE = 1000  # more runs between removed rows: a plain gather is faster
+
 
 @dataclass
 class Stream:
-    """Samples of one source (a CSV file or an MCAP topic), already in SI units."""
+    """Samples of one source (a CSV file or an MCAP topic), already in SI units. The arrays
+    belong to the stream: :func:`assemble` may modify them in place or release them."""
 
     name: str
     time_ns: np.ndarray  # int64, absolute (epoch) or relative ns
@@ -66,6 +70,25 @@ def _resample(ts: np.ndarray, ys: np.ndarray, grid: np.ndarray, j_all: np.ndarra
         out[valid] = np.interp(grid[valid], ts, yv)
     lost = int(np.count_nonzero(has_left & has_right & ~valid))
     return out, lost
+
+
+def _taker(keep: np.ndarray, *, ordered: bool):
+    """``a -> a[keep]``. For ``keep`` in increasing order (duplicates removed, nothing
+    reordered) the kept runs are moved down in place, without a copy of the column."""
+    breaks = np.flatnonzero(np.diff(keep) != 1) + 1
+    runs = list(zip(np.r_[0, breaks].tolist(), np.r_[breaks, len(keep)].tolist(), strict=True))
+    in_place = ordered and len(runs) <= _MAX_RUNS_IN_PLACE
+
+    def take(a: np.ndarray) -> np.ndarray:
+        if not (in_place and a.flags.writeable):
+            return a[keep]
+        for lo, hi in runs:
+            src = int(keep[lo])
+            if src != lo:
+                a[lo:hi] = a[src:src + hi - lo]  # 1-D, forward: numpy copies overlaps safely
+        return a[:len(keep)]
+
+    return take
 
 
 def _rate_of(t_ns: np.ndarray) -> float:
@@ -105,12 +128,13 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
         if np.isfinite(gap):  # on-change topics (max_gap_s = inf) have no gaps
             gaps_ns += fix.gaps_ns
             jumps_ns += fix.jumps_ns
-        keep = fix.keep
-        if len(keep) == len(s.time_ns) and fix.backward == 0:
-            keep = slice(None)  # nothing removed or reordered: views, no copies
-        t = s.time_ns[keep]
-        cleaned.append((Stream(s.name, t, {c: v[keep] for c, v in s.columns.items()},
-                               s.time_field, s.count), t))
+        if len(fix.keep) < len(s.time_ns) or fix.backward:
+            take = _taker(fix.keep, ordered=fix.backward == 0)
+            s.time_ns = take(s.time_ns)
+            for c in s.columns:  # one column at a time: memory grows by one column at most
+                s.columns[c] = take(s.columns[c])
+        t = s.time_ns
+        cleaned.append((s, t))
         survey = drop_survey(t, clock_jump_s=mapping.clock_jump_s) if np.isfinite(gap) else {
             "period_s": None, "regular": None, **UNSURVEYED}  # published on change: no period
         report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t), **survey,
@@ -127,9 +151,12 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
         c for c in mapping.channels if c not in CHANNELS
     ]
     if rate_hz is None and len(cleaned) == 1:
-        s, t = cleaned[0]
-        data = {"t": (t - t0) / 1e9, **{c: s.columns[c] for c in order if c in s.columns}}
-        return _wrap(pd.DataFrame(data, copy=False), mapping), t0, None
+        s, t = cleaned.pop()
+        s.time_ns = np.subtract(t, t0, out=t if t.flags.writeable else None)
+        s.time_ns = t = s.time_ns / 1e9  # the int64 stamps are released
+        data = _wrap({"t": t, **{c: s.columns.pop(c) for c in order if c in s.columns}},
+                     mapping)
+        return pd.DataFrame(data, copy=False), t0, None
 
     rate = rate_hz or float(f"{max(_rate_of(t) for _, t in cleaned):.3g}")
     if not rate:
@@ -155,8 +182,8 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
             data[c], lost = _resample(ts, col, grid, j_all, hold=ch.kind == "command",
                                       angle=ch.angle, max_gap=mapping.gap_of(ch))
             report.gap_samples[c] = lost
-    frame = pd.DataFrame({k: data[k] for k in ["t", *order] if k in data}, copy=False)
-    return _wrap(frame, mapping), t0, rate
+    data = _wrap({k: data[k] for k in ["t", *order] if k in data}, mapping)
+    return pd.DataFrame(data, copy=False), t0, rate
 
 
 def _union(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -170,8 +197,12 @@ def _union(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
     return out
 
 
-def _wrap(frame: pd.DataFrame, mapping: Mapping) -> pd.DataFrame:
-    for c in frame.columns:
+def _wrap(columns: dict[str, np.ndarray], mapping: Mapping) -> dict[str, np.ndarray]:
+    """Angles wrapped to (-pi, pi] in place, a block at a time (no column-sized temporaries)."""
+    for c, a in columns.items():
         if c in mapping.channels and mapping.channels[c].angle:
-            frame[c] = wrap_angles(frame[c].to_numpy())
-    return frame
+            if not a.flags.writeable:
+                a = columns[c] = a.copy()
+            for i in range(0, len(a), _BLOCK):
+                a[i:i + _BLOCK] = wrap_angles(a[i:i + _BLOCK])
+    return columns
