@@ -11,4 +11,8 @@ try:
 except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0.0.0+local"
 
+from auvlog.jit import configure_cache
+
+configure_cache()  # before any kernel module imports numba: a read-only install still runs
+
 __all__ = ["__version__"]

@@ -5,16 +5,17 @@ from __future__ import annotations
 import math
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from auvlog.errors import MappingError
-from auvlog.fit.tank import load_t200, load_tank
-from auvlog.fit.thrust_curve import ThrustCurveFit, fit_thrust_curve, fits_to_json
 from auvlog.provenance import provenance as make_provenance
 from auvlog.schema import N_THRUSTERS
 from auvlog_cli.common import echo_json, handle_errors
+
+if TYPE_CHECKING:
+    from auvlog.fit.thrust_curve import ThrustCurveFit
 
 fit_app = typer.Typer(
     help="Identify thruster constants from tank tests and lake logs.", no_args_is_help=True
@@ -197,6 +198,9 @@ def thrust_curve(
     json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Fit F = C_n n|n| (eq. 38, n in rev/s) per thruster by weighted least squares."""
+    from auvlog.fit.tank import load_t200, load_tank
+    from auvlog.fit.thrust_curve import fit_thrust_curve, fits_to_json
+
     if preset is Preset.t200:
         if map_ or id_col or rpm_col or thrust_col or speed_unit or thrust_unit:
             raise MappingError(

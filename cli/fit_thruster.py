@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from auvlog.fit.thruster import DEFAULT_FIT, UNITS, ThrusterFit, fit_thruster, validate
 from auvlog.provenance import provenance as make_provenance
-from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
 from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.fit import fit_app
 
+if TYPE_CHECKING:
+    from auvlog.fit.thruster import ThrusterFit
+
 
 def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
+    from auvlog.fit.thruster import UNITS
+
     lines = []
     for i, e in sorted(fit.thrusters.items()):
         lines.append(f"thruster {i} ({e.group}):")
@@ -49,6 +52,8 @@ def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
 
 
 def _read(paths: list[Path]) -> list[Any]:
+    from auvlog.table import read_table
+
     return [read_table(p)[0] for p in paths]
 
 
@@ -77,6 +82,8 @@ def thruster(
 ) -> None:
     """Fit K_1, K_2, tau, C_n and the loss scale (eqs. 39, 41, 4) per thruster from logged
     torque (current, or T_pd through the vehicle file's motor law), n, u and w."""
+    from auvlog.fit.thruster import DEFAULT_FIT, fit_thruster, validate
+
     base = load_vehicle(vehicle)
     frames = _read(logs)
     fit = fit_thruster(

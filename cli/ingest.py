@@ -8,8 +8,6 @@ from typing import Annotated, Any
 
 import typer
 
-from auvlog.ingest import info, ingest_to_parquet
-from auvlog.ingest.export import export_table
 from auvlog_cli.common import echo_json, handle_errors
 
 _PROGRESS_MIN_BYTES = 32 << 20
@@ -50,6 +48,8 @@ def ingest_cmd(
         "--vehicle", help="Vehicle TOML for the thruster speed limit (default: AUV-R).")] = None,
 ) -> None:
     """Turn a field log into the canonical, unit-checked table with a quality report."""
+    from auvlog.ingest import ingest_to_parquet
+
     bar, update = _progress(log)
     kwargs: dict[str, Any] = {"mapping": map_, "rate_hz": rate, "strict": strict,
                               "vehicle": vehicle, "progress": update}
@@ -131,6 +131,8 @@ def info_cmd(
     """Describe a log: MCAP topics, types, counts and rates; ArduPilot message types with
     counts, rates, fields and units, firmware; a table's channels, units, duration, start
     time, gaps and quality."""
+    from auvlog.ingest import info
+
     d = info(log)
     if as_json:
         echo_json(d)
@@ -145,6 +147,8 @@ def export_cmd(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output file.")],
 ) -> None:
     """Export a table as CSV or JSON-encoded MCAP."""
+    from auvlog.ingest.export import export_table
+
     export_table(log, to, out)
     typer.echo(f"{log} -> {out}")
 

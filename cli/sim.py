@@ -7,12 +7,7 @@ from typing import Annotated
 
 import typer
 
-from auvlog.compare import RUNS, compare
-from auvlog.controllers import CONTROLLERS
 from auvlog.errors import ScenarioError
-from auvlog.metrics import itae_table
-from auvlog.sim import simulate
-from auvlog.table import read_table
 from auvlog_cli.common import echo_json, handle_errors
 
 PAPER_LABELS = {
@@ -59,6 +54,9 @@ def simulate_cmd(
     vehicle: VehicleOpt = None,
 ) -> None:
     """Run one controller on a scenario and write the time series (SI, units in the file)."""
+    from auvlog.controllers import CONTROLLERS
+    from auvlog.sim import simulate
+
     if controller not in CONTROLLERS:
         raise ScenarioError(f"unknown controller {controller!r}, expected one of "
                             f"{', '.join(CONTROLLERS)}", field="--controller")
@@ -78,6 +76,9 @@ def itae_cmd(
     json: Json = False,
 ) -> None:
     """Print ITAE (eq. 54: integral of t |e| dt) of speed, yaw, pitch and depth."""
+    from auvlog.metrics import itae_table
+    from auvlog.table import read_table
+
     frame, _ = read_table(run)
     if "t" not in frame:
         raise ScenarioError("no time column 't'", path=run, field="t")
@@ -102,6 +103,8 @@ def compare_cmd(
 ) -> None:
     """The paper's comparison (Tables 3-6): SMC without uncertainty, then SMC, S-plane and
     SMC with the dual observer under uncertainty; prints ITAE of u, psi, theta, z."""
+    from auvlog.compare import RUNS, compare
+
     result = compare(scenario, vehicle=vehicle, duration_s=duration, degrees=deg)
     if json:
         echo_json({k: result[k] for k in ("duration_s", "units", "itae")})

@@ -7,7 +7,6 @@ from typing import Annotated
 
 import typer
 
-from auvlog.synth import make_sample_logs
 from auvlog_cli.common import handle_errors
 
 
@@ -19,6 +18,8 @@ def synth_cmd(
 ) -> None:
     """Simulate the paper's field tests and a bollard test on a vehicle whose thrusters differ
     from the nominal, and write them as foreign logs (CSV, MCAP, tank CSV) with their truth."""
+    from auvlog.synth import make_sample_logs
+
     files = make_sample_logs(out_dir, seed=seed, rate_hz=rate,
                              progress=lambda m: typer.echo(f"  {m} ...", err=True))
     for f in files:
