@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -17,6 +17,9 @@ from auvlog.provenance import provenance as make_provenance
 from auvlog.schema import N_THRUSTERS
 from auvlog_cli.common import echo, echo_json, handle_errors
 from auvlog_cli.helpfmt import Command, Group
+
+if TYPE_CHECKING:
+    from auvlog.fit.thrust_curve import ThrustCurveFit
 
 fit_app = typer.Typer(
     cls=Group, help="Identify thruster constants from tank tests and lake logs.", no_args_is_help=True

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from auvlog.fit.thruster import DEFAULT_FIT, TORQUE_SOURCES, UNITS, ThrusterFit, fit_thruster, validate
 from auvlog.io import check_outputs
 from auvlog.provenance import provenance as make_provenance
-from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
 from auvlog_cli.common import echo, echo_json, handle_errors, naming
 from auvlog_cli.fit import fit_app
@@ -19,8 +18,12 @@ from auvlog_cli.helpfmt import Command
 
 Torque = StrEnum("Torque", {name: name for name in TORQUE_SOURCES})
 
+if TYPE_CHECKING:
+    from auvlog.fit.thruster import ThrusterFit
+
 
 def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
+
     lines = []
     for i, e in sorted(fit.thrusters.items()):
         lines.append(f"thruster {i} ({e.group}):")
@@ -54,6 +57,8 @@ def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
 
 
 def _read(paths: list[Path]) -> list[Any]:
+    from auvlog.table import read_table
+
     return [read_table(p)[0] for p in paths]
 
 

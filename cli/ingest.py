@@ -146,6 +146,7 @@ def info_cmd(
     """Describe a log: MCAP topics, types, counts and rates; ArduPilot message types with
     counts, rates, fields and units, firmware; a table's channels, units, duration, start
     time, gaps and quality."""
+
     d = info(log)
     if as_json:
         echo_json(d)

@@ -9,13 +9,9 @@ from typing import Annotated
 
 import typer
 
-from auvlog.compare import GAIN_SETS, RUNS, compare
 from auvlog.controllers import CONTROLLERS
 from auvlog.errors import OptionError, TableError
 from auvlog.io import check_outputs
-from auvlog.metrics import itae_coverage_table, itae_table
-from auvlog.sim import simulate
-from auvlog.table import read_table
 from auvlog.validate import Check
 from auvlog_cli.common import echo, echo_json, handle_errors
 from auvlog_cli.helpfmt import Command
@@ -76,6 +72,9 @@ def simulate_cmd(
     """Run one controller on a scenario and write the time series (SI, units in the file)."""
     _check_options(duration, seed)
     check_outputs({"--out": out}, (scenario, vehicle))
+    from auvlog.metrics import itae_table
+    from auvlog.sim import simulate
+
     run = simulate(scenario, controller.value, vehicle=vehicle, uncertainty=uncertainty,
                    duration_s=duration, noise=noise, seed=seed,
                    feedforward=False if paper_law else None)
@@ -107,6 +106,9 @@ def itae_cmd(
     A channel with non-finite samples (gaps) has no ITAE; its ITAE over the finite samples
     is printed with the fraction of the time span they cover.
     """
+    from auvlog.metrics import itae_coverage_table
+    from auvlog.table import read_table
+
     frame, meta = read_table(run)
     if "t" not in frame or len(frame) < 2:
         raise TableError("expected a time column 't' and at least 2 rows", path=run, field="t")
@@ -154,6 +156,8 @@ def compare_cmd(
     """The paper's comparison (Tables 3-6): SMC without uncertainty, then SMC, S-plane and
     SMC with the dual observer under uncertainty; prints ITAE of u, psi, theta, z, or the
     time a run lost control."""
+    from auvlog.compare import GAIN_SETS, RUNS, compare
+
     if gain_set is not None and gain_set not in GAIN_SETS:
         raise OptionError(f"unknown gain set {gain_set!r}, expected one of "
                           f"{', '.join(GAIN_SETS)}", field="--gain-set")
