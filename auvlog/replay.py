@@ -373,7 +373,9 @@ def replay(
     progress : optional callback receiving one-line progress messages.
 
     Returns a :class:`ReplayResult`. Raises :class:`MissingChannelError` when a channel an
-    estimate needs is absent, :class:`LogFormatError` for non-increasing times.
+    estimate needs is absent, :class:`LogFormatError` for non-increasing times or fewer than
+    2 rows, :class:`OptionError` for a bad ``max_gap_s`` / ``h_max`` or a replay larger than
+    :func:`check_replay_size` allows.
     """
     if only not in (None, "td", "gain"):
         raise ValueError(f"only must be None, 'td' or 'gain', got {only!r}")

@@ -10,7 +10,6 @@ A missing key, a wrong type, a non-finite or non-physical value raises
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 import types
 import typing
@@ -20,6 +19,7 @@ from typing import Any
 
 from auvlog.errors import VehicleFileError
 from auvlog.io import atomic_write_text, read_toml, toml_dumps
+from auvlog.validate import Check, shown
 
 FORMAT = "auvlog-vehicle/1"
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -218,16 +218,8 @@ _ALLOWED_INNOVATIONS = ("rate", "angle")
 
 
 def _check_number(value: Any, check: str, where: str, path: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise VehicleFileError(f"expected a number, got {value!r}", path=path, field=where)
-    x = float(value)
-    if not math.isfinite(x):
-        raise VehicleFileError(f"expected a finite number, got {value!r}", path=path, field=where)
-    if check == "positive" and x <= 0:
-        raise VehicleFileError(f"must be > 0, got {value!r}", path=path, field=where)
-    if check == "nonneg" and x < 0:
-        raise VehicleFileError(f"must be >= 0, got {value!r}", path=path, field=where)
-    return x
+    return Check(VehicleFileError, path).number(value, where, positive=check == "positive",
+                                                nonneg=check == "nonneg")
 
 
 def _build(cls: type, table: Any, path: str, prefix: str) -> Any:
@@ -252,12 +244,13 @@ def _build(cls: type, table: Any, path: str, prefix: str) -> Any:
             kwargs[f.name] = _build(hint, value, path, where)
         elif hint is str:
             if not isinstance(value, str):
-                raise VehicleFileError(f"expected a string, got {value!r}", path=path, field=where)
+                raise VehicleFileError(f"expected a string, got {shown(value)}", path=path,
+                                       field=where)
             kwargs[f.name] = value
         elif typing.get_origin(hint) is tuple:
             if not isinstance(value, list) or (n is not None and len(value) != n):
                 raise VehicleFileError(
-                    f"expected a list of {n} numbers, got {value!r}", path=path, field=where
+                    f"expected a list of {n} numbers, got {shown(value)}", path=path, field=where
                 )
             kwargs[f.name] = tuple(
                 _check_number(x, check, f"{where}[{i}]", path) for i, x in enumerate(value)
@@ -266,7 +259,8 @@ def _build(cls: type, table: Any, path: str, prefix: str) -> Any:
             kwargs[f.name] = _check_number(value, check, where, path)
         elif typing.get_origin(hint) in (dict, types.GenericAlias) or hint == dict[str, Any]:
             if not isinstance(value, dict):
-                raise VehicleFileError(f"expected a table, got {value!r}", path=path, field=where)
+                raise VehicleFileError(f"expected a table, got {shown(value)}", path=path,
+                                       field=where)
             kwargs[f.name] = dict(value)
         else:  # pragma: no cover - a new field type without a loader
             raise TypeError(f"no loader for {hint}")

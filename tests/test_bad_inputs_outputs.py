@@ -285,3 +285,20 @@ def test_write_vehicle_keeps_a_base_provenance_with_datetimes_and_tables(ws: Pat
                               "--duration", "1", "--vehicle", str(out), "--out",
                               str(tmp_path / "run.parquet")])
     assert res.exit_code == 0, res.output
+
+
+def test_library_warnings_never_reach_the_terminal(ws: Path, monkeypatch) -> None:
+    """Was: numpy RuntimeWarnings and pandas hints printed as extra lines."""
+    import warnings
+
+    from auvlog.errors import MissingChannelError
+
+    def noisy(*_args: object, **_kwargs: object) -> None:
+        warnings.warn("invalid value encountered in cast", RuntimeWarning, stacklevel=1)
+        np.float64(1.0) / np.float64(0.0)
+        raise MissingChannelError("missing channel X", field="X")
+
+    monkeypatch.setattr("auvlog.replay.replay", noisy)
+    res = runner.invoke(app, ["replay", str(ws / "log.parquet"), "--vehicle",
+                              str(ws / "vehicle.toml"), "--out", str(ws / "w.parquet")])
+    check_one_line_error(res, "log.parquet", "X")

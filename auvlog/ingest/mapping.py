@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import codecs
 import difflib
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -50,6 +49,7 @@ from auvlog.errors import MappingError
 from auvlog.io import read_toml
 from auvlog.schema import ANGLE_CHANNELS, CHANNELS
 from auvlog.units import conversion, registry
+from auvlog.validate import Check
 
 TIME_FORMATS = ("epoch_s", "epoch_ms", "epoch_us", "epoch_ns", "iso8601", "seconds")
 EPOCH_NS_PER_UNIT = {"epoch_s": 10**9, "epoch_ms": 10**6, "epoch_us": 10**3, "epoch_ns": 1}
@@ -189,26 +189,14 @@ def _number(table: dict, key: str, where: str, path: str, default: float | None,
             positive: bool = False, allow_inf: bool = False) -> float | None:
     if key not in table:
         return default
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise MappingError(f"expected a number, got {value!r}", path=path, field=f"{where}.{key}")
-    x = float(value)
-    if math.isnan(x) or (math.isinf(x) and not allow_inf):
-        raise MappingError(f"expected a finite number, got {value!r}", path=path,
-                           field=f"{where}.{key}")
-    if positive and x <= 0:
-        raise MappingError(f"must be > 0, got {value!r}", path=path, field=f"{where}.{key}")
-    return x
+    return Check(MappingError, path).number(table[key], f"{where}.{key}", positive=positive,
+                                            allow_inf=allow_inf)
 
 
 def _string(table: dict, key: str, where: str, path: str, default: str | None) -> str | None:
     if key not in table:
         return default
-    value = table[key]
-    if not isinstance(value, str) or not value:
-        raise MappingError(f"expected a non-empty string, got {value!r}", path=path,
-                           field=f"{where}.{key}")
-    return value
+    return Check(MappingError, path).string(table[key], f"{where}.{key}", nonempty=True)
 
 
 def si_base_unit(unit: str, path: str | None, where: str) -> str:
