@@ -183,16 +183,18 @@ def test_sigint_and_sigterm_during_export_leave_no_temp_file(tmp_path: Path) -> 
 
 
 def test_two_concurrent_ingests_to_one_out(ws: Path, tmp_path: Path) -> None:
+    """Each writer has its own temporary file; the last rename wins with a whole table."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from auvlog.ingest import ingest_to_parquet
+
     out = tmp_path / "same.parquet"
-    argv = [*AUVLOG, "ingest", str(ws / "log.csv"), "--map", str(ws / "log.map.toml"), "--out",
-            str(out)]
-    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-             for _ in range(2)]
-    for p in procs:
-        _, err = p.communicate(timeout=120)
-        assert p.returncode == 0, err
+    with ThreadPoolExecutor(2) as pool:
+        runs = [pool.submit(ingest_to_parquet, ws / "log.csv", out,
+                            mapping=ws / "log.map.toml") for _ in range(2)]
+        rows = {len(r.result().frame) for r in runs}
     frame, meta = read_table(out)
-    assert len(frame) > 300 and meta["source"] == "log.csv"
+    assert rows == {len(frame)} and len(frame) > 300 and meta["source"] == "log.csv"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["same.parquet"]
 
 
