@@ -2,8 +2,13 @@
 
 Plant state s (18) = [u, v, w, q, r, x, y, z, theta, psi, n_1..n_4, loss_1..loss_4].
 At each control tick the controller sets the commanded thrusts T_pd and the motor law
-(speed loop or eq. 42) turns them into motor torques Q_m at the *measured* shaft speed, as a
-digital ESC does; Q_m is held until the next tick. One row of ``COLUMNS`` is logged per tick.
+(speed loop or eq. 42) turns them into motor torques Q_m at the shaft speed the ESC
+measures (its own sensor, or the logged one), as a digital ESC does; Q_m is held until the
+next tick. One row of ``COLUMNS`` is logged per tick.
+
+A run that loses control stops: before each tick the plant state is checked against
+:data:`BOUNDS` (any non-finite state, a body speed, a rate or the pitch beyond its bound),
+and the kernel returns how many ticks it ran.
 """
 
 from __future__ import annotations
@@ -45,6 +50,43 @@ COLUMNS = (
     "u_d", "psi_d", "z_d", "theta_d",
 )
 N_COLUMNS = len(COLUMNS)
+
+MAX_SPEED_M_S = 20.0
+"""|u|, |v|, |w| beyond this (m/s; ten times the AUV-R's top speed) is lost control."""
+MAX_RATE_RAD_S = 2.0 * math.pi
+"""|q|, |r| beyond one turn per second (rad/s) is lost control."""
+MAX_PITCH_RAD = math.radians(80.0)
+"""|theta| beyond 80 deg is lost control: eq. (3)'s psi_dot = r / cos(theta) is singular at
+90 deg, so the 5-DOF Euler-angle model cannot follow a vehicle past vertical."""
+BOUNDS = {"u": MAX_SPEED_M_S, "v": MAX_SPEED_M_S, "w": MAX_SPEED_M_S, "q": MAX_RATE_RAD_S,
+          "r": MAX_RATE_RAD_S, "theta": MAX_PITCH_RAD}
+"""State -> the bound (SI) beyond which a run has lost control."""
+
+
+@njit(cache=True)
+def out_of_bounds(s):
+    """True if any plant state is non-finite or a speed, rate or the pitch is beyond BOUNDS."""
+    for j in range(N_STATE):
+        if not math.isfinite(s[j]):
+            return True
+    for j in range(3):
+        if abs(s[j]) > MAX_SPEED_M_S:
+            return True
+    return abs(s[3]) > MAX_RATE_RAD_S or abs(s[4]) > MAX_RATE_RAD_S or abs(s[8]) > MAX_PITCH_RAD
+
+
+def bounds_violation(s: np.ndarray) -> str:
+    """Which bound the plant state ``s`` breaks, in words ('' if none)."""
+    if not np.isfinite(s).all():
+        return "non-finite state"
+    for name, lim in BOUNDS.items():
+        x = abs(float(s[MEASURED.index(name)]))
+        if x > lim:
+            if name == "theta":
+                return f"|theta| = {math.degrees(x):.1f} deg > {math.degrees(lim):.0f} deg"
+            unit = "rad/s" if name in ("q", "r") else "m/s"
+            return f"|{name}| = {x:.3g} {unit} > {lim:.3g} {unit}"
+    return ""
 
 
 @njit(cache=True)
@@ -103,7 +145,7 @@ def rk4_step(s, Q_m, dt, P, TH, HD, work):
 def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, saturate,
                     P_plant, TH_plant, P, TH, HD, pinvH, G_smc, G_ssc, G_td, K_gain,
                     max_loss_fraction, h_max, out):
-    """Run ``sp.shape[0]`` control ticks; state arrays are advanced in place.
+    """Run up to ``sp.shape[0]`` control ticks; state arrays are advanced in place.
 
     controller: 0 smc, 1 ssc, 2 smc-dob. ``P_plant``, ``TH_plant`` and ``HD`` are the true
     vehicle (loss truth, thruster constants, misalignment); the controller, the ESC's motor
@@ -111,13 +153,19 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     dual observer each thrust command F gets its loss estimate added, limited to
     [0, max_loss_fraction |F|] in the direction of F (a guard the paper does not have: an
     estimate that grows with the command it corrects can otherwise run away).
-    ``noise`` (ticks, 14) is added to the measured [u, v, w, q, r, x, y, z, theta, psi,
-    n_1..n_4]. ``out`` (ticks, N_COLUMNS).
+    ``noise`` (ticks, 18) is added to the measured [u, v, w, q, r, x, y, z, theta, psi,
+    n_1..n_4] (columns 0..13, what is logged) and to the speed the ESC reads from its own
+    sensor (columns 14..17; a copy of 10..13 when the ESC reads the logged speed).
+    ``out`` (ticks, N_COLUMNS).
+
+    Returns the number of ticks run: fewer than ``sp.shape[0]`` when the plant state left
+    :data:`BOUNDS` (``out_of_bounds``); rows from there on are not written.
     """
     n_ticks = sp.shape[0]
     dtc = dt * sub
     y = np.empty(10)
     n_meas = np.empty(4)
+    n_esc = np.empty(4)
     n_prev = np.zeros(4)
     T_cmd = np.zeros(5)
     T_prev = np.zeros(5)
@@ -132,11 +180,14 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     work_g = np.empty((6, 8))
     dob = controller == 2
     for k in range(n_ticks):
+        if out_of_bounds(s):
+            return k
         # measure
         for j in range(10):
             y[j] = s[j] + noise[k, j]
         for i in range(4):
             n_meas[i] = s[10 + i] + noise[k, 10 + i]
+            n_esc[i] = s[10 + i] + noise[k, 14 + i]
         # observers over the last interval: inputs held, measurement at its end
         if k > 0:
             td_observer_step(xo, y, T_prev, dtc, h_max, P, G_td, work_td)
@@ -161,7 +212,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
                 lim = TH[MAX_THRUST, i]
                 F = min(max(F, -lim), lim)
             T_pd[i] = F
-            Q_m[i] = motor_torque(F, n_meas[i], P, TH, i)
+            Q_m[i] = motor_torque(F, n_esc[i], P, TH, i)
         # log
         t = k * dtc
         out[k, 0] = t
@@ -216,4 +267,4 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
         # plant over the control interval with T_pd held
         for _ in range(sub):
             rk4_step(s, Q_m, dt, P_plant, TH_plant, HD, work)
-    return math.nan if n_ticks == 0 else out[n_ticks - 1, 0]
+    return n_ticks

@@ -72,17 +72,7 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     except (pa.ArrowException, OSError, ValueError) as err:
         detail = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise TableError(f"not a readable Parquet file ({detail})", path=path) from None
-    raw = (table.schema.metadata or {}).get(META_KEY)
-    meta = check_metadata(load_json(raw, TableError, path, "metadata") if raw else {}, path)
-    names = table.column_names
-    for name in names:
-        if names.count(name) > 1:
-            raise TableError("column appears twice", path=path, field=name)
-    for column in table.schema:
-        ty = column.type
-        if not (pa.types.is_integer(ty) or pa.types.is_floating(ty) or pa.types.is_boolean(ty)):
-            raise TableError(f"expected a column of numbers, got {ty}", path=path,
-                             field=column.name)
+    meta = check_schema(table.schema, path)
     frame = table.to_pandas()
     if "t" in frame:
         t = frame["t"].to_numpy(dtype=float)
@@ -92,6 +82,23 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
             raise TableError(f"row {k}: t = {float(t[k])!r}, expected finite times (s)", path=path,
                              field="t")
     return frame, meta
+
+
+def check_schema(schema: pa.Schema, path: str | Path | None = None) -> dict[str, Any]:
+    """A table's validated ``auvlog`` metadata (:func:`check_metadata`) after checking that
+    its columns are numbers (integers, floats, booleans) with distinct names."""
+    raw = (schema.metadata or {}).get(META_KEY)
+    meta = check_metadata(load_json(raw, TableError, path, "metadata") if raw else {}, path)
+    names = schema.names
+    for name in names:
+        if names.count(name) > 1:
+            raise TableError("column appears twice", path=path, field=name)
+    for column in schema:
+        ty = column.type
+        if not (pa.types.is_integer(ty) or pa.types.is_floating(ty) or pa.types.is_boolean(ty)):
+            raise TableError(f"expected a column of numbers, got {ty}", path=path,
+                             field=column.name)
+    return meta
 
 
 _META_STRINGS = ("auvlog_version", "source", "source_format", "source_sha256", "mapping",

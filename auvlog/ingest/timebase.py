@@ -3,7 +3,9 @@
 Continuous signals are linearly interpolated, command channels (set-points, controller
 outputs, commanded thrust) are held (zero-order hold), angles are interpolated on the
 unwrapped signal and rewrapped to (-pi, pi]. Nothing is interpolated or held across a gap
-longer than the channel's ``max_gap_s``: those samples stay NaN and are counted.
+longer than the channel's ``max_gap_s``: those samples stay NaN and are counted. Each
+stream's intervals of 1.5 nominal periods or more are counted as dropped samples, and values
+that are inf or absurdly large are counted as invalid and set to NaN.
 """
 
 from __future__ import annotations
@@ -16,7 +18,13 @@ import pandas as pd
 from auvlog.angles import wrap_angles
 from auvlog.errors import LogFormatError
 from auvlog.ingest.mapping import Mapping
-from auvlog.ingest.quality import QualityReport, clean_time
+from auvlog.ingest.quality import (
+    UNSURVEYED,
+    QualityReport,
+    clean_time,
+    drop_survey,
+    invalid_to_nan,
+)
 from auvlog.schema import CHANNELS
 
 
@@ -32,15 +40,18 @@ class Stream:
     time_from: str = ""  # MCAP: log_time, publish_time or the field path used
 
 
-def _resample(ts: np.ndarray, ys: np.ndarray, grid: np.ndarray, *, hold: bool, angle: bool,
-              max_gap: float) -> tuple[np.ndarray, int]:
-    """Values of one channel on ``grid`` and the number of grid samples lost to gaps."""
+def _resample(ts: np.ndarray, ys: np.ndarray, grid: np.ndarray, j_all: np.ndarray, *,
+              hold: bool, angle: bool, max_gap: float) -> tuple[np.ndarray, int]:
+    """Values of one channel on ``grid`` and the number of grid samples lost to gaps.
+    ``j_all`` is ``searchsorted(ts, grid, "right")``, shared by the channels of a stream."""
     ok = ~np.isnan(ys)
-    ts, ys = ts[ok], ys[ok]
+    j = j_all
+    if not ok.all():
+        ts, ys = ts[ok], ys[ok]
+        j = np.searchsorted(ts, grid, side="right")  # ts[j-1] <= grid < ts[j]
     out = np.full(len(grid), np.nan)
     if len(ts) == 0:
         return out, 0
-    j = np.searchsorted(ts, grid, side="right")  # ts[j-1] <= grid < ts[j]
     has_left, has_right = j > 0, j < len(ts)
     li, ri = np.maximum(j - 1, 0), np.minimum(j, len(ts) - 1)
     exact = has_left & (grid == ts[li])
@@ -77,7 +88,11 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
     jumps_ns: list[tuple[int, int]] = []
     for s in streams:
         for name, col in s.columns.items():
-            empty = int(np.count_nonzero(np.isnan(col))) - report.bad_cells.get(name, 0)
+            s.columns[name], invalid = invalid_to_nan(col)
+            if invalid:
+                report.invalid_values[name] = report.invalid_values.get(name, 0) + invalid
+            empty = int(np.count_nonzero(np.isnan(s.columns[name]))) - invalid - \
+                report.bad_cells.get(name, 0)
             report.empty_cells[name] = report.empty_cells.get(name, 0) + empty
         if s.count == 0:
             report.streams[s.name] = {"messages": 0, "rate_hz": 0.0}
@@ -96,7 +111,9 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
         t = s.time_ns[keep]
         cleaned.append((Stream(s.name, t, {c: v[keep] for c, v in s.columns.items()},
                                s.time_field, s.count), t))
-        report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t),
+        survey = drop_survey(t, clock_jump_s=mapping.clock_jump_s) if np.isfinite(gap) else {
+            "period_s": None, "regular": None, **UNSURVEYED}  # published on change: no period
+        report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t), **survey,
                                   **({"time": s.time_from} if s.time_from else {})}
     if not cleaned:
         raise LogFormatError("no samples in the mapped channels", path=path)
@@ -132,10 +149,11 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
     data = {"t": grid}
     for s, t in cleaned:
         ts = (t - t0) / 1e9
+        j_all = np.searchsorted(ts, grid, side="right")
         for c, col in s.columns.items():
             ch = mapping.channels[c]
-            data[c], lost = _resample(ts, col, grid, hold=ch.kind == "command", angle=ch.angle,
-                                      max_gap=mapping.gap_of(ch))
+            data[c], lost = _resample(ts, col, grid, j_all, hold=ch.kind == "command",
+                                      angle=ch.angle, max_gap=mapping.gap_of(ch))
             report.gap_samples[c] = lost
     frame = pd.DataFrame({k: data[k] for k in ["t", *order] if k in data}, copy=False)
     return _wrap(frame, mapping), t0, rate
