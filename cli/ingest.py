@@ -11,7 +11,7 @@ import typer
 from auvlog.ingest import info, ingest_to_parquet
 from auvlog.ingest.export import export_table
 from auvlog.io import check_outputs
-from auvlog_cli.common import echo, echo_json, handle_errors, sanitize
+from auvlog_cli.common import echo, echo_json, handle_errors, naming, sanitize
 
 _PROGRESS_MIN_BYTES = 32 << 20
 
@@ -56,11 +56,12 @@ def ingest_cmd(
     bar, update = _progress(log)
     kwargs: dict[str, Any] = {"mapping": map_, "rate_hz": rate, "strict": strict,
                               "vehicle": vehicle, "progress": update}
-    if bar is None:
-        result = ingest_to_parquet(log, out, **kwargs)
-    else:
-        with bar:
+    with naming(log):
+        if bar is None:
             result = ingest_to_parquet(log, out, **kwargs)
+        else:
+            with bar:
+                result = ingest_to_parquet(log, out, **kwargs)
     q = result.quality
     frame = result.frame
     duration = float(frame["t"].iloc[-1]) if len(frame) else 0.0
@@ -134,7 +135,8 @@ def info_cmd(
     """Describe a log: MCAP topics, types, counts and rates; ArduPilot message types with
     counts, rates, fields and units, firmware; a table's channels, units, duration, start
     time, gaps and quality."""
-    d = info(log)
+    with naming(log):
+        d = info(log)
     if as_json:
         echo_json(d)
     else:
@@ -149,7 +151,8 @@ def export_cmd(
 ) -> None:
     """Export a table as CSV or JSON-encoded MCAP."""
     check_outputs({"--out": out}, (log,))
-    export_table(log, to, out)
+    with naming(log):
+        export_table(log, to, out)
     echo(f"{log} -> {out}")
 
 

@@ -98,10 +98,15 @@ def test_info_on_every_sample_log(ft1):
     assert tank["rows"] == 4 * 26 * 5  # thrusters x commanded thrusts x samples per step
 
 
-def _unit(texts: pd.Series) -> float:
-    """The rounding unit of a CSV column written with a fixed number of decimals."""
-    decimals = texts.dropna().str.partition(".")[2].str.len().max()
-    return 10.0 ** -int(decimals or 0)
+def _unit(x: np.ndarray) -> float:
+    """The rounding unit of a CSV column: the largest 10^-k (k >= 0) all its values are
+    multiples of (1 for millivolts written as 52349.0, 0.001 for three decimals)."""
+    x = x[np.isfinite(x)]
+    for k in range(10):
+        u = 10.0 ** -k
+        if np.allclose(np.round(x / u) * u, x, rtol=0, atol=u * 1e-6):
+            return u
+    return 0.0
 
 
 def _messages(path: Path) -> list[tuple[str, int, list[float]]]:
@@ -132,7 +137,7 @@ def test_synth_regenerates_the_sample_logs(tmp_path):
             a, b = new[col].astype(float).to_numpy(), old[col].astype(float).to_numpy()
             assert np.array_equal(np.isnan(a), np.isnan(b)), (name, col)
             diff = np.abs(a - b)[~np.isnan(b)]
-            assert diff.max(initial=0.0) <= 1.01 * _unit(old[col]), (name, col)
+            assert diff.max(initial=0.0) <= 1.01 * _unit(b), (name, col)
             assert (diff == 0).mean() > 0.99, (name, col)
     new_msgs, old_msgs = _messages(tmp_path / "field-test-2.mcap"), _messages(
         LOGS / "field-test-2.mcap")

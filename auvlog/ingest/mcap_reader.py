@@ -397,7 +397,7 @@ class _Topic:
 def _loads(data: bytes) -> Any:
     try:
         return json.loads(data)
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):  # not JSON, or nested absurdly deep
         return None
 
 
