@@ -72,7 +72,9 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     except (pa.ArrowException, OSError, ValueError) as err:
         detail = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise TableError(f"not a readable Parquet file ({detail})", path=path) from None
-    meta = check_schema(table.schema, path)
+    raw = (table.schema.metadata or {}).get(META_KEY)
+    meta = check_metadata(load_json(raw, TableError, path, "metadata") if raw else {}, path)
+    check_schema(table.schema, path)
     frame = table.to_pandas()
     if "t" in frame:
         t = frame["t"].to_numpy(dtype=float)
@@ -84,11 +86,8 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     return frame, meta
 
 
-def check_schema(schema: pa.Schema, path: str | Path | None = None) -> dict[str, Any]:
-    """A table's validated ``auvlog`` metadata (:func:`check_metadata`) after checking that
-    its columns are numbers (integers, floats, booleans) with distinct names."""
-    raw = (schema.metadata or {}).get(META_KEY)
-    meta = check_metadata(load_json(raw, TableError, path, "metadata") if raw else {}, path)
+def check_schema(schema: pa.Schema, path: str | Path) -> None:
+    """Every column once and numeric (integer, float or boolean), else :class:`TableError`."""
     names = schema.names
     for name in names:
         if names.count(name) > 1:
@@ -98,7 +97,20 @@ def check_schema(schema: pa.Schema, path: str | Path | None = None) -> dict[str,
         if not (pa.types.is_integer(ty) or pa.types.is_floating(ty) or pa.types.is_boolean(ty)):
             raise TableError(f"expected a column of numbers, got {ty}", path=path,
                              field=column.name)
-    return meta
+
+
+def read_metadata(path: str | Path) -> tuple[pq.ParquetFile, dict[str, Any]]:
+    """The open Parquet file and its validated ``auvlog`` metadata (:func:`check_metadata`),
+    from the footer only: no column is read."""
+    path = check_input(path, TableError)
+    try:
+        pf = pq.ParquetFile(path)
+    except (pa.ArrowException, OSError, ValueError) as err:
+        detail = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise TableError(f"not a readable Parquet file ({detail})", path=path) from None
+    check_schema(pf.schema_arrow, path)
+    raw = (pf.schema_arrow.metadata or {}).get(META_KEY)
+    return pf, check_metadata(load_json(raw, TableError, path, "metadata") if raw else {}, path)
 
 
 _META_STRINGS = ("auvlog_version", "source", "source_format", "source_sha256", "mapping",

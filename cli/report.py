@@ -9,7 +9,8 @@ from typing import Annotated
 
 import typer
 
-from auvlog_cli.common import echo, handle_errors, note
+from auvlog_cli.common import echo, echo_json, handle_errors, note
+from auvlog_cli.helpfmt import Command
 
 
 class Format(StrEnum):
@@ -19,7 +20,7 @@ class Format(StrEnum):
 
 def register(app: typer.Typer) -> None:
     """Add ``report`` to the main application."""
-    app.command("report")(report)
+    app.command("report", cls=Command)(report)
 
 
 @handle_errors
@@ -40,6 +41,8 @@ def report(
     smoother: Annotated[bool, typer.Option("--smoother/--no-smoother", help="Run the offline "
                                            "loss smoother in the replay.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object: the file, "
+                                          "its sections and warnings.")] = False,
 ) -> None:
     """Write the post-mission report of LOG and print its path."""
     from auvlog.io import check_outputs
@@ -59,6 +62,13 @@ def report(
     if not quiet:
         note(f"writing {fmt}")
     path = write_report(rep, out, format=fmt)
+    if as_json:
+        echo_json({"out": str(path), "format": fmt, "title": rep.title, "source": rep.source,
+                   "sections": [{"key": s.key, "title": s.title, "status": s.status}
+                                for s in rep.sections],
+                   "warnings": [{"level": w.level, "message": w.message, "section": w.section}
+                                for w in rep.warnings]})
+        return
     for w in rep.warnings:
         if w.level == "warning" and not quiet:
             echo(f"warning: {w.message}", err=True)

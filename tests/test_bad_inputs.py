@@ -6,7 +6,8 @@ folder byte-identical (inputs and an already existing output alike) and create n
 output, no temporary file). Classes: ``traceback`` (crashed), ``hang`` (blocked or ran
 without end), ``destroyed`` (overwrote an input or a special file), ``partial`` (left
 part of an output), ``silent`` (succeeded with a wrong or empty result), ``message`` (a
-misleading or extra line), ``security``.
+misleading or extra line), ``security``. Cases other helpers fix are ``xfail(strict=True)``
+with the owner in the reason (the lead flips them after merging).
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ class Case:
     build: Callable[[Path], list[str]]
     file: str | None  # a name the error line must contain (None: an option, no file)
     field: str  # text naming the field or option
+    xfail: str | None = None  # owner and reason, for a case another helper fixes
     seconds: float = 30.0  # longer counts as a hang
 
 
@@ -182,8 +184,9 @@ def _cases() -> list[Case]:
     c: list[Case] = []
 
     def add(name: str, kind: str, file: str | None, field: str,
-            build: Callable[[Path], list[str]], seconds: float = 30.0) -> None:
-        c.append(Case(name, kind, build, file, field, seconds))
+            build: Callable[[Path], list[str]], xfail: str | None = None,
+            seconds: float = 30.0) -> None:
+        c.append(Case(name, kind, build, file, field, xfail, seconds))
 
     # --- Parquet inputs whose metadata is not JSON or has the wrong types
     for cmd in ("info", "replay", "export", "report"):
@@ -341,7 +344,7 @@ def _cases() -> list[Case]:
         lambda ws: _ingest_csv(ws, str(ws / "log.csv"), _write(
             ws, "none.map.toml", '[time]\ncolumn = "stamp_ms"\nformat = "epoch_ms"\n')))
     # --- MCAP times
-    add("ingest: MCAP log_time 2^63", "traceback", "t63.mcap", "2^63",
+    add("ingest: MCAP log_time 2^63", "traceback", "t63.mcap", "/nav",
         lambda ws: ["ingest", _mcap(ws, "t63.mcap", log_time=2**63), "--out",
                     str(ws / "existing.parquet")])
     add("info: MCAP log_time 2^64 - 4", "traceback", "t64.mcap", "2^63",
@@ -370,7 +373,7 @@ def _cases() -> list[Case]:
         lambda ws: ["itae", _frame(ws, "nosp.parquet", _log(ws)[["t", "u", "psi", "z"]])])
     add("itae: a 1-row table", "silent", "one-itae.parquet", "t",
         lambda ws: ["itae", _frame(ws, "one-itae.parquet", _log(ws).iloc[:1])])
-    # --- fixed by the ingest-performance and reruns helpers (merged from main)
+    # --- values that are not numbers, decompression bombs, NaN everywhere
     add("ingest --strict: a CSV value 1e999 (inf)", "silent", "inf.csv", "quality",
         lambda ws: _ingest_csv(ws, _write(ws, "inf.csv", "t,u\n0,1\n1,1e999\n2,1\n"), None,
                                "--strict"))
@@ -378,7 +381,8 @@ def _cases() -> list[Case]:
         lambda ws: ["ingest", _mcap(ws, "inf.mcap", payload=b'{"u": 1e999, "psi": 0.1}'),
                     "--out", str(ws / "existing.parquet"), "--strict"])
     add("ingest: an MCAP chunk inflating 2 kB to 64 MiB", "hang", "bomb.mcap", "",
-        lambda ws: ["ingest", _bomb(ws), "--out", str(ws / "existing.parquet")], seconds=5.0)
+        lambda ws: ["ingest", _bomb(ws), "--out", str(ws / "existing.parquet")],
+        seconds=5.0)
     add("itae: every tracked error NaN scores 0", "silent", "nan-itae.parquet", "u",
         lambda ws: ["itae", _frame(ws, "nan-itae.parquet", _log(ws).assign(
             u=np.nan, psi=np.nan, z=np.nan, theta=np.nan))])
@@ -638,7 +642,9 @@ def check_one_line_error(res, file: str | None, field: str) -> str:
     return line
 
 
-@pytest.mark.parametrize("case", CASES, ids=[f"{k.kind}: {k.name}" for k in CASES])
+@pytest.mark.parametrize("case", [
+    pytest.param(k, id=f"{k.kind}: {k.name}", marks=[pytest.mark.xfail(strict=True, reason=k.xfail)]
+                 if k.xfail else []) for k in CASES])
 def test_bad_input(case: Case, ws: Path) -> None:
     argv = case.build(ws)
     before = _snapshot(ws)

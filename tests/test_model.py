@@ -140,6 +140,7 @@ def test_pitch_error_is_wrapped(vehicle, controller):
     """A pitch set-point 2 pi away from the measured pitch is no error at all."""
     from auvlog.controllers.smc import smc_control, smc_gains
     from auvlog.controllers.ssc import ssc_control, ssc_gains
+    from auvlog.model.dynamics import free_accel
 
     P = pack(vehicle).P
     y = np.array([0.5, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 2.0, 0.05, 0.3])
@@ -149,8 +150,10 @@ def test_pitch_error_is_wrapped(vehicle, controller):
         sp[[0, 2, 5, 8]] = 0.5, 0.3, 2.0, theta_d
         out = np.empty(5)
         if controller == "smc":
-            smc_control(y, sp, 0.0, np.zeros(4), P, smc_gains(vehicle.control.smc), True,
-                        np.empty(5), out)
+            f = np.empty(5)  # the nominal terms of eq. (12) at y, as the closed loop shares them
+            free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
+            smc_control(y, sp, 0.0, np.zeros(4), P, smc_gains(vehicle.control.smc), True, f,
+                        out)
         else:
             ssc_control(y, sp, np.zeros(2), ssc_gains(vehicle.control.ssc), True, out)
         forces.append(out[3])

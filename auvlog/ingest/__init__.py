@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 import pyarrow.parquet as pq
 
 from auvlog import __version__
@@ -35,7 +34,7 @@ from auvlog.ingest.quality import QualityReport, range_check
 from auvlog.ingest.timebase import assemble
 from auvlog.io import check_input
 from auvlog.provenance import sha256
-from auvlog.table import check_schema, write_table
+from auvlog.table import read_metadata, write_table
 from auvlog.vehicle import Vehicle, load_vehicle
 
 __all__ = ["IngestResult", "QualityReport", "info", "ingest", "ingest_to_parquet"]
@@ -208,12 +207,8 @@ def _median_rate(t: np.ndarray) -> float:
 def _parquet_info(path: Path) -> dict[str, Any]:
     """From the Parquet footer (schema, row counts, column statistics), not the data; only a
     table without a recorded rate or statistics has the columns it needs read."""
-    try:
-        pf = pq.ParquetFile(path)
-    except (pa.ArrowInvalid, OSError) as err:
-        raise LogFormatError(f"not a readable Parquet file ({err})", path=path) from None
+    pf, meta = read_metadata(path)
     md = pf.metadata
-    meta = check_schema(pf.schema_arrow, path)  # column types and metadata, one-line errors
     units = meta.get("units", {})
     names = pf.schema_arrow.names
     nulls = dict.fromkeys(names, 0)

@@ -65,7 +65,8 @@ def _corrupt(path: Path, err: Exception) -> LogFormatError:
 @dataclass
 class Messages:
     """The message records of one chunk (or one message outside chunks): per message its
-    channel id, log and publish time (int64 ns) and where its payload lies in ``buf``."""
+    channel id, log and publish time (uint64 ns, as MCAP stores them) and where its
+    payload lies in ``buf``."""
 
     buf: bytes
     channel: np.ndarray
@@ -232,10 +233,7 @@ def _messages(buf: bytes, offsets: np.ndarray, lengths: np.ndarray) -> Messages:
         width = np.dtype(dtype).itemsize
         return raw[(o + at)[:, None] + np.arange(width)].view(dtype).ravel()
 
-    log_time, publish_time = field(6, "<i8"), field(14, "<i8")
-    if len(log_time) and min(log_time.min(), publish_time.min()) < 0:  # uint64 >= 2^63
-        raise McapError("a message time at or beyond 2^63 ns (year 2262)")
-    return Messages(buf, field(0, "<u2"), log_time, publish_time, o + 22, o + length)
+    return Messages(buf, field(0, "<u2"), field(6, "<u8"), field(14, "<u8"), o + 22, o + length)
 
 
 # ----------------------------------------------------------------------------- extraction
@@ -317,6 +315,7 @@ class _Topic:
     parts: list[dict[Leaf | str, np.ndarray]] = field(default_factory=list)
     sample: Any = None
     count: int = 0
+    path: str = ""
 
     def add(self, batch: Messages, sel: np.ndarray) -> None:
         """Buffer the messages ``sel`` of ``batch``; decode when a batch is full."""
@@ -336,7 +335,13 @@ class _Topic:
         starts = np.concatenate(self.starts)
         cols = (self._json(blob, starts, wanted) if self.encoding == "json"
                 else self._python(self._split(blob, starts), wanted))
-        cols["log_time"] = np.concatenate(self.times)
+        times = np.concatenate(self.times)
+        if times.dtype != np.int64:
+            if times.size and int(times.max()) >= 2**63:
+                raise LogFormatError("a message time is at or beyond 2^63 ns (year 2262)",
+                                     path=self.path, field=self.topic)
+            times = times.astype(np.int64)
+        cols["log_time"] = times
         self.parts.append(cols)
         self.count += self.buffered
         self.times, self.blobs, self.starts, self.buffered = [], [], [], 0
@@ -507,7 +512,7 @@ def read_mcap_log(path: Path, mapping: Mapping | None, progress: Progress | None
                 leaf for ch in by_topic[rec.topic]
                 for leaf in _leaves(parse_field_path(ch.field_path, file=mapping.path))))
             topics[rec.id] = _Topic(rec.topic, enc, dec, leaves, time_leaves,
-                                    time_src == "publish_time")
+                                    time_src == "publish_time", path=str(path))
         else:
             seen.setdefault(rec.topic, rec)
     for name, ch in mapping.channels.items():
@@ -593,7 +598,7 @@ def _indexed_times(f: Any, summary: Any) -> dict[int, np.ndarray] | None:
                 if len(stamp) and (stamp.min() < ci.message_start_time or stamp.max() >
                                    ci.message_end_time or where.max() >= ci.uncompressed_size):
                     return None  # the index is not CRC-checked: a damaged one is not trusted
-                parts.setdefault(cid, []).append(stamp.astype(np.int64))
+                parts.setdefault(cid, []).append(stamp)  # uint64: >= 2^63 refused by the caller
             off += 9 + length
         if off != len(buf) or len(buf) != ci.message_index_length:
             return None
@@ -649,11 +654,12 @@ def mcap_info(path: Path) -> dict[str, Any]:
     else:
         schemas, channels, times = _scanned(path)
         source = "scan"
-    if any(len(t) and t.min() < 0 for t in times.values()):  # uint64 >= 2^63 read as int64
-        raise LogFormatError("a message log_time is at or beyond 2^63 ns (year 2262)", path=path)
     starts = [int(t[0]) for t in times.values() if len(t)]
     t0 = min(starts) if starts else None
     t1 = max(int(t[-1]) for t in times.values() if len(t)) if starts else None
+    if t1 is not None and t1 >= 2**63:
+        raise LogFormatError(f"a message log_time ({t1}) is at or beyond 2^63 ns (year 2262)",
+                             path=path)
     topics = []
     for cid, ch in sorted(channels.items()):
         ts = times.get(cid, np.empty(0, np.int64))
