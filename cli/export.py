@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from auvlog.io import check_outputs
-from auvlog_cli.common import echo, echo_json, handle_errors
+from auvlog_cli.common import echo, echo_json, handle_errors, naming
 from auvlog_cli.helpfmt import Command
 
 
@@ -36,7 +36,8 @@ def export_cmd(
     from auvlog.ingest.export import export_table
 
     check_outputs({"--out": out}, (log,))
-    res = export_table(log, to.value, out, topic_prefix=topic_prefix, layouts=layouts)
+    with naming(log):
+        res = export_table(log, to.value, out, topic_prefix=topic_prefix, layouts=layouts)
     if as_json:
         echo_json({"log": str(log), **res.to_dict()})
         return

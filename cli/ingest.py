@@ -10,7 +10,7 @@ import typer
 
 from auvlog.ingest import info, ingest_to_parquet
 from auvlog.io import check_outputs
-from auvlog_cli.common import echo, echo_json, handle_errors, sanitize
+from auvlog_cli.common import echo, echo_json, handle_errors, naming, sanitize
 from auvlog_cli.helpfmt import Command
 
 _PROGRESS_MIN_BYTES = 32 << 20
@@ -58,11 +58,12 @@ def ingest_cmd(
     bar, update = _progress(log)
     kwargs: dict[str, Any] = {"mapping": map_, "rate_hz": rate, "strict": strict,
                               "vehicle": vehicle, "progress": update}
-    if bar is None:
-        result = ingest_to_parquet(log, out, **kwargs)
-    else:
-        with bar:
+    with naming(log):
+        if bar is None:
             result = ingest_to_parquet(log, out, **kwargs)
+        else:
+            with bar:
+                result = ingest_to_parquet(log, out, **kwargs)
     q = result.quality
     frame = result.frame
     duration = float(frame["t"].iloc[-1]) if len(frame) else 0.0
@@ -147,7 +148,8 @@ def info_cmd(
     counts, rates, fields and units, firmware; a table's channels, units, duration, start
     time, gaps and quality."""
 
-    d = info(log)
+    with naming(log):
+        d = info(log)
     if as_json:
         echo_json(d)
     else:

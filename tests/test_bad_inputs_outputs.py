@@ -183,16 +183,18 @@ def test_sigint_and_sigterm_during_export_leave_no_temp_file(tmp_path: Path) -> 
 
 
 def test_two_concurrent_ingests_to_one_out(ws: Path, tmp_path: Path) -> None:
+    """Each writer has its own temporary file; the last rename wins with a whole table."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from auvlog.ingest import ingest_to_parquet
+
     out = tmp_path / "same.parquet"
-    argv = [*AUVLOG, "ingest", str(ws / "log.csv"), "--map", str(ws / "log.map.toml"), "--out",
-            str(out)]
-    procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-             for _ in range(2)]
-    for p in procs:
-        _, err = p.communicate(timeout=120)
-        assert p.returncode == 0, err
+    with ThreadPoolExecutor(2) as pool:
+        runs = [pool.submit(ingest_to_parquet, ws / "log.csv", out,
+                            mapping=ws / "log.map.toml") for _ in range(2)]
+        rows = {len(r.result().frame) for r in runs}
     frame, meta = read_table(out)
-    assert len(frame) > 300 and meta["source"] == "log.csv"
+    assert rows == {len(frame)} and len(frame) > 300 and meta["source"] == "log.csv"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["same.parquet"]
 
 
@@ -285,3 +287,20 @@ def test_write_vehicle_keeps_a_base_provenance_with_datetimes_and_tables(ws: Pat
                               "--duration", "1", "--vehicle", str(out), "--out",
                               str(tmp_path / "run.parquet")])
     assert res.exit_code == 0, res.output
+
+
+def test_library_warnings_never_reach_the_terminal(ws: Path, monkeypatch) -> None:
+    """Was: numpy RuntimeWarnings and pandas hints printed as extra lines."""
+    import warnings
+
+    from auvlog.errors import MissingChannelError
+
+    def noisy(*_args: object, **_kwargs: object) -> None:
+        warnings.warn("invalid value encountered in cast", RuntimeWarning, stacklevel=1)
+        np.float64(1.0) / np.float64(0.0)
+        raise MissingChannelError("missing channel X", field="X")
+
+    monkeypatch.setattr("auvlog.replay.replay", noisy)
+    res = runner.invoke(app, ["replay", str(ws / "log.parquet"), "--vehicle",
+                              str(ws / "vehicle.toml"), "--out", str(ws / "w.parquet")])
+    check_one_line_error(res, "log.parquet", "X")
