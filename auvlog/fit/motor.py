@@ -100,17 +100,34 @@ def fit_motor(frames: list[pd.DataFrame] | pd.DataFrame, thruster: int, *,
     if method not in ("iv", "ls"):
         raise FitError(f"unknown method {method!r} (iv, ls)", field="method")
     V, current, n = _channels(frames, [f"V_{thruster}", f"I_{thruster}", f"n_{thruster}"])
-    ok = np.isfinite(V) & np.isfinite(current) & np.isfinite(n)
+    same = np.ones(V.size, dtype=bool)
     lag = 0
     if method == "iv":
         t = _channels(frames, ["t"])[0]
         dt = float(np.median(np.diff(t)[np.diff(t) > 0]))
         lag = max(1, round(lag_s / dt))
-        # instrument rows: the same log, ``lag`` rows earlier, both finite
+        # instrument rows: the same log, ``lag`` rows earlier
         starts = np.cumsum([0] + [len(f) for f in frames])
-        same = np.zeros(t.size, dtype=bool)
+        same[:] = False
         for a, b in itertools.pairwise(starts):
             same[a + lag:b] = True
+    return fit_motor_arrays(V, current, n, thruster, method=method, lag=lag, same=same)
+
+
+def fit_motor_arrays(V: np.ndarray, current: np.ndarray, n: np.ndarray, thruster: int, *,
+                     method: str = "iv", lag: int = 2, same: np.ndarray | None = None
+                     ) -> MotorFit:
+    """:func:`fit_motor` on arrays: V [V], I [A], n [rev/s] of one log at its native rate;
+    ``lag`` [samples] of the instruments; ``same`` marks rows whose instrument row
+    (``lag`` earlier) belongs to the same log (default: all but the first ``lag``)."""
+    if method not in ("iv", "ls"):
+        raise FitError(f"unknown method {method!r} (iv, ls)", field="method")
+    V, current, n = (np.asarray(x, dtype=float) for x in (V, current, n))
+    ok = np.isfinite(V) & np.isfinite(current) & np.isfinite(n)
+    if method == "iv":
+        if same is None:
+            same = np.ones(V.size, dtype=bool)
+            same[:lag] = False
         prev = np.roll(ok, lag)
         ok = ok & same & prev
         Zi = np.roll(current, lag)[ok]

@@ -1,0 +1,444 @@
+"""Delivered thrust from the vehicle's motion: C_n, tau and the loss scale (eqs. 4, 9, 38, 39).
+
+One *group* of two degrees of freedom is simulated at a time: surge and yaw (u, r; main
+thrusters 1, 2) or heave and pitch (w, q; vertical thrusters 3, 4). Per thruster i (SI, n in
+rev/s from the log):
+
+* delivered thrust, eqs. (9), (38): F_i = C_n,i n_i|n_i| - Delta_i;
+* loss, eq. (39) with its lowest-order forcing: tau_i dDelta_i/dt = lam(u) C_n,i n_i|n_i| -
+  Delta_i, lam(u) = lam0 + lam1 |u| (zero at zero thrust, growing with thrust and speed);
+* motion, eq. (4): nu_dot = f(nu, theta) + (H_Delta F) / m, H_Delta (eq. 7) taken as free
+  entries (the wrench gains), the group's two velocities the states, the other body rates and
+  the pitch angle from the log.
+
+The two velocities are the outputs of a scalar Kalman filter each (prediction-error form):
+its process noise (variance rate ``q``) covers the force the model lacks, its measurement
+variance ``R`` the navigation noise; both are maximum-likelihood estimates.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from scipy import optimize
+
+from auvlog.fit.estimation import Estimate, Param, solve
+from auvlog.fit.priors import Priors
+from auvlog.model.dynamics import free_accel
+from auvlog.model.params import (
+    M_Q,
+    M_QQ,
+    M_R,
+    M_U,
+    M_UQ,
+    M_W,
+    MASS,
+    N_UR,
+    X_UU,
+    Z_G,
+    Z_UW,
+    Z_WW,
+)
+
+
+@njit(cache=True)
+def _rhs(x, k, b, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, dx):
+    """d/dt of x = [nu_a, nu_b, Delta_1..Delta_4] at sample k + b (b in 0..1)."""
+    k1 = min(k + 1, exo.shape[0] - 1)
+    for j in range(6):
+        nu[j] = exo[k, j] + b * (exo[k1, j] - exo[k, j])
+    # exo columns: u, v, w, q, r, theta; nu index of dof d (u, v, w, q, r) is d
+    nu[da] = x[0]
+    nu[db] = x[1]
+    free_accel(nu[0], nu[1], nu[2], nu[3], nu[4], nu[5], P, f)
+    lam = lam0 + lam1 * abs(nu[0])
+    fa = 0.0
+    fb = 0.0
+    for i in range(4):
+        n = n_in[k, i] + b * (n_in[k1, i] - n_in[k, i])
+        F0 = C[i] * n * abs(n)
+        # eq. (39): tau dDelta/dt = lam(u) C_n n|n| - Delta
+        dx[2 + i] = (lam * F0 - x[2 + i]) / tau[i]
+        # eqs. (9), (38): F = C_n n|n| - Delta, through H_Delta (eq. 7)
+        fa += HD[da, i] * (F0 - x[2 + i])
+        fb += HD[db, i] * (F0 - x[2 + i])
+    ma = P[M_U] if da == 0 else P[M_W]
+    mb = P[M_R] if db == 4 else P[M_Q]
+    dx[0] = f[da] + fa / ma
+    dx[1] = f[db] + fb / mb
+
+
+@njit(cache=True)
+def _decay(x, k, da, db, exo, P, out):
+    """d(nu_dot_j)/d(nu_j) [1/s] of eq. (4) for the group's two velocities at sample k."""
+    u = x[0] if da == 0 else exo[k, 0]
+    w = x[0] if da == 2 else exo[k, 2]
+    q = x[1] if db == 3 else exo[k, 3]
+    for jj in range(2):
+        d = da if jj == 0 else db
+        if d == 0:
+            out[jj] = 2.0 * P[X_UU] * abs(u) / P[M_U]
+        elif d == 4:
+            out[jj] = P[N_UR] * u / P[M_R]
+        elif d == 2:
+            out[jj] = (P[Z_UW] * u + 2.0 * P[Z_WW] * abs(w)) / P[M_W]
+        else:
+            out[jj] = (2.0 * P[M_QQ] * abs(q) - P[M_UQ] * u - P[MASS] * P[Z_G] * w) / P[M_Q]
+
+
+@njit(cache=True)
+def group_filter(da, db, t, exo, n_in, C, tau, lam0, lam1, HD, P, kf, h_max, out_e, out_s,
+                 out_loss):
+    """Prediction-error filter of one group over one segment.
+
+    ``da``, ``db``: the group's velocities as indices of nu = [u, v, w, q, r] (0, 4 or 2, 3);
+    ``t`` (N,) [s]; ``exo`` (N, 6) logged [u, v, w, q, r, theta] [m/s, rad/s, rad];
+    ``n_in`` (N, 4) logged shaft speeds [rev/s]; ``C`` (4,) [N/(rev/s)^2], ``tau`` (4,) [s],
+    ``lam0`` [-], ``lam1`` [s/m]; ``HD`` (5, 4) wrench gains; ``P`` eq. (4) parameters;
+    ``kf`` (2, 2) [q, R] per output [(m/s)^2/s or (rad/s)^2/s, (m/s)^2 or (rad/s)^2].
+    Writes innovations ``out_e`` (N, 2), their sd ``out_s`` (N, 2; NaN where the log has no
+    value) and the loss ``out_loss`` (N, 4) [N]. Returns False if the state blows up.
+    """
+    N = t.shape[0]
+    x = np.empty(6)
+    x[0] = exo[0, da]
+    x[1] = exo[0, db]
+    lam = lam0 + lam1 * abs(exo[0, 0])
+    for i in range(4):
+        x[2 + i] = lam * C[i] * n_in[0, i] * abs(n_in[0, i])
+    Pk = np.zeros(2)
+    Pk[0] = kf[0, 1]
+    Pk[1] = kf[1, 1]
+    r1 = np.empty(6)
+    r2 = np.empty(6)
+    r3 = np.empty(6)
+    r4 = np.empty(6)
+    tmp = np.empty(6)
+    nu = np.empty(6)
+    a_rate = np.zeros(2)
+    f = np.empty(5)
+    for k in range(N):
+        if k > 0:
+            dt = t[k] - t[k - 1]
+            sub = max(1, math.ceil(dt / h_max - 1e-9))
+            h = dt / sub
+            kk = k - 1
+            # linearised decay of each output over the interval (for its variance)
+            _decay(x, kk, da, db, exo, P, a_rate)
+            for s in range(sub):
+                b0 = s / sub
+                bh = (s + 0.5) / sub
+                b1 = (s + 1.0) / sub
+                _rhs(x, kk, b0, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, r1)
+                for j in range(6):
+                    tmp[j] = x[j] + 0.5 * h * r1[j]
+                _rhs(tmp, kk, bh, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, r2)
+                for j in range(6):
+                    tmp[j] = x[j] + 0.5 * h * r2[j]
+                _rhs(tmp, kk, bh, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, r3)
+                for j in range(6):
+                    tmp[j] = x[j] + h * r3[j]
+                _rhs(tmp, kk, b1, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, r4)
+                for j in range(6):
+                    x[j] += h / 6.0 * (r1[j] + 2.0 * r2[j] + 2.0 * r3[j] + r4[j])
+            for jj in range(2):
+                phi = math.exp(min(max(a_rate[jj] * dt, -50.0), 5.0))
+                Pk[jj] = phi * phi * Pk[jj] + kf[jj, 0] * dt
+            bad = False
+            for j in range(6):
+                if not math.isfinite(x[j]) or abs(x[j]) > 1e4:
+                    bad = True
+            if bad:
+                for k2 in range(k, N):
+                    for jj in range(2):
+                        out_e[k2, jj] = math.nan
+                        out_s[k2, jj] = math.nan
+                    for i in range(4):
+                        out_loss[k2, i] = math.nan
+                return False
+        for jj in range(2):
+            y = exo[k, da if jj == 0 else db]
+            S = max(Pk[jj] + kf[jj, 1], 1e-30)
+            if not math.isfinite(y):
+                out_e[k, jj] = math.nan
+                out_s[k, jj] = math.nan
+                continue
+            e = y - x[jj]
+            out_e[k, jj] = e
+            out_s[k, jj] = math.sqrt(S)
+            g = Pk[jj] / S
+            x[jj] += g * e
+            Pk[jj] *= 1.0 - g
+        for i in range(4):
+            out_loss[k, i] = x[2 + i]
+    return True
+
+
+# ----------------------------------------------------------------------------- fitting
+H_MAX = 0.1
+"""Longest RK4 sub-step [s]: the fastest mode is the loss (tau >= 0.3 s) or pitch (~2 1/s)."""
+TAU_BOUNDS = (0.3, 30.0)
+"""Physical range of a loss time constant [s]; the prior keeps it near the file's value."""
+
+
+@dataclass(frozen=True)
+class GroupSpec:
+    """A group: its two velocities (nu indices), channels, thrusters, and the H_Delta
+    entries (row, thruster) it estimates (nuisance) or holds (``held``, near 1)."""
+
+    name: str
+    dofs: tuple[int, int]
+    channels: tuple[str, str]
+    members: tuple[int, int]
+    nuisance: tuple[tuple[int, int], ...]
+    held: tuple[tuple[int, int], ...]
+
+
+GROUP_SPECS = {
+    "horizontal": GroupSpec("horizontal", (0, 4), ("u", "r"), (0, 1),
+                            ((0, 2), (0, 3), (4, 0), (4, 1), (4, 2), (4, 3)), ((0, 0), (0, 1))),
+    "vertical": GroupSpec("vertical", (2, 3), ("w", "q"), (2, 3),
+                          ((2, 0), (2, 1), (3, 0), (3, 1), (3, 2), (3, 3)), ((2, 2), (2, 3))),
+}
+HD_ROWS = "XYZMN"
+
+
+@dataclass
+class Segment:
+    """A stretch of log without gaps: time [s], [u, v, w, q, r, theta], shaft speeds [rev/s]."""
+
+    t: np.ndarray
+    exo: np.ndarray
+    n: np.ndarray
+
+
+@dataclass
+class PropulsionState:
+    """Current values of everything the groups share: per-thruster C_n, tau; the loss scale;
+    the wrench gains H_Delta (5, 4); and the z-space sd of each (for propagation)."""
+
+    C: np.ndarray
+    tau: np.ndarray
+    lam: np.ndarray
+    HD: np.ndarray
+    sd_C: np.ndarray
+    sd_tau: np.ndarray
+    sd_lam: np.ndarray
+    HD_cov: np.ndarray
+
+
+@dataclass
+class GroupResult:
+    """One group's estimate and the filter's noise model."""
+
+    spec: GroupSpec
+    estimate: Estimate
+    kf: np.ndarray
+    rmse: dict[str, float]
+    loss: list[np.ndarray]
+    fitted_lam: bool
+    held: list[Param]
+
+
+def _rmse_robust(x: np.ndarray) -> float:
+    d = np.diff(x[np.isfinite(x)])
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / math.sqrt(2.0)) if d.size else 1.0
+
+
+class GroupModel:
+    """Parameter vector <-> filter inputs, and the normalised innovations of one group."""
+
+    def __init__(self, spec: GroupSpec, segs: list[Segment], P: np.ndarray,
+                 state: PropulsionState) -> None:
+        self.spec = spec
+        self.segs = segs
+        self.P = P
+        self.state = state
+        self.kf = np.zeros((2, 2))
+        for j, d in enumerate(spec.dofs):
+            col = d  # exo columns u, v, w, q, r match nu indices 0..4
+            s = max(np.median([_rmse_robust(sg.exo[:, col]) for sg in segs]), 1e-6)
+            self.kf[j] = (s * s / 0.1, s * s)
+        self.nfev = 0
+
+    def inputs(self, C: np.ndarray, tau: np.ndarray, lam: np.ndarray, HD: np.ndarray
+               ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+        """Innovations, their sd and the loss per segment."""
+        es, ss, ls = [], [], []
+        for sg in self.segs:
+            N = sg.t.size
+            e = np.empty((N, 2))
+            s = np.empty((N, 2))
+            loss = np.empty((N, 4))
+            group_filter(self.spec.dofs[0], self.spec.dofs[1], sg.t, sg.exo, sg.n, C, tau,
+                         float(lam[0]), float(lam[1]), HD, self.P, self.kf, H_MAX, e, s, loss)
+            self.nfev += 1
+            es.append(e)
+            ss.append(s)
+            ls.append(loss)
+        return es, ss, ls
+
+    def normalised(self, C, tau, lam, HD) -> np.ndarray:
+        es, ss, _ = self.inputs(C, tau, lam, HD)
+        e = np.concatenate(es)
+        s = np.concatenate(ss)
+        r = e / s
+        return np.concatenate([r[:, 0], r[:, 1]])
+
+    def tune(self, C, tau, lam, HD) -> None:
+        """Maximum-likelihood [q, R] of both outputs (innovation likelihood, Nelder-Mead)."""
+        def nll(zz: np.ndarray) -> float:
+            self.kf[:, 0] = np.exp(zz[:2])
+            self.kf[:, 1] = np.exp(zz[2:])
+            es, ss, _ = self.inputs(C, tau, lam, HD)
+            e = np.concatenate(es)
+            s = np.concatenate(ss)
+            ok = np.isfinite(e) & np.isfinite(s) & (s > 0)
+            v = float(np.sum(2.0 * np.log(s[ok]) + (e[ok] / s[ok]) ** 2))
+            return v if math.isfinite(v) else 1e300
+
+        z0 = np.log(np.maximum(np.concatenate([self.kf[:, 0], self.kf[:, 1]]), 1e-300))
+        sol = optimize.minimize(nll, z0, method="Nelder-Mead",
+                                options={"xatol": 0.1, "fatol": 1.0, "maxfev": 80})
+        zz = sol.x if sol.fun <= nll(z0) else z0
+        # a measurement variance below 1 % of the robust noise estimate is a degenerate
+        # optimum (the process noise takes everything): keep R at that floor
+        floor = 0.01 * np.exp(z0[2:])
+        self.kf[:, 0] = np.exp(zz[:2])
+        self.kf[:, 1] = np.maximum(np.exp(zz[2:]), floor)
+
+
+def _own(spec: GroupSpec, prior: PropulsionState, priors: Priors, fit_lam: bool
+         ) -> list[Param]:
+    """The group's own constants: C_n, tau of its members; the loss scale when ``fit_lam``."""
+    ps = [Param(f"C_n[{i + 1}]", float(prior.C[i]), priors.C_n_rel, True,
+                0.2 * float(prior.C[i]), 5.0 * float(prior.C[i])) for i in spec.members]
+    ps += [Param(f"tau[{i + 1}]", float(prior.tau[i]), priors.tau_rel, True, *TAU_BOUNDS)
+           for i in spec.members]
+    if fit_lam:
+        ps.append(Param("lam0", float(prior.lam[0]), priors.lam0, False, 0.0, 0.5))
+        ps.append(Param("lam1", float(prior.lam[1]), priors.lam1, False, 0.0, 1.0))
+    return ps
+
+
+def _param_list(spec: GroupSpec, prior: PropulsionState, priors: Priors, fit_lam: bool,
+                hold: frozenset[str]) -> tuple[list[Param], np.ndarray]:
+    """The group's fitted constants (its own, but those in ``hold``, and the nuisance wrench
+    gains) and their prior covariance in z."""
+    ps = [q for q in _own(spec, prior, priors, fit_lam) if q.name not in hold]
+    idx = [r * 4 + c for r, c in spec.nuisance]
+    for r, c in spec.nuisance:
+        ps.append(Param(f"H_Delta[{HD_ROWS[r]},{c + 1}]", float(prior.HD[r, c]),
+                        math.sqrt(prior.HD_cov[r * 4 + c, r * 4 + c]), False, -1.5, 1.5))
+    k = len(ps) - len(idx)
+    cov = np.diag([q.sd ** 2 for q in ps])
+    cov[k:, k:] = prior.HD_cov[np.ix_(idx, idx)] + 1e-10 * np.eye(len(idx))
+    return ps, cov
+
+
+def _held_list(spec: GroupSpec, prior: PropulsionState, state: PropulsionState,
+               priors: Priors, fit_lam: bool, hold: frozenset[str]
+               ) -> tuple[list[Param], np.ndarray]:
+    """Constants the group holds whose uncertainty it propagates: its members' diagonal
+    wrench gains (eq. 7, near 1), the other group's C_n and tau, the loss scale if another
+    group fitted it, and its own constants in ``hold`` (at the prior)."""
+    ps: list[Param] = []
+    idx = [r * 4 + c for r, c in spec.held]
+    for r, c in spec.held:
+        ps.append(Param(f"H_Delta[{HD_ROWS[r]},{c + 1}]", float(state.HD[r, c]),
+                        math.sqrt(state.HD_cov[r * 4 + c, r * 4 + c]), False))
+    others = [i for i in range(4) if i not in spec.members]
+    for i in others:
+        ps.append(Param(f"C_n[{i + 1}]", float(state.C[i]), float(state.sd_C[i]), True))
+    for i in others:
+        ps.append(Param(f"tau[{i + 1}]", float(state.tau[i]), float(state.sd_tau[i]), True))
+    if not fit_lam:
+        ps.append(Param("lam0", float(state.lam[0]), float(state.sd_lam[0]), False))
+        ps.append(Param("lam1", float(state.lam[1]), float(state.sd_lam[1]), False))
+    ps += [q for q in _own(spec, prior, priors, fit_lam) if q.name in hold]
+    cov = np.diag([q.sd ** 2 for q in ps])
+    cov[: len(idx), : len(idx)] = state.HD_cov[np.ix_(idx, idx)]
+    return ps, cov
+
+
+def _apply(names: list[str], values: np.ndarray, C: np.ndarray, tau: np.ndarray,
+           lam: np.ndarray, HD: np.ndarray) -> None:
+    """Write named values (``C_n[1]``, ``tau[3]``, ``lam0``, ``H_Delta[N,2]``) in place."""
+    for name, v in zip(names, values, strict=True):
+        if name.startswith("C_n["):
+            C[int(name[4]) - 1] = v
+        elif name.startswith("tau["):
+            tau[int(name[4]) - 1] = v
+        elif name == "lam0":
+            lam[0] = v
+        elif name == "lam1":
+            lam[1] = v
+        else:
+            HD[HD_ROWS.index(name[8]), int(name[10]) - 1] = v
+
+
+def _read(name: str, C: np.ndarray, tau: np.ndarray, lam: np.ndarray, HD: np.ndarray
+          ) -> float:
+    if name.startswith("C_n["):
+        return float(C[int(name[4]) - 1])
+    if name.startswith("tau["):
+        return float(tau[int(name[4]) - 1])
+    if name in ("lam0", "lam1"):
+        return float(lam[int(name[3])])
+    return float(HD[HD_ROWS.index(name[8]), int(name[10]) - 1])
+
+
+def fit_group(spec: GroupSpec, segs: list[Segment], P: np.ndarray, prior: PropulsionState,
+              state: PropulsionState, priors: Priors, *, fit_lam: bool,
+              hold: frozenset[str] | set[str] = frozenset(), tune: bool = True,
+              kf: np.ndarray | None = None) -> GroupResult:
+    """MAP fit of one group (:func:`auvlog.fit.estimation.solve`), started from ``state``,
+    the constants in ``hold`` kept at the prior; every held constant's uncertainty is
+    propagated. ``tune``: re-estimate the filter noise (else ``kf``, or the robust start).
+    Never raises on a poor fit: the caller judges the estimate (identified, bounds)."""
+    hold = frozenset(hold)
+    params, pcov = _param_list(spec, prior, priors, fit_lam, hold)
+    held, hcov = _held_list(spec, prior, state, priors, fit_lam, hold)
+    names = [q.name for q in params]
+    hnames = [q.name for q in held]
+    model = GroupModel(spec, segs, P, state)
+    if kf is not None:
+        model.kf[:] = kf
+    base = (state.C.copy(), state.tau.copy(), state.lam.copy(), state.HD.copy())
+    for q in held:
+        if q.name in hold:
+            _apply([q.name], np.array([q.prior]), *base)
+
+    def arrays(theta: np.ndarray, h: np.ndarray | None = None):
+        C, tau, lam, HD = (a.copy() for a in base)
+        _apply(names, theta, C, tau, lam, HD)
+        if h is not None:
+            _apply(hnames, h, C, tau, lam, HD)
+        return C, tau, lam, HD
+
+    start = np.array([_read(q.name, *base) for q in params])
+    n_rows = sum(sg.t.size for sg in segs)
+    blocks = [np.arange(n_rows), np.arange(n_rows, 2 * n_rows)]
+
+    def data(theta: np.ndarray) -> np.ndarray:
+        return model.normalised(*arrays(theta))
+
+    def data_held(theta: np.ndarray, h: np.ndarray) -> np.ndarray:
+        return model.normalised(*arrays(theta, h))
+
+    if tune:
+        model.tune(*arrays(start))
+        est = solve(data, params, start, prior_cov=pcov, max_nfev=40, blocks=blocks)
+        model.tune(*arrays(est.values))
+        start = est.values
+    est = solve(data, params, start, prior_cov=pcov, held=held, data_held=data_held,
+                held_cov=hcov, max_nfev=40, blocks=blocks)
+    es, _, loss = model.inputs(*arrays(est.values))
+    e = np.concatenate(es)
+    rmse = {ch: float(np.sqrt(np.nanmean(e[:, j] ** 2))) for j, ch in enumerate(spec.channels)}
+    est.nfev = model.nfev
+    return GroupResult(spec=spec, estimate=est, kf=model.kf.copy(), rmse=rmse, loss=loss,
+                       fitted_lam=fit_lam, held=held)
