@@ -2,29 +2,41 @@
 
 With misalignment the applied wrench is T' = H_Delta F' (eq. 10) while the controller
 allocated F = pinv(H) T (eq. 37). The TD observers' disturbance estimates (29)-(32) then
-measure, in the rows X, Z, M, N,
+measure, in the rows X, Z, M, N, the applied minus the commanded wrench,
 
-    d = (H_Delta pinv(H) - I) T_reg = A T_reg                         (eqs. 5-10)
+    d = T_app - T_cmd,   T_app = H_Delta F = (H_Delta pinv(H)) (H F) = (A + I) T_reg
 
-A is the 4x4 *wrench map* (rows and columns X, Z, M, N). Two regressors:
+(H has full column rank, so pinv(H) H = I). A is the 4x4 *wrench map* (rows and columns
+X, Z, M, N). Two regressors:
 
-- ``"commanded"``: T_reg = T_cmd = [X, Z, M, N] as logged (the paper's reading);
 - ``"delivered"``: T_reg = H F_hat with F_hat = C_n n|n| - Delta_hat (eqs. 38, 9) from the
-  logged shaft speeds and a loss estimate (smoother or gain observer), and the target
-  d + T_cmd - T_reg. This removes the thrust loss and the shaft lag from the map; with
-  the commanded regressor both fold into A (a loss of a fraction lam of the thrust reads
-  as A - lam H_Delta pinv(H)).
+  logged shaft speeds and the smoother's loss estimate: the loss and the shaft lag stay out
+  of the map;
+- ``"commanded"``: T_reg = T_cmd as logged (no shaft speeds): loss and lag fold into A.
 
-Target and regressors pass through the same centred moving average (``smooth_s``) so the
-TD observers' lag does not bias the fit; an optional intercept absorbs
-constant external forces.
-Standard errors are OLS errors inflated by the residuals' integrated autocorrelation time.
+``"auto"`` (the one choice the CLI and the report share) takes the delivered regressor when
+the log has the four shaft speeds, the commanded one otherwise. Target and regressors pass
+through the same centred moving average (``smooth_s``) so the TD observers' lag does not bias
+the fit. The covariance of A is the OLS one with the residuals' cross-covariance between the
+four rows, inflated by their integrated autocorrelation time (an effective sample size).
 
-From A: H_Delta[XZMN rows] = (A + I) H[XZMN rows] (H has a zero Y row), and gamma_1..8 with
-the lever deviations l_1, l_2, l_4, l_5, l_7, l_8, l_10, l_11 of eq. (8) by weighted
-nonlinear least squares; l_3, l_6, l_9, l_12 do not enter eq. (8) and are never
-identifiable. A parameter is reported identifiable when its standard error is below
-``ident_gamma_rad`` / ``ident_l_m``.
+**Fit statistic.** ``r2`` is the fraction of the variance of the *disturbance* d explained by
+the predicted d = (A + I) T_reg - T_cmd, per axis: it reaches 1 only when map and loss
+explain every observed disturbance (regressing d + T_cmd - T_reg on T_reg instead, as before,
+reaches R^2 = 1 whenever the loss estimate is wrong, since the target then contains minus
+the regressor).
+
+**gamma, l.** The map's columns are H_Delta's (eq. 7, 8) times an unknown thrust scale k_i
+per thruster (C_n and loss errors scale a column): (A + I) = H_Delta(gamma, l) diag(k) pinv(H).
+gamma_1..8, the eight l of eq. (8) (l_3, l_6, l_9, l_12 do not enter it) and k_1..4 are a
+*bounded* maximum-a-posteriori fit: a physical prior |gamma| <= ``gamma_bound_rad`` (default
+10 deg), |l| <= ``l_bound_m`` (0.1 m) as hard bounds and as a zero-mean Gaussian of the box's
+sd (bound / sqrt 3), k ~ N(1, ``thrust_scale_sd``). The posterior covariance is
+(J^T Sigma_A^-1 J + Lambda_0)^-1, scaled up by chi^2/dof when the map does not fit: every
+direction keeps at least the prior's variance (no truncated pseudo-inverse). A constant is
+identifiable when the data reduce its prior variance below ``INFO_RATIO`` and no other
+solution of comparable fit (multi-start over sign flips, :data:`AMBIGUITY_CHI2`) puts it
+more than 3 sd away. The vehicle file gets only identifiable constants.
 """
 
 from __future__ import annotations
@@ -38,6 +50,9 @@ import pandas as pd
 from scipy.optimize import least_squares
 
 from auvlog.errors import FitError, MissingChannelError
+from auvlog.fit.estimation import tau_int
+from auvlog.fit.priors import Priors, wrench_prior
+from auvlog.fit.propulsion import fit_groups, segments_from_frames
 from auvlog.model.allocation import allocation_matrix, misaligned_allocation_matrix
 from auvlog.model.params import C_N, pack
 from auvlog.vehicle import Misalignment, Vehicle
@@ -46,6 +61,14 @@ ROWS = (0, 2, 3, 4)  # X, Z, M, N in T = [X, Y, Z, M, N]
 DOF = ("X", "Z", "M", "N")
 D_COLS = ("d_hat_1", "d_hat_3", "d_hat_4", "d_hat_5")
 L_USED = (1, 2, 4, 5, 7, 8, 10, 11)  # 1-based l_i that appear in eq. (8)
+GAMMA_BOUND_RAD = math.radians(10.0)
+L_BOUND_M = 0.1
+THRUST_SCALE_SD = 0.3
+INFO_RATIO = 0.25
+"""Identifiable: posterior variance below this fraction of the prior's."""
+AMBIGUITY_CHI2 = 4.0
+"""Another local optimum whose cost exceeds the best by less than this is a rival solution."""
+N_STARTS = 24
 
 
 @dataclass
@@ -55,7 +78,7 @@ class MisalignmentFit:
     A: np.ndarray                    # (4, 4) d = A T_reg, rows/cols X, Z, M, N
     A_std: np.ndarray                # (4, 4) standard errors
     intercept: np.ndarray            # (4,) N, N, N m, N m
-    H_delta: np.ndarray              # (4, 4) rows X, Z, M, N of H_Delta
+    H_delta: np.ndarray              # (4, 4) rows X, Z, M, N of H_Delta (unit thrust scale)
     gamma_rad: np.ndarray            # (8,)
     gamma_std: np.ndarray
     l_m: np.ndarray                  # (12,), unused entries from the prior vehicle
@@ -65,22 +88,39 @@ class MisalignmentFit:
     regressor: str
     n_samples: int
     r2: list[float]
+    thrust_scale: np.ndarray = field(default_factory=lambda: np.ones(4))
+    thrust_scale_std: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    info_ratio_gamma: np.ndarray = field(default_factory=lambda: np.ones(8))
+    info_ratio_l: np.ndarray = field(default_factory=lambda: np.ones(12))
+    ambiguous: list[str] = field(default_factory=list)
+    chi2: float = math.nan
     notes: list[str] = field(default_factory=list)
 
     def map_error(self, vehicle: Vehicle) -> float:
         """Max |A - A_true| with A_true from ``vehicle``'s misalignment."""
         return float(np.max(np.abs(self.A - true_map(vehicle))))
 
+    @property
+    def any_identifiable(self) -> bool:
+        return any(self.identifiable_gamma) or any(self.identifiable_l)
+
     def to_dict(self) -> dict[str, Any]:
+        def fin(xs: np.ndarray) -> list[float | None]:
+            return [float(x) if math.isfinite(x) else None for x in xs]
+
         return {
             "regressor": self.regressor, "n_samples": self.n_samples,
             "A": self.A.tolist(), "A_std": self.A_std.tolist(),
-            "intercept": self.intercept.tolist(), "r2": self.r2,
-            "gamma_rad": self.gamma_rad.tolist(), "gamma_std_rad": self.gamma_std.tolist(),
+            "intercept": self.intercept.tolist(),
+            "r2_disturbance": self.r2,
+            "gamma_rad": self.gamma_rad.tolist(), "gamma_std_rad": fin(self.gamma_std),
             "identifiable_gamma": self.identifiable_gamma,
-            "l_m": self.l_m.tolist(),
-            "l_std_m": [None if not math.isfinite(s) else s for s in self.l_std],
-            "identifiable_l": self.identifiable_l, "notes": self.notes,
+            "info_ratio_gamma": self.info_ratio_gamma.tolist(),
+            "l_m": self.l_m.tolist(), "l_std_m": fin(self.l_std),
+            "identifiable_l": self.identifiable_l,
+            "thrust_scale": self.thrust_scale.tolist(),
+            "thrust_scale_std": self.thrust_scale_std.tolist(),
+            "ambiguous": self.ambiguous, "chi2": self.chi2, "notes": self.notes,
         }
 
     def vehicle(self, base: Vehicle, source: str = "") -> Vehicle:
@@ -91,12 +131,20 @@ class MisalignmentFit:
               for i in range(12)]
         v = base.with_values(misalignment={"gamma_rad": tuple(g), "l_m": tuple(l_)})
         prov = {**base.provenance, "misalignment": {
-            "method": f"auvlog replay: wrench-map least squares ({self.regressor} regressor)",
+            "method": f"auvlog misalignment: bounded MAP on the wrench map ({self.regressor} "
+                      "regressor)",
             "source": source, "n_samples": self.n_samples,
             "gamma_std_rad": [float(x) for x in self.gamma_std],
             "identifiable_gamma": self.identifiable_gamma,
-            "identifiable_l": self.identifiable_l}}
+            "identifiable_l": self.identifiable_l, "ambiguous": self.ambiguous}}
         return v.with_values(provenance=prov)
+
+    def supported_vehicle(self, base: Vehicle, source: str = "") -> Vehicle:
+        """:meth:`vehicle`, refusing (:class:`FitError`) when the data identify nothing."""
+        if not self.any_identifiable:
+            raise FitError("no misalignment angle or lever arm is identifiable from this log: "
+                           "nothing to write", path=source or None, field="misalignment")
+        return self.vehicle(base, source)
 
 
 def true_map(vehicle: Vehicle) -> np.ndarray:
@@ -114,18 +162,80 @@ def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
     return np.column_stack([np.convolve(c, k, mode="same") for c in x.T])
 
 
-def _tau_int(r: np.ndarray, max_lag: int = 2000) -> float:
-    """Integrated autocorrelation time (samples): 1 + 2 sum rho_k up to the first rho < 0."""
-    r = r - r.mean()
-    n = r.size
-    if n < 10 or not np.any(r):
-        return 1.0
-    f = np.fft.rfft(r, 2 * n)
-    ac = np.fft.irfft(f * np.conj(f))[: min(n, max_lag)]
-    ac /= ac[0]
-    neg = np.flatnonzero(ac < 0)
-    stop = int(neg[0]) if neg.size else ac.size
-    return float(max(1.0, 1.0 + 2.0 * ac[1:stop].sum()))
+def _regressor_choice(log: pd.DataFrame, regressor: str) -> str:
+    if regressor == "auto":
+        return "delivered" if all(f"n_{i}" in log.columns for i in range(1, 5)) else "commanded"
+    if regressor not in ("commanded", "delivered"):
+        raise FitError(f"regressor must be 'auto', 'commanded' or 'delivered', got "
+                       f"{regressor!r}", field="regressor")
+    return regressor
+
+
+def _wrench_data(log: pd.DataFrame, estimates: pd.DataFrame, vehicle: Vehicle, regressor: str,
+                 loss_prefix: str | None, smooth_s: float, skip_s: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
+    """Smoothed applied wrench T_app, regressor T_reg and commanded T_cmd (rows: samples)."""
+    notes: list[str] = []
+    arrays = pack(vehicle, misalignment=False, loss=False)
+    H = arrays.H
+    t = log["t"].to_numpy(dtype=float)
+    d = estimates[list(D_COLS)].to_numpy(dtype=float)
+    Tc = log[list(DOF)].to_numpy(dtype=float)
+    if regressor == "delivered":
+        nn = log[[f"n_{i}" for i in (1, 2, 3, 4)]].to_numpy(dtype=float)
+        F = arrays.TH[C_N] * nn * np.abs(nn)
+        cols = [f"{loss_prefix}{i}" for i in (1, 2, 3, 4)] if loss_prefix else []
+        if cols and all(c in estimates.columns for c in cols):
+            F = F - estimates[cols].to_numpy(dtype=float)
+        else:
+            notes.append("delivered regressor without a loss estimate: the loss folds into "
+                         "the map (run the smoother)")
+        Treg = F @ H[ROWS, :].T
+    else:
+        Treg = Tc
+        notes.append("commanded regressor: thrust loss and shaft lag fold into the map")
+    seg = estimates["segment"].to_numpy() if "segment" in estimates else np.zeros(t.size, int)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    nwin = max(1, round(smooth_s / dt))
+    parts: list[list[np.ndarray]] = [[], [], []]
+    for s in np.unique(seg[seg >= 0]):
+        m = np.flatnonzero(seg == s)
+        arrs = [_moving_average(x[m], nwin) for x in (d + Tc, Treg, Tc)]
+        ok = (t[m] >= t[m[0]] + skip_s) & (t[m] <= t[m[-1]] - nwin * dt)
+        for a in arrs:
+            ok &= np.isfinite(a).all(axis=1)
+        for p, a in zip(parts, arrs, strict=True):
+            p.append(a[ok])
+    out = [np.vstack(p) if p else np.empty((0, 4)) for p in parts]
+    return out[0], out[1], out[2], notes
+
+
+def _map_fit(Y: np.ndarray, X: np.ndarray, Tc: np.ndarray, intercept: bool
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[float], float]:
+    """Y = (A + I) X (+ b): A, its (16, 16) covariance (row-major), b, A_std, disturbance
+    R^2 per axis, the condition number of the regressors."""
+    Phi = np.column_stack([X, np.ones(X.shape[0])]) if intercept else X
+    scale = np.maximum(np.abs(Phi).max(axis=0), 1e-12)
+    Phin = Phi / scale
+    G = np.linalg.inv(Phin.T @ Phin)
+    theta = G @ Phin.T @ Y                      # (p, 4)
+    res = Y - Phin @ theta
+    ti = max(tau_int(res[:, r]) for r in range(4))
+    Sr = res.T @ res / max(1, Y.shape[0] - Phi.shape[1]) * ti
+    coef = theta / scale[:, None]
+    M = coef[:4].T                              # (4 rows, 4 cols)
+    A = M - np.eye(4)
+    b = coef[4] if intercept else np.zeros(4)
+    Gs = (G / np.outer(scale, scale))[:4, :4]
+    cov = np.kron(Sr, Gs)                       # row-major vec(A)
+    A_std = np.sqrt(np.diag(cov)).reshape(4, 4)
+    d = Y - Tc
+    d_hat = Phi @ coef - Tc
+    r2 = []
+    for r in range(4):
+        tot = float(np.sum((d[:, r] - d[:, r].mean()) ** 2))
+        r2.append(1.0 - float(np.sum((d[:, r] - d_hat[:, r]) ** 2)) / tot if tot > 0 else math.nan)
+    return A, cov, b, A_std, r2, float(np.linalg.cond(Phin))
 
 
 def fit_misalignment(
@@ -133,22 +243,25 @@ def fit_misalignment(
     estimates: pd.DataFrame,
     vehicle: Vehicle,
     *,
-    regressor: str = "commanded",
+    regressor: str = "auto",
     loss_prefix: str | None = "loss_smooth_",
     smooth_s: float = 2.0,
     skip_s: float = 20.0,
-    ident_gamma_rad: float = 0.02,
-    ident_l_m: float = 0.05,
     intercept: bool = False,
+    gamma_bound_rad: float = GAMMA_BOUND_RAD,
+    l_bound_m: float = L_BOUND_M,
+    thrust_scale_sd: float = THRUST_SCALE_SD,
 ) -> MisalignmentFit:
-    """Least-squares wrench map A (d = A T_reg) and gamma_i / l_i where identifiable.
+    """Wrench map A (d = A T_reg) and the identifiable gamma_i / l_i (module docstring).
 
-    log : the replayed log (X, Z, M, N; n_i for the delivered regressor).
-    estimates : replay frame with d_hat_1/3/4/5, ``segment`` and, for the delivered
-        regressor, ``<loss_prefix>i`` loss estimates (None: no loss correction).
+    log : the replayed log (X, Z, M, N [N, N m]; n_i [rev/s] for the delivered regressor).
+    estimates : replay frame with d_hat_1/3/4/5, ``segment`` and ``<loss_prefix>i`` [N].
+    vehicle : the vehicle the log was replayed with (C_n, geometry).
     smooth_s : [s] common moving-average window; skip_s : [s] dropped after each restart.
     intercept : also fit a constant wrench (external force). Off by default: at cruise the
         surge force is nearly constant, and a constant is then inseparable from A's X column.
+    gamma_bound_rad [rad], l_bound_m [m] : the physical prior's box (|gamma|, |l|).
+    thrust_scale_sd : prior sd of each column's thrust scale k_i (C_n and loss errors).
     """
     miss = [c for c in D_COLS if c not in estimates.columns]
     if miss:
@@ -159,119 +272,217 @@ def fit_misalignment(
     if miss:
         raise MissingChannelError(f"missing channels {', '.join(miss)}: the misalignment fit "
                                   "needs the commanded forces", field=miss[0])
-    if regressor not in ("commanded", "delivered"):
-        raise ValueError(f"regressor must be 'commanded' or 'delivered', got {regressor!r}")
-    arrays = pack(vehicle, misalignment=False, loss=False)
-    H = arrays.H
-    t = log["t"].to_numpy(dtype=float)
-    d = estimates[list(D_COLS)].to_numpy(dtype=float)
-    Tc = log[list(DOF)].to_numpy(dtype=float)
-    if regressor == "delivered":
-        nn = log[[f"n_{i}" for i in (1, 2, 3, 4)]].to_numpy(dtype=float)
-        F = arrays.TH[C_N] * nn * np.abs(nn)
-        if loss_prefix is not None:
-            cols = [f"{loss_prefix}{i}" for i in (1, 2, 3, 4)]
-            if all(c in estimates.columns for c in cols):
-                F = F - estimates[cols].to_numpy(dtype=float)
-            else:
-                loss_prefix = None
-        Treg = F @ H[ROWS, :].T
-        y = d + Tc - Treg
-    else:
-        Treg = Tc
-        y = d
-    seg = estimates["segment"].to_numpy() if "segment" in estimates else np.zeros(t.size, int)
-    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    nwin = max(1, round(smooth_s / dt))
-    keep = np.zeros(t.size, dtype=bool)
-    Ys, Xs = [], []
-    for s in np.unique(seg[seg >= 0]):
-        m = np.flatnonzero(seg == s)
-        ys = _moving_average(y[m], nwin)
-        xs = _moving_average(Treg[m], nwin)
-        ok = (t[m] >= t[m[0]] + skip_s) & (t[m] <= t[m[-1]] - nwin * dt)
-        ok &= np.isfinite(ys).all(axis=1) & np.isfinite(xs).all(axis=1)
-        Ys.append(ys[ok])
-        Xs.append(xs[ok])
-        keep[m[ok]] = True
-    Y = np.vstack(Ys) if Ys else np.empty((0, 4))
-    X = np.vstack(Xs) if Xs else np.empty((0, 4))
+    if not (gamma_bound_rad > 0 and l_bound_m > 0 and thrust_scale_sd > 0):
+        raise FitError("the prior bounds must be > 0", field="gamma_bound_rad")
+    regressor = _regressor_choice(log, regressor)
+    Y, X, Tc, notes = _wrench_data(log, estimates, vehicle, regressor, loss_prefix, smooth_s,
+                                   skip_s)
     if Y.shape[0] < 50:
         raise FitError(f"only {Y.shape[0]} usable samples for the misalignment fit "
                        "(need >= 50)", field="d_hat")
-    Phi = np.column_stack([X, np.ones(X.shape[0])]) if intercept else X
-    # normal equations per row: theta = (Phi^T Phi)^-1 Phi^T y
-    scale = np.maximum(np.abs(Phi).max(axis=0), 1e-12)
-    Phin = Phi / scale
-    G = np.linalg.inv(Phin.T @ Phin)
-    A = np.zeros((4, 4))
-    A_std = np.zeros((4, 4))
-    b = np.zeros(4)
-    r2 = []
-    notes: list[str] = []
-    cond = float(np.linalg.cond(Phin))
+    A, A_cov, b, A_std, r2, cond = _map_fit(Y, X, Tc, intercept)
     if cond > 1e4:
         notes.append(f"regressors nearly collinear (condition {cond:.3g}): the map is poorly "
                      "determined; a log with more varied commands helps")
-    for r in range(4):
-        th = G @ Phin.T @ Y[:, r]
-        res = Y[:, r] - Phin @ th
-        tau = _tau_int(res)
-        sig2 = res @ res / max(1, Y.shape[0] - Phi.shape[1]) * tau
-        std = np.sqrt(np.diag(G) * sig2) / scale
-        th = th / scale
-        A[r] = th[:4]
-        b[r] = th[4] if intercept else 0.0
-        A_std[r] = std[:4]
-        tot = np.sum((Y[:, r] - Y[:, r].mean()) ** 2)
-        r2.append(float(1 - res @ res / tot) if tot > 0 else math.nan)
-    if regressor == "commanded":
-        notes.append("commanded regressor: thrust loss and shaft lag fold into the map")
-    elif loss_prefix is None:
-        notes.append("delivered regressor without a loss estimate: the loss folds into the map")
+    G, info = map_to_columns(A, A_cov, vehicle)
+    geo = fit_geometry(G, info, vehicle, gamma_bound_rad=gamma_bound_rad, l_bound_m=l_bound_m,
+                       thrust_scale_sd=thrust_scale_sd)
+    notes += geo.pop("notes")
+    return MisalignmentFit(A=A, A_std=A_std, intercept=b, regressor=regressor,
+                           n_samples=int(Y.shape[0]), r2=r2, notes=notes, **geo)
 
-    # H_Delta rows X, Z, M, N from the map; gamma, l by weighted nonlinear least squares
-    Hr = H[ROWS, :]
-    HDr = (A + np.eye(4)) @ Hr
-    HD_std = np.sqrt((A_std**2) @ (Hr**2))
-    HD_std = np.maximum(HD_std, 1e-6)
-    geom = vehicle.geometry
+
+# ----------------------------------------------------------------------------- gamma, l
+def _hd_model(p: np.ndarray, vehicle: Vehicle, base_l: np.ndarray) -> np.ndarray:
+    """k_i H_Delta[r, i] (rows X, Z, M, N) for p = [gamma_1..8, l (L_USED), k_1..4]."""
+    l_ = base_l.copy()
+    for k, li in enumerate(L_USED):
+        l_[li - 1] = p[8 + k]
+    HD = misaligned_allocation_matrix(vehicle.geometry,
+                                      Misalignment(gamma_rad=tuple(p[:8]), l_m=tuple(l_)))
+    return HD[ROWS, :] * p[16:20][None, :]
+
+
+def map_to_columns(A: np.ndarray, A_cov: np.ndarray, vehicle: Vehicle
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The wrench map as thrust columns G = (A + I) H_r = H_Delta diag(k) (rows X, Z, M, N;
+    H_r the X, Z, M, N rows of H, invertible) and the information matrix of vec(G)."""
+    Hr = allocation_matrix(vehicle.geometry)[ROWS, :]
+    G = (A + np.eye(4)) @ Hr
+    K = np.kron(np.eye(4), Hr.T)
+    cov = K @ A_cov @ K.T
+    return G, np.linalg.inv(cov + np.diag(np.maximum(1e-14, (1e-6 * np.abs(G.ravel())) ** 2)))
+
+
+def fit_geometry(G: np.ndarray, info: np.ndarray, vehicle: Vehicle, *,
+                 gamma_bound_rad: float = GAMMA_BOUND_RAD, l_bound_m: float = L_BOUND_M,
+                 thrust_scale_sd: float = THRUST_SCALE_SD, n_starts: int = N_STARTS,
+                 seed: int = 0) -> dict[str, Any]:
+    """Bounded MAP gamma, l, k from thrust columns ``G`` (4 x 4, rows X, Z, M, N:
+    k_i H_Delta[r, i]) with the (16, 16) information matrix ``info`` of vec(G) (row-major;
+    zero where the data say nothing). Returns the geometry fields of
+    :class:`MisalignmentFit` (and ``notes``)."""
     base_l = np.array(vehicle.misalignment.l_m, dtype=float)
+    y = G.ravel()
+    w, V = np.linalg.eigh(0.5 * (info + info.T))
+    keep = w > 1e-12 * max(float(w.max()), 1e-300)
+    U = np.sqrt(w[keep])[:, None] * V[:, keep].T
+    rank = int(keep.sum())
+    sd0 = np.array([gamma_bound_rad / math.sqrt(3.0)] * 8 + [l_bound_m / math.sqrt(3.0)] * 8
+                   + [thrust_scale_sd] * 4)
+    mu0 = np.concatenate([np.zeros(16), np.ones(4)])
+    lo = np.concatenate([np.full(8, -gamma_bound_rad), np.full(8, -l_bound_m), np.full(4, 0.2)])
+    hi = np.concatenate([np.full(8, gamma_bound_rad), np.full(8, l_bound_m), np.full(4, 5.0)])
 
-    def model(p: np.ndarray) -> np.ndarray:
-        l_ = base_l.copy()
-        for k, li in enumerate(L_USED):
-            l_[li - 1] = p[8 + k]
-        mis = Misalignment(gamma_rad=tuple(p[:8]), l_m=tuple(l_))
-        return misaligned_allocation_matrix(geom, mis)[ROWS, :]
+    def r_data(p: np.ndarray) -> np.ndarray:
+        return U @ (_hd_model(p, vehicle, base_l).ravel() - y)
 
     def resid(p: np.ndarray) -> np.ndarray:
-        return ((model(p) - HDr) / HD_std).ravel()
+        return np.concatenate([r_data(p), (p - mu0) / sd0])
 
-    sol = least_squares(resid, np.zeros(16), method="lm", x_scale=np.full(16, 0.05))
-    Jm = sol.jac
-    cov = np.linalg.pinv(Jm.T @ Jm)
-    chi2 = float(sol.fun @ sol.fun)
-    pstd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    # 16 parameters and 16 data: no residual degrees of freedom; a direction the Jacobian
-    # does not see gets a huge (or pinv-zeroed) variance: treat tiny singular values too
-    sv = np.linalg.svd(Jm, compute_uv=False)
-    if sv.size and sv[-1] < 1e-8 * sv[0]:
-        _, _, Vt = np.linalg.svd(Jm)
-        null = np.abs(Vt[-1]) > 0.1
-        pstd[null] = math.inf
-        notes.append("some gamma/l combinations are not separable from the map (e.g. the "
-                     "sign of gamma_5..gamma_8 enters only through cosines)")
-    gam, gstd = sol.x[:8], pstd[:8]
+    # starts: the vehicle file's misalignment, zero, and random sign flips of both
+    file_p = np.concatenate([np.asarray(vehicle.misalignment.gamma_rad, dtype=float),
+                             [base_l[i - 1] for i in L_USED], np.ones(4)])
+    file_p = np.clip(file_p, lo * 0.99, hi * 0.99)
+    rng = np.random.default_rng(seed)
+    starts = [file_p, mu0.copy()]
+    unit = np.r_[np.ones(16), np.zeros(4)]
+    for _ in range(max(0, n_starts - 2)):
+        flip = np.concatenate([rng.choice([-1.0, 1.0], 16), np.ones(4)])
+        starts.append(np.clip(file_p * flip + rng.normal(0, 0.3, 20) * sd0 * unit,
+                              lo * 0.99, hi * 0.99))
+    sols = []
+    for s0 in starts:
+        sol = least_squares(resid, s0, bounds=(lo, hi), method="trf", x_scale=sd0,
+                            max_nfev=200)
+        sols.append((float(sol.fun @ sol.fun), sol.x))
+    sols.sort(key=lambda c: c[0])
+    best_cost, p = sols[0]
+    steps = 1e-6 * np.maximum(sd0, 1e-3)
+    J = np.column_stack([(r_data(p + e) - r_data(p - e)) / (2 * h)
+                         for e, h in zip(np.diag(steps), steps, strict=True)])
+    chi2 = float(r_data(p) @ r_data(p))
+    info_p = J.T @ J
+    Lam0 = np.diag(1.0 / sd0 ** 2)
+    notes: list[str] = []
+    birge = chi2 / max(rank, 1)
+    if birge > 1.0:
+        # the columns are not reproduced by any misalignment within their noise: scale the
+        # data information down by chi^2 per entry (a fit that explains less claims less)
+        info_p = info_p / birge
+        notes.append(f"the thrust columns are not reproduced within their noise (chi^2 "
+                     f"{chi2:.3g} over {rank} entries): intervals scaled up; loss or C_n "
+                     "errors may bias the map")
+    cov = np.linalg.inv(info_p + Lam0)
+    sd = np.sqrt(np.diag(cov))
+    ratio = np.diag(cov) / sd0 ** 2
+    # rivals: other optima of comparable cost; a constant they move by > 3 sd is ambiguous
+    amb = np.zeros(20, dtype=bool)
+    for c, x in sols[1:]:
+        if c - best_cost < AMBIGUITY_CHI2:
+            amb |= np.abs(x - p) > 3.0 * sd
+    names = ([f"gamma_{i}" for i in range(1, 9)] + [f"l_{i}" for i in L_USED]
+             + [f"k_{i}" for i in range(1, 5)])
+    ident = (ratio < INFO_RATIO) & ~amb
+    ambiguous = [names[j] for j in range(16) if amb[j] and ratio[j] < INFO_RATIO]
+    if ambiguous:
+        notes.append("ambiguous (another solution of comparable fit differs by > 3 sd): "
+                     + ", ".join(ambiguous))
+    notes.append(f"gamma/l fit: chi^2 {chi2:.3g} over {rank} entries, "
+                 f"{int(np.sum(ident[:16]))} of 16 constants identifiable")
     l_full = base_l.copy()
     l_std = np.full(12, math.inf)
+    id_l = [False] * 12
+    ratio_l = np.ones(12)
     for k, li in enumerate(L_USED):
-        l_full[li - 1] = sol.x[8 + k]
-        l_std[li - 1] = pstd[8 + k]
-    id_g = [bool(s < ident_gamma_rad) for s in gstd]
-    id_l = [bool(s < ident_l_m) for s in l_std]
-    notes.append(f"gamma/l fit: chi^2 {chi2:.3g} over 16 map entries")
-    return MisalignmentFit(A=A, A_std=A_std, intercept=b, H_delta=HDr, gamma_rad=gam,
-                           gamma_std=gstd, l_m=l_full, l_std=l_std, identifiable_gamma=id_g,
-                           identifiable_l=id_l, regressor=regressor, n_samples=int(Y.shape[0]),
-                           r2=r2, notes=notes)
+        l_full[li - 1] = p[8 + k]
+        l_std[li - 1] = sd[8 + k]
+        id_l[li - 1] = bool(ident[8 + k])
+        ratio_l[li - 1] = ratio[8 + k]
+    HD = misaligned_allocation_matrix(vehicle.geometry, Misalignment(
+        gamma_rad=tuple(p[:8]), l_m=tuple(l_full)))[ROWS, :]
+    return {"H_delta": HD, "gamma_rad": p[:8].copy(), "gamma_std": sd[:8].copy(),
+            "l_m": l_full, "l_std": l_std, "identifiable_gamma": [bool(x) for x in ident[:8]],
+            "identifiable_l": id_l, "thrust_scale": p[16:].copy(), "thrust_scale_std": sd[16:],
+            "info_ratio_gamma": ratio[:8].copy(), "info_ratio_l": ratio_l,
+            "ambiguous": ambiguous, "chi2": chi2, "notes": notes}
+
+
+def motion_columns(frames: list[pd.DataFrame], vehicle: Vehicle, priors: Priors | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Thrust columns G = H_Delta diag(k) (rows X, Z, M, N) and their information from the
+    vehicle's motion: the propulsion groups of :mod:`auvlog.fit.propulsion` (u, r; w, q),
+    whose off-diagonal H_Delta entries are free (the diagonal ones, with C_n, set each
+    column's scale k). The information is the data's alone: the groups' misalignment prior
+    is taken out of their posterior."""
+    priors = priors or Priors()
+    notes: list[str] = []
+    segs, _ = segments_from_frames(frames, notes)
+    msgs: list[str] = []
+    state, results, _, _ = fit_groups(segs, vehicle, priors, ("C_n", "tau", "lam0", "lam1"),
+                                      ["horizontal", "vertical"], msgs)
+    notes += msgs
+    G = state.HD[ROWS, :].copy()
+    info = np.zeros((16, 16))
+    _, HD_cov = wrench_prior(vehicle, priors)
+    for res in results.values():
+        est = res.estimate
+        idx = [j for j, q in enumerate(est.params) if q.name.startswith("H_Delta")]
+        ent = [(ROWS.index("XYZMN".index(est.params[j].name[8])),
+                int(est.params[j].name[10]) - 1) for j in idx]
+        flat5 = [("XYZMN".index(est.params[j].name[8])) * 4 + int(est.params[j].name[10]) - 1
+                 for j in idx]
+        post = np.linalg.inv(est.cov_z_data[np.ix_(idx, idx)])
+        prior = np.linalg.inv(HD_cov[np.ix_(flat5, flat5)] + 1e-10 * np.eye(len(idx)))
+        d = post - prior
+        w, V = np.linalg.eigh(0.5 * (d + d.T))
+        d = (V * np.maximum(w, 0.0)) @ V.T
+        flat = [r * 4 + c for r, c in ent]
+        info[np.ix_(flat, flat)] += d
+    # the diagonal entries (held in the groups) set the column scales: near-exact data
+    for r, c in ((0, 0), (0, 1), (1, 2), (1, 3)):
+        info[r * 4 + c, r * 4 + c] += 1e8
+    return G, info, notes
+
+
+def misalignment_from_replay(log: pd.DataFrame, estimates: pd.DataFrame | None,
+                             vehicle: Vehicle, **options: Any) -> MisalignmentFit:
+    """The one misalignment fit of ``auvlog replay --write-vehicle`` and ``auvlog report``.
+
+    With the four shaft speeds and the navigation channels, gamma and l come from the
+    vehicle's motion (:func:`motion_columns`: the thrust the log's shaft speeds deliver,
+    through H_Delta, must move u, r, w, q as logged; the TD observers' d_hat lag the
+    surge disturbance by tens of seconds and bias a map regressed on them). The wrench map A
+    (and its disturbance R^2) is still fitted from d_hat when the replay has them, for
+    display. Without shaft speeds: :func:`fit_misalignment` on the commanded regressor.
+    ``options``: the prior bounds and the map-fit settings of :func:`fit_misalignment`.
+    """
+    geo_keys = ("gamma_bound_rad", "l_bound_m", "thrust_scale_sd")
+    geo_opts = {k: options.pop(k) for k in geo_keys if k in options}
+    motion = all(c in log.columns for c in (*(f"n_{i}" for i in range(1, 5)),
+                                            "u", "w", "q", "r", "theta"))
+    if not motion:
+        if estimates is None:
+            raise MissingChannelError("the misalignment fit needs shaft speeds n_1..n_4 or the "
+                                      "TD disturbance estimates", field="n_1")
+        return fit_misalignment(log, estimates, vehicle, regressor="commanded", **options,
+                                **geo_opts)
+    G, info, notes = motion_columns([log], vehicle)
+    geo = fit_geometry(G, info, vehicle, **geo_opts)
+    notes += geo.pop("notes")
+    A = np.full((4, 4), np.nan)
+    A_std = np.full((4, 4), np.nan)
+    b = np.zeros(4)
+    r2 = [math.nan] * 4
+    if estimates is not None and all(c in estimates.columns for c in D_COLS) and all(
+            c in log.columns for c in DOF):
+        Y, X, Tc, more = _wrench_data(log, estimates, vehicle, "delivered",
+                                      options.get("loss_prefix", "loss_smooth_"),
+                                      options.get("smooth_s", 2.0), options.get("skip_s", 20.0))
+        if Y.shape[0] >= 50:
+            A, _, b, A_std, r2, _ = _map_fit(Y, X, Tc, bool(options.get("intercept", False)))
+            notes += [f"wrench map A from d_hat: {m}" for m in more]
+    notes.insert(0, "gamma, l from the vehicle's motion (u, r, w, q driven by the logged "
+                    "shaft speeds through H_Delta)")
+    return MisalignmentFit(A=A, A_std=A_std, intercept=b, regressor="motion", n_samples=len(log),
+                           r2=r2, notes=notes, **geo)

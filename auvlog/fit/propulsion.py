@@ -18,15 +18,18 @@ variance ``R`` the navigation noise; both are maximum-likelihood estimates.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 from numba import njit
 from scipy import optimize
 
+from auvlog.errors import FitError, MissingChannelError
 from auvlog.fit.estimation import Estimate, Param, solve
-from auvlog.fit.priors import Priors
+from auvlog.fit.priors import Priors, wrench_prior
 from auvlog.model.dynamics import free_accel
 from auvlog.model.params import (
     M_Q,
@@ -41,7 +44,9 @@ from auvlog.model.params import (
     Z_G,
     Z_UW,
     Z_WW,
+    pack,
 )
+from auvlog.vehicle import Vehicle
 
 
 @njit(cache=True)
@@ -442,3 +447,125 @@ def fit_group(spec: GroupSpec, segs: list[Segment], P: np.ndarray, prior: Propul
     est.nfev = model.nfev
     return GroupResult(spec=spec, estimate=est, kf=model.kf.copy(), rmse=rmse, loss=loss,
                        fitted_lam=fit_lam, held=held)
+
+
+# ----------------------------------------------------------------------------- the stage
+NAV = ("u", "v", "w", "q", "r", "theta")
+GAP_SAMPLES = 5.0
+"""A time step longer than this many median steps splits a log into segments."""
+SHARED = ("lam0", "lam1")
+
+
+def _col(fr: pd.DataFrame, name: str, k: int) -> np.ndarray:
+    if name not in fr.columns:
+        raise MissingChannelError(f"log {k} has no channel {name!r}", field=name)
+    return np.asarray(fr[name], dtype=float)
+
+
+def segments_from_frames(frames: list[pd.DataFrame], notes: list[str]
+                         ) -> tuple[list[Segment], list[int]]:
+    """Frames -> gap-free segments of nav and shaft speeds (rows with a missing value
+    dropped and counted in ``notes``); also the frame index of each segment."""
+    segs: list[Segment] = []
+    owner: list[int] = []
+    for k, fr in enumerate(frames):
+        if len(fr) < 20:
+            raise FitError(f"log {k} has {len(fr)} rows; need >= 20", field="t")
+        t = _col(fr, "t", k)
+        exo = np.column_stack([np.asarray(fr[c], dtype=float) if c in fr.columns
+                               else (np.zeros(len(fr)) if c == "v" else _col(fr, c, k))
+                               for c in NAV])
+        n = np.column_stack([_col(fr, f"n_{i}", k) for i in range(1, 5)])
+        ok = np.isfinite(t) & np.isfinite(exo).all(axis=1) & np.isfinite(n).all(axis=1)
+        dropped = int(np.sum(~ok))
+        if dropped > 0.05 * len(fr):
+            raise FitError(f"log {k}: {dropped} of {len(fr)} rows lack a navigation or shaft-speed "
+                           "value; interpolate or drop them first", field="t")
+        if dropped:
+            notes.append(f"log {k}: {dropped} rows with a missing value dropped")
+        t, exo, n = t[ok], exo[ok], n[ok]
+        dt = np.diff(t)
+        if np.any(dt <= 0):
+            raise FitError(f"log {k}: time is not strictly increasing", field="t")
+        cuts = [0, *list(np.flatnonzero(dt > GAP_SAMPLES * float(np.median(dt))) + 1), t.size]
+        for a, b in itertools.pairwise(cuts):
+            if b - a >= 20:
+                segs.append(Segment(t[a:b], exo[a:b], n[a:b]))
+                owner.append(k)
+    if not segs:
+        raise FitError("no log segment of >= 20 rows without time gaps", field="t")
+    return segs, owner
+
+
+def initial_state(vehicle: Vehicle, priors: Priors) -> PropulsionState:
+    """The vehicle file's C_n, tau, loss scale and H_Delta with the priors' sds."""
+    HD, HD_cov = wrench_prior(vehicle, priors)
+    t = vehicle.thrusters
+    return PropulsionState(
+        C=np.array(t.C_n, dtype=float), tau=np.array(t.tau, dtype=float),
+        lam=np.array([vehicle.loss_truth.lam0, vehicle.loss_truth.lam1], dtype=float),
+        HD=HD, sd_C=np.full(4, priors.C_n_rel), sd_tau=np.full(4, priors.tau_rel),
+        sd_lam=np.array([priors.lam0, priors.lam1]), HD_cov=HD_cov)
+
+
+def _update_state(state: PropulsionState, est: Estimate) -> None:
+    sd = est.sd_z()
+    for j, q in enumerate(est.params):
+        v = float(est.values[j])
+        if q.name.startswith("C_n["):
+            i = int(q.name[4]) - 1
+            state.C[i], state.sd_C[i] = v, float(sd[j])
+        elif q.name.startswith("tau["):
+            i = int(q.name[4]) - 1
+            state.tau[i], state.sd_tau[i] = v, float(sd[j])
+        elif q.name in SHARED:
+            k = SHARED.index(q.name)
+            state.lam[k], state.sd_lam[k] = v, float(sd[j])
+        else:
+            r, c = HD_ROWS.index(q.name[8]), int(q.name[10]) - 1
+            state.HD[r, c] = v
+
+
+def fit_groups(segs: list[Segment], vehicle: Vehicle, priors: Priors, fit: tuple[str, ...],
+               groups: list[str], warnings: list[str]
+               ) -> tuple[PropulsionState, dict[str, GroupResult], dict[str, str], int]:
+    """The stage: the groups in order horizontal, vertical, horizontal (as selected), the
+    loss scale fitted in the first; a constant not identified is held at the prior and its
+    group refitted once; a group whose fit fails keeps the prior (a message in
+    ``warnings``) and the others go on. ``fit``: which of C_n, tau, lam0, lam1 to fit.
+    Returns the final state, the group results, the failures and the model evaluations."""
+    P = pack(vehicle).P
+    prior = initial_state(vehicle, priors)
+    state = initial_state(vehicle, priors)
+    order = ["horizontal", "vertical", "horizontal"] if len(groups) == 2 else list(groups)
+    results: dict[str, GroupResult] = {}
+    failed: dict[str, str] = {}
+    nfev = 0
+    lam_group = order[0]
+    kfs: dict[str, np.ndarray] = {}
+    for g in order:
+        spec = GROUP_SPECS[g]
+        own = [f"{p}[{i + 1}]" for i in spec.members for p in ("C_n", "tau") if p in fit]
+        fit_lam = g == lam_group and any(p in fit for p in SHARED)
+        hold = {f"{p}[{i + 1}]" for i in spec.members for p in ("C_n", "tau") if p not in fit}
+        hold |= {p for p in SHARED if p not in fit}
+        try:
+            res = fit_group(spec, segs, P, prior, state, priors, fit_lam=fit_lam, hold=hold,
+                            tune=g not in kfs, kf=kfs.get(g))
+            nfev += res.estimate.nfev
+            kfs[g] = res.kf
+            weak = {q.name for j, q in enumerate(res.estimate.params)
+                    if q.name in [*own, *SHARED] and not res.estimate.identified[j]}
+            if weak:
+                res = fit_group(spec, segs, P, prior, state, priors, fit_lam=fit_lam,
+                                hold=hold | weak, tune=False, kf=res.kf)
+                nfev += res.estimate.nfev
+        except (FitError, np.linalg.LinAlgError, FloatingPointError, ValueError) as err:
+            failed[g] = str(err)
+            warnings.append(f"{g} group: the fit failed ({err}); its constants keep the "
+                            "vehicle file's values and the other group goes on")
+            continue
+        results[g] = res
+        failed.pop(g, None)
+        _update_state(state, res.estimate)
+    return state, results, failed, nfev

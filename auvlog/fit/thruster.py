@@ -35,16 +35,18 @@ import numpy as np
 import pandas as pd
 
 from auvlog.errors import FitError, MissingChannelError
-from auvlog.fit.estimation import Estimate
 from auvlog.fit.priors import Priors, wrench_prior
 from auvlog.fit.propulsion import (
+    GAP_SAMPLES,
     GROUP_SPECS,
     H_MAX,
     GroupResult,
     PropulsionState,
     Segment,
-    fit_group,
+    fit_groups,
     group_filter,
+    initial_state,
+    segments_from_frames,
 )
 from auvlog.fit.shaft import SHAFT_PARAMS, ShaftModel, ShaftSegment, fit_shaft
 from auvlog.fit.torque import SOURCES, TorqueModel, torque_model
@@ -66,9 +68,6 @@ PREDICT_WARN = 0.1
 """Per-sample shaft-speed change driven by the unlogged torque (sqrt(q dt)), relative to the
 RMS speed, above which a shaft's constants are not identified (a thruster chattering about
 zero thrust)."""
-NAV = ("u", "v", "w", "q", "r", "theta")
-GAP_SAMPLES = 5.0
-"""A time step longer than this many median steps splits a log into segments."""
 
 
 # ----------------------------------------------------------------------------- results
@@ -222,41 +221,6 @@ def _col(fr: pd.DataFrame, name: str, k: int) -> np.ndarray:
     return np.asarray(fr[name], dtype=float)
 
 
-def _vehicle_segments(frames: list[pd.DataFrame], notes: list[str]
-                      ) -> tuple[list[Segment], list[int]]:
-    """Frames -> gap-free segments of nav and shaft speeds (rows with a missing value
-    dropped and counted); also the frame index of each segment."""
-    segs: list[Segment] = []
-    owner: list[int] = []
-    for k, fr in enumerate(frames):
-        if len(fr) < 20:
-            raise FitError(f"log {k} has {len(fr)} rows; need >= 20", field="t")
-        t = _col(fr, "t", k)
-        exo = np.column_stack([np.asarray(fr[c], dtype=float) if c in fr.columns
-                               else (np.zeros(len(fr)) if c == "v" else _col(fr, c, k))
-                               for c in NAV])
-        n = np.column_stack([_col(fr, f"n_{i}", k) for i in range(1, 5)])
-        ok = np.isfinite(t) & np.isfinite(exo).all(axis=1) & np.isfinite(n).all(axis=1)
-        dropped = int(np.sum(~ok))
-        if dropped > 0.05 * len(fr):
-            raise FitError(f"log {k}: {dropped} of {len(fr)} rows lack a navigation or shaft-speed "
-                           "value; interpolate or drop them first", field="t")
-        if dropped:
-            notes.append(f"log {k}: {dropped} rows with a missing value dropped")
-        t, exo, n = t[ok], exo[ok], n[ok]
-        dt = np.diff(t)
-        if np.any(dt <= 0):
-            raise FitError(f"log {k}: time is not strictly increasing", field="t")
-        cuts = [0, *list(np.flatnonzero(dt > GAP_SAMPLES * float(np.median(dt))) + 1), t.size]
-        for a, b in itertools.pairwise(cuts):
-            if b - a >= 20:
-                segs.append(Segment(t[a:b], exo[a:b], n[a:b]))
-                owner.append(k)
-    if not segs:
-        raise FitError("no log segment of >= 20 rows without time gaps", field="t")
-    return segs, owner
-
-
 def native_rows(fr: pd.DataFrame, i: int) -> tuple[np.ndarray, int]:
     """Rows of thruster ``i``'s own samples in a frame resampled to a faster grid (a
     multi-rate MCAP), and the offset of its held command channel.
@@ -325,16 +289,6 @@ def _shaft_inputs(frames: list[pd.DataFrame], i: int, vehicle: Vehicle, source: 
     return segs, tm
 
 
-def _initial_state(vehicle: Vehicle, priors: Priors) -> PropulsionState:
-    HD, HD_cov = wrench_prior(vehicle, priors)
-    t = vehicle.thrusters
-    return PropulsionState(
-        C=np.array(t.C_n, dtype=float), tau=np.array(t.tau, dtype=float),
-        lam=np.array([vehicle.loss_truth.lam0, vehicle.loss_truth.lam1], dtype=float),
-        HD=HD, sd_C=np.full(4, priors.C_n_rel), sd_tau=np.full(4, priors.tau_rel),
-        sd_lam=np.array([priors.lam0, priors.lam1]), HD_cov=HD_cov)
-
-
 def _loss_trajectories(segs: list[Segment], owner: list[int], n_frames: int, P: np.ndarray,
                        state: PropulsionState) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per frame: (t, loss (N, 4)) of eq. (39) at the state's constants."""
@@ -353,69 +307,6 @@ def _loss_trajectories(segs: list[Segment], owner: list[int], n_frames: int, P: 
         else:
             res.append((np.zeros(0), np.zeros((0, 4))))
     return res
-
-
-# ----------------------------------------------------------------------------- stage 1
-def _update_state(state: PropulsionState, est: Estimate) -> None:
-    sd = est.sd_z()
-    for j, q in enumerate(est.params):
-        v = float(est.values[j])
-        if q.name.startswith("C_n["):
-            i = int(q.name[4]) - 1
-            state.C[i], state.sd_C[i] = v, float(sd[j])
-        elif q.name.startswith("tau["):
-            i = int(q.name[4]) - 1
-            state.tau[i], state.sd_tau[i] = v, float(sd[j])
-        elif q.name in SHARED:
-            k = SHARED.index(q.name)
-            state.lam[k], state.sd_lam[k] = v, float(sd[j])
-        else:
-            r, c = "XYZMN".index(q.name[8]), int(q.name[10]) - 1
-            state.HD[r, c] = v
-
-
-def _propulsion(segs: list[Segment], vehicle: Vehicle, priors: Priors, fit: tuple[str, ...],
-                groups: list[str], warnings: list[FitWarning]
-                ) -> tuple[PropulsionState, dict[str, GroupResult], dict[str, str], int]:
-    """Stage 1: the groups in order horizontal, vertical, horizontal (as selected); a
-    constant not identified is held at the prior and its group refitted once."""
-    P = pack(vehicle).P
-    prior = _initial_state(vehicle, priors)
-    state = _initial_state(vehicle, priors)
-    order = ["horizontal", "vertical", "horizontal"] if len(groups) == 2 else groups
-    results: dict[str, GroupResult] = {}
-    failed: dict[str, str] = {}
-    nfev = 0
-    lam_group = order[0]
-    kfs: dict[str, np.ndarray] = {}
-    for g in order:
-        spec = GROUP_SPECS[g]
-        members = [f"{p}[{i + 1}]" for i in spec.members for p in ("C_n", "tau") if p in fit]
-        fit_lam = g == lam_group and any(p in fit for p in SHARED)
-        hold = {f"{p}[{i + 1}]" for i in spec.members for p in ("C_n", "tau") if p not in fit}
-        hold |= {p for p in SHARED if p not in fit}
-        try:
-            res = fit_group(spec, segs, P, prior, state, priors, fit_lam=fit_lam, hold=hold,
-                            tune=g not in kfs, kf=kfs.get(g))
-            nfev += res.estimate.nfev
-            kfs[g] = res.kf
-            weak = {q.name for j, q in enumerate(res.estimate.params)
-                    if q.name in [*members, *SHARED] and not res.estimate.identified[j]}
-            if weak:
-                res = fit_group(spec, segs, P, prior, state, priors, fit_lam=fit_lam,
-                                hold=hold | weak, tune=False, kf=res.kf)
-                nfev += res.estimate.nfev
-        except (FitError, np.linalg.LinAlgError, FloatingPointError, ValueError) as err:
-            failed[g] = str(err)
-            warnings.append(FitWarning(
-                "failed", (g,), math.nan,
-                f"{g} group: the fit failed ({err}); its constants keep the vehicle file's "
-                "values and the other group goes on"))
-            continue
-        results[g] = res
-        failed.pop(g, None)
-        _update_state(state, res.estimate)
-    return state, results, failed, nfev
 
 
 # ----------------------------------------------------------------------------- main
@@ -480,7 +371,7 @@ def fit_thruster(
     if not thrusters or any(not 1 <= i <= 4 for i in thrusters):
         raise FitError(f"thrusters must be among 1..4, got {thrusters}", field="thrusters")
     notes: list[str] = []
-    segs, owner = _vehicle_segments(frames, notes)
+    segs, owner = segments_from_frames(frames, notes)
     warnings = [FitWarning("data", (), math.nan, n) for n in notes]
     groups = [g for g, spec in GROUP_SPECS.items() if any(i + 1 in thrusters for i in spec.members)]
     members = sorted(i + 1 for g in groups for i in GROUP_SPECS[g].members)
@@ -492,13 +383,15 @@ def fit_thruster(
                                        f"thruster {i} never spins (|n| <= {SPIN_MIN} rev/s): its "
                                        "constants keep the vehicle file's values"))
     stage1 = [p for p in fit if p in ("C_n", "tau", *SHARED)]
-    state = _initial_state(vehicle, priors)
+    state = initial_state(vehicle, priors)
     results: dict[str, GroupResult] = {}
     failed: dict[str, str] = {}
     nfev = 0
     if stage1:
-        state, results, failed, nfev = _propulsion(segs, vehicle, priors, tuple(stage1), groups,
-                                                   warnings)
+        messages: list[str] = []
+        state, results, failed, nfev = fit_groups(segs, vehicle, priors, tuple(stage1), groups,
+                                                  messages)
+        warnings += [FitWarning("failed", (), math.nan, m) for m in messages]
     P = pack(vehicle).P
     loss_of = _loss_trajectories(segs, owner, len(frames), P, state)
     summaries: dict[str, GroupSummary] = {}
@@ -640,7 +533,7 @@ def validate(fit: ThrusterFit, frames: list[pd.DataFrame] | pd.DataFrame) -> dic
     if isinstance(frames, pd.DataFrame):
         frames = [frames]
     notes: list[str] = []
-    segs, owner = _vehicle_segments(frames, notes)
+    segs, owner = segments_from_frames(frames, notes)
     fitted_vehicle = fit.fitted_vehicle()
     out: dict[str, dict[str, float]] = {"fitted": {}, "nominal": {}}
     P = pack(fit.vehicle).P
@@ -664,7 +557,7 @@ def validate(fit: ThrusterFit, frames: list[pd.DataFrame] | pd.DataFrame) -> dic
             e = np.concatenate(es)
             for j, ch in enumerate(spec.channels):
                 out[key][ch] = float(np.sqrt(np.nanmean(e[:, j] ** 2)))
-    state = _initial_state(fitted_vehicle, fit.priors)
+    state = initial_state(fitted_vehicle, fit.priors)
     loss_of = _loss_trajectories(segs, owner, len(frames), P, state)
     for i, est in fit.thrusters.items():
         summ = fit.groups.get(f"shaft {i}")
