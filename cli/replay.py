@@ -75,7 +75,7 @@ def replay_cmd(
 ) -> None:
     """Replay the TD (29-32) and gain (43) observers, smooth the thrust loss, fit misalignment."""
     from auvlog.errors import AuvlogError
-    from auvlog.fit.misalignment import fit_misalignment
+    from auvlog.fit.misalignment import misalignment_from_replay
     from auvlog.replay import attach_truth, replay
     from auvlog.table import read_table, write_table
     from auvlog.vehicle import load_vehicle
@@ -96,14 +96,14 @@ def replay_cmd(
     fit = None
     if only != Only.gain and all(c in frame.columns for c in ("X", "Z", "M", "N")):
         try:
-            fit = fit_misalignment(frame, res.frame, veh)
+            fit = misalignment_from_replay(frame, res.frame, veh)
         except AuvlogError as err:
             res.warnings.append(f"misalignment fit skipped: {err}")
     if write_vehicle is not None:
         if fit is None:
             raise typer.BadParameter("no misalignment fit (needs the TD observers)",
                                      param_hint="--write-vehicle")
-        _write_vehicle(fit.vehicle(veh, source=str(log)), write_vehicle)
+        _write_vehicle(fit.supported_vehicle(veh, source=str(log)), write_vehicle)
     write_table(res.frame, out, units=res.units,
                 metadata={"start_time_utc": log_meta.get("start_time_utc"),
                           "truth": None if truth is None else str(truth),

@@ -69,6 +69,10 @@ INFO_RATIO = 0.25
 AMBIGUITY_CHI2 = 4.0
 """Another local optimum whose cost exceeds the best by less than this is a rival solution."""
 N_STARTS = 24
+MODEL_REL = 0.02
+"""Model-error floor of a thrust-column entry from the motion fit, relative to the column's
+largest entry: the 10 Hz interpolation of chattering shaft speeds and the torque between
+samples are not in the model, and without it a lever arm came out 6 sd off (docs/fit.md)."""
 
 
 @dataclass
@@ -439,6 +443,11 @@ def motion_columns(frames: list[pd.DataFrame], vehicle: Vehicle, priors: Priors 
         d = (V * np.maximum(w, 0.0)) @ V.T
         flat = [r * 4 + c for r, c in ent]
         info[np.ix_(flat, flat)] += d
+    # model-error floor per entry (MODEL_REL of its column's largest entry)
+    eps = 1e-9 * max(float(np.abs(info).max()), 1.0)
+    cov = np.linalg.inv(info + eps * np.eye(16))
+    floor = (MODEL_REL * np.abs(G).max(axis=0)[None, :].repeat(4, axis=0)).ravel() ** 2
+    info = np.linalg.inv(cov + np.diag(floor))
     # the diagonal entries (held in the groups) set the column scales: near-exact data
     for r, c in ((0, 0), (0, 1), (1, 2), (1, 3)):
         info[r * 4 + c, r * 4 + c] += 1e8

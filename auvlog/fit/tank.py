@@ -11,14 +11,20 @@ arguments or a TOML mapping (flat keys, the same names as the arguments)::
     sign_col = "PWM"          # optional: speed is unsigned, direction from this column
     sign_neutral = 1500.0     #   above: forward (+), below: reverse (-)
     exclude_zeroed = true     # optional: flag rows with speed = 0 and thrust = 0 (a zeroed band)
+    time_col = "time_s"       # optional: time in s; the file is then a time series of holds
+    voltage_col = "V"         # optional: motor voltage in V (for ``auvlog fit motor``)
+    current_col = "I"         # optional: motor current in A
 
-Column names are matched after stripping surrounding white space. :func:`load_t200` reads
+Column names are matched after stripping surrounding white space. :func:`steady_holds`
+reduces a time series (a rig that holds each command for some seconds and logs at a fixed
+rate) to one steady thrust per hold. :func:`load_t200` reads
 Blue Robotics' public T200 tables (one CSV per supply voltage, or a folder of them).
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import re
 from pathlib import Path
 from typing import Any
@@ -26,7 +32,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from auvlog.errors import LogFormatError, MappingError
+from auvlog.errors import FitError, LogFormatError, MappingError
+from auvlog.fit.estimation import tau_int
 from auvlog.io import read_toml
 from auvlog.table import read_table
 from auvlog.units import registry, to_si
@@ -42,10 +49,16 @@ MAPPING_KEYS = (
     "sign_col",
     "sign_neutral",
     "exclude_zeroed",
+    "time_col",
+    "voltage_col",
+    "current_col",
 )
 _ID_ALIASES = ("thruster", "thruster_id", "id")
 _SPEED_ALIASES = ("n", "rpm", "speed")
 _THRUST_ALIASES = ("F", "thrust", "force")
+_TIME_ALIASES = ("t", "time", "time_s")
+_VOLTAGE_ALIASES = ("V", "voltage", "voltage_V")
+_CURRENT_ALIASES = ("I", "current", "current_A")
 
 T200_MAPPING: dict[str, Any] = {
     "id_col": "Voltage (V)",
@@ -69,7 +82,8 @@ def load_mapping(path: str | Path) -> dict[str, Any]:
             raise MappingError(
                 f"unknown key (expected one of {', '.join(MAPPING_KEYS)})", path=path, field=key
             )
-    for key in ("id_col", "rpm_col", "thrust_col", "speed_unit", "thrust_unit", "sign_col"):
+    for key in ("id_col", "rpm_col", "thrust_col", "speed_unit", "thrust_unit", "sign_col",
+                "time_col", "voltage_col", "current_col"):
         if key in data and not isinstance(data[key], str):
             raise MappingError(f"expected a string, got {data[key]!r}", path=path, field=key)
     if "sign_neutral" in data and (
@@ -183,7 +197,8 @@ def load_tank(
     speed_unit: str | None = None,
     thrust_unit: str | None = None,
 ) -> pd.DataFrame:
-    """Read a tank test: columns ``thruster``, ``n`` (rev/s, signed), ``F`` (N), ``excluded``.
+    """Read a tank test: columns ``thruster``, ``n`` (rev/s, signed), ``F`` (N), ``excluded``,
+    and where the file has them ``t`` (s), ``V`` (V), ``I`` (A).
 
     Arguments override the ``mapping`` (a TOML path or a dict, see the module docstring).
     Units default to the Parquet metadata, else rev/s for a speed column named ``n`` (the
@@ -236,6 +251,12 @@ def load_tank(
             ids = ids.astype(int)
 
     out = pd.DataFrame({"thruster": ids, "n": n, "F": F})
+    for key, aliases, name in (("time_col", _TIME_ALIASES, "t"),
+                               ("voltage_col", _VOLTAGE_ALIASES, "V"),
+                               ("current_col", _CURRENT_ALIASES, "I")):
+        c = _pick(frame, mp.get(key), aliases, key, path, required=False)
+        if c is not None:
+            out[name] = _numeric(frame, c, path)
     out["excluded"] = False
     out.attrs["source"] = str(path)
     if mp.get("exclude_zeroed"):
@@ -280,3 +301,103 @@ def load_t200(path: str | Path) -> pd.DataFrame:
 def _volts_of(p: Path) -> float:
     m = re.search(r"(\d+(?:\.\d+)?)V", p.stem)
     return float(m.group(1)) if m else float("inf")
+
+
+# ----------------------------------------------------------------------------- holds
+MIN_HOLD = 5
+"""Fewest samples of a steady hold."""
+TAU_GRID = np.geomspace(0.2, 40.0, 48)
+"""Loss time constants [s] profiled for the transient of each hold."""
+
+
+def _noise(x: np.ndarray) -> float:
+    d = np.diff(x)
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0)) if d.size else 0.0
+
+
+def _hold_runs(t: np.ndarray, n: np.ndarray) -> list[np.ndarray]:
+    """Index runs where the shaft speed holds still: split at speed jumps (> 8 noise sd and
+    0.5 % of the top speed) and time gaps; each run trimmed to the samples within 4 noise sd
+    (+ 0.2 %) of its median."""
+    sig = max(_noise(n), 1e-9)
+    dt = np.diff(t)
+    jump = (np.abs(np.diff(n)) > max(8.0 * sig, 0.005 * float(np.max(np.abs(n)))))
+    jump |= dt > 5.0 * float(np.median(dt))
+    cuts = [0, *list(np.flatnonzero(jump) + 1), t.size]
+    runs = []
+    for a, b in itertools.pairwise(cuts):
+        idx = np.arange(a, b)
+        if idx.size < MIN_HOLD:
+            continue
+        med = float(np.median(n[idx]))
+        idx = idx[np.abs(n[idx] - med) <= 4.0 * sig + 0.002 * abs(med)]
+        if idx.size >= MIN_HOLD and abs(med) > 8.0 * sig:
+            runs.append(idx)
+    return runs
+
+
+def _transient_ls(t: np.ndarray, F: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """F = F_ss + A exp(-(t - t_0) / tau) by least squares (tau = 0: constant)."""
+    X = np.ones((t.size, 1)) if tau <= 0 else np.column_stack(
+        [np.ones(t.size), np.exp(-(t - t[0]) / tau)])
+    coef, *_ = np.linalg.lstsq(X, F, rcond=None)
+    r = F - X @ coef
+    return coef, X, float(r @ r)
+
+
+def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFrame:
+    """Reduce a tank time series (``thruster``, ``t`` [s], ``n`` [rev/s], ``F`` [N]) to one
+    row per steady hold: ``n`` (the hold's mean), ``F`` (the steady thrust), ``F_sd``.
+
+    The loss after each step settles with a time constant (eq. 39, 2-6 s on the harness rig)
+    that a 5-15 s hold may not outlast, so each hold's thrust is fitted as
+    F(t) = F_ss + A exp(-(t - t_0) / tau), tau shared by the thruster's holds (profiled on a
+    grid, each hold weighted by its own noise). F_sd combines the statistical error of F_ss
+    (inflated by the residuals' autocorrelation time: an effective sample size) and the
+    systematic error of extrapolating an unsettled hold: half the spread of F_ss over the
+    tau interval (profile likelihood, 95 %). ``attrs["holds"]``: per thruster (holds,
+    unsettled holds: shorter than 3 tau).
+    """
+    keep = np.isfinite(pd.to_numeric(data["t"], errors="coerce").to_numpy(dtype=float))
+    if "excluded" in data.columns:
+        keep &= ~data["excluded"].fillna(False).to_numpy(dtype=bool)
+    rows = []
+    holds: dict[Any, tuple[int, int]] = {}
+    for tid in pd.unique(data["thruster"]):
+        d = data[(data["thruster"] == tid).to_numpy() & keep].sort_values("t")
+        t, n, F = (d[c].to_numpy(dtype=float) for c in ("t", "n", "F"))
+        ok = np.isfinite(n) & np.isfinite(F)
+        t, n, F = t[ok], n[ok], F[ok]
+        runs = _hold_runs(t, n) if t.size > MIN_HOLD else []
+        if len(runs) < 3:
+            raise FitError(f"{len(runs)} steady holds found in the time series; need >= 3 "
+                           "(holds of >= 5 samples at a constant speed)", path=source,
+                           field=f"thruster {tid}")
+        sig = np.array([max(np.sqrt(_transient_ls(t[r], F[r], 0.0)[2] / r.size), 1e-9)
+                        for r in runs])
+        for _ in range(2):
+            prof = np.array([sum(_transient_ls(t[r], F[r], tau)[2] / s ** 2
+                                 for r, s in zip(runs, sig, strict=True)) for tau in TAU_GRID])
+            best = int(np.argmin(prof))
+            tau = float(TAU_GRID[best])
+            sig = np.array([max(np.sqrt(_transient_ls(t[r], F[r], tau)[2] / max(r.size - 2, 1)),
+                                1e-9) for r in runs])
+        dof = sum(r.size for r in runs) - 2 * len(runs) - 1
+        scale = prof[best] / max(dof, 1)
+        inside = TAU_GRID[prof <= prof[best] + 3.84 * max(scale, 1.0)]
+        unsettled = 0
+        for r, s in zip(runs, sig, strict=True):
+            coef, X, _ = _transient_ls(t[r], F[r], tau)
+            res = F[r] - X @ coef
+            stat = s * np.sqrt(np.linalg.inv(X.T @ X)[0, 0] * tau_int(res))
+            ss = [_transient_ls(t[r], F[r], x)[0][0] for x in inside]
+            sys = 0.5 * (max(ss) - min(ss))
+            rows.append({"thruster": tid, "n": float(np.mean(n[r])), "F": float(coef[0]),
+                         "F_sd": float(np.hypot(stat, sys)),
+                         "settled": bool(t[r][-1] - t[r][0] > 3.0 * tau)})
+            unsettled += not rows[-1]["settled"]
+        holds[tid] = (len(runs), unsettled)
+    out = pd.DataFrame(rows)
+    out.attrs["holds"] = holds
+    out.attrs["source"] = data.attrs.get("source", source)
+    return out

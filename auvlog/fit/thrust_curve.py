@@ -3,14 +3,20 @@
 Units: shaft speed n in rev/s (signed, + forward), thrust F in N, C_n in N/(rev/s)^2,
 dead zone n_0 in rev/s.
 
-Candidate models (per thruster), fitted to the same rows with the same weights:
+Models (per thruster), fitted to the same rows with the same weights:
 
-* ``symmetric``:  F = C_n n|n|                                    (eq. 38)
-* ``asymmetric``: F = C_fwd n|n| for n > 0, C_rev n|n| for n < 0
-* ``+dead-zone``: n|n| replaced by sign(n) max(|n| - n_0, 0)^2, one n_0 for both directions
+* ``symmetric``:  F = C_n n|n|  (eq. 38): the **headline**, and what a vehicle file gets;
+* ``asymmetric``: F = C_fwd n|n| for n > 0, C_rev n|n| for n < 0: eq. (38) per direction,
+  the headline with ``asymmetric=True``; fitted whenever both directions have enough
+  speed steps, so its per-direction intervals are always reported;
+* an **extra** ``+dead-zone`` model (n|n| replaced by sign(n) max(|n| - n_0, 0)^2, one n_0
+  for both directions), reported with its label and never the headline: its coefficient is
+  that of (|n| - n_0)^2, not of eq. (38), and a vehicle's thrust law has no dead zone.
 
-The model is chosen by an information criterion (AICc by default, or BIC), computed from the
-Gaussian likelihood of the weighted residuals with the noise scale estimated (k = p + 1).
+The information criterion (AICc by default, or BIC; Gaussian likelihood of the weighted
+residuals, k = p + 1) of every model is reported, and ``preferred`` names the lowest; it
+informs, it never changes the headline. On a time series with holds (:func:`steady_holds`)
+the rows are the holds' steady thrusts, so the criterion counts effective samples.
 
 Weights. Bollard thrust noise grows with thrust (load-cell nonlinearity, turbulence and
 tank recirculation scale with the flow, and the ESC speed ripple enters through F ~ n^2),
@@ -32,6 +38,7 @@ R^2 is 1 - sum (F - F_hat)^2 / sum (F - mean F)^2, unweighted, over the rows use
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -82,6 +89,16 @@ class ThrustCurveFit:
     r2_fwd: float = math.nan
     r2_rev: float = math.nan
     rmse: float = math.nan
+    preferred: str = ""
+    """The model the criterion prefers (information only; the headline is ``model``)."""
+    dead_zone_model: str = ""
+    """Label of the extra dead-zone model (``dead_zone`` is its n_0 [rev/s])."""
+    dead_zone_C_n: float | None = None
+    """Coefficient of (|n| - n_0)^2 in the extra dead-zone model (not eq. 38's C_n)."""
+    n_holds: int = 0
+    """Steady holds the rows came from (0: rows are independent points)."""
+    n_unsettled: int = 0
+    """Holds shorter than three loss time constants (extrapolated to steady state)."""
     n: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False, compare=False)
     F: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False, compare=False)
     residuals: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False, compare=False)
@@ -100,28 +117,30 @@ class ThrustCurveFit:
         return self.C_n * u
 
     def to_dict(self, *, full: bool = False) -> dict[str, Any]:
-        """The ``--json`` entry: C_n, C_n_ci95, r2 (+ C_n_fwd, C_n_rev when asymmetric).
+        """The ``--json`` entry: the headline model and C_n (eq. 38) with its interval, the
+        per-direction coefficients with intervals, the extra dead-zone model, R^2.
 
-        ``full=True`` adds the intervals of C_n_fwd/C_n_rev, the dead zone, the model, the
-        criterion values and the point counts.
+        ``full=True`` adds the criterion values, R^2 per direction, RMSE and point counts.
         """
-        out: dict[str, Any] = {"C_n": self.C_n, "C_n_ci95": list(self.C_n_ci95), "r2": self.r2}
-        if self.asymmetric:
-            out["C_n_fwd"] = self.C_n_fwd
-            out["C_n_rev"] = self.C_n_rev
+        out: dict[str, Any] = {"model": self.model, "C_n": self.C_n,
+                               "C_n_ci95": list(self.C_n_ci95), "r2": self.r2}
+        if self.C_n_fwd is not None:
+            out.update(C_n_fwd=self.C_n_fwd, C_n_fwd_ci95=list(self.C_n_fwd_ci95 or ()),
+                       C_n_rev=self.C_n_rev, C_n_rev_ci95=list(self.C_n_rev_ci95 or ()))
+        if self.dead_zone is not None:
+            out["extra_model"] = {"name": self.dead_zone_model, "dead_zone": self.dead_zone,
+                                  "dead_zone_ci95": list(self.dead_zone_ci95 or ()),
+                                  "C_dz": self.dead_zone_C_n,
+                                  "note": "coefficient of (|n| - n0)^2, not eq. 38's C_n"}
+        if self.n_holds:
+            out.update(n_holds=self.n_holds, n_unsettled=self.n_unsettled)
         if full:
-            if self.asymmetric:
-                out["C_n_fwd_ci95"] = list(self.C_n_fwd_ci95 or ())
-                out["C_n_rev_ci95"] = list(self.C_n_rev_ci95 or ())
-            if self.dead_zone is not None:
-                out["dead_zone"] = self.dead_zone
-                out["dead_zone_ci95"] = list(self.dead_zone_ci95 or ())
             out.update(
                 C_n_eq38=self.C_n_eq38,
                 C_n_eq38_ci95=list(self.C_n_eq38_ci95),
                 r2_fwd=self.r2_fwd,
                 r2_rev=self.r2_rev,
-                model=self.model,
+                preferred=self.preferred,
                 criterion=self.criterion,
                 aic=dict(self.aic),
                 rmse=self.rmse,
@@ -268,7 +287,7 @@ def _fit_one(
     w_given: np.ndarray | None,
     n_excluded: int,
     *,
-    asymmetric: bool | None,
+    asymmetric: bool,
     dead_zone: bool | None,
     criterion: Criterion,
     weighting: Weighting,
@@ -296,7 +315,7 @@ def _fit_one(
     fwd_steps = len(np.unique(n[n > 0]))
     rev_steps = len(np.unique(n[n < 0]))
     can_asym = fwd_steps >= MIN_SPEED_STEPS and rev_steps >= MIN_SPEED_STEPS
-    if asymmetric is True and not can_asym:
+    if asymmetric and not can_asym:
         raise FitError(
             f"separate forward/reverse coefficients need {MIN_SPEED_STEPS} speed steps in each "
             f"direction; got {fwd_steps} forward and {rev_steps} reverse",
@@ -316,18 +335,11 @@ def _fit_one(
     elif weighting == "uniform":
         w = np.ones_like(F)
     else:
-        w = _variance_weights(
-            n,
-            F,
-            can_asym if asymmetric is None else asymmetric,
-            can_dz if dead_zone is None else dead_zone,
-        )
+        w = _variance_weights(n, F, can_asym, can_dz and dead_zone is not False)
 
-    asym_opts = [asymmetric] if asymmetric is not None else ([False, True] if can_asym else [False])
-    dz_opts = [dead_zone] if dead_zone is not None else ([False, True] if can_dz else [False])
     cands: dict[str, _Candidate] = {}
-    for a in asym_opts:
-        for d in dz_opts:
+    for a in [False, True] if can_asym else [False]:
+        for d in [False, True] if (can_dz and dead_zone is not False) else [False]:
             c = _fit_candidate(n, F, w, asymmetric=a, dead_zone=d)
             c.ic = _information(c, w, criterion)
             cands[c.name] = c
@@ -347,61 +359,55 @@ def _fit_one(
                 return f"dead zone ran to its bound ({n0:.4g} rev/s): the data do not support it"
         return None
 
-    problems = {name: physical(c) for name, c in cands.items()}
-    ok = {name: c for name, c in cands.items() if problems[name] is None}
-    if not ok:
-        name, msg = next(iter(problems.items()))
-        raise FitError(f"{name} model: {msg}", path=where, field=field_)
-    best = min(ok.values(), key=lambda c: c.ic)
-
     def t_of(c: _Candidate) -> float:
-        return float(stats.t.ppf(0.975, len(F) - c.p))
+        return float(stats.t.ppf(0.975, max(len(F) - c.p, 1)))
 
-    def single(dz: bool) -> tuple[float, tuple[float, float]]:
-        """The symmetric coefficient (with or without dead zone), checked for physics."""
-        name = "symmetric" + ("+dead-zone" if dz else "")
-        c = cands.get(name) or _fit_candidate(n, F, w, asymmetric=False, dead_zone=dz)
+    head = cands["asymmetric" if asymmetric else "symmetric"]
+    for c in [cands["symmetric"], head]:
         msg = physical(c)
         if msg:
-            raise FitError(f"{name} model: {msg}", path=where, field=field_)
-        C = float(c.params[0])
-        ci = _ci(C, float(c.cov[0, 0]), t_of(c))
-        if not ci[0] > 0:
-            raise FitError(
-                f"C_n = {C:.4g} N/(rev/s)^2 with 95 % interval [{ci[0]:.4g}, {ci[1]:.4g}] "
-                "includes 0: the thrust is not distinguishable from noise",
-                path=where,
-                field=field_,
-            )
-        return C, ci
-
-    C_n, C_ci = single(best.dead_zone)
-    C_38, C_38_ci = single(False) if best.dead_zone else (C_n, C_ci)
-    resid = F - best.fitted
-    extra: dict[str, Any] = {}
-    tb = t_of(best)
-    if best.asymmetric:
-        extra.update(
-            C_n_fwd=float(best.params[0]),
-            C_n_fwd_ci95=_ci(float(best.params[0]), float(best.cov[0, 0]), tb),
-            C_n_rev=float(best.params[1]),
-            C_n_rev_ci95=_ci(float(best.params[1]), float(best.cov[1, 1]), tb),
+            raise FitError(f"{c.name} model: {msg}", path=where, field=field_)
+    sym = cands["symmetric"]
+    C_n = float(sym.params[0])
+    C_ci = _ci(C_n, float(sym.cov[0, 0]), t_of(sym))
+    if not C_ci[0] > 0:
+        raise FitError(
+            f"C_n = {C_n:.4g} N/(rev/s)^2 with 95 % interval [{C_ci[0]:.4g}, {C_ci[1]:.4g}] "
+            "includes 0: the thrust is not distinguishable from noise",
+            path=where,
+            field=field_,
         )
-    if best.dead_zone:
+    ok = {name: c for name, c in cands.items() if physical(c) is None}
+    preferred = min(ok.values(), key=lambda c: c.ic).name
+    resid = F - head.fitted
+    extra: dict[str, Any] = {}
+    if "asymmetric" in cands and physical(cands["asymmetric"]) is None:
+        c = cands["asymmetric"]
         extra.update(
-            dead_zone=float(best.params[-1]),
-            dead_zone_ci95=_ci(float(best.params[-1]), float(best.cov[-1, -1]), tb),
+            C_n_fwd=float(c.params[0]),
+            C_n_fwd_ci95=_ci(float(c.params[0]), float(c.cov[0, 0]), t_of(c)),
+            C_n_rev=float(c.params[1]),
+            C_n_rev_ci95=_ci(float(c.params[1]), float(c.cov[1, 1]), t_of(c)),
+        )
+    dz = cands.get(head.name + "+dead-zone")
+    if dz is not None and physical(dz) is None:
+        extra.update(
+            dead_zone=float(dz.params[-1]),
+            dead_zone_ci95=_ci(float(dz.params[-1]), float(dz.cov[-1, -1]), t_of(dz)),
+            dead_zone_model=dz.name,
+            dead_zone_C_n=float(dz.params[0]),
         )
     return ThrustCurveFit(
         thruster=tid,
-        model=best.name,
+        model=head.name,
         C_n=C_n,
         C_n_ci95=C_ci,
-        r2=_r2(F, best.fitted),
-        r2_fwd=_r2(F[n > 0], best.fitted[n > 0]) if np.sum(n > 0) > 1 else math.nan,
-        r2_rev=_r2(F[n < 0], best.fitted[n < 0]) if np.sum(n < 0) > 1 else math.nan,
-        C_n_eq38=C_38,
-        C_n_eq38_ci95=C_38_ci,
+        r2=_r2(F, head.fitted),
+        r2_fwd=_r2(F[n > 0], head.fitted[n > 0]) if np.sum(n > 0) > 1 else math.nan,
+        r2_rev=_r2(F[n < 0], head.fitted[n < 0]) if np.sum(n < 0) > 1 else math.nan,
+        C_n_eq38=C_n,
+        C_n_eq38_ci95=C_ci,
+        preferred=preferred,
         n_points=len(F),
         n_excluded=n_excluded,
         aic={name: c.ic for name, c in cands.items()},
@@ -417,7 +423,7 @@ def _fit_one(
 def fit_thrust_curve(
     data: pd.DataFrame,
     *,
-    asymmetric: bool | None = None,
+    asymmetric: bool | None = False,
     dead_zone: bool | None = None,
     criterion: Criterion = "aicc",
     weighting: Weighting = "auto",
@@ -426,12 +432,16 @@ def fit_thrust_curve(
     """Fit F = C_n n|n| (eq. 38) per thruster; see the module docstring for the weights.
 
     ``data`` has columns ``thruster`` (id), ``n`` (rev/s, signed), ``F`` (N), and optionally
-    ``F_sd`` (N, per-row thrust standard deviation, gives w = 1/F_sd^2) and ``excluded``
-    (bool: rows a reader flagged, e.g. a zeroed dead band; counted in ``n_excluded``).
-    Rows with non-finite n or F are also excluded and counted.
+    ``F_sd`` (N, per-row thrust standard deviation, gives w = 1/F_sd^2), ``excluded``
+    (bool: rows a reader flagged, e.g. a zeroed dead band; counted in ``n_excluded``) and
+    ``t`` (s): a time series, reduced first to its steady holds
+    (:func:`auvlog.fit.tank.steady_holds`). Rows with non-finite n or F are excluded and
+    counted.
 
-    ``asymmetric``/``dead_zone``: ``None`` lets the criterion (``"aicc"`` or ``"bic"``)
-    choose, ``True`` forces, ``False`` forbids. ``source`` names the file in error messages.
+    ``asymmetric``: the headline is eq. (38) per direction (default: one C_n; the
+    per-direction fit is reported either way when both directions have the steps).
+    ``dead_zone``: ``False`` skips the extra dead-zone model (never the headline).
+    ``criterion``: ``"aicc"`` or ``"bic"``, reported. ``source`` names the file in errors.
     Raises :class:`FitError` for a single speed step, a thruster that never spins, or a
     non-positive C_n; :class:`MappingError` for a missing column.
     """
@@ -448,6 +458,12 @@ def fit_thrust_curve(
         )
     if len(data) == 0:
         raise FitError("no rows", path=source)
+    holds: dict[Any, tuple[int, int]] = {}
+    if "t" in data.columns and "F_sd" not in data.columns:
+        from auvlog.fit.tank import steady_holds
+
+        data = steady_holds(data, source=source)
+        holds = data.attrs["holds"]
     n_all = pd.to_numeric(data["n"], errors="coerce").to_numpy(dtype=float)
     F_all = pd.to_numeric(data["F"], errors="coerce").to_numpy(dtype=float)
     keep = np.isfinite(n_all) & np.isfinite(F_all)
@@ -469,12 +485,15 @@ def fit_thrust_curve(
             F_all[use],
             None if sd_all is None else 1.0 / sd_all[use] ** 2,
             int(np.sum(rows & ~keep)),
-            asymmetric=asymmetric,
+            asymmetric=bool(asymmetric),
             dead_zone=dead_zone,
             criterion=criterion,
             weighting=weighting,
             where=source,
         )
+        if tid in holds:
+            out[key] = dataclasses.replace(out[key], n_holds=holds[tid][0],
+                                           n_unsettled=holds[tid][1])
     return out
 
 

@@ -432,14 +432,11 @@ def _fit_misalignment(ctx: _Context) -> None:
     if not all(_has(ctx.frame, c) for c in FORCE_CHANNELS):
         return
     try:
-        from auvlog.fit.misalignment import fit_misalignment
+        from auvlog.fit.misalignment import misalignment_from_replay
     except ImportError:  # pragma: no cover - part of the package
         return
-    delivered = "smoother" in ctx.loss_columns and all(
-        _has(ctx.frame, f"n_{i}") for i in range(1, 5))
     try:
-        fit = fit_misalignment(ctx.frame, est, ctx.fitted,
-                               regressor="delivered" if delivered else "commanded")
+        fit = misalignment_from_replay(ctx.frame, est, ctx.fitted)
     except (AuvlogError, ValueError, np.linalg.LinAlgError) as err:
         ctx.warn("warning", f"misalignment fit failed: {err}", "misalignment")
         return
