@@ -31,7 +31,10 @@ class Criterion(StrEnum):
 
 
 def register(app: typer.Typer) -> None:
-    """Add the ``fit`` group to the main application."""
+    """Add the ``fit`` group (with ``fit motor``) to the main application."""
+    from auvlog_cli import fit_motor
+
+    fit_motor.register(app)
     app.add_typer(fit_app, name="fit")
 
 
@@ -42,12 +45,13 @@ def _ci(ci: tuple[float, float] | None) -> str:
 def _report(fits: dict[int | str, ThrustCurveFit]) -> str:
     lines = []
     for tid, f in fits.items():
+        held = f", {f.n_holds} holds ({f.n_unsettled} unsettled)" if f.n_holds else ""
         lines.append(
-            f"thruster {tid}: model {f.model} ({f.criterion.upper()}), {f.n_points} points, "
+            f"thruster {tid}: model {f.model} (eq. 38), {f.n_points} points{held}, "
             f"{f.n_excluded} excluded, R^2 {f.r2:.5f}, RMSE {f.rmse:.4g} N"
         )
         lines.append(f"  C_n     = {f.C_n:.6g} N/(rev/s)^2  95% CI {_ci(f.C_n_ci95)}")
-        if f.asymmetric:
+        if f.C_n_fwd is not None:
             lines.append(
                 f"  C_n_fwd = {f.C_n_fwd:.6g}  95% CI {_ci(f.C_n_fwd_ci95)}  R^2 {f.r2_fwd:.5f}"
             )
@@ -56,16 +60,14 @@ def _report(fits: dict[int | str, ThrustCurveFit]) -> str:
             )
         if f.dead_zone is not None:
             lines.append(
-                f"  dead zone n0 = {f.dead_zone:.4g} rev/s  95% CI {_ci(f.dead_zone_ci95)}"
-            )
-        if f.model != "symmetric":
-            lines.append(
-                f"  eq. 38 (one C_n, no dead zone): C_n = {f.C_n_eq38:.6g}  "
-                f"95% CI {_ci(f.C_n_eq38_ci95)}"
+                f"  extra model {f.dead_zone_model}: n0 = {f.dead_zone:.4g} rev/s  95% CI "
+                f"{_ci(f.dead_zone_ci95)}, coefficient of (|n| - n0)^2 {f.dead_zone_C_n:.6g} "
+                "(not the headline)"
             )
         ranked = sorted(f.aic.items(), key=lambda kv: kv[1])
         lines.append(
-            f"  {f.criterion.upper()}: " + ", ".join(f"{name} {val:.1f}" for name, val in ranked)
+            f"  {f.criterion.upper()} (information; prefers {f.preferred}): "
+            + ", ".join(f"{name} {val:.1f}" for name, val in ranked)
         )
     return "\n".join(lines)
 
@@ -124,10 +126,8 @@ def _vehicle_update(
             "n_excluded": f.n_excluded,
         }
         for key, value in f.to_dict(full=True).items():
-            if key.startswith(("C_n_fwd", "C_n_rev", "dead_zone")) or key == "r2":
-                entry[f"chosen_{key}" if key == "r2" else key] = value
-        if f.model != "symmetric":
-            entry["chosen_C_n"] = f.C_n
+            if key.startswith(("C_n_fwd", "C_n_rev", "extra_model", "n_holds")) or key == "r2":
+                entry[key] = value
         entries[f"thruster_{idx + 1}"] = {
             k: v for k, v in entry.items() if not (isinstance(v, float) and math.isnan(v))
         }
@@ -170,19 +170,19 @@ def thrust_curve(
         typer.Option(help="Unit of the thrust column (default N, or the Parquet metadata)."),
     ] = None,
     asymmetric: Annotated[
-        bool | None,
+        bool,
         typer.Option(
             "--asymmetric/--symmetric",
-            help="Force separate fwd/rev coefficients, or one; default: the criterion chooses.",
+            help="Headline: eq. 38 per direction, or one C_n (default).",
         ),
-    ] = None,
+    ] = False,
     dead_zone: Annotated[
-        bool | None,
+        bool,
         typer.Option(
             "--dead-zone/--no-dead-zone",
-            help="Force or forbid a dead zone; default: the criterion chooses.",
+            help="Also report the labelled extra dead-zone model (never the headline).",
         ),
-    ] = None,
+    ] = True,
     criterion: Annotated[Criterion, typer.Option(help="Information criterion.")] = Criterion.aicc,
     plot: Annotated[Path | None, typer.Option(help="Write the data/fit/residual figure.")] = None,
     write_vehicle: Annotated[

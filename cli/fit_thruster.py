@@ -1,4 +1,4 @@
-"""``auvlog fit thruster``: K_1, K_2, tau from lake logs (library: auvlog.fit.thruster)."""
+"""``auvlog fit thruster``: C_n, tau, loss scale, K_1, K_n from lake logs (auvlog.fit.thruster)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,17 @@ from typing import Annotated, Any
 
 import typer
 
-from auvlog.fit.thruster import DEFAULT_FIT, UNITS, ThrusterFit, fit_thruster, validate
+from auvlog.errors import FitError
+from auvlog.fit.priors import Priors
+from auvlog.fit.thruster import (
+    DEFAULT_FIT,
+    TORQUE_SOURCES,
+    UNITS,
+    Constant,
+    ThrusterFit,
+    fit_thruster,
+    validate,
+)
 from auvlog.provenance import provenance as make_provenance
 from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
@@ -15,100 +25,122 @@ from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.fit import fit_app
 
 
+def _line(name: str, c: Constant) -> str:
+    tag = "" if c.identified else f"  NOT IDENTIFIED ({c.note or 'prior interval'}; kept)"
+    held = f", {100 * c.held_share:.0f}% of the variance from held constants" if (
+        c.identified and c.held_share > 0.05) else ""
+    return (f"  {name:6s} = {c.value:.5g} {UNITS.get(name, '')}  95% CI [{c.ci95[0]:.4g}, "
+            f"{c.ci95[1]:.4g}]  (vehicle {c.prior:.4g}{held}){tag}")
+
+
 def _report(fit: ThrusterFit, val: dict[str, Any] | None) -> str:
     lines = []
     for i, e in sorted(fit.thrusters.items()):
-        lines.append(f"thruster {i} ({e.group}):")
-        for name, v in e.values.items():
-            lo, hi = e.ci95[name]
-            extra = ""
-            if name in e.ci95_bootstrap:
-                b = e.ci95_bootstrap[name]
-                extra = f"  bootstrap [{b[0]:.4g}, {b[1]:.4g}]"
-            held = "  HELD (not identifiable; CI of the attempt)" if name in e.held else ""
-            lines.append(f"  {name:5s} = {v:.5g} {UNITS[name]}  95% CI [{lo:.4g}, {hi:.4g}]"
-                         f"{extra}  (vehicle {e.vehicle_values[name]:.4g}, start {e.start[name]:.4g})"
-                         f"{held}")
+        lines.append(f"thruster {i} ({e.group}; torque: {e.torque or 'not used'}):")
+        lines += [_line(k, c) for k, c in e.constants.items()]
     if fit.shared:
-        lines.append("loss scale: " + ", ".join(f"{k} = {v:.4g} {UNITS[k]}"
-                                                for k, v in fit.shared.items()))
+        lines.append("loss scale lam(u) = lam0 + lam1 |u|:")
+        lines += [_line(k, c) for k, c in fit.shared.items()]
     for g in fit.groups.values():
-        lines.append(f"group {g.name}: input {g.input}, condition {g.condition:.3g}, "
-                     f"{g.evaluations} model evaluations")
-        lines.append("  RMSE " + ", ".join(f"{k} {v:.4g}" for k, v in g.rmse.items()))
-        lines.append("  correlation " + " ".join(g.params))
-        for p, row in zip(g.params, g.correlation, strict=True):
-            lines.append(f"    {p:9s} " + " ".join(f"{c:+.2f}" for c in row))
-    for w in fit.warnings:
-        lines.append(f"warning: {w.message}")
+        lines.append(f"{g.name}: {g.evaluations} model evaluations, condition {g.condition:.3g}, "
+                     "RMSE " + ", ".join(f"{k} {v:.4g}" for k, v in g.rmse.items()))
+    lines += [f"warning: {w.message}" for w in fit.warnings]
     if val:
-        lines.append("validation RMSE (fitted / nominal):")
-        for ch, v in val["fitted"].items():
-            lines.append(f"  {ch}: {v:.4g} / {val['nominal'][ch]:.4g}")
+        lines.append(f"validation (one-step RMSE, fitted / input vehicle; score {val['score']:.3f}, "
+                     f"{'worse' if val['worse'] else 'better or equal'}):")
+        lines += [f"  {ch}: {v:.4g} / {val['nominal'][ch]:.4g}" for ch, v in val["fitted"].items()]
     return "\n".join(lines)
 
 
-def _read(paths: list[Path]) -> list[Any]:
-    return [read_table(p)[0] for p in paths]
+def _priors(items: list[str] | None) -> Priors:
+    out: dict[str, float] = {}
+    for it in items or []:
+        name, sep, value = it.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise FitError(f"--prior expects NAME=NUMBER, got {it!r}", field="prior") from None
+        if not sep:
+            raise FitError(f"--prior expects NAME=NUMBER, got {it!r}", field="prior")
+    return Priors().with_overrides(out)
 
 
 def thruster(
     logs: Annotated[list[Path], typer.Argument(help="Lake logs: canonical Parquet.")],
-    vehicle: Annotated[Path, typer.Option(help="Nominal vehicle file (start values).")],
+    vehicle: Annotated[Path, typer.Option(help="The vehicle file the ESC and controller ran.")],
     validate_logs: Annotated[
-        list[Path] | None, typer.Option("--validate", help="Logs to score the fit on.")
+        list[Path] | None, typer.Option("--validate", help="Other logs to score the fit on.")
     ] = None,
-    bootstrap: Annotated[int, typer.Option(help="Bootstrap refits over log segments.")] = 0,
     thruster_ids: Annotated[
         list[int] | None, typer.Option("--thruster", help="Thrusters to fit (default all).")
     ] = None,
     param: Annotated[
         list[str] | None,
-        typer.Option("--param", help="Constants to fit (default: K_1 K_2 tau C_n lam0 lam1)."),
+        typer.Option("--param", help=f"Constants to fit (default: {' '.join(DEFAULT_FIT)}; "
+                                     "also J_m, K_2)."),
     ] = None,
-    write_vehicle: Annotated[
-        Path | None, typer.Option(help="Write a vehicle file with the fitted constants.")
+    prior: Annotated[
+        list[str] | None,
+        typer.Option("--prior", help="Prior sd of the vehicle file's constants, NAME=VALUE "
+                                     "(e.g. K_2_rel=0.5, gamma_rad=0.05; docs/fit.md)."),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
     torque: Annotated[
-        str, typer.Option(help="Source of Q_m: auto, current, Q_m, voltage, law (T_pd).")
+        str, typer.Option(help=f"Source of Q_m: {', '.join(TORQUE_SOURCES)}.")
     ] = "auto",
+    write_vehicle: Annotated[
+        Path | None, typer.Option(help="Write a vehicle file with the identified constants.")
+    ] = None,
+    force: Annotated[
+        bool, typer.Option(help="Write even when the fit validates worse than the input vehicle.")
+    ] = False,
     json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
-    """Fit K_1, K_2, tau, C_n and the loss scale (eqs. 39, 41, 4) per thruster from logged
-    torque (current, or T_pd through the vehicle file's motor law), n, u and w."""
+    """Fit C_n, tau, lam0, lam1 (eqs. 4, 9, 38, 39) and K_1, K_n (eq. 41) per thruster; a
+    constant the logs cannot determine keeps the vehicle file's value and is not written."""
     base = load_vehicle(vehicle)
-    frames = _read(logs)
-    fit = fit_thruster(
-        frames, base, fit=tuple(param or DEFAULT_FIT),
-        thrusters=tuple(thruster_ids) if thruster_ids else None, bootstrap=bootstrap, seed=seed,
-        torque=torque,
-    )
-    val = validate(fit, _read(validate_logs), torque=torque) if validate_logs else None
-    if json:
-        out = fit.to_dict()
-        out["validation"] = val or {}
-        echo_json(out)
-    else:
-        typer.echo(_report(fit, val))
+    priors = _priors(prior)
+    frames = [read_table(p)[0] for p in logs]
+    others = [read_table(p)[0] for p in validate_logs or []]
+    fit = fit_thruster(frames, base, fit=tuple(param or DEFAULT_FIT),
+                       thrusters=tuple(thruster_ids) if thruster_ids else None, torque=torque,
+                       priors=priors)
+    val = validate(fit, others) if others else None
+    new_vehicle = None
     if write_vehicle is not None:
-        from auvlog.vehicle import write_vehicle as _write
-
+        identified = [k for k, c in fit.constants().items() if c.identified]
+        if not identified:
+            raise FitError("no constant is identified by these logs: nothing to write",
+                           path=logs[0], field="write-vehicle")
+        if val is not None and val["worse"] and not force:
+            raise FitError(f"the fit predicts the validation logs worse than the input vehicle "
+                           f"(score {val['score']:.3f} > 1): not written (--force to write)",
+                           path=validate_logs[0] if validate_logs else None,
+                           field="write-vehicle")
         prov = {
             **base.provenance,
             "thruster_fit": make_provenance(
                 "auvlog fit thruster", logs,
-                fitted=list(fit.fitted),
-                not_written=[f"thruster {i}: constants unreliable (see warnings)"
-                             for i in fit.unreliable],
+                fitted=list(fit.fitted), written=identified,
+                validation=("not validated" if val is None else
+                            {"logs": [str(p) for p in validate_logs or []],
+                             "score": val["score"], "forced": bool(val["worse"] and force)}),
                 warnings=[w.message for w in fit.warnings],
-                **{f"thruster_{i}": {k: v for k, v in e.to_dict().items() if k != "group"}
+                **{f"thruster_{i}": {k: c.to_dict() for k, c in e.constants.items()}
                    for i, e in fit.thrusters.items()},
             ),
         }
-        _write(fit.fitted_vehicle(prov), write_vehicle)
+        new_vehicle = fit.fitted_vehicle(prov)
+    if json:
+        echo_json({**fit.to_dict(), "validation": val or {}})
+    else:
+        typer.echo(_report(fit, val))
+    if new_vehicle is not None and write_vehicle is not None:
+        from auvlog.vehicle import write_vehicle as _write
+
+        _write(new_vehicle, write_vehicle)
         if not json:
-            typer.echo(f"wrote {write_vehicle}")
+            note = "" if val is not None else " (not validated: pass --validate OTHER.parquet)"
+            typer.echo(f"wrote {write_vehicle}{note}")
 
 
 def register(app: typer.Typer) -> None:

@@ -118,41 +118,50 @@ def test_variance_weights_beat_ols_when_noise_grows_with_thrust():
     assert np.std(auto) < 0.8 * np.std(ols)
 
 
-def test_asymmetric_truth_is_chosen_asymmetric():
-    chosen = 0
+def test_asymmetric_truth_is_preferred_and_reported_per_direction():
+    preferred = 0
     for seed in range(30):
         fit = fit_thrust_curve(bollard(seed, 0.87, 0.70), dead_zone=False)[1]
-        if fit.asymmetric:
-            chosen += 1
-            assert fit.C_n_fwd == pytest.approx(0.87, rel=0.015)
-            assert fit.C_n_rev == pytest.approx(0.70, rel=0.015)
-            assert fit.C_n_fwd_ci95[0] < fit.C_n_fwd < fit.C_n_fwd_ci95[1]
-    assert chosen == 30
+        assert fit.model == "symmetric"  # the headline is eq. 38 unless --asymmetric
+        preferred += fit.preferred == "asymmetric"
+        assert fit.C_n_fwd == pytest.approx(0.87, rel=0.015)
+        assert fit.C_n_rev == pytest.approx(0.70, rel=0.015)
+        assert fit.C_n_fwd_ci95[0] < fit.C_n_fwd < fit.C_n_fwd_ci95[1]
+        assert fit_thrust_curve(bollard(seed, 0.87, 0.70), asymmetric=True)[1].model == (
+            "asymmetric")
+    assert preferred == 30
 
 
 @pytest.mark.parametrize("criterion", ["aicc", "bic"])
-def test_symmetric_truth_is_chosen_symmetric_in_most_seeds(criterion):
-    models = [fit_thrust_curve(bollard(s), criterion=criterion)[1].model for s in range(30)]
-    assert models.count("symmetric") >= 21, models
+def test_symmetric_truth_is_preferred_symmetric_in_most_seeds(criterion):
+    fits = [fit_thrust_curve(bollard(s), criterion=criterion)[1] for s in range(30)]
+    assert all(f.model == "symmetric" for f in fits)
+    prefs = [f.preferred for f in fits]
+    assert prefs.count("symmetric") >= 21, prefs
 
 
-def test_dead_zone_truth_is_found():
+def test_dead_zone_is_an_extra_model_never_the_headline():
     for seed in range(5):
         fit = fit_thrust_curve(bollard(seed, dead_zone=0.8), asymmetric=False)[1]
-        assert fit.model == "symmetric+dead-zone"
+        assert fit.model == "symmetric" and fit.preferred == "symmetric+dead-zone"
+        assert fit.dead_zone_model == "symmetric+dead-zone"
         assert fit.dead_zone == pytest.approx(0.8, abs=0.05)
         assert fit.dead_zone_ci95[0] < fit.dead_zone < fit.dead_zone_ci95[1]
-        assert fit.C_n == pytest.approx(0.87, rel=0.02)
-        assert fit.C_n_eq38 < fit.C_n  # eq. 38 without dead zone must bend to fit
-        assert set(fit.aic) == {"symmetric", "symmetric+dead-zone"}
+        assert fit.dead_zone_C_n == pytest.approx(0.87, rel=0.02)
+        # the headline is the eq. 38 coefficient, which bends below the (|n| - n0)^2 one
+        assert fit.C_n == fit.C_n_eq38 < fit.dead_zone_C_n
+        extra = fit.to_dict()["extra_model"]
+        assert extra["name"] == "symmetric+dead-zone" and extra["dead_zone"] == fit.dead_zone
 
 
 def test_forced_asymmetric_and_dict_schema():
     fit = fit_thrust_curve(bollard(0), asymmetric=True, dead_zone=False)[1]
     assert fit.model == "asymmetric"
-    assert set(fit.to_dict()) == {"C_n", "C_n_ci95", "r2", "C_n_fwd", "C_n_rev"}
-    sym = fit_thrust_curve(bollard(0), asymmetric=False, dead_zone=False)[1]
-    assert set(sym.to_dict()) == {"C_n", "C_n_ci95", "r2"}
+    assert set(fit.to_dict()) == {"model", "C_n", "C_n_ci95", "r2", "C_n_fwd", "C_n_fwd_ci95",
+                                  "C_n_rev", "C_n_rev_ci95"}
+    one_way = bollard(0)
+    sym = fit_thrust_curve(one_way[one_way.n > 0], dead_zone=False)[1]
+    assert set(sym.to_dict()) == {"model", "C_n", "C_n_ci95", "r2"}
     out = json.loads(json.dumps(fits_to_json({1: fit})))
     assert list(out) == ["thrusters"] and list(out["thrusters"]) == ["1"]
     assert len(out["thrusters"]["1"]["C_n_ci95"]) == 2
@@ -209,7 +218,7 @@ def test_forced_asymmetric_needs_both_directions():
     d = d[d.n > 0]
     with pytest.raises(FitError, match=r"forward/reverse.*0 reverse"):
         fit_thrust_curve(d, asymmetric=True)
-    assert fit_thrust_curve(d)[1].model.startswith("symmetric")
+    assert fit_thrust_curve(d)[1].model == "symmetric"
 
 
 def test_missing_column_is_a_mapping_error():
@@ -331,15 +340,66 @@ def test_t200_matches_reference_least_squares():
 
 
 @needs_t200
-def test_t200_all_voltages_choose_separate_directions():
+def test_t200_every_voltage_within_2_percent_of_least_squares_per_direction():
+    """The headline per direction (eq. 38, --asymmetric) against plain least squares
+    through the origin on each direction's rows (the issue: the old AICc-chosen dead-zone
+    model's coefficient was 7.7 % above it at 16 V)."""
     d = load_t200(T200)
-    fits = fit_thrust_curve(d)
+    fits = fit_thrust_curve(d, asymmetric=True)
     assert list(fits) == ["10V", "12V", "16V", "18V", "20V"]
     assert [f.n_excluded for f in fits.values()] == [21, 19, 15, 15, 14]
-    for f in fits.values():
-        assert f.asymmetric
-        assert 0.75 < f.C_n_rev / f.C_n_fwd < 0.85  # reverse ~ 78-80 % of forward
-        assert f.r2 > 0.999
+    for v, f in fits.items():
+        rows = d[(d.thruster == v) & ~d.excluded]
+        for sgn, C in ((1, f.C_n_fwd), (-1, f.C_n_rev)):
+            r = rows[np.sign(rows.n) == sgn]
+            u = (r.n * r.n.abs()).to_numpy()
+            ls = float(u @ r.F.to_numpy() / (u @ u))
+            assert abs(C / ls - 1) < 0.02, (v, sgn)
+        assert f.model == "asymmetric" and 0.75 < f.C_n_rev / f.C_n_fwd < 0.85
+        assert f.preferred.startswith("asymmetric")
+        assert f.r2 > 0.998
+        sym = fit_thrust_curve(d[d.thruster == v])[v]
+        assert sym.model == "symmetric" and sym.dead_zone_model  # extra model labelled
+
+
+# ----------------------------------------------------------------------------- time series
+def test_harness_tank_series_within_1_percent_of_the_bollard_constant():
+    """Finite holds (5 s: the loss, tau 2-6 s, does not settle), the rig's PI speed loop,
+    loss transients: the steady bollard constant (1 - lam0) C_n within 1 %."""
+    from auvlog.harness import draw, tank_series
+
+    unsettled = 0
+    for seed in (11, 12):
+        d = draw(seed)
+        series = tank_series(d, hold_s=5.0).rename(columns={"thrust": "F"})
+        fits = fit_thrust_curve(series.drop(columns=["V", "I"]))
+        truth = d.truth_dict()["plant"]["bollard_C_n"]
+        for k, f in fits.items():
+            assert f.C_n == pytest.approx(truth[int(k) - 1], rel=0.01), (seed, k)
+            assert f.n_holds == 22 and f.model == "symmetric"
+            unsettled += f.n_unsettled
+    assert unsettled > 0
+
+
+def test_steady_holds_extrapolate_an_unsettled_transient():
+    from auvlog.fit.tank import steady_holds
+
+    rng = np.random.default_rng(4)
+    rows = []
+    t0 = 0.0
+    for n in (1.0, 2.0, 3.0, -1.5, -2.5):
+        t = t0 + np.arange(0, 4.0, 0.1)  # 4 s holds, tau = 3 s: not settled
+        F_ss = 0.9 * n * abs(n)
+        F = F_ss + 0.1 * F_ss * np.exp(-(t - t0) / 3.0) + rng.normal(0, 0.01, t.size)
+        rows.append(pd.DataFrame({"thruster": 1, "t": t, "n": n, "F": F}))
+        t0 = t[-1] + 0.1
+    holds = steady_holds(pd.concat(rows, ignore_index=True))
+    assert len(holds) == 5 and holds.attrs["holds"][1] == (5, 5)
+    truth = 0.9 * holds.n * holds.n.abs()
+    assert np.all(np.abs(holds.F - truth) < 3 * holds.F_sd)
+    assert np.all(np.abs(holds.F - truth) < 0.02 * truth.abs() + 0.01)
+    # the last samples' mean, the naive steady value, is biased by the transient
+    assert float(np.abs(holds.F - truth).max()) < 0.25 * 0.1 * float(truth.abs().min())
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -361,7 +421,8 @@ def test_cli_json_schema(tmp_path):
     assert list(out) == ["thrusters"] and list(out["thrusters"]) == ["1", "2", "3", "4"]
     for i, C in TRUE_C.items():
         entry = out["thrusters"][str(i)]
-        assert set(entry) == {"C_n", "C_n_ci95", "r2"}
+        assert {"model", "C_n", "C_n_ci95", "r2", "C_n_fwd_ci95", "C_n_rev_ci95"} == set(entry)
+        assert entry["model"] == "symmetric"
         assert entry["C_n"] == pytest.approx(C, rel=0.01)
     res = runner.invoke(app, [*args, "--asymmetric", "--json"])
     assert res.exit_code == 0, res.output
@@ -456,7 +517,8 @@ def test_cli_t200_preset(tmp_path):
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)["thrusters"]
     assert set(out) == {"10V", "12V", "16V", "18V", "20V"}
-    assert all("C_n_fwd" in e for e in out.values())
+    assert all("C_n_fwd_ci95" in e and e["model"] == "symmetric" for e in out.values())
+    assert all(e["extra_model"]["name"] == "symmetric+dead-zone" for e in out.values())
     assert "15 zeroed row(s)" in res.stderr
 
 

@@ -27,6 +27,7 @@ replayed and fitted (:func:`auvlog.fit.thruster.fit_thruster` with the torque as
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -45,7 +46,7 @@ TWO_PI = 2.0 * math.pi
 class MotorFit:
     """DC-motor constants of one thruster (SI), with 95 % confidence intervals."""
 
-    thruster: int
+    thruster: int | str
     R_a: float
     K_e: float
     R_a_ci95: tuple[float, float]
@@ -217,3 +218,28 @@ def motor_torque_channel(
         f"no torque channel for thruster {i}: need I_{i}, Q_m_{i} or V_{i} with n_{i}",
         field=f"I_{i}",
     )
+
+
+def fit_motor_tank(data: pd.DataFrame, *, method: str = "iv", lag: int = 2,
+                   source: str | None = None) -> dict[int | str, MotorFit]:
+    """:func:`fit_motor` per thruster of a tank test (:func:`auvlog.fit.tank.load_tank`:
+    ``thruster``, ``n`` [rev/s], ``V`` [V], ``I`` [A], optional ``t`` [s]); rows in time
+    order, the instruments ``lag`` rows earlier (the rig's speed loop reads a noisy speed)."""
+    missing = [c for c in ("thruster", "n", "V", "I") if c not in data.columns]
+    if missing:
+        raise MissingChannelError(f"the motor map needs columns {', '.join(missing)} "
+                                  "(voltage and current)", path=source, field=missing[0])
+    out: dict[int | str, MotorFit] = {}
+    for tid in pd.unique(data["thruster"]):
+        d = data[data["thruster"] == tid]
+        if "t" in d.columns:
+            d = d.sort_values("t")
+        key: int | str = int(tid) if isinstance(tid, int | np.integer) else str(tid)
+        try:
+            out[key] = fit_motor_arrays(d["V"].to_numpy(float), d["I"].to_numpy(float),
+                                        d["n"].to_numpy(float), 1, method=method, lag=lag)
+        except FitError as err:
+            raise FitError(str(err).replace("thruster 1", f"thruster {tid}"), path=source,
+                           field=f"thruster {tid}") from None
+        out[key] = dataclasses.replace(out[key], thruster=key)
+    return out

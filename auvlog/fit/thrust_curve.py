@@ -105,14 +105,14 @@ class ThrustCurveFit:
 
     @property
     def asymmetric(self) -> bool:
-        return self.C_n_fwd is not None
+        return self.model == "asymmetric"
 
     def predict(self, n: np.ndarray) -> np.ndarray:
-        """Thrust (N) of the chosen model at shaft speeds ``n`` (rev/s)."""
+        """Thrust (N) of the headline model (eq. 38, per direction when asymmetric) at shaft
+        speeds ``n`` (rev/s)."""
         n = np.asarray(n, dtype=float)
-        n0 = self.dead_zone or 0.0
-        u = _basis(n, n0)
-        if self.C_n_fwd is not None and self.C_n_rev is not None:
+        u = n * np.abs(n)
+        if self.asymmetric and self.C_n_fwd is not None and self.C_n_rev is not None:
             return np.where(n > 0, self.C_n_fwd, self.C_n_rev) * u
         return self.C_n * u
 

@@ -1,0 +1,152 @@
+"""Identification on unseen vehicles (issue 10): fresh harness draws, scored against truth.
+
+Each draw (``auvlog.harness.draw(seed, Ranges(log_rates_hz=(10.0,)))``: a 600 s, 10 Hz lake
+log of a vehicle whose thruster constants, loss, misalignment and motor map differ from the
+nominal file) is fitted with the *nominal* vehicle file (``draw.known``):
+
+* ``auvlog.fit.thruster.fit_thruster`` (default constants) and ``validate`` on a second
+  mission of the same vehicle (``another_mission``);
+* ``auvlog.fit.misalignment.misalignment_from_replay`` (the code path of ``replay
+  --write-vehicle`` and the report);
+* ``auvlog.fit.thrust_curve.fit_thrust_curve`` on the draw's tank series.
+
+Scores: the lake C_n against the plant's propeller constant (eq. 38; the fit models the loss
+separately), the tank C_n against the steady bollard constant (1 - lam0) C_n. Per draw the
+worse main thruster counts; a constant that is not identified is scored at the value the fit
+reports (the vehicle file's). Coverage is over every reported constant (all thrusters, the
+loss scale; identified or not). ``false_identifiable``: angles declared identifiable more
+than 3 sd from the truth. Prints one line per draw and
+
+``RESULT draws= K1_err_p90= tau_err_p90= Cn_err_p90= ci_coverage= false_identifiable=
+fit_failures= ...``
+
+Usage: ``python benchmarks/bench_fit_draws.py [--seeds 7001-7024] [--out DIR]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from auvlog.fit.misalignment import misalignment_from_replay
+from auvlog.fit.tank import load_tank
+from auvlog.fit.thrust_curve import fit_thrust_curve
+from auvlog.fit.thruster import fit_thruster, validate
+from auvlog.harness import Ranges, another_mission, draw, run_draw
+
+
+def _seeds(text: str) -> list[int]:
+    a, _, b = text.partition("-")
+    return list(range(int(a), int(b or a) + 1))
+
+
+def score_draw(seed: int, out: Path) -> dict[str, float | str]:
+    d = draw(seed, Ranges(log_rates_hz=(10.0,)))
+    log = run_draw(d, out / f"draw-{seed}", tank=True)
+    val = run_draw(another_mission(log.draw), out / f"draw-{seed}-val")
+    truth = log.draw.truth_dict()["plant"]
+    row: dict[str, float | str] = {"seed": seed, "speed": float(np.nanmedian(log.frame["u"])),
+                                   "current": log.draw.logger.current,
+                                   "voltage": log.draw.logger.voltage}
+    t0 = time.perf_counter()
+    try:
+        fit = fit_thruster([log.frame], log.draw.known)
+        v = validate(fit, [val.frame])
+    except Exception as err:  # a fit must never fail on a valid log: count it
+        row["failure"] = f"fit_thruster: {type(err).__name__}: {err}"
+        return row
+    row["fit_s"] = time.perf_counter() - t0
+    row["validation_score"] = v["score"]
+    inside = total = 0
+    inside_id = total_id = 0
+    for label, c in fit.constants().items():
+        name, _, idx = label.partition("[")
+        tv = truth[name][int(idx[:-1]) - 1] if idx else truth[name]
+        ok = c.ci95[0] <= tv <= c.ci95[1]
+        inside += ok
+        total += 1
+        if c.identified:
+            inside_id += ok
+            total_id += 1
+    row.update(inside=inside, total=total, inside_id=inside_id, total_id=total_id)
+    for name in ("K_1", "tau", "C_n"):
+        errs, ident = [], []
+        for i in (1, 2):
+            c = fit.thrusters[i].constants[name]
+            errs.append(abs(c.value / truth[name][i - 1] - 1.0))
+            ident.append(c.identified)
+        row[f"{name}_err"] = max(errs)
+        row[f"{name}_id"] = all(ident)
+    try:
+        mis = misalignment_from_replay(log.frame, None, log.draw.known)
+        g_true = np.asarray(truth["gamma_rad"])
+        z = np.abs(mis.gamma_rad - g_true) / mis.gamma_std
+        row["gamma_identified"] = int(sum(mis.identifiable_gamma))
+        row["gamma_false"] = int(sum(bool(i) and zz > 3 for i, zz in zip(
+            mis.identifiable_gamma, z, strict=True)))
+        l_true = np.asarray(truth["l_m"])
+        zl = np.abs(mis.l_m - l_true) / mis.l_std
+        row["l_identified"] = int(sum(mis.identifiable_l))
+        row["l_false"] = int(sum(bool(i) and zz > 3 for i, zz in zip(
+            mis.identifiable_l, zl, strict=True)))
+    except Exception as err:
+        row["failure"] = f"misalignment: {type(err).__name__}: {err}"
+    tank = load_tank(log.files["tank"])
+    tf = fit_thrust_curve(tank, source=str(log.files["tank"]))
+    row["tank_Cn_err"] = max(abs(f.C_n / truth["bollard_C_n"][int(k) - 1] - 1.0)
+                             for k, f in tf.items())
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="7001-7024", help="a-b (inclusive); fresh seeds")
+    ap.add_argument("--out", type=Path, default=None, help="keep the draws here")
+    args = ap.parse_args()
+    seeds = _seeds(args.seeds)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = args.out or Path(tmp)
+        rows = []
+        for s in seeds:
+            r = score_draw(s, out)
+            rows.append(r)
+            if "failure" in r and "fit_s" not in r:
+                print(f"draw {s}: FAILED {r['failure']}", flush=True)
+                continue
+            print(f"draw {s}: u {r['speed']:.2f} m/s, I {r['current']}, V {r['voltage']}: "
+                  f"K_1 {100 * r['K_1_err']:.1f}%{'' if r['K_1_id'] else ' (n.i.)'}, "
+                  f"tau {100 * r['tau_err']:.1f}%{'' if r['tau_id'] else ' (n.i.)'}, "
+                  f"C_n {100 * r['C_n_err']:.2f}%, covered {r['inside']}/{r['total']}, "
+                  f"gamma id {r.get('gamma_identified')} false {r.get('gamma_false')}, "
+                  f"l id {r.get('l_identified')} false {r.get('l_false')}, "
+                  f"tank C_n {100 * r['tank_Cn_err']:.2f}%, validation {r['validation_score']:.3f}, "
+                  f"{r['fit_s']:.0f} s" + (f", {r['failure']}" if "failure" in r else ""),
+                  flush=True)
+    df = pd.DataFrame(rows)
+    ok = df[df["fit_s"].notna()] if "fit_s" in df else df.iloc[:0]
+
+    def p90(c: str) -> float:
+        return float(np.percentile(ok[c], 90)) if len(ok) else math.nan
+
+    fails = int(df["failure"].notna().sum()) if "failure" in df else 0
+    cov = float(ok["inside"].sum() / ok["total"].sum()) if len(ok) else math.nan
+    cov_id = float(ok["inside_id"].sum() / max(ok["total_id"].sum(), 1)) if len(ok) else math.nan
+    print(f"RESULT draws={len(df)} K1_err_p90={p90('K_1_err'):.4f} tau_err_p90={p90('tau_err'):.4f} "
+          f"Cn_err_p90={p90('C_n_err'):.4f} ci_coverage={cov:.3f} "
+          f"false_identifiable={int(ok['gamma_false'].sum())} fit_failures={fails} "
+          f"K1_within5={float((ok['K_1_err'] < 0.05).mean()):.2f} "
+          f"tau_within15={float((ok['tau_err'] < 0.15).mean()):.2f} "
+          f"Cn_within2={float((ok['C_n_err'] < 0.02).mean()):.2f} "
+          f"ci_coverage_identified={cov_id:.3f} false_identifiable_l={int(ok['l_false'].sum())} "
+          f"tank_Cn_err_max={float(ok['tank_Cn_err'].max()):.4f} "
+          f"validation_worse={int((ok['validation_score'] > 1).sum())}")
+
+
+if __name__ == "__main__":
+    main()
