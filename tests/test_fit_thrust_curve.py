@@ -421,7 +421,8 @@ def test_cli_json_schema(tmp_path):
     assert list(out) == ["thrusters"] and list(out["thrusters"]) == ["1", "2", "3", "4"]
     for i, C in TRUE_C.items():
         entry = out["thrusters"][str(i)]
-        assert {"model", "C_n", "C_n_ci95", "r2", "C_n_fwd_ci95", "C_n_rev_ci95"} == set(entry)
+        assert {"model", "C_n", "C_n_ci95", "r2", "C_n_fwd", "C_n_fwd_ci95", "C_n_rev",
+                "C_n_rev_ci95"} == set(entry)
         assert entry["model"] == "symmetric"
         assert entry["C_n"] == pytest.approx(C, rel=0.01)
     res = runner.invoke(app, [*args, "--asymmetric", "--json"])

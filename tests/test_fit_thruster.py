@@ -1,261 +1,311 @@
-"""Thruster fit (issue 5, items 2, 3, 5, 7): truth recovery on simulator logs, warnings, bad
-input, the bundled sample logs through the CLI.
-
-Every simulated log is made as ``sample_logs/`` is: the controller, the ESC's speed loop and
-the observers use the nominal vehicle file, the plant the true vehicle of
-:func:`auvlog.synth.true_vehicle` (C_n, K_1, K_2, tau and the loss scale off the nominal), and
-the 100 Hz run is point-sampled to a 10 Hz log. docs/fit.md has the per-seed numbers.
-"""
+"""Thruster identification on an unseen vehicle (issue 10): truth inside the intervals,
+held constants propagated, failures held not fatal, the write gate; independent checks of
+the filters (eq. 41 and eqs. 4, 39) against scipy's ODE solver and of the MAP solver against
+the closed-form Gaussian posterior."""
 
 from __future__ import annotations
 
-import json
+import math
 
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import REPO, SCENARIOS
+from fit_draws import short_draw
+from scipy.integrate import solve_ivp
 
 from auvlog.errors import FitError
-from auvlog.fit.thruster import fit_thruster, validate
-from auvlog.sim import simulate
-from auvlog.synth import true_vehicle
+from auvlog.fit import propulsion
+from auvlog.fit.estimation import Param, solve
+from auvlog.fit.propulsion import group_filter
+from auvlog.fit.shaft import shaft_filter
+from auvlog.fit.thruster import fit_thruster, native_rows, validate
+from auvlog.fit.torque import torque_model
+from auvlog.model.params import M_R, M_U, N_UR, X_RR, X_UU, X_WW, pack
 from auvlog.vehicle import load_vehicle
 
-SEEDS = (1, 2, 3)
-MAINS = (1, 2)
-
-
-def point_sampled(frame: pd.DataFrame, factor: int = 10) -> pd.DataFrame:
-    """A 10 Hz log of a 100 Hz run, every channel point-sampled (as ``auvlog synth`` does)."""
-    return frame.iloc[::factor].reset_index(drop=True)
-
-
-def mean_current(frame: pd.DataFrame, factor: int = 10) -> pd.DataFrame:
-    """A 10 Hz log whose current is the mean over each sample interval (an ESC that reports
-    averaged current), stamped at the interval's middle and interpolated to the sample times."""
-    out = point_sampled(frame, factor)
-    N = len(out)
-    for i in range(1, 5):
-        x = frame[f"I_{i}"].to_numpy()
-        x = np.concatenate([x, np.repeat(x[-1:], factor)])[: N * factor]
-        a = x.reshape(N, factor).mean(axis=1)
-        out[f"I_{i}"] = np.concatenate([a[:1], 0.5 * (a[1:] + a[:-1])])
-    return out
+TWO_PI = 2.0 * math.pi
 
 
 @pytest.fixture(scope="module")
-def nominal():
-    return load_vehicle()
+def draw_fit():
+    log, val = short_draw()
+    return log, val, fit_thruster([log.frame], log.draw.known)
 
 
-@pytest.fixture(scope="module")
-def truth(nominal):
-    return true_vehicle(nominal)
+def _truth(log, label):
+    name, _, idx = label.partition("[")
+    t = log.draw.truth_dict()["plant"]
+    return t[name][int(idx[:-1]) - 1] if idx else t[name]
 
 
-@pytest.fixture(scope="module")
-def step_runs(nominal, truth):
-    return {s: simulate(SCENARIOS / "thruster-id-steps.toml", vehicle=nominal, plant=truth,
-                        noise=True, seed=s).frame for s in SEEDS}
+# ----------------------------------------------------------------------------- unseen vehicle
+def test_the_draw_differs_from_the_file_in_K_n_motor_map_and_misalignment(draw_fit):
+    log, _, _ = draw_fit
+    p, k = log.draw.plant, log.draw.known
+    assert max(abs(a / b - 1) for a, b in zip(p.thrusters.K_n, k.thrusters.K_n, strict=True)) > 0.03
+    assert max(abs(a / b - 1) for a, b in zip(p.motor.K_e_Vs_rad, k.motor.K_e_Vs_rad,
+                                               strict=True)) > 0.1
+    assert min(abs(a - b) for a, b in zip(p.misalignment.gamma_rad, k.misalignment.gamma_rad,
+                                           strict=True)) > 0.0
+    assert "V_1" in log.frame.columns and "I_1" not in log.frame.columns
 
 
-@pytest.fixture(scope="module")
-def step_fits(step_runs, nominal):
-    return {s: fit_thruster([point_sampled(f)], nominal, thrusters=MAINS)
-            for s, f in step_runs.items()}
+def test_recovers_the_mains_and_the_truth_is_inside_the_intervals(draw_fit):
+    log, _, fit = draw_fit
+    for i in (1, 2):
+        c = fit.thrusters[i].constants
+        assert c["C_n"].identified and c["C_n"].value == pytest.approx(_truth(log, f"C_n[{i}]"),
+                                                                       rel=0.02)
+        assert c["K_n"].identified and c["K_n"].value == pytest.approx(_truth(log, f"K_n[{i}]"),
+                                                                       rel=0.03)
+    consts = fit.constants()
+    inside = [c.ci95[0] <= _truth(log, k) <= c.ci95[1] for k, c in consts.items()]
+    assert len(consts) == 18 and sum(inside) >= 15, [k for k, ok in zip(consts, inside,
+                                                                         strict=True) if not ok]
+    # every constant not identified keeps the vehicle file's value and the prior's interval
+    for c in consts.values():
+        if not c.identified:
+            assert c.value == c.prior and c.info_ratio == 1.0
 
 
-@pytest.fixture(scope="module")
-def field_log(nominal, truth):
-    r = simulate(SCENARIOS / "field-test-1.toml", vehicle=nominal, plant=truth, noise=True,
-                 seed=1)
-    return point_sampled(r.frame)
+def test_voltage_torque_is_cross_checked_against_the_esc_law(draw_fit):
+    """Voltage with the file's motor map would bias the torque: the map is calibrated
+    against the ESC law, or, where that calibration is non-physical, the law is used; the
+    fit says which."""
+    _, _, fit = draw_fit
+    used = {i: fit.thrusters[i].torque for i in (1, 2, 3, 4)}
+    calibrated = [i for i, t in used.items() if "calibrated against the ESC law" in t]
+    assert calibrated and all({"alpha_file", "alpha_law"} <= set(fit.thrusters[i].torque_check)
+                              for i in calibrated)
+    msgs = [w.message for w in fit.warnings if w.kind == "torque"]
+    assert any("voltage through the vehicle file's motor map would be" in m for m in msgs)
+    for i, t in used.items():
+        if i not in calibrated:
+            assert t.startswith("T_pd through the vehicle file's speed-loop law")
+            assert any(f"thruster {i}:" in m and "used the ESC law" in m for m in msgs)
 
 
-@pytest.fixture(scope="module")
-def field_fit(field_log, nominal):
-    return fit_thruster([field_log], nominal, thrusters=MAINS)
-
-
-def _err(est, truth, name, i):
-    return est.values[name] / getattr(truth.thrusters, name)[i - 1] - 1.0
-
-
-def _covers(est, truth, name, i):
-    lo, hi = est.ci95[name]
-    return lo <= getattr(truth.thrusters, name)[i - 1] <= hi
-
-
-def test_K1_tau_C_n_loss_scale_recovered_from_speed_steps(step_fits, truth):
-    """Thruster 1, three seeds: K_1 within 5 %, tau within 15 %, C_n within 3 %, the loss
-    slope lam1 within 10 %; K_1's interval holds the truth in most seeds."""
-    covered = 0
-    for fit in step_fits.values():
-        e = fit.thrusters[1]
-        assert abs(_err(e, truth, "K_1", 1)) < 0.05
-        assert abs(_err(e, truth, "tau", 1)) < 0.15
-        assert abs(_err(e, truth, "C_n", 1)) < 0.03
-        assert fit.shared["lam1"] == pytest.approx(truth.loss_truth.lam1, rel=0.10)
-        covered += _covers(e, truth, "K_1", 1)
-    assert covered >= 2
-
-
-def test_K2_not_identifiable_from_point_sampled_torque(step_fits, nominal):
-    """A 10 Hz sample of the ESC's torque misses the nine ticks between samples (0.2-1 N m of
-    chatter against a loss torque K_2 Delta of 0.02 N m): K_2 is held, with a warning."""
-    for fit in step_fits.values():
-        for i in MAINS:
-            e = fit.thrusters[i]
-            assert "K_2" in e.held
-            assert e.values["K_2"] == nominal.thrusters.K_2[i - 1]
-        held = [w for w in fit.warnings if w.kind == "held"]
-        assert {w.params[0] for w in held} == {"K_2[1]", "K_2[2]"}
-
-
-def test_K2_recovered_with_interval_mean_current(step_runs, nominal, truth):
-    """With the current averaged over each sample interval, K_2 of thruster 1 is within 15 %
-    in every seed and inside its interval in most (tau's interval is too narrow, docs/fit.md)."""
-    covered = 0
-    for f in step_runs.values():
-        fit = fit_thruster([mean_current(f)], nominal, thrusters=MAINS)
-        e = fit.thrusters[1]
-        assert "K_2" not in e.held
-        assert abs(_err(e, truth, "K_2", 1)) < 0.15
-        assert abs(_err(e, truth, "K_1", 1)) < 0.05
-        assert abs(_err(e, truth, "tau", 1)) < 0.15
-        covered += _covers(e, truth, "K_2", 1) and _covers(e, truth, "K_1", 1)
-    assert covered >= 2
-
-
-def test_K1_recovered_from_field_log(field_fit, truth, nominal):
-    for i in MAINS:
-        e = field_fit.thrusters[i]
-        assert abs(_err(e, truth, "K_1", i)) < 0.05
-        # it moved from the nominal value towards the truth
-        true = truth.thrusters.K_1[i - 1]
-        assert abs(e.values["K_1"] - true) < abs(nominal.thrusters.K_1[i - 1] - true)
-
-
-def test_identifiability_warning_fires_on_cruise_log(field_fit):
-    """In steady cruise C_n and the bollard loss lam0 only appear as C_n (1 - lam0 - lam1 |u|):
-    a correlation warning names them; K_2 is held."""
-    corr = [w for w in field_fit.warnings if w.kind == "correlation"]
-    assert any({"C_n[1]", "lam0"} <= set(w.params) or {"C_n[2]", "lam0"} <= set(w.params)
-               or {"lam0", "lam1"} <= set(w.params) for w in corr)
-    assert any(w.kind == "held" and w.params[0].startswith("K_2") for w in field_fit.warnings)
-    g = field_fit.groups["surge"]
-    np.testing.assert_allclose(np.diag(g.correlation), 1.0)
-    assert g.correlation.shape == (len(g.params), len(g.params))
-
-
-def test_torque_from_the_motor_law_without_current(field_log, nominal, truth):
-    """Without current, Q_m is the vehicle file's speed-loop law at the logged speed: it is
-    exactly the ESC's torque, so the fit is the same."""
-    log = field_log.drop(columns=[f"{p}_{i}" for p in ("I", "V", "Q_m") for i in range(1, 5)])
-    fit = fit_thruster([log], nominal, thrusters=(1,))
-    assert "motor law" in fit.groups["surge"].input
-    assert abs(_err(fit.thrusters[1], truth, "K_1", 1)) < 0.05
-
-
-def test_validate_scores_fitted_against_nominal(field_fit, field_log):
-    val = validate(field_fit, [field_log])
-    assert set(val) == {"fitted", "nominal", "improvement"}
-    assert val["fitted"]["u"] < val["nominal"]["u"]
-    assert val["fitted"]["u"] < 0.02
-
-
-def test_fitted_vehicle_roundtrip(field_fit, tmp_path):
+def test_validation_and_the_fitted_vehicle(draw_fit, tmp_path):
+    log, val, fit = draw_fit
+    v = validate(fit, [val.frame])
+    assert set(v["fitted"]) >= {"u", "r", "w", "q", "n_1", "n_2"}
+    assert v["score"] < 1.0 and not v["worse"]
+    fv = fit.fitted_vehicle({"note": "test"})
+    for i, e in fit.thrusters.items():
+        for name, c in e.constants.items():
+            expect = c.value if c.identified else getattr(log.draw.known.thrusters, name)[i - 1]
+            assert getattr(fv.thrusters, name)[i - 1] == pytest.approx(expect)
     from auvlog.vehicle import write_vehicle
 
-    veh = field_fit.fitted_vehicle({"thruster_fit": {"note": "test"}})
-    path = write_vehicle(veh, tmp_path / "fitted.toml")
-    back = load_vehicle(path)
-    assert back.thrusters.K_1[0] == pytest.approx(field_fit.thrusters[1].values["K_1"])
-    assert back.loss_truth.lam1 == pytest.approx(field_fit.shared["lam1"])
-    assert back.provenance["thruster_fit"]["note"] == "test"
+    assert load_vehicle(write_vehicle(fv, tmp_path / "v.toml")).thrusters.C_n == fv.thrusters.C_n
 
 
-def test_never_spinning_thruster_is_an_error(field_log, nominal):
-    bad = field_log.copy()
-    bad["n_1"] = 0.0
-    with pytest.raises(FitError, match="never spins"):
-        fit_thruster([bad], nominal, thrusters=(1,))
+def test_a_failing_group_is_held_and_the_other_goes_on(draw_fit, monkeypatch):
+    log, _, _ = draw_fit
+    real = propulsion.fit_group
+
+    def broken(spec, *a, **k):
+        if spec.name == "vertical":
+            raise FitError("simulated failure")
+        return real(spec, *a, **k)
+
+    monkeypatch.setattr(propulsion, "fit_group", broken)
+    fit = fit_thruster([log.frame.iloc[:900]], log.draw.known, fit=("C_n", "tau", "lam0",
+                                                                     "lam1"))
+    assert any(w.kind == "failed" and "vertical group" in w.message for w in fit.warnings)
+    assert fit.thrusters[1].constants["C_n"].identified
+    for i in (3, 4):
+        c = fit.thrusters[i].constants["C_n"]
+        assert not c.identified and c.note == "vertical group failed"
 
 
-def test_runoff_is_an_error(field_log, nominal):
-    bad = field_log.copy()
-    bad["I_1"] = -bad["I_1"]  # current with the wrong sign convention
-    bad["I_2"] = -bad["I_2"]
-    with pytest.raises(FitError, match=r"ran off|non-physical"):
-        fit_thruster([bad], nominal, thrusters=MAINS, fit=("K_1", "tau"))
+def test_a_thruster_that_never_spins_is_held(draw_fit):
+    log, _, _ = draw_fit
+    fr = log.frame.iloc[:900].copy()
+    fr["n_2"] = 0.0
+    fit = fit_thruster([fr], log.draw.known, thrusters=(1, 2), fit=("K_1", "K_n"))
+    assert any(w.kind == "spin" for w in fit.warnings)
+    assert fit.thrusters[2].constants["K_1"].note == "never spins"
 
 
-def test_unknown_parameter_and_torque_source(field_log, nominal):
+def test_bad_selection_is_an_error(draw_fit):
+    log, _, _ = draw_fit
     with pytest.raises(FitError, match="cannot fit"):
-        fit_thruster([field_log], nominal, fit=("K_9",))
-    with pytest.raises(FitError, match="torque source"):
-        fit_thruster([field_log], nominal, torque="pwm")
+        fit_thruster([log.frame], log.draw.known, fit=("bogus",))
+    with pytest.raises(FitError, match="unknown torque source"):
+        fit_thruster([log.frame], log.draw.known, torque="psychic")
+    with pytest.raises(FitError, match="need >= 20"):
+        fit_thruster([log.frame.iloc[:5]], log.draw.known)
 
 
-# ----------------------------------------------------------------------------- sample logs
-@pytest.fixture(scope="module")
-def sample_parquet(tmp_path_factory):
-    from auvlog.ingest import ingest_to_parquet
-
-    d = tmp_path_factory.mktemp("sample")
-    logs = REPO / "sample_logs"
-    ingest_to_parquet(logs / "field-test-1.csv", d / "ft1.parquet",
-                      mapping=logs / "field-test-1.map.toml")
-    ingest_to_parquet(logs / "field-test-2.mcap", d / "ft2.parquet",
-                      mapping=logs / "field-test-2.map.toml")
-    return d
-
-
-@pytest.fixture(scope="module")
-def sample_cli(sample_parquet):
+# ----------------------------------------------------------------------------- CLI gate
+def _cli(tmp_path, draw_fit, monkeypatch, worse):
     from typer.testing import CliRunner
 
+    import auvlog_cli.fit_thruster as cmd
+    from auvlog.table import write_table
+    from auvlog.vehicle import write_vehicle
     from auvlog_cli.app import app
 
-    out = sample_parquet / "fitted.toml"
-    res = CliRunner().invoke(app, [
-        "fit", "thruster", str(sample_parquet / "ft1.parquet"),
-        "--vehicle", str(REPO / "vehicles" / "auv-r.toml"),
-        "--validate", str(sample_parquet / "ft2.parquet"),
-        "--write-vehicle", str(out), "--json"])
+    log, val, fit = draw_fit
+    p = write_table(log.frame, tmp_path / "log.parquet")
+    q = write_table(val.frame, tmp_path / "val.parquet")
+    veh = write_vehicle(log.draw.known, tmp_path / "known.toml")
+    monkeypatch.setattr(cmd, "fit_thruster", lambda *a, **k: fit)
+    monkeypatch.setattr(cmd, "validate", lambda *a, **k: {
+        "fitted": {"u": 1.0}, "nominal": {"u": 0.9}, "ratio": {"u": 1.1}, "score": 1.1,
+        "worse": worse})
+    out = tmp_path / "fitted.toml"
+    args = ["fit", "thruster", str(p), "--vehicle", str(veh), "--validate", str(q),
+            "--write-vehicle", str(out)]
+    return CliRunner(), app, args, out
+
+
+def test_cli_refuses_a_fit_that_validates_worse(tmp_path, draw_fit, monkeypatch):
+    runner, app, args, out = _cli(tmp_path, draw_fit, monkeypatch, worse=True)
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--force" in lines[0] and "Traceback" not in res.output
+    assert not out.exists()
+    res = runner.invoke(app, [*args, "--force"])
     assert res.exit_code == 0, res.output
-    return json.loads(res.stdout), out
+    prov = load_vehicle(out).provenance["thruster_fit"]
+    assert prov["validation"]["forced"] is True and prov["written"]
 
 
-def test_sample_logs_fit_recovers_main_thrusters(sample_cli):
-    """Fit on field test 1, validate on field test 2 (docs/fit.md has the table)."""
-    out, _ = sample_cli
-    truth = json.loads((REPO / "sample_logs" / "truth.json").read_text())["constants"]
-    t1, t2 = out["thrusters"]["1"], out["thrusters"]["2"]
-    assert t1["K1"] == pytest.approx(truth["K_1"][0], rel=0.05)
-    assert t1["tau"] == pytest.approx(truth["tau"][0], rel=0.15)
-    assert t2["tau"] == pytest.approx(truth["tau"][1], rel=0.15)
-    for i, t in ((0, t1), (1, t2)):
-        assert t["C_n"] == pytest.approx(truth["C_n"][i], rel=0.03)
-        assert t["K2_held"]
-    assert out["shared"]["lam1"] == pytest.approx(truth["lam1"], rel=0.15)
-    # the verticals chatter about zero: flagged, not trusted
-    flagged = {w["params"][0] for w in out["warnings"] if w["kind"] == "prediction"}
-    assert {"n_3", "n_4"} <= flagged
-    val = out["validation"]
-    assert val["fitted"]["u"] < val["nominal"]["u"]
+def test_cli_bad_prior_is_one_line(tmp_path, draw_fit, monkeypatch):
+    runner, app, args, out = _cli(tmp_path, draw_fit, monkeypatch, worse=False)
+    res = runner.invoke(app, [*args, "--prior", "K_9_rel=0.2"])
+    assert res.exit_code == 2 and "unknown prior 'K_9_rel'" in res.stderr
+    assert not out.exists()
 
 
-def test_sample_logs_fitted_vehicle_file(sample_cli):
-    _, path = sample_cli
-    veh = load_vehicle(path)
-    prov = veh.provenance["thruster_fit"]
-    assert len(prov["source_sha256"][0]) == 64
-    assert veh.thrusters.tau[0] != load_vehicle().thrusters.tau[0]
-    # the flagged verticals keep the vehicle file's constants
-    nominal = load_vehicle().thrusters
-    assert veh.thrusters.K_1[2:] == nominal.K_1[2:] and veh.thrusters.C_n[2:] == nominal.C_n[2:]
-    assert len(prov["not_written"]) == 2
-    r = simulate(SCENARIOS / "field-test-1.toml", vehicle=path, duration_s=5)
-    assert len(r.frame) > 0
+# ----------------------------------------------------------------------------- independent checks
+def test_shaft_filter_without_updates_is_eq41_integrated_by_scipy():
+    """q = 0 and no measurements: the filter is an open-loop simulation of eq. (41) with the
+    ESC law clipped at the limit; compare with solve_ivp."""
+    K1, Kn, J, K2, k, lim = 0.03, 0.12, 0.16, 0.0073, 5.0, 4.0
+    t = np.linspace(0.0, 6.0, 61)
+    nr = 1.5 + np.sin(t)
+    a = K1 * nr * np.abs(nr) + TWO_PI * Kn * nr + k * nr
+    delta = 0.3 + 0.1 * t
+    y = np.full(t.size, np.nan)
+    y[0] = 0.0
+    e, s, n, p = (np.empty(t.size) for _ in range(4))
+    shaft_filter(t, y, a, np.full(t.size, -k), lim, delta, np.array([K1, Kn, J, K2]), 0.0, 1.0,
+                 0.01, e, s, n, p)
+
+    def f(tt, x):
+        aa, dd = np.interp(tt, t, a), np.interp(tt, t, delta)
+        Q = np.clip(aa - k * x[0], -lim, lim)
+        return [(Q - K1 * x[0] * abs(x[0]) - K2 * dd - TWO_PI * Kn * x[0]) / (TWO_PI * J)]
+
+    ref = solve_ivp(f, (0, 6), [0.0], t_eval=t, rtol=1e-9, atol=1e-11, max_step=0.01).y[0]
+    assert np.max(np.abs(n - ref)) < 1e-5
+
+
+def test_group_filter_without_updates_is_eqs_4_39_integrated_by_scipy():
+    v = load_vehicle()
+    arr = pack(v)
+    C, tau, lam0, lam1 = np.array([0.9, 0.8, 0.85, 0.95]), np.array([3.0, 4.0, 2.0, 5.0]), 0.03, 0.12
+    t = np.linspace(0.0, 20.0, 201)
+    n = np.column_stack([2.0 + 0.5 * np.sin(0.3 * t), 1.8 + 0.4 * np.cos(0.2 * t),
+                         0.3 * np.sin(t), -0.2 * np.ones(t.size)])
+    exo = np.zeros((t.size, 6))
+    exo[0, 0] = 0.5
+    exo[:, 2] = 0.01
+    exo[:, 5] = 0.02
+    kf = np.array([[0.0, 1e6], [0.0, 1e6]])  # no process noise, measurements ignored
+    e, s, loss = np.empty((t.size, 2)), np.empty((t.size, 2)), np.empty((t.size, 4))
+    exo_nan = exo.copy()
+    exo_nan[1:, 0] = np.nan
+    exo_nan[1:, 4] = np.nan
+    group_filter(0, 4, t, exo_nan, n, C, tau, lam0, lam1, arr.HD, arr.P, kf, 0.05, e, s, loss)
+    P, HD = arr.P, arr.HD
+
+    def f(tt, x):
+        u, r, D = x[0], x[1], np.asarray(x[2:])
+        nn = np.array([np.interp(tt, t, n[:, i]) for i in range(4)])
+        F0 = C * nn * np.abs(nn)
+        F = F0 - D
+        # eq. (4) surge and yaw with v = q = 0, w = 0.01 (X_uu, X_rr, X_ww; N_ur), eq. (39)
+        du = (P[X_UU] * u * u + P[X_RR] * r * r + P[X_WW] * 0.01 ** 2 + HD[0] @ F) / P[M_U]
+        dr = (P[N_UR] * u * r + HD[4] @ F) / P[M_R]
+        dD = ((lam0 + lam1 * abs(u)) * F0 - D) / tau
+        return [du, dr, *dD]
+
+    x0 = [0.5, 0.0, *((lam0 + lam1 * 0.5) * C * n[0] * np.abs(n[0]))]
+    ref = solve_ivp(f, (0, 20), x0, t_eval=t, rtol=1e-9, atol=1e-11, max_step=0.01)
+    # the loss depends on the simulated u through lam1 |u|: both integrations agree
+    assert np.max(np.abs(loss - ref.y[2:].T)) < 1e-5
+    assert np.all(np.isnan(e[1:]))  # no measurement, no innovation
+
+
+def test_map_solver_matches_the_closed_form_gaussian_posterior():
+    """Linear data y = X theta + noise, Gaussian prior: the posterior mean and covariance are
+    closed form; the held constant's propagation adds S Sigma_h S^T exactly."""
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(400, 2))
+    xh = rng.normal(size=400)
+    theta, h = np.array([1.5, -0.7]), 0.3
+    y = X @ theta + xh * h + rng.normal(size=400)
+    params = [Param("a", 1.0, 2.0, False), Param("b", 0.0, 2.0, False)]
+    held = [Param("h", 0.3, 0.1, False)]
+    est = solve(lambda th: y - X @ th - xh * 0.3, params, held=held,
+                data_held=lambda th, hh: y - X @ th - xh * hh[0], held_cov=np.array([[0.01]]),
+                max_nfev=50)
+    r = y - X @ est.values - xh * 0.3
+    w = max(float(r @ r) / (400 - 2), 1.0) * est.tau_int
+    info = X.T @ X / w + np.diag([0.25, 0.25])
+    mean = np.linalg.solve(info, X.T @ (y - xh * 0.3) / w + np.array([0.25, 0.0]))
+    assert est.values == pytest.approx(mean, rel=1e-4, abs=1e-6)
+    S = -np.linalg.solve(info, X.T @ xh[:, None] / w)
+    cov = np.linalg.inv(info) + S @ S.T * 0.01
+    assert est.cov_z == pytest.approx(cov, rel=1e-3)
+
+
+# ----------------------------------------------------------------------------- data handling
+def test_native_rows_of_a_resampled_multirate_log():
+    """A 10 Hz thruster topic on a 20 Hz grid: interpolated n on odd rows between the
+    samples, the held T_pd changing one row after each sample."""
+    rng = np.random.default_rng(1)
+    N = 400
+    n10 = 1.0 + 0.05 * rng.normal(size=N // 2)
+    T10 = rng.normal(size=N // 2)
+    n = np.empty(N)
+    n[1::2] = n10
+    n[2::2] = 0.5 * (n10[:-1] + n10[1:])
+    n[0] = n10[0]
+    T = np.empty(N)
+    T[0::2] = np.concatenate([[0.0], T10[:-1]])
+    T[1::2] = T10
+    T[2::2] = T10[:-1]
+    fr = pd.DataFrame({"t": np.arange(N) * 0.05, "n_1": n, "T_pd_1": T})
+    rows, shift = native_rows(fr, 1)
+    assert rows[0] == 1 and np.all(np.diff(rows) == 2)
+    assert np.allclose(fr["n_1"].to_numpy()[rows], n10)
+    assert np.allclose(T[np.minimum(rows + shift, N - 1)][:-1], T10[:-1])
+
+
+def test_torque_calibration_against_the_law_removes_the_errors_in_variables_bias():
+    """The ESC reads its own sensor; the logged speed's noise is in the regressor. The IV
+    calibration of K_t recovers it; plain least squares on the logged speed would not."""
+    v = load_vehicle()
+    rng = np.random.default_rng(3)
+    N = 6000
+    t = np.arange(N) * 0.1
+    n_true = 1.5 + 0.8 * np.sin(0.05 * t) + 0.3 * np.sin(0.31 * t)
+    T = 0.87 * n_true * np.abs(n_true) * (1 + 0.02 * rng.normal(size=N))
+    nr = np.sign(T) * np.sqrt(np.abs(T) / 0.87)
+    L = 0.03 * nr * np.abs(nr) + TWO_PI * 0.1167 * nr + 5.0 * nr
+    Q = L - 5.0 * (n_true + 0.02 * rng.normal(size=N))
+    Kt = 0.42
+    tm = torque_model(t, n_true + 0.05 * rng.normal(size=N), v, 0, source="current", T_pd=T,
+                      current=Q / Kt)
+    assert tm.check["K_t_law"] == pytest.approx(Kt, rel=0.01)
+    assert "calibrated against the ESC law" in tm.text
+    n_log = n_true + 0.05 * rng.normal(size=N)
+    y = L - 5.0 * n_log
+    ols = float((Q / Kt) @ y / ((Q / Kt) @ (Q / Kt)))
+    assert abs(ols / Kt - 1) > 3 * abs(tm.check["K_t_law"] / Kt - 1)

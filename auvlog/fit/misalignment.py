@@ -424,7 +424,7 @@ def motion_columns(frames: list[pd.DataFrame], vehicle: Vehicle, priors: Priors 
     segs, _ = segments_from_frames(frames, notes)
     msgs: list[str] = []
     state, results, _, _ = fit_groups(segs, vehicle, priors, ("C_n", "tau", "lam0", "lam1"),
-                                      ["horizontal", "vertical"], msgs)
+                                      ["horizontal", "vertical"], msgs, repeat=False)
     notes += msgs
     G = state.HD[ROWS, :].copy()
     info = np.zeros((16, 16))

@@ -307,7 +307,7 @@ class GroupModel:
 
         z0 = np.log(np.maximum(np.concatenate([self.kf[:, 0], self.kf[:, 1]]), 1e-300))
         sol = optimize.minimize(nll, z0, method="Nelder-Mead",
-                                options={"xatol": 0.1, "fatol": 1.0, "maxfev": 80})
+                                options={"xatol": 0.1, "fatol": 1.0, "maxfev": 50})
         zz = sol.x if sol.fun <= nll(z0) else z0
         # a measurement variance below 1 % of the robust noise estimate is a degenerate
         # optimum (the process noise takes everything): keep R at that floor
@@ -527,17 +527,20 @@ def _update_state(state: PropulsionState, est: Estimate) -> None:
 
 
 def fit_groups(segs: list[Segment], vehicle: Vehicle, priors: Priors, fit: tuple[str, ...],
-               groups: list[str], warnings: list[str]
+               groups: list[str], warnings: list[str], *, repeat: bool = True
                ) -> tuple[PropulsionState, dict[str, GroupResult], dict[str, str], int]:
-    """The stage: the groups in order horizontal, vertical, horizontal (as selected), the
-    loss scale fitted in the first; a constant not identified is held at the prior and its
-    group refitted once; a group whose fit fails keeps the prior (a message in
-    ``warnings``) and the others go on. ``fit``: which of C_n, tau, lam0, lam1 to fit.
-    Returns the final state, the group results, the failures and the model evaluations."""
+    """The stage: the groups in order horizontal, vertical, horizontal (as selected; the
+    second horizontal pass only with ``repeat``), the loss scale fitted in the first; a group
+    whose fit fails keeps the prior (a message in ``warnings``) and the others go on. The
+    constants are estimated jointly; the caller reports those not identified at the prior.
+    ``fit``: which of C_n, tau, lam0, lam1 to fit. Returns the final state, the group
+    results, the failures and the model evaluations."""
     P = pack(vehicle).P
     prior = initial_state(vehicle, priors)
     state = initial_state(vehicle, priors)
-    order = ["horizontal", "vertical", "horizontal"] if len(groups) == 2 else list(groups)
+    order = list(groups)
+    if repeat and len(groups) == 2:
+        order = ["horizontal", "vertical", "horizontal"]
     results: dict[str, GroupResult] = {}
     failed: dict[str, str] = {}
     nfev = 0
@@ -545,7 +548,6 @@ def fit_groups(segs: list[Segment], vehicle: Vehicle, priors: Priors, fit: tuple
     kfs: dict[str, np.ndarray] = {}
     for g in order:
         spec = GROUP_SPECS[g]
-        own = [f"{p}[{i + 1}]" for i in spec.members for p in ("C_n", "tau") if p in fit]
         fit_lam = g == lam_group and any(p in fit for p in SHARED)
         hold = {f"{p}[{i + 1}]" for i in spec.members for p in ("C_n", "tau") if p not in fit}
         hold |= {p for p in SHARED if p not in fit}
@@ -554,12 +556,6 @@ def fit_groups(segs: list[Segment], vehicle: Vehicle, priors: Priors, fit: tuple
                             tune=g not in kfs, kf=kfs.get(g))
             nfev += res.estimate.nfev
             kfs[g] = res.kf
-            weak = {q.name for j, q in enumerate(res.estimate.params)
-                    if q.name in [*own, *SHARED] and not res.estimate.identified[j]}
-            if weak:
-                res = fit_group(spec, segs, P, prior, state, priors, fit_lam=fit_lam,
-                                hold=hold | weak, tune=False, kf=res.kf)
-                nfev += res.estimate.nfev
         except (FitError, np.linalg.LinAlgError, FloatingPointError, ValueError) as err:
             failed[g] = str(err)
             warnings.append(f"{g} group: the fit failed ({err}); its constants keep the "

@@ -408,6 +408,8 @@ def fit_thruster(
             c = Constant(q.name, float(est.values[j]), est.ci95(j), q.prior,
                          bool(est.identified[j]), float(est.info_ratio[j]),
                          float(est.held_share[j]) if est.held_share.size else 0.0)
+            if not c.identified and not q.name.startswith("H_Delta"):
+                continue  # reported below at the prior
             if q.name.startswith("H_Delta"):
                 wrench[q.name] = c
             elif q.name in SHARED:
@@ -450,8 +452,6 @@ def fit_thruster(
                 res_s = fit_shaft(ssegs, tm.lim, prior_vals, priors, shaft_fit,
                                   cal_cov=tm.cal_cov)
                 nfev += res_s.estimate.nfev
-                weak = [q.name for j, q in enumerate(res_s.estimate.params)
-                        if not res_s.estimate.identified[j]]
                 if res_s.step_ratio > PREDICT_WARN:
                     warnings.append(FitWarning(
                         "prediction", (f"n_{i}",), res_s.step_ratio,
@@ -459,12 +459,6 @@ def fit_thruster(
                         f"have, moves n_{i} by {100 * res_s.step_ratio:.0f}% of its RMS per "
                         "sample (a thruster chattering about zero): its shaft constants are "
                         "not identified"))
-                    weak = list(shaft_fit)
-                elif weak and len(weak) < len(shaft_fit):
-                    keep = tuple(p for p in shaft_fit if p not in weak)
-                    res_s = fit_shaft(ssegs, tm.lim, prior_vals, priors, keep,
-                                      cal_cov=tm.cal_cov)
-                    nfev += res_s.estimate.nfev
             except (FitError, np.linalg.LinAlgError, FloatingPointError, ValueError) as err:
                 reason = f"fit failed ({err})"
                 warnings.append(FitWarning("failed", (f"shaft {i}",), math.nan,

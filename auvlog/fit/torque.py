@@ -118,6 +118,13 @@ def _law_map(V: np.ndarray, a: np.ndarray, g: float, lim: float, n_log: np.ndarr
     return _iv(V[rows], X, IV_LAG)
 
 
+def _law_model(law: tuple[np.ndarray, float, float], N: int, notes: list[str]) -> TorqueModel:
+    a, g, lim = law
+    return TorqueModel("law", a, np.full(N, g), lim, np.zeros((2, 2)),
+                       "T_pd through the vehicle file's speed-loop law at the filter's speed",
+                       notes=notes)
+
+
 def torque_model(t: np.ndarray, n_log: np.ndarray, vehicle: Vehicle, i: int, *,
                  source: str = "auto", T_pd: np.ndarray | None = None,
                  current: np.ndarray | None = None, voltage: np.ndarray | None = None,
@@ -132,7 +139,8 @@ def torque_model(t: np.ndarray, n_log: np.ndarray, vehicle: Vehicle, i: int, *,
     mo = vehicle.motor
     Ke_file, Ra_file = float(mo.K_e_Vs_rad[i]), float(mo.R_a_ohm[i])
     law = law_affine(T_pd, vehicle, i) if T_pd is not None else None
-    if source == "auto":
+    auto = source == "auto"
+    if auto:
         order = [s for s, have in (("current", current is not None),
                                    ("voltage", voltage is not None and law is not None),
                                    ("law", law is not None), ("voltage", voltage is not None),
@@ -149,9 +157,7 @@ def torque_model(t: np.ndarray, n_log: np.ndarray, vehicle: Vehicle, i: int, *,
     if source == "law":
         if law is None:
             raise FitError(f"thruster {i + 1}: the ESC law needs T_pd_{i + 1}", field=f"T_pd_{i + 1}")
-        a, g, lim = law
-        return TorqueModel("law", a, np.full(N, g), lim, np.zeros((2, 2)),
-                           "T_pd through the vehicle file's speed-loop law at the filter's speed")
+        return _law_model(law, N, notes)
     if source == "Q_m":
         if Q_m is None:
             raise FitError(f"thruster {i + 1}: no channel Q_m_{i + 1}", field=f"Q_m_{i + 1}")
@@ -217,10 +223,18 @@ def torque_model(t: np.ndarray, n_log: np.ndarray, vehicle: Vehicle, i: int, *,
                     alpha, beta = float(b[0]), float(b[1])
                     ab_cov = cov
                     how = "the motor map calibrated against the ESC law"
+                elif auto:
+                    notes.append(f"thruster {i + 1}: the law calibration of the motor map is "
+                                 "non-physical; used the ESC law instead of the voltage")
+                    return _law_model(law, N, notes)
                 else:
                     notes.append(f"thruster {i + 1}: the law calibration of the motor map is "
                                  "non-physical; kept the vehicle file's map")
             except FitError as err:
+                if auto:
+                    notes.append(f"thruster {i + 1}: no calibration of the motor map against "
+                                 f"the law ({err}); used the ESC law instead of the voltage")
+                    return _law_model(law, N, notes)
                 notes.append(f"thruster {i + 1}: no calibration against the law ({err})")
         # a = V / alpha, g = -beta / alpha: s = -d alpha / alpha, dg = beta d alpha / alpha^2
         # - d beta / alpha (first order)
