@@ -42,3 +42,11 @@ def vehicle():
     from auvlog.vehicle import load_vehicle
 
     return load_vehicle()
+
+
+def stderr_lines(text: str) -> list[str]:
+    """The lines a command printed on stderr, less the one-off "compiling numba kernels"
+    notice a cold cache adds (it is information, not an error line)."""
+    from auvlog_cli.app import COMPILING
+
+    return [ln for ln in text.strip().splitlines() if ln != COMPILING]

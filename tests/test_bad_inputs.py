@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from conftest import REPO
+from conftest import REPO, stderr_lines
 from mcap.writer import Writer
 from typer.testing import CliRunner
 
@@ -629,7 +629,7 @@ def check_one_line_error(res, file: str | None, field: str) -> str:
     """Exit 2, one ``error:`` line on stderr naming ``file`` and ``field``, no traceback."""
     assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
     assert res.exit_code == 2, (res.exit_code, res.stdout[-500:], res.stderr[-500:])
-    lines = res.stderr.splitlines()
+    lines = stderr_lines(res.stderr)
     assert len(lines) == 1, lines
     line = lines[0]
     assert line.startswith("error: "), line

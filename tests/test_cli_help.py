@@ -7,6 +7,7 @@ import re
 
 import pytest
 import typer.main
+from conftest import stderr_lines
 from typer.testing import CliRunner
 
 from auvlog import __version__
@@ -90,5 +91,5 @@ def test_usage_errors_are_one_line_exit_2():
     ]:
         res = runner.invoke(app, args)
         assert res.exit_code == 2, (args, res.output)
-        lines = res.stderr.strip().splitlines()
+        lines = stderr_lines(res.stderr)
         assert len(lines) == 1 and lines[0].startswith("error: ") and expected in lines[0], lines

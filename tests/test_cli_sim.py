@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import REPO, SCENARIOS
+from conftest import REPO, SCENARIOS, stderr_lines
 from typer.testing import CliRunner
 
 from auvlog.compare import RUNS, compare
@@ -136,7 +136,7 @@ def test_bad_inputs_give_one_line_and_exit_2(tmp_path):
         res = runner.invoke(app, args)
         assert res.exit_code == 2, (args, res.output)
         assert "Traceback" not in res.output
-        assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert len(stderr_lines(res.stderr)) == 1, res.stderr
     assert not (tmp_path / "o.parquet").exists()
 
 

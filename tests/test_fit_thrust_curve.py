@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import needs
+from conftest import needs, stderr_lines
 from scipy import stats
 from typer.testing import CliRunner
 
@@ -505,7 +505,7 @@ def test_cli_bad_input_exits_2_without_output(tmp_path, frame, extra, pattern):
         ["fit", "thrust-curve", str(p), *extra, "--write-vehicle", str(out), "--plot", str(fig)],
     )
     assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
+    lines = stderr_lines(res.stderr)
     assert len(lines) == 1 and lines[0].startswith(f"error: {p}: ")
     assert pattern in lines[0]
     assert "Traceback" not in res.output and res.stdout == ""

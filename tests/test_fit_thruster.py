@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import stderr_lines
 from fit_draws import short_draw
 from scipy.integrate import solve_ivp
 
@@ -165,7 +166,7 @@ def test_cli_refuses_a_fit_that_validates_worse(tmp_path, draw_fit, monkeypatch)
     runner, app, args, out = _cli(tmp_path, draw_fit, monkeypatch, worse=True)
     res = runner.invoke(app, args)
     assert res.exit_code == 2
-    lines = res.stderr.strip().splitlines()
+    lines = stderr_lines(res.stderr)
     assert len(lines) == 1 and "--force" in lines[0] and "Traceback" not in res.output
     assert not out.exists()
     res = runner.invoke(app, [*args, "--force"])

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import stderr_lines
 from test_ingest_csv import START, fake_frame
 from typer.testing import CliRunner
 
@@ -100,7 +101,7 @@ def test_bad_input_is_one_line_exit_2_no_output(logs, tmp_path):
         out = tmp_path / f"{name.replace(' ', '_')}.parquet"
         res = runner.invoke(app, ["ingest", *argv, "--out", str(out)])
         assert res.exit_code == 2, (name, res.output)
-        lines = res.stderr.strip().splitlines()
+        lines = stderr_lines(res.stderr)
         assert len(lines) == 1 and lines[0].startswith("error: "), (name, res.stderr)
         assert expected in lines[0], (name, lines[0])
         assert "Traceback" not in res.output, name

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import require
+from conftest import require, stderr_lines
 from typer.testing import CliRunner
 
 from auvlog.errors import AuvlogError, LogFormatError, MappingError, QualityError
@@ -232,7 +232,7 @@ def test_truncated_copies_fail_in_one_line_with_exit_2(real, tmp_path):
                      ["info", str(cut)]):
             res = runner.invoke(app, argv)
             assert res.exit_code == 2, res.output
-            lines = res.stderr.strip().splitlines()
+            lines = stderr_lines(res.stderr)
             assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
             assert expected in lines[0] and cut.name in lines[0]
             assert "Traceback" not in res.output and not out.exists()

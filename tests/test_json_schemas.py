@@ -7,7 +7,7 @@ import json
 import re
 
 import pytest
-from conftest import REPO
+from conftest import REPO, stderr_lines
 from typer.testing import CliRunner
 
 from auvlog.table import read_table, write_table
@@ -130,7 +130,7 @@ def test_itae_without_setpoints_is_an_error(tables, tmp_path):
     bare = write_table(frame[["t", "u", "psi"]], tmp_path / "bare.parquet")
     res = runner.invoke(app, ["itae", str(bare), "--json"])
     assert res.exit_code == 2 and res.stdout == ""
-    assert "no set-point" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert "no set-point" in res.stderr and len(stderr_lines(res.stderr)) == 1
 
 
 def test_export(tables):

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import stderr_lines
 from mcap.writer import Writer
 from test_ingest_mavlink import REAL, _dataflash
 from test_json_schemas import check
@@ -23,7 +24,7 @@ runner = CliRunner()
 def _one_line_error(args, expected):
     res = runner.invoke(app, args)
     assert res.exit_code == 2, res.output
-    lines = res.stderr.strip().splitlines()
+    lines = stderr_lines(res.stderr)
     assert len(lines) == 1 and expected in lines[0], lines
 
 

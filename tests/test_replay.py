@@ -13,6 +13,7 @@ import sys
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import stderr_lines
 
 from auvlog.errors import LogFormatError, MissingChannelError
 from auvlog.fit.misalignment import fit_misalignment, true_map
@@ -276,7 +277,7 @@ def test_cli_replay(tmp_path, vehicle):
     r = CliRunner().invoke(app, ["replay", str(bad), "--vehicle", "vehicles/auv-r.toml",
                                  "--out", str(out)])
     assert r.exit_code == 2
-    assert "n_2" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert "n_2" in r.stderr and len(stderr_lines(r.stderr)) == 1
 
 
 def test_library_does_not_import_typer():
