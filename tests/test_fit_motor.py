@@ -92,3 +92,51 @@ def test_on_sample_log_instrumental_variables(sample_log):
     ls = fit_motor(sample_log, 1, method="ls")
     assert not ls.R_a_ci95[0] <= 1.0 <= ls.R_a_ci95[1]
     assert abs(ls.R_a - 1.0) > abs(fit_motor(sample_log, 1).R_a - 1.0)
+
+
+# ----------------------------------------------------------------------------- fit motor
+def _tank_csv(tmp_path, seed=11):
+    from auvlog.harness import draw, tank_series
+    from auvlog.synth_writers import write_tank_csv
+
+    d = draw(seed)
+    return d, write_tank_csv(tank_series(d, hold_s=4.0), tmp_path / "tank.csv")[0]
+
+
+def test_cli_fit_motor_from_a_tank_series_writes_the_motor_map(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from auvlog.vehicle import load_vehicle
+    from auvlog_cli.app import app
+
+    d, path = _tank_csv(tmp_path)
+    out = tmp_path / "v.toml"
+    res = CliRunner().invoke(app, ["fit", "motor", str(path), "--json", "--write-vehicle",
+                                   str(out)])
+    assert res.exit_code == 0, res.output
+    fits = json.loads(res.stdout)["thrusters"]
+    truth = d.plant.motor
+    for k, f in fits.items():
+        i = int(k) - 1
+        assert f["R_a"] == pytest.approx(truth.R_a_ohm[i], rel=0.01)
+        assert f["K_e"] == pytest.approx(truth.K_e_Vs_rad[i], rel=0.01)
+    v = load_vehicle(out)
+    assert v.motor.K_e_Vs_rad == pytest.approx(tuple(fits[str(i)]["K_e"] for i in range(1, 5)))
+    assert "motor_map" in v.provenance
+
+
+def test_cli_fit_motor_without_current_is_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from auvlog_cli.app import app
+
+    p = tmp_path / "t.csv"
+    pd.DataFrame({"thruster": 1, "rpm": [60.0, 120.0, 180.0], "thrust": [1.0, 4.0, 9.0]}).to_csv(
+        p, index=False)
+    out = tmp_path / "v.toml"
+    res = CliRunner().invoke(app, ["fit", "motor", str(p), "--write-vehicle", str(out)])
+    assert res.exit_code == 2
+    assert len(res.stderr.strip().splitlines()) == 1 and "voltage and current" in res.stderr
+    assert not out.exists()

@@ -435,8 +435,8 @@ def fit_thrust_curve(
     ``F_sd`` (N, per-row thrust standard deviation, gives w = 1/F_sd^2), ``excluded``
     (bool: rows a reader flagged, e.g. a zeroed dead band; counted in ``n_excluded``) and
     ``t`` (s): a time series, reduced first to its steady holds
-    (:func:`auvlog.fit.tank.steady_holds`). Rows with non-finite n or F are excluded and
-    counted.
+    (:func:`auvlog.fit.tank.steady_holds`; without such holds the rows are independent
+    points). Rows with non-finite n or F are excluded and counted.
 
     ``asymmetric``: the headline is eq. (38) per direction (default: one C_n; the
     per-direction fit is reported either way when both directions have the steps).
@@ -462,8 +462,11 @@ def fit_thrust_curve(
     if "t" in data.columns and "F_sd" not in data.columns:
         from auvlog.fit.tank import steady_holds
 
-        data = steady_holds(data, source=source)
-        holds = data.attrs["holds"]
+        try:
+            data = steady_holds(data, source=source)
+            holds = data.attrs["holds"]
+        except FitError:
+            data = data.drop(columns="t")  # no holds of >= 5 samples: independent points
     n_all = pd.to_numeric(data["n"], errors="coerce").to_numpy(dtype=float)
     F_all = pd.to_numeric(data["F"], errors="coerce").to_numpy(dtype=float)
     keep = np.isfinite(n_all) & np.isfinite(F_all)

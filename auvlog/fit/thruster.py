@@ -417,9 +417,6 @@ def fit_thruster(
             else:
                 name, i = q.name.split("[")
                 consts[int(i[:-1])][name] = c
-        for q in res.held:
-            if q.name in SHARED and q.name not in shared:
-                shared[q.name] = _prior_constant(q.name, q.prior, q.sd, False, "held")
     for g in groups:
         spec = GROUP_SPECS[g]
         for i in spec.members:

@@ -74,7 +74,7 @@ def _iv(y: np.ndarray, X: np.ndarray, lag: int) -> tuple[np.ndarray, np.ndarray]
     Z = X[:-lag]
     Xc, yc = X[lag:], y[lag:]
     ZX = Z.T @ Xc
-    if np.linalg.cond(ZX) > 1e10:
+    if Xc.shape[0] < 20 or not np.all(np.isfinite(ZX)) or np.linalg.cond(ZX) > 1e10:
         raise FitError("the instruments do not determine the calibration", field="torque")
     b = np.linalg.solve(ZX, Z.T @ yc)
     res = yc - Xc @ b
@@ -84,9 +84,11 @@ def _iv(y: np.ndarray, X: np.ndarray, lag: int) -> tuple[np.ndarray, np.ndarray]
     return b, cov
 
 
-def _unclipped(a: np.ndarray, g: float, lim: float, n_log: np.ndarray) -> np.ndarray:
-    """Rows (and their ``IV_LAG`` predecessors) where the law is well inside its limit."""
-    ok = np.isfinite(a) & np.isfinite(n_log)
+def _unclipped(a: np.ndarray, g: float, lim: float, n_log: np.ndarray, other: np.ndarray
+               ) -> np.ndarray:
+    """Rows where the law is well inside its limit and every channel is finite, as are
+    those of their ``IV_LAG`` predecessors."""
+    ok = np.isfinite(a) & np.isfinite(n_log) & np.isfinite(other)
     if lim > 0:
         ok &= np.abs(a + g * n_log) < 0.9 * lim
     keep = ok.copy()
@@ -99,7 +101,7 @@ def _unclipped(a: np.ndarray, g: float, lim: float, n_log: np.ndarray) -> np.nda
 def _law_Kt(I: np.ndarray, a: np.ndarray, g: float, lim: float, n_log: np.ndarray
             ) -> tuple[float, float]:
     """K_t [N m/A] and its sd from K_t I = L - k n_log (IV; unclipped rows)."""
-    keep = _unclipped(a, g, lim, n_log) & np.isfinite(I)
+    keep = _unclipped(a, g, lim, n_log, I)
     idx = np.flatnonzero(keep)
     rows = np.unique(np.concatenate([idx - k for k in range(IV_LAG + 1)]))
     y = (a + g * n_log)[rows]
@@ -111,7 +113,7 @@ def _law_Kt(I: np.ndarray, a: np.ndarray, g: float, lim: float, n_log: np.ndarra
 def _law_map(V: np.ndarray, a: np.ndarray, g: float, lim: float, n_log: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
     """(alpha, beta) and covariance from V = alpha (L - k n_log) + beta n_log (IV)."""
-    keep = _unclipped(a, g, lim, n_log) & np.isfinite(V)
+    keep = _unclipped(a, g, lim, n_log, V)
     idx = np.flatnonzero(keep)
     rows = np.unique(np.concatenate([idx - k for k in range(IV_LAG + 1)]))
     X = np.column_stack([(a + g * n_log)[rows], n_log[rows]])
