@@ -3,8 +3,9 @@
 ``time_thrust_curve()``: the thrust-curve fit (eq. 38, all four candidate models, AICc) on a
 realistic tank dataset: 4 thrusters x 201 PWM steps (1100-1900 us by 4 us, as in the Blue
 Robotics T200 tables) x 20 logged samples per step = 16,080 rows, noise 0.05 N + 2 % of |F|.
-``time_thruster_fit()``: the thruster fit (eqs. 39, 41, 4) on a 600 s, 10 Hz log, all four
-thrusters (target: under 10 s on a 2-core machine). The script ends with the line
+``time_thruster_fit()``: the thruster fit (eqs. 4, 9, 38, 39, 41; docs/fit.md) on a 600 s,
+10 Hz log, all four thrusters (target: under 10 s on a 2-core machine). Accuracy on unseen
+vehicles is ``bench_fit_draws.py``. The script ends with the line
 ``RESULT thrust_curve_s=<s> thruster_fit_s=<s> evaluations=<n>``.
 """
 
@@ -52,7 +53,7 @@ def time_thrust_curve(repeats: int = 3) -> float:
 
 def time_thruster_fit() -> tuple[float, int]:
     """Seconds and model evaluations of :func:`auvlog.fit.thruster.fit_thruster` (all 4
-    thrusters; the default constants K_1, K_2, tau, C_n per thruster and the loss scale
+    thrusters; the default constants C_n, tau, K_1, K_n per thruster and the loss scale
     lam0, lam1) on a 600 s, 10 Hz field-test-1 log made as ``sample_logs/`` is: nominal
     vehicle file in the controller and the ESC, the true vehicle of
     :func:`auvlog.synth.true_vehicle` in the plant, every channel point-sampled to 10 Hz.
