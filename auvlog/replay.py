@@ -40,10 +40,14 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from auvlog.errors import LogFormatError, MissingChannelError
-from auvlog.model.params import C_N, D_PROP, K_E, K_Q, K_T, MOTOR_LAW, R_A, ModelArrays, pack
-from auvlog.model.thruster import motor_torque
+from auvlog.errors import MissingChannelError
+from auvlog.model.params import C_N, pack
 from auvlog.observers.gain import gain_gains, gain_observer_step
+from auvlog.observers.inputs import (
+    check_time,
+    gain_inputs,
+    missing,
+)
 from auvlog.observers.td import TD_STATE, td_gains, td_observer_step
 from auvlog.vehicle import Vehicle
 
@@ -52,8 +56,6 @@ T4 = (1, 2, 3, 4)
 TD_NEEDS = ("t", "u", "v", "w", "q", "r", "theta", "psi", "X", "Z", "M", "N")
 """Channels the TD observers (29)-(32) read."""
 MEASURED = ("u", "v", "w", "q", "r", "x", "y", "z", "theta", "psi")
-Q_M_MOTOR_LAW = "motor law from T_pd"
-Q_M_MOTOR_CONSTANTS = "voltage/current via motor constants"
 
 UNITS: dict[str, str] = {
     "t": "s",
@@ -171,87 +173,6 @@ def _finite_rows(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> np.
     return ok
 
 
-def _missing(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> list[str]:
-    return [c for c in names if c not in frame.columns]
-
-
-def gain_inputs(frame: pd.DataFrame, vehicle: Vehicle, arrays: ModelArrays,
-                q_m: str = "auto") -> tuple[np.ndarray, np.ndarray, str, list[str]]:
-    """The gain observers' thrust input, parameter array, Q_m source and channels used.
-
-    ``q_m``: "auto" (T_pd if logged, else current, else voltage), "motor-law" or
-    "motor-constants". Raises :class:`MissingChannelError` naming what is missing.
-    """
-    n_cols = [f"n_{i}" for i in T4]
-    tpd = [f"T_pd_{i}" for i in T4]
-    cur = [f"I_{i}" for i in T4]
-    volt = [f"V_{i}" for i in T4]
-    miss_n = _missing(frame, n_cols)
-    if miss_n:
-        raise MissingChannelError(
-            f"missing channels {', '.join(miss_n)}: the gain observers (eq. 43, thrust loss "
-            "loss_hat_i, delivered thrust F_hat_i) need the shaft speeds n_1..n_4; "
-            "use --only td to run the disturbance observers alone", field="n")
-    have_tpd = not _missing(frame, tpd)
-    have_cur = not _missing(frame, cur)
-    have_volt = not _missing(frame, volt)
-    if q_m == "auto":
-        q_m = "motor-law" if have_tpd else "motor-constants"
-    if q_m == "motor-law":
-        if not have_tpd:
-            raise MissingChannelError(
-                f"missing channels {', '.join(_missing(frame, tpd))}: the gain observers' "
-                "motor law (Q_m from commanded thrust) needs T_pd_1..T_pd_4", field="T_pd")
-        return (np.ascontiguousarray(frame[tpd].to_numpy(dtype=float)), arrays.P,
-                Q_M_MOTOR_LAW, tpd + n_cols)
-    if q_m != "motor-constants":
-        raise ValueError(f"q_m must be auto, motor-law or motor-constants, got {q_m!r}")
-    if not (have_cur or have_volt):
-        raise MissingChannelError(
-            "missing channels T_pd_1..T_pd_4 and I_1..I_4 and V_1..V_4: the gain observers "
-            "(thrust loss) need the motor command moment Q_m, from commanded thrust (motor "
-            "law) or from current/voltage (motor constants)", field="T_pd")
-    TH = arrays.TH
-    nn = frame[n_cols].to_numpy(dtype=float)
-    if have_cur:
-        # DC motor: Q_m = K_t I, K_t = K_e (SI)
-        Q = frame[cur].to_numpy(dtype=float) * TH[K_E]
-        used = cur + n_cols
-    else:
-        # DC motor: I = (V - K_e 2 pi n) / R_a, Q_m = K_t I
-        Q = TH[K_E] * (frame[volt].to_numpy(dtype=float) - TH[K_E] * TWO_PI * nn) / TH[R_A]
-        used = volt + n_cols
-    # drive the kernel through eq. (42): Q_m = D K_Q / K_T * T_equiv
-    T_equiv = Q * TH[K_T] / (TH[D_PROP] * TH[K_Q])
-    Pg = arrays.P.copy()
-    Pg[MOTOR_LAW] = 1.0
-    return np.ascontiguousarray(T_equiv), Pg, Q_M_MOTOR_CONSTANTS, used
-
-
-@njit(cache=True)
-def _motor_law_rows(T, Nm, P, TH, out):
-    """out[k, i] = motor_torque(T[k, i], Nm[k, i]): the ESC's torque at the measured speed."""
-    for k in range(T.shape[0]):
-        for i in range(4):
-            out[k, i] = motor_torque(T[k, i], Nm[k, i], P, TH, i)
-
-
-def motor_torque_rows(frame: pd.DataFrame, vehicle: Vehicle, q_m: str = "auto",
-                      arrays: ModelArrays | None = None) -> tuple[np.ndarray, str, list[str]]:
-    """Motor command moment Q_m (N m) per row and thruster, its source and channels used.
-
-    Motor law: Q_m = motor_torque(T_pd, n) at the logged speed, held until the next row
-    (a digital ESC, as the simulator's closed loop); motor constants: from current or
-    voltage (module docstring). NaN where a channel is missing in a row.
-    """
-    arrays = arrays or pack(vehicle, misalignment=False, loss=False)
-    T, Pg, source, used = gain_inputs(frame, vehicle, arrays, q_m)
-    Nm = np.ascontiguousarray(frame[[f"n_{i}" for i in T4]].to_numpy(dtype=float))
-    Q = np.empty_like(T)
-    _motor_law_rows(T, Nm, Pg, arrays.TH, Q)
-    return Q, source, used
-
-
 def _rmse(frame: pd.DataFrame, est: pd.DataFrame, skip_s: float) -> dict[str, float]:
     seg = est["segment"].to_numpy()
     t = est["t"].to_numpy()
@@ -291,19 +212,6 @@ def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
     left = frame.assign(t=frame["t"].astype(float))
     right = truth[["t", *cols]].astype(float).sort_values("t")
     return pd.merge_asof(left, right, on="t", direction="nearest", tolerance=0.5 * dt)
-
-
-def check_time(t: np.ndarray) -> None:
-    """Times must be finite and strictly increasing (s)."""
-    if t.size == 0:
-        raise LogFormatError("log has no rows", field="t")
-    if not np.all(np.isfinite(t)):
-        raise LogFormatError("non-finite times", field="t")
-    d = np.diff(t)
-    if d.size and not np.all(d > 0):
-        k = int(np.argmax(d <= 0)) + 1
-        raise LogFormatError(f"times must increase strictly (row {k}: t = {t[k]!r} after "
-                             f"{t[k - 1]!r})", field="t")
 
 
 # ----------------------------------------------------------------------------- replay
@@ -353,7 +261,7 @@ def replay(
     if "t" not in frame.columns:
         raise MissingChannelError("missing channel t: every estimate needs the time", field="t")
     if run_td:
-        miss = _missing(frame, TD_NEEDS)
+        miss = missing(frame, TD_NEEDS)
         if miss:
             hint = "" if only == "td" else "; use --only gain to run the gain observers alone"
             raise MissingChannelError(

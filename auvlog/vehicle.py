@@ -99,6 +99,24 @@ class Thrusters:
 
 
 @dataclass(frozen=True)
+class Esc:
+    """The constants programmed into the ESC's speed loop, per thruster (``[esc]``).
+
+    The motor law n_r = sgn(T) sqrt(|T| / C_n), Q_m = K_1 n_r|n_r| + 2 pi K_n n_r +
+    k_speed (n_r - n) runs with these, while ``[thrusters]`` describes the shaft and
+    propeller as they are (eqs. 38, 41). Each key defaults to the ``[thrusters]`` value;
+    k_speed and torque_limit_Nm stay in ``[thrusters]``.
+    """
+
+    C_n: tuple[float, ...]
+    K_1: tuple[float, ...]
+    K_n: tuple[float, ...]
+
+
+ESC_CHECKS = {"C_n": "positive", "K_1": "nonneg", "K_n": "nonneg"}
+
+
+@dataclass(frozen=True)
 class Motor:
     """DC-motor model per thruster: I = Q_m / K_t, V = R_a I + K_e 2 pi n (K_t = K_e)."""
 
@@ -191,6 +209,8 @@ class Vehicle:
     loss_truth: LossTruth
     control: Control
     observers: Observers
+    esc: Esc | None = None
+    """``[esc]``; None: the ESC runs the ``[thrusters]`` constants."""
     description: str = ""
     provenance: dict[str, Any] = field(default_factory=dict)
     source: str = ""
@@ -205,6 +225,16 @@ class Vehicle:
             else:
                 changes[name] = dataclasses.replace(current, **values)
         return dataclasses.replace(self, **changes)
+
+    def esc_constants(self) -> Esc:
+        """The ESC's motor-law constants (``[esc]``, else those of ``[thrusters]``)."""
+        t = self.thrusters
+        return self.esc or Esc(C_n=t.C_n, K_1=t.K_1, K_n=t.K_n)
+
+    def esc_vehicle(self) -> Vehicle:
+        """This vehicle with the ESC's constants in ``thrusters`` (for the motor law)."""
+        e = self.esc_constants()
+        return self.with_values(thrusters={"C_n": e.C_n, "K_1": e.K_1, "K_n": e.K_n})
 
     def without_misalignment(self) -> Vehicle:
         """The same vehicle with gamma_i = 0 and l_i = 0 (H_Delta == H)."""
@@ -270,13 +300,32 @@ def _build(cls: type, table: Any, path: str, prefix: str) -> Any:
     return cls(**kwargs)
 
 
+def _esc(table: Any, thrusters: Thrusters, path: str) -> Esc:
+    """``[esc]``: optional C_n, K_1, K_n (4 each), defaulting to ``[thrusters]``."""
+    if not isinstance(table, dict):
+        raise VehicleFileError("expected a table", path=path, field="esc")
+    for unknown in sorted(set(table) - set(ESC_CHECKS)):
+        raise VehicleFileError("unknown key (typo?)", path=path, field=f"esc.{unknown}")
+    values: dict[str, tuple[float, ...]] = {}
+    for key, check in ESC_CHECKS.items():
+        value = table.get(key, getattr(thrusters, key))
+        if not isinstance(value, list | tuple) or len(value) != 4:
+            raise VehicleFileError(f"expected a list of 4 numbers, got {value!r}", path=path,
+                                   field=f"esc.{key}")
+        values[key] = tuple(_check_number(x, check, f"esc.{key}[{i}]", path)
+                            for i, x in enumerate(value))
+    return Esc(**values)
+
+
 def vehicle_from_dict(data: dict[str, Any], path: str = "<vehicle>") -> Vehicle:
     """Validate a parsed vehicle table (see :func:`load_vehicle`)."""
     fmt = data.get("format")
     if fmt != FORMAT:
         raise VehicleFileError(f"expected format = {FORMAT!r}, got {fmt!r}", path=path, field="format")
-    body = {k: v for k, v in data.items() if k != "format"}
+    body = {k: v for k, v in data.items() if k not in ("format", "esc")}
     vehicle = _build(Vehicle, {**body, "source": str(path)}, str(path), "")
+    if "esc" in data:
+        vehicle = dataclasses.replace(vehicle, esc=_esc(data["esc"], vehicle.thrusters, path))
     if vehicle.thrusters.motor_law not in _ALLOWED_MOTOR_LAWS:
         raise VehicleFileError(
             f"expected one of {_ALLOWED_MOTOR_LAWS}, got {vehicle.thrusters.motor_law!r}",
@@ -346,7 +395,7 @@ def vehicle_to_toml(vehicle: Vehicle) -> str:
         value = getattr(vehicle, f.name)
         if f.name in ("name", "description", "source"):
             continue
-        if f.name == "provenance" and not value:
+        if (f.name == "provenance" and not value) or value is None:
             continue
         _emit_table(f.name, value, lines)
     return "\n".join(lines) + "\n"

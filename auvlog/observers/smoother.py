@@ -1,44 +1,48 @@
 """Offline thrust-loss smoother: forward extended Kalman filter + RTS backward pass.
 
-State (17), on a uniform grid of step ``h`` (bins of the log, default 0.1 s):
+State (41), on a uniform grid of step ``h`` (bins of the log, default 0.1 s)::
 
-    x = [u, w, q, r, n_1..n_4, Delta_1..Delta_4, b_X, b_Z, b_M, b_N, 1]
+    x = [u, w, q, r, n_1..n_4, Delta_1..Delta_4, c_1..c_4, b_Q1..b_Q4,
+         dH (rows X, Z, M, N x thrusters 1..4), b_X, b_Z, b_M, b_N, 1]
 
-(m/s, rad/s, rev/s, N, N / N m, -). The continuous model couples
+(m/s, rad/s, rev/s, N, -, N m, -, N / N m, -). What the smoother estimates is the paper's
+thrust loss Delta_T of eqs. (38), (9) *relative to the vehicle file's C_n*: the deficit
+D_i = C_n n_i|n_i| - F_i between the thrust the file predicts and the thrust delivered.
+On a real vehicle that deficit is the loss plus any error of the file's C_n (and of the
+allocation column's scale): to the vehicle's motion and to the shaft a C_n error and a
+loss proportional to thrust are the same thing, so no lake log separates them
+(docs/replay.md). It is split into a thrust-proportional part c_i (constant) and a
+dynamic part Delta_i, the first-order process (39):
 
-- the vehicle dynamics (4) in surge, heave, pitch and yaw, driven by the *delivered* thrust
-  F'_i = C_n n_i|n_i| - Delta_i (eqs. 38, 9) through an allocation matrix ``H_a`` (eq. 10,
-  ``T' = H_a F'``; by default the vehicle file's misaligned H_Delta, eqs. 7-8), plus a
-  slowly wandering wrench bias b (random walk: currents, model error)::
+    D_i = c_i C_n n_i|n_i| + Delta_i,    F_i = C_n n_i|n_i| (1 - c_i) - Delta_i
 
-      m_u du/dt = m_u f_1 + (H_a F')_X + b_X     (and w, q, r alike; f_i = free_accel)
+The continuous model couples
 
-- each thruster's shaft dynamics (41), with the motor law evaluated on the *state* speed
-  (speed loop: Q_m = A(T_pd) + S n, A and S from :func:`auvlog.model.thruster.motor_torque`;
-  so the noise of the measured n does not enter Q_m as it does in the gain observer)::
+- the vehicle dynamics (4) in surge, heave, pitch and yaw (nominal terms from
+  ``free_accel``), driven by F through the allocation H_a + dH (eq. 10; H_a the file's
+  H_Delta, eqs. 7-8; dH the unknown error of the file's misalignment, constant, with the
+  prior covariance that misalignment angles and offsets of ``SmootherPrior`` give through
+  the Jacobian of eqs. 7-8), plus optional random-walk wrench biases b;
+- each shaft (41) with the ESC's motor law on the *state* speed, saturated:
+  Q_m = clip(A - k_speed n, +-Q_lim), A = K_1e n_r|n_r| + 2 pi K_ne n_r + k_speed n_r
+  (the ESC's constants, ``[esc]``; zero slope while clipped), plus a random-walk torque
+  bias b_Q (the plant's K_1, K_n, J_m and the ESC's own speed sensor differ from the
+  file's)::
 
-      2 pi J_m dn_i/dt = Q_m,i - K_1 n_i|n_i| - K_2 Delta_i - 2 pi K_n n_i
+      2 pi J_m dn_i/dt = Q_m,i + b_Q,i - K_1 n_i|n_i| - K_2 Delta_i - 2 pi K_n n_i
 
-- the loss as the first-order process (39): dDelta_i/dt = -Delta_i / tau_i + w_i.
+- dDelta_i/dt = -Delta_i / tau_i + w_i (39).
 
 v and theta enter (4) as measured (exogenous) values. Measurements: bin means of u, w, q,
 r, n_1..n_4 (whichever are logged). The trailing constant state 1 carries the affine part
-of the linearized transition, so that filterpy's linear ``rts_smoother`` reproduces the EKF
-predicted means exactly (its row/column of P stay zero; its Q entry is then irrelevant).
+of the linearized transition, so the linear RTS recursion reproduces the EKF predicted
+means exactly (its row/column of P stay zero).
 
-Equivalence used (justified in docs/replay.md): the forward EKF is a compiled kernel
-(scalar sequential updates, R diagonal), the backward pass is
-:meth:`filterpy.kalman.KalmanFilter.rts_smoother` on the stored (x, P, Phi, Q); a test
-checks the kernel's update against filterpy's ``KalmanFilter.update``.
-
-Noise from the data: measurement variances from the white-noise floor of each channel *on
-the smoother's grid* (second differences of the bin means: var(y_{k+1} - 2 y_k + y_{k-1}) / 6,
-robust MAD form). Estimating it after binning counts averaging correctly and also when the rows
-are not independent samples (a 10 Hz topic interpolated onto a 20 Hz time base: the raw rows'
-floor, divided by the rows per bin, would be several times too confident); process noise
-of the loss (w in 39) chosen by maximum likelihood of the forward filter's innovations over
-a log-spaced grid; the other process noises are fixed small densities (docs/replay.md),
-overridable.
+Noise from the data: measurement variances from the white-noise floor of each channel on
+the grid; each shaft's torque noise and torque-bias walk by maximum likelihood of a
+shaft-only filter's innovations; the loss noise q_Delta by maximum likelihood of the full
+filter's innovations, separately for the mains (u, r channels) and the verticals (w, q).
+Every estimate then passes a consistency test (NIS per channel) before it is trusted.
 """
 
 from __future__ import annotations
@@ -49,10 +53,10 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from filterpy.kalman import KalmanFilter
 from numba import njit
 
 from auvlog.errors import MissingChannelError
+from auvlog.model.allocation import misaligned_allocation_matrix
 from auvlog.model.dynamics import free_accel
 from auvlog.model.params import (
     C_N,
@@ -66,56 +70,106 @@ from auvlog.model.params import (
     M_U,
     M_W,
     TAU,
+    TORQUE_LIMIT,
     pack,
 )
-from auvlog.model.thruster import motor_torque
-from auvlog.vehicle import Vehicle
+from auvlog.observers.inputs import (
+    InputIssue,
+    check_inputs,
+    check_time,
+    esc_arrays,
+    loss_truth,
+    missing,
+    motor_torque_rows,
+)
+from auvlog.vehicle import Misalignment, Vehicle
 
 TWO_PI = 2.0 * math.pi
-NX = 17
-I_N, I_D, I_B, I_ONE = 4, 8, 12, 16
+NX = 41
+NA = 12
+"""States with dynamics (u, w, q, r, n_i, Delta_i); the rest are constant or random walks."""
+I_N, I_D, I_C, I_Q, I_H, I_B, I_ONE = 4, 8, 12, 16, 20, 36, 40
+H_ROWS = (0, 2, 3, 4)
+"""Rows X, Z, M, N of H (eq. 6) that the surge, heave, pitch and yaw equations use."""
 MEAS = ("u", "w", "q", "r", "n_1", "n_2", "n_3", "n_4")
-STATE = ("u", "w", "q", "r", *(f"n_{i}" for i in range(1, 5)),
-         *(f"loss_{i}" for i in range(1, 5)), "b_X", "b_Z", "b_M", "b_N", "one")
 T4 = (1, 2, 3, 4)
+GROUP_CHANNELS = ((0, 3), (1, 2))
+"""Vehicle channels that see the mains (u, r) and the verticals (w, q)."""
+GROUP_OF = (0, 0, 1, 1)
 UNITS = {
     **{f"loss_smooth_{i}": "N" for i in T4},
     **{f"loss_smooth_std_{i}": "N" for i in T4},
     **{f"F_smooth_{i}": "N" for i in T4},
+    **{f"F_smooth_std_{i}": "N" for i in T4},
     **{f"n_smooth_{i}": "rev/s" for i in T4},
     "b_X_smooth": "N", "b_Z_smooth": "N", "b_M_smooth": "N*m", "b_N_smooth": "N*m",
 }
-LOSS_Q_GRID = (1e-4, 1e-3, 1e-2, 3e-2, 1e-1, 3e-1, 1.0)
+SCALE_Q_GRID = (1e-8, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
+"""Candidate random-walk densities (1/s) of the thrust-proportional fraction c_i."""
+LOSS_Q_GRID = (1e-7, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
 """Candidate loss process-noise densities q_Delta (N^2/s) for the likelihood search."""
+TORQUE_Q_GRID = (1e-8, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
+"""Candidate white shaft-torque noise densities (N^2 m^2 s)."""
+TORQUE_BIAS_Q_GRID = (1e-8, 1e-6, 1e-4, 1e-2)
+"""Candidate torque-bias random-walk densities (N^2 m^2 / s)."""
+ALLOCATION_ERROR = {"estimate": "", "mixed": "ZM", "consider": "XZMN"}
+"""Rows of dH carried as Schmidt (consider) states, per ``allocation_error`` setting: their
+uncertainty enters every covariance, their mean stays at the file's value."""
+NIS_MAX = 2.0
+"""A channel whose mean normalized innovation squared exceeds this fails the consistency test."""
+EDGE_INFLATION = 2.0
+"""Band factor of an estimate whose likelihood optimum lies on the edge of its grid."""
 
 
 @dataclass
 class SmootherNoise:
     """Continuous process-noise densities and measurement variances.
 
-    q_force [N^2/s] unmodelled force (X, Z) and [N^2 m^2/s] moment (M, N) per DOF;
-    q_torque [N^2 m^2/s] shaft torque model error; q_loss [N^2/s] the w of eq. (39);
-    q_bias [N^2/s] wrench-bias random walk; r [unit^2] per-sample measurement variances
-    of u, w, q, r, n_1..n_4 (white-noise floor of the raw channels).
+    q_force [N^2/s] unmodelled force (X, Z) and [N^2 m^2/s] moment (M, N); q_torque
+    [N^2 m^2 s] white shaft-torque noise and q_torque_bias [N^2 m^2/s] torque-bias walk per
+    thruster; q_loss [N^2/s] the w of eq. (39) per thruster; q_bias [N^2/s] wrench-bias
+    walk; r [unit^2] measurement variances of the bin means of u, w, q, r, n_1..n_4.
     """
 
     q_force: tuple[float, float, float, float] = (0.05, 0.05, 0.01, 0.01)
-    q_torque: float = 1e-6
-    q_loss: float = 0.01
+    q_torque: tuple[float, ...] = (1e-4,) * 4
+    q_torque_bias: tuple[float, ...] = (1e-6,) * 4
+    q_loss: tuple[float, ...] = (0.01,) * 4
     q_bias: float = 1e-4
-    r: tuple[float, ...] = (1e-6,) * 8
+    q_scale: tuple[float, ...] = (0.0,) * 4
+    r: tuple[float, ...] = (math.nan,) * 8
+
+
+@dataclass(frozen=True)
+class SmootherPrior:
+    """Prior std of the constant unknowns (what the team does not know about the file).
+
+    thrust_scale [-] of c_i (C_n error, loss proportional to thrust, column scale);
+    torque_bias_Nm [N m] initial b_Q; gamma_rad [rad] and l_m [m] of each misalignment
+    angle and offset of eqs. (7)-(8) around the file's values (0 and 0: the file's
+    H_Delta is taken as exact).
+    """
+
+    thrust_scale: float = 0.2
+    torque_bias_Nm: float = 0.1
+    gamma_rad: float = 0.05
+    l_m: float = 0.03
 
 
 @dataclass
 class Observability:
-    """Per-thruster observability of the loss (see :func:`observability`)."""
+    """Per-thruster verdict on the loss estimate (see docs/replay.md, 'Verdict')."""
 
     prior_std_N: list[float]
     posterior_std_N: list[float]
-    shaft_sensitivity: list[float]
+    estimate_rms_N: list[float]
     shaft_resolution_N: list[float]
-    vehicle_sensitivity: list[float]
+    nis: list[float]
+    q_loss: list[float]
+    ml_edge: list[bool]
+    band_inflation: list[float]
     trusted: list[bool]
+    reasons: list[list[str]]
     notes: list[str]
 
     def to_dict(self) -> dict[str, Any]:
@@ -130,23 +184,28 @@ class SmootherResult:
     units: dict[str, str]
     noise: SmootherNoise
     observability: Observability
-    log_likelihood: dict[float, float]
+    log_likelihood: dict[str, dict[float, float]]
+    input_issues: list[InputIssue] = field(default_factory=list)
+    parameters: dict[str, tuple[float, float]] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
 
-    def rmse_against(self, log: pd.DataFrame, segment: np.ndarray, t: np.ndarray,
-                     skip_s: float) -> dict[str, float]:
-        """RMSE of loss_smooth_i / F_smooth_i against loss_true_i / F_i, settled rows."""
+    def rmse_against(self, log: pd.DataFrame, vehicle: Vehicle, segment: np.ndarray,
+                     t: np.ndarray, skip_s: float) -> dict[str, float]:
+        """RMSE of loss_smooth_i against the loss truth (:func:`~auvlog.observers.inputs.
+        loss_truth`) and of F_smooth_i against F_i, on rows ``skip_s`` after each segment start."""
         settled = segment >= 0
         for s in np.unique(segment[segment >= 0]):
             m = segment == s
             settled &= ~(m & (t < t[m][0] + skip_s))
         out: dict[str, float] = {}
         for i in T4:
-            for est, truth in ((f"loss_smooth_{i}", f"loss_true_{i}"),
-                               (f"F_smooth_{i}", f"F_{i}")):
-                if truth in log.columns:
-                    err = self.frame[est].to_numpy() - log[truth].to_numpy(dtype=float)
+            truths = {f"loss_smooth_{i}": loss_truth(log, vehicle, i)[0],
+                      f"F_smooth_{i}": log[f"F_{i}"].to_numpy(dtype=float)
+                      if f"F_{i}" in log.columns else None}
+            for est, truth in truths.items():
+                if truth is not None:
+                    err = self.frame[est].to_numpy() - truth
                     ok = settled & np.isfinite(err)
                     if ok.any():
                         out[est] = float(np.sqrt(np.mean(err[ok] ** 2)))
@@ -155,164 +214,399 @@ class SmootherResult:
 
 # ----------------------------------------------------------------------------- kernels
 @njit(cache=True)
-def _rhs(x, A, S, v, theta, P, TH, HA, f, out):
-    """Continuous model (4), (38), (41), (39) on the state; ``out`` (17,)."""
-    u, w, q, r = x[0], x[1], x[2], x[3]
-    free_accel(u, v, w, q, r, theta, P, f)
-    tX = 0.0
-    tZ = 0.0
-    tM = 0.0
-    tN = 0.0
+def _rhs(x, A0, KS, LIM, v, theta, P, TH, HA, f, out):
+    """Continuous model (4), (38), (41), (39) on the state; ``out`` (NX,)."""
+    free_accel(x[0], v, x[1], x[2], x[3], theta, P, f)
+    for a in range(NX):
+        out[a] = 0.0
     for i in range(4):
         n = x[I_N + i]
-        # eqs. (38), (9): delivered thrust
-        F = TH[C_N, i] * n * abs(n) - x[I_D + i]
-        tX += HA[0, i] * F
-        tZ += HA[2, i] * F
-        tM += HA[3, i] * F
-        tN += HA[4, i] * F
-        # eq. (41) with Q_m = A + S n (motor law on the state speed)
-        out[I_N + i] = (A[i] + S[i] * n - TH[K_1, i] * n * abs(n) - TH[K_2, i] * x[I_D + i]
+        g = TH[C_N, i] * n * abs(n)
+        # eqs. (38), (9): delivered thrust, file's C_n, deficit c g + Delta
+        F = g * (1.0 - x[I_C + i]) - x[I_D + i]
+        for a in range(4):
+            out[a] += (HA[H_ROWS[a], i] + x[I_H + 4 * a + i]) * F
+        # the ESC's motor law on the state speed, saturated
+        Q = A0[i] - KS[i] * n
+        if LIM[i] > 0.0:
+            Q = min(max(Q, -LIM[i]), LIM[i])
+        # eq. (41) with the torque bias
+        out[I_N + i] = (Q + x[I_Q + i] - TH[K_1, i] * n * abs(n) - TH[K_2, i] * x[I_D + i]
                         - TWO_PI * TH[K_N, i] * n) / (TWO_PI * TH[J_M, i])
         # eq. (39)
         out[I_D + i] = -x[I_D + i] / TH[TAU, i]
     # eq. (4) with the delivered wrench and the bias
-    out[0] = f[0] + (tX + x[I_B]) / P[M_U]
-    out[1] = f[2] + (tZ + x[I_B + 1]) / P[M_W]
-    out[2] = f[3] + (tM + x[I_B + 2]) / P[M_Q]
-    out[3] = f[4] + (tN + x[I_B + 3]) / P[M_R]
-    for j in range(4):
-        out[I_B + j] = 0.0
-    out[I_ONE] = 0.0
+    out[0] = f[0] + (out[0] + x[I_B]) / P[M_U]
+    out[1] = f[2] + (out[1] + x[I_B + 1]) / P[M_W]
+    out[2] = f[3] + (out[2] + x[I_B + 2]) / P[M_Q]
+    out[3] = f[4] + (out[3] + x[I_B + 3]) / P[M_R]
 
 
 @njit(cache=True)
-def _jacobian(x, A, S, v, theta, P, TH, HA, f, f2, J):
-    """df/dx of :func:`_rhs` (17, 17): analytic thruster part, finite-difference (4)."""
-    for a in range(NX):
+def _jacobian(x, A0, KS, LIM, v, theta, P, TH, HA, f, f2, J):
+    """df/dx of :func:`_rhs`, rows 0..NA-1 (the others are zero): (NA, NX)."""
+    for a in range(NA):
         for b in range(NX):
             J[a, b] = 0.0
-    u, w, q, r = x[0], x[1], x[2], x[3]
-    free_accel(u, v, w, q, r, theta, P, f)
+    # the nominal terms f of (4) by forward differences (one call site: compile time)
     acc = (0, 2, 3, 4)
-    for c in range(4):
-        eps = 1e-6 * max(1.0, abs(x[c]))
-        xs0 = u + eps if c == 0 else u
-        xs1 = w + eps if c == 1 else w
-        xs2 = q + eps if c == 2 else q
-        xs3 = r + eps if c == 3 else r
-        free_accel(xs0, v, xs1, xs2, xs3, theta, P, f2)
+    xs = np.empty(4)
+    for c in range(-1, 4):
         for a in range(4):
-            J[a, c] = (f2[acc[a]] - f[acc[a]]) / eps
+            xs[a] = x[a]
+        eps = 1e-6 * max(1.0, abs(x[c])) if c >= 0 else 0.0
+        if c >= 0:
+            xs[c] += eps
+        free_accel(xs[0], v, xs[1], xs[2], xs[3], theta, P, f2 if c >= 0 else f)
+        if c >= 0:
+            for a in range(4):
+                J[a, c] = (f2[acc[a]] - f[acc[a]]) / eps
     mass = (P[M_U], P[M_W], P[M_Q], P[M_R])
-    rows = (0, 2, 3, 4)
     for i in range(4):
         n = x[I_N + i]
-        dF_dn = 2.0 * TH[C_N, i] * abs(n)
+        g = TH[C_N, i] * n * abs(n)
+        F = g * (1.0 - x[I_C + i]) - x[I_D + i]
+        dF_dn = 2.0 * TH[C_N, i] * abs(n) * (1.0 - x[I_C + i])
         for a in range(4):
-            J[a, I_N + i] = HA[rows[a], i] * dF_dn / mass[a]
-            J[a, I_D + i] = -HA[rows[a], i] / mass[a]
+            Ht = HA[H_ROWS[a], i] + x[I_H + 4 * a + i]
+            J[a, I_N + i] = Ht * dF_dn / mass[a]
+            J[a, I_D + i] = -Ht / mass[a]
+            J[a, I_C + i] = -Ht * g / mass[a]
+            J[a, I_H + 4 * a + i] = F / mass[a]
         den = TWO_PI * TH[J_M, i]
-        J[I_N + i, I_N + i] = (S[i] - 2.0 * TH[K_1, i] * abs(n) - TWO_PI * TH[K_N, i]) / den
+        Q = A0[i] - KS[i] * n
+        slope = 0.0 if (LIM[i] > 0.0 and abs(Q) >= LIM[i]) else -KS[i]
+        J[I_N + i, I_N + i] = (slope - 2.0 * TH[K_1, i] * abs(n) - TWO_PI * TH[K_N, i]) / den
         J[I_N + i, I_D + i] = -TH[K_2, i] / den
+        J[I_N + i, I_Q + i] = 1.0 / den
         J[I_D + i, I_D + i] = -1.0 / TH[TAU, i]
     for a in range(4):
         J[a, I_B + a] = 1.0 / mass[a]
 
 
 @njit(cache=True)
-def ekf_forward(x0, P0, z, R, A, S, exo, h, n_sub, Qd, Pm, TH, HA, Xf, Pf, Phis):
-    """Forward EKF over ``z.shape[0]`` grid steps; returns the innovations log-likelihood.
+def _propagate(Ph, Pc, G, out):
+    """out = Ph Pc Ph^T for a transition whose rows NA.. are the identity (cost NA NX^2)."""
+    for a in range(NA):
+        for b in range(NX):
+            acc = 0.0
+            for k in range(NX):
+                acc += Ph[a, k] * Pc[k, b]
+            G[a, b] = acc
+    for a in range(NX):
+        for b in range(NX):
+            out[a, b] = Pc[a, b]
+    for a in range(NA):
+        for b in range(a, NA):
+            acc = 0.0
+            for k in range(NX):
+                acc += G[a, k] * Ph[b, k]
+            out[a, b] = acc
+            out[b, a] = acc
+        for b in range(NA, NX):
+            out[a, b] = G[a, b]
+            out[b, a] = G[a, b]
 
-    z (m, 8) bin-mean measurements (NaN: none), R (m, 8) their variances, A (m, 4) motor
-    torque (N m) over the interval from step j to j+1 in A[j], S (4,) its slope dQ/dn,
-    exo (m, 2) [v, theta], Qd (17,) the discrete process-noise diagonal (Q_c h). Stores
-    the filtered Xf (m, 17), Pf (m, 17, 17) and the transitions Phis (m, 17, 17)
-    (Phis[j] maps step j-1 to j; its last column is the affine term, so
-    Phis[j] @ Xf[j-1] is the EKF predicted mean).
+
+@njit(cache=True)
+def _transition(x, A0, KS, LIM, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph, term, tmp2,
+                k1, k4, tmp, xp):
+    """Predicted mean ``xp`` (RK4 sub-steps, inputs held) and Ph = exp(J h) (series to
+    4th order, only rows 0..NA-1 differ from I), its last column the affine term."""
+    _jacobian(x, A0, KS, LIM, v, th, Pm, TH, HA, f, f2, J)
+    for a in range(NX):
+        for b in range(NX):
+            Ph[a, b] = 1.0 if a == b else 0.0
+    for a in range(NA):
+        for b in range(NX):
+            term[a, b] = J[a, b] * h
+            Ph[a, b] += term[a, b]
+    for p in range(2, 5):
+        for a in range(NA):
+            for b in range(NX):
+                acc = 0.0
+                for k in range(NA):
+                    acc += term[a, k] * J[k, b]
+                tmp2[a, b] = acc * h / p
+        for a in range(NA):
+            for b in range(NX):
+                term[a, b] = tmp2[a, b]
+                Ph[a, b] += term[a, b]
+    hs = h / n_sub
+    for a in range(NX):
+        xp[a] = x[a]
+    for _ in range(n_sub):
+        # RK4 stages through one call site of _rhs (compile time)
+        for a in range(NX):
+            tmp[a] = xp[a]
+            k4[a] = 0.0
+        for stage in range(4):
+            _rhs(tmp, A0, KS, LIM, v, th, Pm, TH, HA, f, k1)
+            wgt = 1.0 if stage in (0, 3) else 2.0
+            step = hs if stage == 2 else 0.5 * hs
+            for a in range(NX):
+                k4[a] += wgt * k1[a]
+                tmp[a] = xp[a] + step * k1[a]
+        for a in range(NX):
+            xp[a] += hs / 6.0 * k4[a]
+    xp[I_ONE] = 1.0
+    # affine part in the column of the constant state: Ph x = x_pred
+    for a in range(NA):
+        acc = 0.0
+        for b in range(NX - 1):
+            acc += Ph[a, b] * x[b]
+        Ph[a, I_ONE] = xp[a] - acc
+
+
+@njit(cache=True)
+def ekf_forward(x0, P0, z, R, A0, KS, LIM, exo, h, n_sub, Qd, Pm, TH, HA, consider, store, Xf,
+                Pf, Phis, NU, S):
+    """Forward EKF over ``z.shape[0]`` grid steps.
+
+    z (m, 8) bin-mean measurements (NaN: none), R (m, 8) their variances, A0 (m, 4) the
+    ESC's unclipped torque at n = 0 (N m) over the interval from step j to j+1 in A0[j],
+    KS (4,) its speed gain, LIM (4,) its torque limit (0: none), exo (m, 2) [v, theta], Qd
+    (NX,) the discrete process-noise diagonal (Q_c h). With ``store``: the filtered Xf (m,
+    NX), Pf (m, NX, NX) and transitions Phis (m, NX, NX) (Phis[j] maps step j-1 to j; its
+    last column is the affine term, so Phis[j] @ Xf[j-1] is the EKF predicted mean). NU,
+    S (m, 8): innovations and their variances (NaN: no update).
     """
     m = z.shape[0]
     x = x0.copy()
     Pc = P0.copy()
+    Pn = np.empty((NX, NX))
     f = np.empty(5)
     f2 = np.empty(5)
-    J = np.empty((NX, NX))
+    J = np.empty((NA, NX))
+    Ph = np.empty((NX, NX))
+    term = np.empty((NA, NX))
+    tmp2 = np.empty((NA, NX))
+    G = np.empty((NA, NX))
     k1 = np.empty(NX)
-    k2 = np.empty(NX)
-    k3 = np.empty(NX)
     k4 = np.empty(NX)
     tmp = np.empty(NX)
-    Ai = np.empty(4)
-    ll = 0.0
-    hs = h / n_sub
+    xp = np.empty(NX)
+    row = np.empty(NX)
+    Kc = np.empty(NX)
     for j in range(m):
         if j > 0:
-            for i in range(4):
-                Ai[i] = A[j - 1, i]
             v = 0.5 * (exo[j - 1, 0] + exo[j, 0])
             th = 0.5 * (exo[j - 1, 1] + exo[j, 1])
-            # linearization at the filtered estimate: Phi = exp(J h) by a 4th-order series
-            _jacobian(x, Ai, S, v, th, Pm, TH, HA, f, f2, J)
-            Ph = np.eye(NX)
-            term = np.eye(NX)
-            for p in range(1, 5):
-                term = term @ J * (h / p)
-                Ph += term
-            # predicted mean: RK4 sub-steps of the nonlinear model, inputs held
-            xp = x.copy()
-            for _ in range(n_sub):
-                _rhs(xp, Ai, S, v, th, Pm, TH, HA, f, k1)
-                for a in range(NX):
-                    tmp[a] = xp[a] + 0.5 * hs * k1[a]
-                _rhs(tmp, Ai, S, v, th, Pm, TH, HA, f, k2)
-                for a in range(NX):
-                    tmp[a] = xp[a] + 0.5 * hs * k2[a]
-                _rhs(tmp, Ai, S, v, th, Pm, TH, HA, f, k3)
-                for a in range(NX):
-                    tmp[a] = xp[a] + hs * k3[a]
-                _rhs(tmp, Ai, S, v, th, Pm, TH, HA, f, k4)
-                for a in range(NX):
-                    xp[a] += hs / 6.0 * (k1[a] + 2.0 * k2[a] + 2.0 * k3[a] + k4[a])
-            xp[I_ONE] = 1.0
-            # affine part in the column of the constant state: Phi x = x_pred
-            for a in range(NX - 1):
-                acc = 0.0
-                for b in range(NX - 1):
-                    acc += Ph[a, b] * x[b]
-                Ph[a, I_ONE] = xp[a] - acc
-            Ph[I_ONE, :] = 0.0
-            Ph[I_ONE, I_ONE] = 1.0
+            _transition(x, A0[j - 1], KS, LIM, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph,
+                        term, tmp2, k1, k4, tmp, xp)
             # P- = Phi P Phi^T + Q
-            Pc = Ph @ Pc @ Ph.T
+            _propagate(Ph, Pc, G, Pn)
             for a in range(NX):
+                for b in range(NX):
+                    Pc[a, b] = Pn[a, b]
                 Pc[a, a] += Qd[a]
-            x = xp
-            Phis[j] = Ph
-        else:
+                x[a] = xp[a]
+            if store:
+                Phis[j] = Ph
+        elif store:
             Phis[j] = np.eye(NX)
         # sequential scalar updates (R diagonal): K = P h / (h^T P h + r)
         for c in range(8):
             zc = z[j, c]
+            NU[j, c] = math.nan
+            S[j, c] = math.nan
             if not math.isfinite(zc):
                 continue
             s = Pc[c, c] + R[j, c]
             nu = zc - x[c]
-            ll += -0.5 * (math.log(TWO_PI * s) + nu * nu / s)
-            Kc = Pc[:, c] / s
+            NU[j, c] = nu
+            S[j, c] = s
             for a in range(NX):
-                x[a] += Kc[a] * nu
-            row = Pc[c, :].copy()
+                Kc[a] = Pc[a, c] / s
+                row[a] = Pc[c, a]
+            # Schmidt (consider) states: mean and own covariance block not updated
+            for a in range(NX):
+                if not consider[a]:
+                    x[a] += Kc[a] * nu
             for a in range(NX):
                 for b in range(NX):
-                    Pc[a, b] -= Kc[a] * row[b]
-        # keep P symmetric
+                    if not (consider[a] and consider[b]):
+                        Pc[a, b] -= Kc[a] * row[b]
         for a in range(NX):
             for b in range(a + 1, NX):
                 sym = 0.5 * (Pc[a, b] + Pc[b, a])
                 Pc[a, b] = sym
                 Pc[b, a] = sym
-        Xf[j] = x
-        Pf[j] = Pc
+        if store:
+            Xf[j] = x
+            Pf[j] = Pc
+
+
+@njit(cache=True)
+def _cholesky_solve(A, B, L, out):
+    """out = A^-1 B for symmetric positive-definite A (NX, NX), B (NX, NX); L scratch."""
+    n = A.shape[0]
+    for j in range(n):
+        acc = A[j, j]
+        for k in range(j):
+            acc -= L[j, k] * L[j, k]
+        L[j, j] = math.sqrt(max(acc, 1e-300))
+        for i in range(j + 1, n):
+            acc = A[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / L[j, j]
+    for c in range(B.shape[1]):
+        for i in range(n):
+            acc = B[i, c]
+            for k in range(i):
+                acc -= L[i, k] * out[k, c]
+            out[i, c] = acc / L[i, i]
+        for i in range(n - 1, -1, -1):
+            acc = out[i, c]
+            for k in range(i + 1, n):
+                acc -= L[k, i] * out[k, c]
+            out[i, c] = acc / L[i, i]
+
+
+@njit(cache=True)
+def rts_backward(Xf, Pf, Phis, Qd, held, Xs, Vs, Ps_keep, keep):
+    """Rauch-Tung-Striebel backward pass on the EKF's linearization.
+
+    x_s,k = x_k + C_k (x_s,k+1 - Phi_k+1 x_k), P_s,k = P_k + C_k (P_s,k+1 - P-_k+1) C_k^T,
+    C_k = P_k Phi_k+1^T (P-_k+1)^-1, P-_k+1 = Phi_k+1 P_k Phi_k+1^T + Q. States ``held``
+    exactly (zero rows and columns of P) get a unit variance in P- so that it can be
+    inverted; their gain rows and columns are zero, so this changes nothing. Outputs the
+    smoothed means Xs (m, NX), variances Vs (m, NX) and, where ``keep[k]``, the covariance
+    block of the states [n_i, Delta_i, c_i] in Ps_keep (m, 4, 3, 3).
+    """
+    m = Xf.shape[0]
+    Ps = Pf[m - 1].copy()
+    Pp = np.empty((NX, NX))
+    G = np.empty((NA, NX))
+    B = np.empty((NX, NX))
+    CT = np.empty((NX, NX))
+    L = np.zeros((NX, NX))
+    D = np.empty((NX, NX))
+    E = np.empty((NX, NX))
+    dx = np.empty(NX)
+    for a in range(NX):
+        Xs[m - 1, a] = Xf[m - 1, a]
+    for k in range(m - 1, -1, -1):
+        if k < m - 1:
+            Ph = Phis[k + 1]
+            Pk = Pf[k]
+            _propagate(Ph, Pk, G, Pp)
+            for a in range(NX):
+                Pp[a, a] += Qd[a] + (1.0 if held[a] else 0.0)
+            # B = Phi P_k (= (P_k Phi^T)^T); C^T = Pp^-1 B
+            for a in range(NX):
+                for b in range(NX):
+                    if a < NA:
+                        acc = 0.0
+                        for c in range(NX):
+                            acc += Ph[a, c] * Pk[c, b]
+                        B[a, b] = acc
+                    else:
+                        B[a, b] = Pk[a, b]
+            _cholesky_solve(Pp, B, L, CT)
+            # x_s,k = x_k + C (x_s,k+1 - Phi x_k)
+            for a in range(NX):
+                acc = 0.0
+                for c in range(NX):
+                    acc += Ph[a, c] * Xf[k, c]
+                dx[a] = Xs[k + 1, a] - acc
+            for a in range(NX):
+                acc = 0.0
+                for c in range(NX):
+                    acc += CT[c, a] * dx[c]
+                Xs[k, a] = Xf[k, a] + acc
+            # P_s,k = P_k + C (P_s,k+1 - Pp) C^T
+            for a in range(NX):
+                for b in range(NX):
+                    D[a, b] = Ps[a, b] - Pp[a, b] + (1.0 if (a == b and held[a]) else 0.0)
+            for a in range(NX):
+                for b in range(NX):
+                    acc = 0.0
+                    for c in range(NX):
+                        acc += CT[c, a] * D[c, b]
+                    E[a, b] = acc
+            for a in range(NX):
+                for b in range(a, NX):
+                    acc = 0.0
+                    for c in range(NX):
+                        acc += E[a, c] * CT[c, b]
+                    Ps[a, b] = Pk[a, b] + acc
+                    Ps[b, a] = Ps[a, b]
+        for a in range(NX):
+            Vs[k, a] = Ps[a, a]
+        if keep[k]:
+            for i in range(4):
+                for a in range(3):
+                    ia = (I_N + i, I_D + i, I_C + i)[a]
+                    for b in range(3):
+                        Ps_keep[k, i, a, b] = Ps[ia, (I_N + i, I_D + i, I_C + i)[b]]
+
+
+@njit(cache=True)
+def shaft_loglik(z, R, A0, ks, lim, c_n, k1, kn, jm, seg, h, n_sub, q_t, q_b, P0_b):
+    """Log-likelihood of one shaft's bin means ``z`` under the shaft-only filter.
+
+    State [n, b_Q]: 2 pi J_m dn/dt = clip(A0 - k_s n, +-lim) + b_Q - K_1 n|n| - 2 pi K_n n
+    (eq. 41 with the loss torque K_2 Delta inside the bias), white torque noise q_t
+    (N^2 m^2 s), bias walk q_b (N^2 m^2/s). Restarts at each new segment ``seg``.
+    """
+    den = TWO_PI * jm
+    ll = 0.0
+    n = 0.0
+    b = 0.0
+    p00 = p01 = p11 = 0.0
+    started = False
+    hs = h / n_sub
+    for j in range(z.shape[0]):
+        if not started or seg[j] != seg[j - 1]:
+            started = math.isfinite(z[j])
+            if not started:
+                continue
+            n, b = z[j], 0.0
+            p00, p01, p11 = R[j] + 0.01, 0.0, P0_b
+            continue
+        a0 = A0[j - 1]
+        # mean: RK4 sub-steps; slope for Phi at the start of the interval
+        Q = a0 - ks * n
+        clipped = lim > 0.0 and abs(Q) >= lim
+        a = ((0.0 if clipped else -ks) - 2.0 * k1 * abs(n) - TWO_PI * kn) / den
+        for _ in range(n_sub):
+            y = n
+            kk = 0.0
+            for stage in range(4):
+                Qs = a0 - ks * y
+                if lim > 0.0:
+                    Qs = min(max(Qs, -lim), lim)
+                d = (Qs + b - k1 * y * abs(y) - TWO_PI * kn * y) / den
+                if stage == 0:
+                    kk += d
+                    y = n + 0.5 * hs * d
+                elif stage == 1:
+                    kk += 2.0 * d
+                    y = n + 0.5 * hs * d
+                elif stage == 2:
+                    kk += 2.0 * d
+                    y = n + hs * d
+                else:
+                    kk += d
+            n += hs / 6.0 * kk
+        # Phi = exp([[a, 1/den], [0, 0]] h)
+        e = math.exp(a * h)
+        g = (e - 1.0) / (a * den) if a != 0.0 else h / den
+        q00 = p00 * e * e + 2.0 * p01 * e * g + p11 * g * g + q_t / den**2 * h
+        q01 = p01 * e + p11 * g
+        q11 = p11 + q_b * h
+        p00, p01, p11 = q00, q01, q11
+        if math.isfinite(z[j]):
+            s = p00 + R[j]
+            nu = z[j] - n
+            ll += -0.5 * (math.log(TWO_PI * s) + nu * nu / s)
+            k0 = p00 / s
+            kb = p01 / s
+            n += k0 * nu
+            b += kb * nu
+            p00, p01, p11 = p00 - k0 * p00, p01 - k0 * p01, p11 - kb * p01
     return ll
 
 
@@ -356,60 +650,54 @@ class _Grid:
     seg: np.ndarray        # (m,)
 
 
-def _motor_inputs(frame: pd.DataFrame, vehicle: Vehicle, P: np.ndarray, TH: np.ndarray,
-                  esc: str, q_m: str) -> tuple[np.ndarray, np.ndarray, str]:
-    """Per-row torque input A (N m), per-thruster slope S = dQ_m/dn on the state speed.
+def _esc_inputs(frame: pd.DataFrame, vehicle: Vehicle, esc: str,
+                q_m: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, str, str]:
+    """Per-row torque input A0 (N m), per-thruster speed gain KS and torque limit LIM.
 
-    esc "digital": Q_m per row at the logged speed, held (A = Q_m, S = 0), from the motor
-    law or the motor constants (:func:`auvlog.replay.motor_torque_rows`); "continuous": a
-    speed loop on the true speed, Q_m = A + S n with A = motor_torque(T_pd, 0).
+    "continuous": the ESC's motor law on the state speed, Q_m = clip(A0 - KS n, +-LIM),
+    A0 = K_1e n_r|n_r| + 2 pi K_ne n_r + k_speed n_r (the ESC's constants, logged T_pd);
+    "digital": Q_m per row at the logged speed, held (A0 = Q_m, KS = 0, no limit), from
+    the motor law or the motor constants; "auto": continuous when T_pd is logged.
     """
-    from auvlog.replay import motor_torque_rows
-
+    if esc == "auto":
+        esc = "continuous" if not missing(frame, [f"T_pd_{i}" for i in T4]) else "digital"
     if esc == "digital":
         Q, source, _ = motor_torque_rows(frame, vehicle, q_m)
-        return Q, np.zeros(4), source
+        return Q, np.zeros(4), np.zeros(4), source, esc
     if esc != "continuous":
-        raise ValueError(f"esc must be 'digital' or 'continuous', got {esc!r}")
-    T = np.ascontiguousarray(frame[[f"T_pd_{i}" for i in T4]].to_numpy(dtype=float))
-    A = np.empty_like(T)
-    S = np.empty(4)
-    _motor_at_rest(T, P, TH, A, S)
-    return A, S, "motor law from T_pd (continuous speed loop on the state speed)"
-
-
-@njit(cache=True)
-def _motor_at_rest(T, P, TH, A, S):
-    """A[k, i] = motor_torque(T[k, i], n = 0); S[i] = dQ_m/dn (unclipped motor law)."""
-    for i in range(4):
-        S[i] = motor_torque(1.0, 1.0, P, TH, i) - motor_torque(1.0, 0.0, P, TH, i)
-        for k in range(T.shape[0]):
-            Ti = T[k, i]
-            A[k, i] = motor_torque(Ti, 0.0, P, TH, i) if math.isfinite(Ti) else math.nan
+        raise ValueError(f"esc must be 'auto', 'digital' or 'continuous', got {esc!r}")
+    miss = missing(frame, [f"T_pd_{i}" for i in T4])
+    if miss:
+        raise MissingChannelError(
+            f"missing channels {', '.join(miss)}: the smoother's continuous ESC model needs "
+            "the commanded thrusts T_pd_1..T_pd_4 (use esc='digital' with current/voltage)",
+            field=miss[0])
+    TH = esc_arrays(vehicle).TH
+    T = frame[[f"T_pd_{i}" for i in T4]].to_numpy(dtype=float)
+    n_r = np.sign(T) * np.sqrt(np.abs(T) / TH[C_N])
+    A0 = TH[K_1] * n_r * np.abs(n_r) + TWO_PI * TH[K_N] * n_r + TH[K_SPEED] * n_r
+    return (A0, TH[K_SPEED].copy(), TH[TORQUE_LIMIT].copy(),
+            "motor law from T_pd (the ESC's speed loop on the state speed, saturated)", esc)
 
 
 def _make_grid(frame: pd.DataFrame, t: np.ndarray, A_rows: np.ndarray, h: float,
-               max_gap_s: float, r_floor: np.ndarray, r_from_grid: bool = False) -> _Grid:
-    """Bin the log onto the grid; measurement variances are ``r_floor / rows per bin``, or,
-    with ``r_from_grid``, the white-noise floor of the bin means (NaN in ``r_floor``: unused)."""
+               max_gap_s: float, used: list[bool], r_min: np.ndarray) -> _Grid:
+    """Bin the log onto the grid; measurement variances are the white-noise floor of each
+    channel's bin means (at least ``r_min``); channels not ``used`` stay NaN."""
     seg_rows = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
-    ts, zs, Rs, As, es, ss = [], [], [], [], [], []
+    ts, zs, As, es, ss = [], [], [], [], []
     for s in np.unique(seg_rows):
         m = seg_rows == s
         tt = t[m]
         nb = math.floor((tt[-1] - tt[0]) / h) + 1
         idx = np.minimum(((tt - tt[0]) / h).astype(np.int64), nb - 1)
         z = np.full((nb, 8), np.nan)
-        R = np.full((nb, 8), np.nan)
         for c, name in enumerate(MEAS):
-            if name in frame.columns and math.isfinite(r_floor[c]):
-                mean, cnt = _bin_means(idx, frame[name].to_numpy(dtype=float)[m], nb)
-                z[:, c] = mean
-                R[:, c] = r_floor[c] / np.maximum(cnt, 1)
+            if used[c]:
+                z[:, c] = _bin_means(idx, frame[name].to_numpy(dtype=float)[m], nb)[0]
         # torque inputs: row k's Q_m acts over (t_k, t_k+1]; the transition from bin centre
         # j to j+1 integrates the rows in [c_j, c_j+1), i.e. bins shifted by h/2, so that
-        # their mean is the exact zero-order-hold average (a K_2 channel turns a torque
-        # error of 0.01 N m into a loss error of 1.4 N: the alignment matters)
+        # their mean is the zero-order-hold average
         idx_in = np.clip(np.floor((tt - tt[0]) / h - 0.5).astype(np.int64), 0, nb - 1)
         A = np.empty((nb, 4))
         for i in range(4):
@@ -422,32 +710,59 @@ def _make_grid(frame: pd.DataFrame, t: np.ndarray, A_rows: np.ndarray, h: float,
                 exo[:, c] = 0.0
         ts.append(tt[0] + (np.arange(nb) + 0.5) * h)
         zs.append(z)
-        Rs.append(R)
         As.append(A)
         es.append(exo)
         ss.append(np.full(nb, s))
-    Z, Rm = np.vstack(zs), np.vstack(Rs)
-    if r_from_grid:
-        for c in range(Z.shape[1]):
-            if math.isfinite(r_floor[c]):
-                Rm[:, c] = max(noise_floor(Z[:, c]), r_floor[c])
+    Z = np.vstack(zs)
+    Rm = np.full_like(Z, np.nan)
+    for c in range(8):
+        if used[c]:
+            Rm[:, c] = max(noise_floor(Z[:, c]), r_min[c])
     return _Grid(np.concatenate(ts), Z, Rm, np.vstack(As), np.vstack(es), np.concatenate(ss))
 
 
-def _initial(z0: np.ndarray, noise: SmootherNoise, TH: np.ndarray) -> tuple[np.ndarray,
-                                                                         np.ndarray]:
-    """Start on the first measurement; loss 0 with its stationary spread; bias 0 (+-1)."""
+def allocation_prior(vehicle: Vehicle, prior: SmootherPrior) -> np.ndarray:
+    """Prior covariance (16, 16) of dH, rows X, Z, M, N x thrusters 1..4 (index 4 row + i).
+
+    cov(dH) = J diag(sigma_gamma^2, sigma_l^2) J^T, J the Jacobian of H_Delta (eqs. 7-8)
+    with respect to gamma_1..8 and l_1..12 at the file's values (central differences).
+    """
+    mis = vehicle.misalignment
+    p0 = np.array([*mis.gamma_rad, *mis.l_m])
+    sig = np.array([prior.gamma_rad] * 8 + [prior.l_m] * 12)
+
+    def vec(p: np.ndarray) -> np.ndarray:
+        H = misaligned_allocation_matrix(vehicle.geometry, Misalignment(tuple(p[:8]),
+                                                                        tuple(p[8:])))
+        return H[list(H_ROWS), :].reshape(-1)
+
+    Jh = np.empty((16, 20))
+    for k in range(20):
+        d = np.zeros(20)
+        d[k] = 1e-6
+        Jh[:, k] = (vec(p0 + d) - vec(p0 - d)) / 2e-6
+    return (Jh * sig**2) @ Jh.T
+
+
+def _initial(z0: np.ndarray, R0: np.ndarray, noise: SmootherNoise, prior: SmootherPrior,
+             TH: np.ndarray, cov_dH: np.ndarray, wrench_bias: bool) -> tuple[np.ndarray,
+                                                                       np.ndarray]:
+    """Start on the first measurement; Delta at its stationary spread, c, b_Q, dH at their
+    priors; wrench bias 0 (+-1) when switched on."""
     x0 = np.zeros(NX)
     x0[:8] = np.where(np.isfinite(z0), z0, 0.0)
     x0[I_ONE] = 1.0
     P0 = np.zeros((NX, NX))
     for c in range(8):
-        rc = noise.r[c] if math.isfinite(noise.r[c]) else 0.0
+        rc = R0[c] if math.isfinite(R0[c]) else 0.0
         P0[c, c] = rc * 10.0 + (1e-2 if c < 4 else 1e-1)
     for i in range(4):
-        # stationary variance of (39): q tau / 2, at least (0.5 N)^2
-        P0[I_D + i, I_D + i] = max(noise.q_loss * TH[TAU, i] / 2.0, 0.25)
-        P0[I_B + i, I_B + i] = 1.0 if noise.q_bias > 0 else 0.0
+        # stationary variance of (39): q tau / 2
+        P0[I_D + i, I_D + i] = max(noise.q_loss[i] * TH[TAU, i] / 2.0, 1e-4)
+        P0[I_C + i, I_C + i] = prior.thrust_scale**2
+        P0[I_Q + i, I_Q + i] = prior.torque_bias_Nm**2
+        P0[I_B + i, I_B + i] = 1.0 if wrench_bias else 0.0
+    P0[I_H:I_H + 16, I_H:I_H + 16] = cov_dH
     return x0, P0
 
 
@@ -455,41 +770,54 @@ def _qd(noise: SmootherNoise, P: np.ndarray, TH: np.ndarray, h: float) -> np.nda
     mass = P[[M_U, M_W, M_Q, M_R]]
     q = np.zeros(NX)
     q[:4] = np.asarray(noise.q_force) / mass**2
-    q[I_N:I_N + 4] = noise.q_torque / (TWO_PI * TH[J_M]) ** 2
+    q[I_N:I_N + 4] = np.asarray(noise.q_torque) / (TWO_PI * TH[J_M]) ** 2
     q[I_D:I_D + 4] = noise.q_loss
+    q[I_Q:I_Q + 4] = noise.q_torque_bias
+    q[I_C:I_C + 4] = noise.q_scale
     q[I_B:I_B + 4] = noise.q_bias
     return q * h
 
 
-def _run(grid: _Grid, sl: slice, noise: SmootherNoise, P: np.ndarray, TH: np.ndarray,
-         HA: np.ndarray, S: np.ndarray, h: float, n_sub: int,
-         smooth_pass: bool) -> tuple[np.ndarray, np.ndarray, float]:
-    z, R, A, exo = grid.z[sl], grid.R[sl], grid.A[sl], grid.exo[sl]
+@dataclass
+class _Model:
+    P: np.ndarray
+    TH: np.ndarray
+    HA: np.ndarray
+    KS: np.ndarray
+    LIM: np.ndarray
+    cov_dH: np.ndarray
+    prior: SmootherPrior
+    wrench_bias: bool
+    h: float
+    n_sub: int
+    consider: np.ndarray
+
+
+def _forward(grid: _Grid, sl: slice, noise: SmootherNoise, md: _Model,
+             store: bool) -> tuple[np.ndarray, ...]:
+    z, R = np.ascontiguousarray(grid.z[sl]), np.ascontiguousarray(grid.R[sl])
     m = z.shape[0]
-    first = np.argmax(np.isfinite(z).any(axis=1))
-    x0, P0 = _initial(z[first], noise, TH)
-    P0[I_ONE, I_ONE] = 0.0
-    Xf = np.empty((m, NX))
-    Pf = np.empty((m, NX, NX))
-    Phis = np.empty((m, NX, NX))
-    Qd = _qd(noise, P, TH, h)
-    ll = ekf_forward(x0, P0, np.ascontiguousarray(z), np.ascontiguousarray(R),
-                     np.ascontiguousarray(A), S, np.ascontiguousarray(exo), h, n_sub, Qd, P,
-                     TH, HA, Xf, Pf, Phis)
-    if not smooth_pass:
-        return Xf, Pf, ll
-    Qs = np.zeros((m, NX, NX))
-    idx = np.arange(NX)
-    Qs[:, idx, idx] = Qd
-    # states held exactly (the constant 1, the bias when switched off) have zero P rows and
-    # columns and identity transition rows: Pp is then block-diagonal and any positive Q on
-    # them keeps it invertible without changing the smoothed result
-    for a in range(NX):
-        if Qd[a] == 0.0 and P0[a, a] == 0.0:
-            Qs[:, a, a] = 1.0
-    kf = KalmanFilter(dim_x=NX, dim_z=8)
-    xs, Ps, _, _ = kf.rts_smoother(Xf, Pf, Phis, Qs)
-    return xs, Ps, ll
+    first = int(np.argmax(np.isfinite(z).any(axis=1)))
+    x0, P0 = _initial(z[first], R[first], noise, md.prior, md.TH, md.cov_dH, md.wrench_bias)
+    shape = (m, NX) if store else (1, NX)
+    Xf = np.empty(shape)
+    Pf = np.empty((*shape, NX))
+    Phis = np.empty((*shape, NX))
+    NU = np.empty((m, 8))
+    S = np.empty((m, 8))
+    Qd = _qd(noise, md.P, md.TH, md.h)
+    ekf_forward(x0, P0, z, R, np.ascontiguousarray(grid.A[sl]), md.KS, md.LIM,
+                np.ascontiguousarray(grid.exo[sl]), md.h, md.n_sub, Qd, md.P, md.TH, md.HA,
+                md.consider, store, Xf, Pf, Phis, NU, S)
+    held = (np.diag(P0) == 0.0) & (Qd == 0.0)
+    return Xf, Pf, Phis, NU, S, Qd, held
+
+
+def _channel_loglik(NU: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """Innovation log-likelihood per measured channel (8,)."""
+    with np.errstate(invalid="ignore"):
+        terms = -0.5 * (np.log(TWO_PI * S) + NU**2 / S)
+    return np.nansum(terms, axis=0)
 
 
 def _windows(seg: np.ndarray, win: int, overlap: int) -> list[tuple[int, int, int, int]]:
@@ -510,14 +838,55 @@ def _windows(seg: np.ndarray, win: int, overlap: int) -> list[tuple[int, int, in
     return out
 
 
+def _group_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherNoise,
+                  md: _Model, name: str, values: tuple[float, ...],
+                  used: list[bool]) -> tuple[tuple[float, ...], list[bool],
+                                             dict[str, dict[float, float]]]:
+    """Maximum likelihood of the noise field ``name`` over ``values``, per thruster group.
+
+    One forward pass per value (the same value for all four thrusters); the mains take
+    the value that maximizes the innovation likelihood of the u and r channels, the
+    verticals that of w and q (:data:`GROUP_CHANNELS`).
+    """
+    a, b, _, _ = win
+    per: dict[float, np.ndarray] = {}
+    for q in values:
+        trial = SmootherNoise(**{**noise.__dict__, name: (float(q),) * 4})
+        _, _, _, NU, S, _, _ = _forward(grid, slice(a, b), trial, md, False)
+        per[float(q)] = _channel_loglik(NU, S)
+    best: list[float] = []
+    edges: list[bool] = []
+    lls: dict[str, dict[float, float]] = {}
+    for g, chans in enumerate(GROUP_CHANNELS):
+        ll = {q: float(sum(v[c] for c in chans)) for q, v in per.items()}
+        lls[f"{name}_" + ("mains" if g == 0 else "verticals")] = ll
+        q, edge = _pick(ll) if any(used[c] for c in chans) else (getattr(noise, name)[2 * g],
+                                                                  False)
+        best += [q, q]
+        edges += [edge, edge]
+    return tuple(best), edges, lls
+
+
+def _pick(ll: dict[float, float]) -> tuple[float, bool]:
+    """Maximum-likelihood grid value and whether it lies on the grid's upper edge.
+
+    The lowest value of each grid is a process negligible over any log (no variation), a
+    model the family contains, so an optimum there is no misfit; an optimum at the top
+    means the data ask for more variation than the grid allows.
+    """
+    keys = sorted(ll)
+    best = max(keys, key=lambda q: ll[q])
+    return best, len(keys) > 1 and best == keys[-1]
+
+
 # ----------------------------------------------------------------------------- public
 def required_channels(frame: pd.DataFrame) -> None:
     """Raise :class:`MissingChannelError` when the smoother cannot run on ``frame``.
 
     It needs t, the shaft speeds n_1..n_4 and a Q_m source (T_pd_i, or I_i / V_i: checked
-    by :func:`auvlog.replay.gain_inputs`); u, w, q, r are used when present.
+    by :func:`auvlog.observers.inputs.gain_inputs`); u, w, q, r are used when present.
     """
-    miss = [c for c in ("t", *(f"n_{i}" for i in T4)) if c not in frame.columns]
+    miss = missing(frame, ["t", *(f"n_{i}" for i in T4)])
     if miss:
         raise MissingChannelError(
             f"missing channels {', '.join(miss)}: the smoother (loss_smooth_i) needs the "
@@ -532,169 +901,288 @@ def smooth(
     allocation: str = "vehicle",
     max_gap_s: float = 1.0,
     noise: SmootherNoise | None = None,
+    prior: SmootherPrior | None = None,
     q_loss_grid: tuple[float, ...] | None = LOSS_Q_GRID,
-    window_s: float = 900.0,
+    scale_grid: tuple[float, ...] | None = SCALE_Q_GRID,
+    torque_grid: tuple[tuple[float, ...], tuple[float, ...]] | None = (TORQUE_Q_GRID,
+                                                                      TORQUE_BIAS_Q_GRID),
+    window_s: float = 600.0,
     overlap_s: float = 60.0,
     use: tuple[str, ...] = MEAS,
     wrench_bias: bool = False,
-    esc: str = "continuous",
+    esc: str = "auto",
     q_m: str = "auto",
+    skip_s: float = 10.0,
+    allocation_error: str = "mixed",
 ) -> SmootherResult:
-    """Smooth the thrust loss over a whole log (forward EKF + filterpy RTS).
+    """Smooth the thrust loss over a whole log (forward EKF + RTS), with a verdict.
 
     Parameters
     ----------
-    frame : canonical log with t, T_pd_i and at least some of u, w, q, r, n_i (SI).
-    vehicle : nominal model (4), thruster constants (38)-(41), tau_i of (39).
+    frame : canonical log with t, n_i, T_pd_i (or I_i / V_i) and some of u, w, q, r (SI).
+    vehicle : nominal model (4), thruster constants (38)-(41), tau_i of (39), the ESC's
+        constants (``[esc]``), k_speed and torque limit.
     h : [s] grid step (bins of the log); 0.1 s resolves the ~0.2 s shaft lag.
-    allocation : "vehicle" (H_Delta of the vehicle file's [misalignment], eqs. 7-8) or
-        "nominal" (H, eq. 6). The vehicle's motion measures H_a F'; a loss proportional to
-        thrust is indistinguishable from a scale error of H_a (docs/replay.md).
+    allocation : "vehicle" (H_Delta of the file's [misalignment], eqs. 7-8) or "nominal"
+        (H, eq. 6); either way dH carries the error of that choice (``prior``).
     max_gap_s : [s] longer gaps split the log into independent segments.
-    noise : process/measurement noise; measurement variances are always taken from the
-        data (noise floor) unless given; q_loss by likelihood over ``q_loss_grid`` (None:
-        keep ``noise.q_loss``).
+    noise : process/measurement noise; measurement variances come from the data unless
+        given (finite ``noise.r``); q_torque / q_torque_bias by likelihood over
+        ``torque_grid`` and q_loss over ``q_loss_grid`` (None: keep ``noise``'s).
+    prior : prior std of c_i, b_Q, and of the misalignment behind dH.
     window_s, overlap_s : [s] long segments are smoothed in overlapping windows (memory).
     use : measured channels the filter may use (for observability studies).
-    esc : "continuous" (default): the motor law's speed loop acts on the state speed,
-        Q_m = A(T_pd) + S n; the measurement noise a digital ESC feeds into Q_m is then a
-        small zero-mean process noise. "digital": Q_m per row at the logged speed, held
-        (exact for the simulator's ESC, but the open-loop shaft inside a bin makes the
-        estimate sensitive to the grid step: docs/replay.md).
+    esc : "auto" (continuous when T_pd is logged), "continuous" (the ESC's saturated speed
+        loop on the state speed) or "digital" (Q_m per row at the logged speed, held: from
+        the motor law or, with ``q_m``, the motor constants and I / V).
     q_m : Q_m source for the digital ESC: "auto", "motor-law", "motor-constants".
     wrench_bias : add random-walk wrench-bias states b (currents, model error). They absorb
-        the constant part of the loss as well (a constant loss and a constant force are
-        the same thing to the vehicle's motion), so the loss then rests on its variations
-        and on the weak shaft channel; off by default, as in the paper's model (4).
+        the constant part of the loss as well; off by default, as in the paper's model (4).
+    skip_s : [s] start of each segment left out of the verdict's statistics.
     """
     required_channels(frame)
-    arrays = pack(vehicle, misalignment=(allocation == "vehicle"), loss=False)
     if allocation not in ("vehicle", "nominal"):
         raise ValueError(f"allocation must be 'vehicle' or 'nominal', got {allocation!r}")
-    P, TH = arrays.P, arrays.TH
-    HA = np.ascontiguousarray(arrays.HD)
     t = frame["t"].to_numpy(dtype=float)
-    from auvlog.replay import check_time
-
     check_time(t)
+    prior = prior or SmootherPrior()
+    arrays = pack(vehicle, misalignment=(allocation == "vehicle"), loss=False)
+    P, TH = arrays.P, arrays.TH
+    issues = check_inputs(frame, vehicle)
+    bad_n = {f"n_{i}" for iss in issues for i in iss.thrusters if iss.channel == f"n_{i}"}
+    used = [name in frame.columns and name in use and name not in bad_n for name in MEAS]
     noise = SmootherNoise(**(noise.__dict__ if noise else {}))
+    A_rows, KS, LIM, q_m_source, esc = _esc_inputs(frame, vehicle, esc, q_m)
+    r_min = np.array([(1e-4 if c.startswith("n_") else 1e-5) ** 2 for c in MEAS])
+    grid = _make_grid(frame, t, A_rows, h, max_gap_s, used, r_min)
+    if all(math.isfinite(r) for r, u in zip(noise.r, used, strict=True) if u):
+        grid.R[:, :] = np.where(used, noise.r, np.nan)
+    noise.r = tuple(float(grid.R[0, c]) if used[c] else math.nan for c in range(8))
+    cov_dH = allocation_prior(vehicle, prior)
+    cov_dH += np.eye(16) * 1e-12 * max(1.0, float(np.max(np.diag(cov_dH))))
+    if prior.gamma_rad == 0.0 and prior.l_m == 0.0:
+        cov_dH[:] = 0.0
+    if allocation_error not in ALLOCATION_ERROR:
+        raise ValueError(f"allocation_error must be one of {', '.join(ALLOCATION_ERROR)}, got "
+                         f"{allocation_error!r}")
+    consider = np.zeros(NX, dtype=np.bool_)
+    for a, row in enumerate("XZMN"):
+        consider[I_H + 4 * a:I_H + 4 * a + 4] = row in ALLOCATION_ERROR[allocation_error]
+    md = _Model(P, TH, np.ascontiguousarray(arrays.HD), KS, LIM, cov_dH, prior, wrench_bias,
+                h, max(1, math.ceil(h / 0.025)), consider)
     if not wrench_bias:
         noise.q_bias = 0.0
-    r_from_grid = noise.r == SmootherNoise().r
-    if r_from_grid:
-        # a noise-free channel still gets a floor (1e-4 of a typical resolution)
-        noise.r = tuple((1e-4 if c.startswith("n_") else 1e-5) ** 2
-                        if c in frame.columns and c in use else math.nan for c in MEAS)
-    r_floor = np.asarray(noise.r, dtype=float)
-    for c, name in enumerate(MEAS):
-        if name not in use:
-            r_floor[c] = math.nan
-    A_rows, S, q_m_source = _motor_inputs(frame, vehicle, P, TH, esc, q_m)
-    grid = _make_grid(frame, t, A_rows, h, max_gap_s, r_floor, r_from_grid)
-    if r_from_grid:
-        noise.r = tuple(float(grid.R[0, c]) if math.isfinite(r_floor[c]) else math.nan
-                        for c in range(len(MEAS)))
-    n_sub = max(1, math.ceil(h / 0.025))
     win = max(10, round(window_s / h))
     ovl = min(win // 2, round(overlap_s / h))
     wins = _windows(grid.seg, win, ovl)
 
-    loglik: dict[float, float] = {}
+    loglik: dict[str, dict[float, float]] = {}
+    edges = [False] * 4
+    if torque_grid:
+        # each shaft alone: white torque noise and torque-bias walk by maximum likelihood
+        qt, qb = list(noise.q_torque), list(noise.q_torque_bias)
+        for i in range(4):
+            c = 4 + i
+            if not used[c]:
+                continue
+            lls = {(a, b): shaft_loglik(grid.z[:, c], grid.R[:, c], grid.A[:, i], KS[i],
+                                        LIM[i], TH[C_N, i], TH[K_1, i], TH[K_N, i],
+                                        TH[J_M, i], grid.seg, h, md.n_sub, a, b,
+                                        prior.torque_bias_Nm**2)
+                   for a in torque_grid[0] for b in torque_grid[1]}
+            qt[i], qb[i] = max(lls, key=lambda k: lls[k])
+            ll_t = {a: max(lls[(a, b)] for b in torque_grid[1]) for a in torque_grid[0]}
+            loglik[f"q_torque_{i + 1}"] = ll_t
+            edges[i] = _pick(ll_t)[1]
+        noise.q_torque, noise.q_torque_bias = tuple(qt), tuple(qb)
     if q_loss_grid:
-        # maximum likelihood of the innovations (forward pass only), first window
-        a, b, _, _ = wins[0]
-        for q in q_loss_grid:
-            trial = SmootherNoise(**{**noise.__dict__, "q_loss": float(q)})
-            loglik[float(q)] = _run(grid, slice(a, b), trial, P, TH, HA, S, h, n_sub,
-                                    False)[2]
-        noise.q_loss = max(loglik, key=loglik.get)
+        # maximum likelihood of the innovations (forward pass, first window), the mains
+        # from the u and r channels, the verticals from w and q: the loss noise, then the
+        # walk of the thrust-proportional fraction at that loss noise
+        for name, values in (("q_loss", q_loss_grid), ("q_scale", scale_grid or ())):
+            if values:
+                best, edge, lls = _group_search(grid, wins[0], noise, md, name, values, used)
+                setattr(noise, name, best)
+                loglik.update(lls)
+                edges = [e or x for e, x in zip(edges, edge, strict=True)]
 
     m = grid.t.size
     Xs = np.empty((m, NX))
     Vs = np.empty((m, NX))
+    Pk = np.zeros((m, 4, 3, 3))
+    NUa = np.full((m, 8), np.nan)
+    Sa = np.full((m, 8), np.nan)
     for a, b, ka, kb in wins:
-        xs, Ps, _ = _run(grid, slice(a, b), noise, P, TH, HA, S, h, n_sub, True)
-        Xs[ka:kb] = xs[ka - a:kb - a]
-        Vs[ka:kb] = np.diagonal(Ps, axis1=1, axis2=2)[ka - a:kb - a]
+        Xf, Pf, Phis, NU, S, Qd, held = _forward(grid, slice(a, b), noise, md, True)
+        xs = np.empty_like(Xf)
+        vs = np.empty_like(Xf)
+        pk = np.zeros((b - a, 4, 3, 3))
+        keep = np.zeros(b - a, dtype=np.bool_)
+        keep[ka - a:kb - a] = True
+        rts_backward(Xf, Pf, Phis, Qd, held, xs, vs, pk, keep)
+        Xs[ka:kb], Vs[ka:kb], Pk[ka:kb] = xs[ka - a:kb - a], vs[ka - a:kb - a], pk[ka - a:kb - a]
+        NUa[ka:kb], Sa[ka:kb] = NU[ka - a:kb - a], S[ka - a:kb - a]
+
+    # loss (deficit) and delivered thrust on the grid, with their std from the block of
+    # [n_i, Delta_i, c_i]: D = c C_n n|n| + Delta, F = C_n n|n| (1 - c) - Delta (38)
+    Cn = TH[C_N]
+    D = np.empty((m, 4))
+    F = np.empty((m, 4))
+    sD = np.empty((m, 4))
+    sF = np.empty((m, 4))
+    for i in range(4):
+        n, d, c = Xs[:, I_N + i], Xs[:, I_D + i], Xs[:, I_C + i]
+        g = Cn[i] * n * np.abs(n)
+        D[:, i] = c * g + d
+        F[:, i] = g - D[:, i]
+        gD = np.stack([2 * Cn[i] * np.abs(n) * c, np.ones(m), g], axis=1)
+        gF = np.stack([2 * Cn[i] * np.abs(n) * (1 - c), -np.ones(m), -g], axis=1)
+        sD[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gD, Pk[:, i], gD), 0.0))
+        sF[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gF, Pk[:, i], gF), 0.0))
+
+    settled = np.ones(m, dtype=bool)
+    for s in np.unique(grid.seg):
+        gm = grid.seg == s
+        settled &= ~(gm & (grid.t < grid.t[gm][0] + skip_s))
+    # the deficit read as following thrust instantly (a C_n error) or through the lag of
+    # (39) (a loss): both fit the vehicle's motion; their difference enters the band
+    lag = _lag_spread(grid, Xs, D, settled, TH, h)
+    sD = np.hypot(sD, lag)
+    sF = np.hypot(sF, lag)
+    obs = _verdict(grid, D, sD, F, NUa, Sa, settled, noise, prior, TH, used, edges, issues)
+    for i in range(4):
+        sD[:, i] *= obs.band_inflation[i]
+        sF[:, i] *= obs.band_inflation[i]
+        if any(i + 1 in iss.thrusters for iss in issues):
+            # a channel that cannot be right: never a confident number
+            sD[:, i] = np.maximum(sD[:, i], np.abs(D[:, i]) + obs.prior_std_N[i])
+            sF[:, i] = np.maximum(sF[:, i], np.abs(D[:, i]) + obs.prior_std_N[i])
 
     # back onto the log's rows: linear interpolation within each segment
     seg_rows = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
     cols: dict[str, np.ndarray] = {"t": t}
-    out = np.full((t.size, NX), np.nan)
-    var = np.full((t.size, NX), np.nan)
-    for s in np.unique(seg_rows):
-        rm = seg_rows == s
-        gm = grid.seg == s
-        for c in range(NX):
-            out[rm, c] = np.interp(t[rm], grid.t[gm], Xs[gm, c])
-            var[rm, c] = np.interp(t[rm], grid.t[gm], Vs[gm, c])
-    Cn = TH[C_N]
+
+    def rows(y: np.ndarray) -> np.ndarray:
+        out = np.full(t.size, np.nan)
+        for s in np.unique(seg_rows):
+            rm, gm = seg_rows == s, grid.seg == s
+            out[rm] = np.interp(t[rm], grid.t[gm], y[gm])
+        return out
+
     for i in range(4):
-        loss = out[:, I_D + i]
-        cols[f"loss_smooth_{i + 1}"] = loss
-        cols[f"loss_smooth_std_{i + 1}"] = np.sqrt(np.maximum(var[:, I_D + i], 0.0))
-        n_s = out[:, I_N + i]
-        # eqs. (38), (9)
-        cols[f"F_smooth_{i + 1}"] = Cn[i] * n_s * np.abs(n_s) - loss
-        cols[f"n_smooth_{i + 1}"] = n_s
+        cols[f"loss_smooth_{i + 1}"] = rows(D[:, i])
+        cols[f"loss_smooth_std_{i + 1}"] = rows(sD[:, i])
+        cols[f"F_smooth_{i + 1}"] = rows(F[:, i])
+        cols[f"F_smooth_std_{i + 1}"] = rows(sF[:, i])
+        cols[f"n_smooth_{i + 1}"] = rows(Xs[:, I_N + i])
     for j, name in enumerate(("b_X", "b_Z", "b_M", "b_N")):
-        cols[f"{name}_smooth"] = out[:, I_B + j]
-    res_frame = pd.DataFrame(cols)
-    obs = observability(frame, vehicle, noise, Vs[:, I_D:I_D + 4], HA, use)
-    warnings = [f"smoother: {n}" for n, ok in zip(obs.notes, obs.trusted, strict=True)
-                if not ok]
-    settings = {"h_s": h, "allocation": allocation, "q_loss": noise.q_loss,
+        cols[f"{name}_smooth"] = rows(Xs[:, I_B + j])
+    # the constant unknowns, smoothed (mean, std) at the end of the last window
+    names = {**{f"c_{i}": I_C + i - 1 for i in T4}, **{f"b_Q_{i}": I_Q + i - 1 for i in T4},
+             **{f"dH_{r}{i}": I_H + 4 * a + i - 1 for a, r in enumerate("XZMN") for i in T4}}
+    parameters = {k: (float(Xs[-1, j]), float(math.sqrt(max(Vs[-1, j], 0.0))))
+                  for k, j in names.items()}
+    warnings = [str(iss) for iss in issues]
+    warnings += [f"smoother: {n}" for n, ok in zip(obs.notes, obs.trusted, strict=True)
+                 if not ok]
+    settings = {"h_s": h, "allocation": allocation, "q_loss": list(noise.q_loss),
+                "q_torque": list(noise.q_torque), "q_torque_bias": list(noise.q_torque_bias),
                 "wrench_bias": wrench_bias, "esc": esc, "q_m_source": q_m_source,
-                "windows": len(wins), "channels": [c for c in MEAS if c in use
-                                                   and c in frame.columns]}
-    return SmootherResult(frame=res_frame, units={c: UNITS[c] for c in cols if c != "t"},
-                          noise=noise, observability=obs, log_likelihood=loglik,
-                          warnings=warnings, settings=settings)
+                "prior": dict(prior.__dict__), "windows": len(wins),
+                "channels": [c for c, u in zip(MEAS, used, strict=True) if u],
+                "estimand": "thrust deficit vs the vehicle file's C_n (eq. 38): "
+                            "C_n n|n| - F_i"}
+    return SmootherResult(frame=pd.DataFrame(cols),
+                          units={c: UNITS[c] for c in cols if c != "t"}, noise=noise,
+                          observability=obs, log_likelihood=loglik, input_issues=issues,
+                          parameters=parameters, warnings=warnings, settings=settings)
 
 
-def observability(frame: pd.DataFrame, vehicle: Vehicle, noise: SmootherNoise,
-                  loss_var: np.ndarray, HA: np.ndarray,
-                  use: tuple[str, ...] = MEAS) -> Observability:
-    """How well each thruster's loss is seen.
+def _lag_spread(grid: _Grid, Xs: np.ndarray, D: np.ndarray, settled: np.ndarray,
+                TH: np.ndarray, h: float) -> np.ndarray:
+    """|f (g - L_tau g)| per grid step and thruster (N): how far the deficit moves when its
+    thrust-proportional part f g (f the least-squares fraction of D on g = C_n n|n|) follows
+    the thrust through the first-order lag of (39), L_tau, instead of instantly."""
+    from scipy.signal import lfilter
 
-    - prior std: stationary std of (39), sqrt(q_Delta tau / 2) (N), for reference;
-    - posterior std: median smoothed std (N); *trusted* when below half of a 10 % loss,
-      0.5 * max(0.1 rms(C_n n|n|), 0.05 N), and below 0.8 x the prior std (the data, not
-      the prior, made it narrow);
-    - shaft sensitivity: steady-state speed change per newton of loss under the motor law,
-      dn/dDelta = -K_2 / (k_speed + 2 K_1 |n| + 2 pi K_n) (rev/s per N) at the median
-      speed, and the loss resolvable from the shaft alone in 10 s of data
-      (sigma_n / sqrt(N_10s) / |dn/dDelta|, N);
-    - vehicle sensitivity: acceleration per newton of loss, |H_a[:, i] / m| (m/s^2 per N).
-    """
-    arrays = pack(vehicle, misalignment=False, loss=False)
-    P, TH = arrays.P, arrays.TH
-    t = frame["t"].to_numpy(dtype=float)
-    rate = (t.size - 1) / (t[-1] - t[0]) if t.size > 1 and t[-1] > t[0] else 1.0
-    mass = P[[M_U, M_W, M_Q, M_R]]
-    prior, post, sens, res, vsens, trusted, notes = [], [], [], [], [], [], []
+    out = np.zeros_like(D)
     for i in range(4):
-        pr = math.sqrt(noise.q_loss * TH[TAU, i] / 2.0)
-        po = float(np.sqrt(np.nanmedian(loss_var[:, i])))
-        name = f"n_{i + 1}"
-        n_med = float(np.nanmedian(np.abs(frame[name]))) if name in frame.columns else 0.0
-        s = -TH[K_2, i] / (TH[K_SPEED, i] + 2 * TH[K_1, i] * n_med + TWO_PI * TH[K_N, i])
-        sig_n = math.sqrt(noise.r[4 + i]) if math.isfinite(noise.r[4 + i]) else math.inf
-        resol = sig_n / math.sqrt(max(1.0, 10.0 * rate)) / abs(s) if s != 0 else math.inf
-        vs = float(np.sqrt(np.sum((HA[[0, 2, 3, 4], i] / mass) ** 2)))
-        thr = TH[C_N, i] * frame[name].to_numpy(dtype=float) ** 2 if name in frame.columns \
-            else np.zeros(1)
-        ref = max(0.1 * float(np.sqrt(np.nanmean(thr**2))), 0.05)
-        ok = po < 0.5 * ref and po < 0.8 * pr
-        prior.append(pr)
-        post.append(po)
-        sens.append(s)
-        res.append(resol)
-        vsens.append(vs)
-        trusted.append(bool(ok))
-        notes.append(
-            f"thruster {i + 1}: loss posterior std {po:.3g} N (prior {pr:.3g} N, 10 % loss "
-            f"{ref:.3g} N)"
-            + ("" if ok else " -- weakly observable, do not trust this estimate")
-            + f"; shaft alone resolves {resol:.3g} N in 10 s (K_2 = {TH[K_2, i]:g} N m/N)")
-    return Observability(prior, post, sens, res, vsens, trusted, notes)
+        n = Xs[:, I_N + i]
+        g = TH[C_N, i] * n * np.abs(n)
+        gg = float(np.sum(g[settled] ** 2))
+        frac = float(np.sum(D[settled, i] * g[settled])) / gg if gg > 0 else 0.0
+        a = math.exp(-h / TH[TAU, i])
+        for s in np.unique(grid.seg):
+            gm = grid.seg == s
+            lp, _ = lfilter([1.0 - a], [1.0, -a], g[gm], zi=[a * g[gm][0]])
+            out[gm, i] = np.abs(frac * (g[gm] - lp))
+    return out
+
+
+def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.ndarray,
+             S: np.ndarray, settled: np.ndarray, noise: SmootherNoise, prior: SmootherPrior,
+             TH: np.ndarray, used: list[bool], edges: list[bool],
+             issues: list[InputIssue]) -> Observability:
+    """Per-thruster verdict: trusted only when every test passes (docs/replay.md).
+
+    - inputs: no channel of the thruster (or of the vehicle) fails :func:`check_inputs`;
+    - likelihood: neither its q_Delta nor its shaft's q_torque lies on a grid edge;
+    - consistency: on each channel that sees it (mains u, r, n_i; verticals w, q, n_i) the
+      mean normalized innovation squared NIS = mean(nu^2 / s) is at most :data:`NIS_MAX`;
+    - resolution: the median std of the deficit is at most half its rms (the estimate is
+      resolved from zero, so its error is below the truth's size) and below 0.8 x the prior
+      std, sqrt((sigma_c rms(C_n n|n|))^2 + q_Delta tau / 2) (the data made it narrow).
+
+    A failed NIS widens the band by sqrt(NIS), a grid edge by :data:`EDGE_INFLATION`.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e2 = NU**2 / S
+    ok = settled[:, None] & np.isfinite(e2)
+    nis_c = np.array([float(np.mean(e2[ok[:, c], c])) if ok[:, c].any() else math.nan
+                      for c in range(8)])
+    sig_n = np.sqrt(np.nanmedian(grid.R[:, 4:], axis=0)) if any(used[4:]) else np.full(4, np.nan)
+    rate = 1.0 / float(np.median(np.diff(grid.t))) if grid.t.size > 1 else 1.0
+    out = Observability([], [], [], [], [], [], [], [], [], [], [])
+    for i in range(4):
+        g = TH[C_N, i] * (F[settled, i] + D[settled, i])
+        pr = math.sqrt((prior.thrust_scale * float(np.sqrt(np.mean(g**2)))) ** 2
+                       + noise.q_loss[i] * TH[TAU, i] / 2.0) if g.size else math.nan
+        po = float(np.sqrt(np.mean(sD[settled, i] ** 2))) if settled.any() else math.nan
+        rms = float(np.sqrt(np.mean(D[settled, i] ** 2))) if settled.any() else math.nan
+        chans = [c for c in (*GROUP_CHANNELS[GROUP_OF[i]], 4 + i) if math.isfinite(nis_c[c])]
+        nis = max((nis_c[c] for c in chans), default=math.nan)
+        # the loss the shaft alone resolves in 10 s, if the shaft model were exact:
+        # steady dn/dDelta = -K_2 / (k_speed + 2 K_1 |n| + 2 pi K_n)
+        s_n = TH[K_2, i] / (TH[K_SPEED, i] + TWO_PI * TH[K_N, i])
+        resol = float(sig_n[i]) / math.sqrt(max(1.0, 10.0 * rate)) / s_n if s_n else math.inf
+        reasons = [str(iss) for iss in issues if i + 1 in iss.thrusters]
+        if edges[i]:
+            reasons.append("a likelihood optimum (q_Delta or q_torque) lies on its grid's edge:"
+                           " the noise model does not fit")
+        if not math.isfinite(nis) or nis > NIS_MAX:
+            reasons.append(f"innovations inconsistent (NIS {nis:.3g} > {NIS_MAX:g})")
+        if not po <= 0.5 * rms:
+            reasons.append(f"not resolved from zero (std {po:.3g} N vs estimate rms {rms:.3g} N)")
+        if not po < 0.8 * pr:
+            reasons.append(f"the data barely narrow the prior (std {po:.3g} N, prior {pr:.3g} N)")
+        infl = 1.0
+        if math.isfinite(nis) and nis > NIS_MAX:
+            infl = math.sqrt(nis)
+        if edges[i]:
+            infl = max(infl, EDGE_INFLATION)
+        trusted = not reasons
+        out.prior_std_N.append(pr)
+        out.posterior_std_N.append(po)
+        out.estimate_rms_N.append(rms)
+        out.shaft_resolution_N.append(resol)
+        out.nis.append(nis)
+        out.q_loss.append(noise.q_loss[i])
+        out.ml_edge.append(edges[i])
+        out.band_inflation.append(infl)
+        out.trusted.append(trusted)
+        out.reasons.append(reasons)
+        out.notes.append(
+            f"thruster {i + 1}: loss (deficit vs the file's C_n) rms {rms:.3g} N, std {po:.3g} N"
+            f" (prior {pr:.3g} N), NIS {nis:.3g}, q_Delta {noise.q_loss[i]:.3g} N^2/s -- "
+            + ("trusted" if trusted else "not identified: " + "; ".join(reasons)))
+    return out

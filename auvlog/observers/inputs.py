@@ -1,0 +1,274 @@
+"""What the offline estimators read from a log: times, motor torque, channel sanity.
+
+Shared by the replay of the paper's observers (:mod:`auvlog.replay`) and the offline
+smoother (:mod:`auvlog.observers.smoother`), which both import this module and nothing
+imports them from here (one-way layering).
+
+- :func:`check_time`: times finite and strictly increasing (s).
+- :func:`gain_inputs` / :func:`motor_torque_rows`: the motor command moment Q_m (N m) per
+  row, from the ESC's motor law and the logged commanded thrust T_pd_i, or from the logged
+  current / voltage through the DC-motor constants (Q_m = K_t I, K_t = K_e;
+  I = (V - K_e 2 pi n) / R_a). The motor law runs the ESC's constants (``[esc]`` of the
+  vehicle file, :meth:`auvlog.vehicle.Vehicle.esc_vehicle`), not the plant's.
+- :func:`check_inputs`: channels that cannot be right (a shaft speed stuck at zero while
+  thrust is commanded, a speed whose sign fights the command, a dead supply voltage,
+  magnitudes no thruster of this vehicle can reach). Each finding names the channel and the
+  thrusters whose estimates it spoils; the estimators mark those untrusted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numba import njit
+
+from auvlog.errors import LogFormatError, MissingChannelError
+from auvlog.model.params import D_PROP, K_E, K_Q, K_T, MOTOR_LAW, R_A, ModelArrays, pack
+from auvlog.model.thruster import motor_torque
+from auvlog.vehicle import Vehicle
+
+TWO_PI = 2.0 * math.pi
+T4 = (1, 2, 3, 4)
+Q_M_MOTOR_LAW = "motor law from T_pd"
+Q_M_MOTOR_CONSTANTS = "voltage/current via motor constants"
+
+
+def check_time(t: np.ndarray) -> None:
+    """Times must be finite and strictly increasing (s)."""
+    if t.size == 0:
+        raise LogFormatError("log has no rows", field="t")
+    if not np.all(np.isfinite(t)):
+        raise LogFormatError("non-finite times", field="t")
+    d = np.diff(t)
+    if d.size and not np.all(d > 0):
+        k = int(np.argmax(d <= 0)) + 1
+        raise LogFormatError(f"times must increase strictly (row {k}: t = {t[k]!r} after "
+                             f"{t[k - 1]!r})", field="t")
+
+
+def missing(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> list[str]:
+    """The names among ``names`` that ``frame`` lacks."""
+    return [c for c in names if c not in frame.columns]
+
+
+def esc_arrays(vehicle: Vehicle) -> ModelArrays:
+    """Kernel arrays whose thruster constants are the ESC's (its motor law's C_n, K_1, K_n)."""
+    return pack(vehicle.esc_vehicle(), misalignment=False, loss=False)
+
+
+def gain_inputs(frame: pd.DataFrame, vehicle: Vehicle, arrays: ModelArrays,
+                q_m: str = "auto") -> tuple[np.ndarray, np.ndarray, str, list[str]]:
+    """The gain observers' thrust input, parameter array, Q_m source and channels used.
+
+    ``q_m``: "auto" (T_pd if logged, else current, else voltage), "motor-law" or
+    "motor-constants". With the motor law the input is T_pd (N), evaluated by
+    :func:`auvlog.model.thruster.motor_torque` with ``arrays``; with the motor constants it is
+    the thrust that eq. (42) maps to the logged Q_m, and the returned parameter array selects
+    eq. (42). Raises :class:`MissingChannelError` naming what is missing.
+    """
+    n_cols = [f"n_{i}" for i in T4]
+    tpd = [f"T_pd_{i}" for i in T4]
+    cur = [f"I_{i}" for i in T4]
+    volt = [f"V_{i}" for i in T4]
+    miss_n = missing(frame, n_cols)
+    if miss_n:
+        raise MissingChannelError(
+            f"missing channels {', '.join(miss_n)}: the gain observers (eq. 43, thrust loss "
+            "loss_hat_i, delivered thrust F_hat_i) need the shaft speeds n_1..n_4; "
+            "use --only td to run the disturbance observers alone", field="n")
+    have_tpd = not missing(frame, tpd)
+    have_cur = not missing(frame, cur)
+    have_volt = not missing(frame, volt)
+    if q_m == "auto":
+        q_m = "motor-law" if have_tpd else "motor-constants"
+    if q_m == "motor-law":
+        if not have_tpd:
+            raise MissingChannelError(
+                f"missing channels {', '.join(missing(frame, tpd))}: the gain observers' "
+                "motor law (Q_m from commanded thrust) needs T_pd_1..T_pd_4", field="T_pd")
+        return (np.ascontiguousarray(frame[tpd].to_numpy(dtype=float)), arrays.P,
+                Q_M_MOTOR_LAW, tpd + n_cols)
+    if q_m != "motor-constants":
+        raise ValueError(f"q_m must be auto, motor-law or motor-constants, got {q_m!r}")
+    if not (have_cur or have_volt):
+        raise MissingChannelError(
+            "missing channels T_pd_1..T_pd_4 and I_1..I_4 and V_1..V_4: the gain observers "
+            "(thrust loss) need the motor command moment Q_m, from commanded thrust (motor "
+            "law) or from current/voltage (motor constants)", field="T_pd")
+    TH = arrays.TH
+    nn = frame[n_cols].to_numpy(dtype=float)
+    if have_cur:
+        # DC motor: Q_m = K_t I, K_t = K_e (SI)
+        Q = frame[cur].to_numpy(dtype=float) * TH[K_E]
+        used = cur + n_cols
+    else:
+        # DC motor: I = (V - K_e 2 pi n) / R_a, Q_m = K_t I
+        Q = TH[K_E] * (frame[volt].to_numpy(dtype=float) - TH[K_E] * TWO_PI * nn) / TH[R_A]
+        used = volt + n_cols
+    # drive the kernel through eq. (42): Q_m = D K_Q / K_T * T_equiv
+    T_equiv = Q * TH[K_T] / (TH[D_PROP] * TH[K_Q])
+    Pg = arrays.P.copy()
+    Pg[MOTOR_LAW] = 1.0
+    return np.ascontiguousarray(T_equiv), Pg, Q_M_MOTOR_CONSTANTS, used
+
+
+@njit(cache=True)
+def _motor_law_rows(T, Nm, P, TH, out):
+    """out[k, i] = motor_torque(T[k, i], Nm[k, i]): the ESC's torque at the measured speed."""
+    for k in range(T.shape[0]):
+        for i in range(4):
+            out[k, i] = motor_torque(T[k, i], Nm[k, i], P, TH, i)
+
+
+def motor_torque_rows(frame: pd.DataFrame, vehicle: Vehicle, q_m: str = "auto",
+                      arrays: ModelArrays | None = None) -> tuple[np.ndarray, str, list[str]]:
+    """Motor command moment Q_m (N m) per row and thruster, its source and channels used.
+
+    Motor law: Q_m = motor_torque(T_pd, n) with the ESC's constants (:func:`esc_arrays`) at
+    the logged speed, held until the next row (a digital ESC, as the simulator's closed
+    loop); motor constants: from current or voltage (module docstring). NaN where a channel
+    is missing in a row.
+    """
+    arrays = arrays or esc_arrays(vehicle)
+    T, Pg, source, used = gain_inputs(frame, vehicle, arrays, q_m)
+    Nm = np.ascontiguousarray(frame[[f"n_{i}" for i in T4]].to_numpy(dtype=float))
+    Q = np.empty_like(T)
+    _motor_law_rows(T, Nm, Pg, arrays.TH, Q)
+    return Q, source, used
+
+
+# ----------------------------------------------------------------------------- sanity
+@dataclass(frozen=True)
+class InputIssue:
+    """A channel that cannot be right; ``thrusters`` (1..4) are the estimates it spoils."""
+
+    channel: str
+    thrusters: tuple[int, ...]
+    message: str
+
+    def __str__(self) -> str:
+        who = ", ".join(str(i) for i in self.thrusters)
+        return (f"input {self.channel} cannot be right: {self.message}; the loss estimates of "
+                f"thruster(s) {who} are not identified")
+
+
+NAV_LIMITS = {"u": 10.0, "w": 5.0, "q": 5.0, "r": 5.0}
+"""|value| no AUV of this class reaches (m/s, rad/s): a unit or mapping error."""
+ABSURD_FACTOR = 3.0
+"""A thruster channel beyond this multiple of what the vehicle file allows is absurd."""
+
+
+def _commanded(frame: pd.DataFrame, i: int) -> np.ndarray:
+    """Rows where thruster ``i`` is commanded at least 0.5 N (none without T_pd_i)."""
+    col = f"T_pd_{i}"
+    if col not in frame.columns:
+        return np.zeros(len(frame), dtype=bool)
+    return np.abs(frame[col].to_numpy(dtype=float)) >= 0.5
+
+
+def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
+    """Channels that cannot be right, per thruster (no exception: the estimates say so).
+
+    Over the rows where thruster i is commanded |T_pd_i| >= 0.5 N (the speed loop's
+    reference is then |n_r| = sqrt(|T_pd| / C_n) >= 0.76 rev/s for the AUV-R):
+
+    - n_i stuck: median |n_i| below 10 % of the median |n_r|;
+    - n_i against the command: sgn(n_i) != sgn(T_pd_i) on more than half of the rows where
+      |T_pd_i| >= 1 N and |n_i| > 0.5 |n_r| (a reversed channel or mapping sign; the shaft
+      lag makes a few rows disagree after every sign change of the command);
+    - V_i dead: median |V_i| below 0.1 V (a DC motor that turns needs K_e 2 pi n volts);
+
+    and over all rows, the 99th percentile of |n_i| above ABSURD_FACTOR x the speed of the
+    thrust limit, sqrt(max_thrust / C_n); |T_pd_i| above ABSURD_FACTOR x the thrust limit;
+    |I_i| above ABSURD_FACTOR x the current of the largest motor-law torque; |u|, |w|, |q|,
+    |r| beyond :data:`NAV_LIMITS` (these spoil every thruster's estimate).
+    """
+    th, mo = vehicle.thrusters, vehicle.motor
+    esc = vehicle.esc_constants()
+    out: list[InputIssue] = []
+    for c, lim in NAV_LIMITS.items():
+        if c in frame.columns:
+            x = np.abs(frame[c].to_numpy(dtype=float))
+            x = x[np.isfinite(x)]
+            if x.size and float(np.percentile(x, 99)) > lim:
+                out.append(InputIssue(c, T4, f"|{c}| reaches {float(np.max(x)):.3g} (SI), "
+                                      f"beyond {lim:g}"))
+    for i in T4:
+        k = i - 1
+        n_lim = math.sqrt(th.max_thrust_N[k] / th.C_n[k])
+        n_col, v_col, i_col, t_col = f"n_{i}", f"V_{i}", f"I_{i}", f"T_pd_{i}"
+        cmd = _commanded(frame, i)
+        if n_col in frame.columns:
+            n = frame[n_col].to_numpy(dtype=float)
+            fin = np.isfinite(n)
+            if fin.any() and float(np.percentile(np.abs(n[fin]), 99)) > ABSURD_FACTOR * n_lim:
+                out.append(InputIssue(n_col, (i,), f"|n| reaches {float(np.max(np.abs(n[fin]))):.3g}"
+                                      f" rev/s, more than {ABSURD_FACTOR:g} x the "
+                                      f"{n_lim:.3g} rev/s of the thrust limit (rpm read as rev/s?)"))
+            use = cmd & fin
+            if use.sum() >= 10:
+                T = frame[t_col].to_numpy(dtype=float)[use]
+                n_r = np.sqrt(np.abs(T) / esc.C_n[k])
+                nu = n[use]
+                if float(np.median(np.abs(nu))) < 0.1 * float(np.median(n_r)):
+                    out.append(InputIssue(n_col, (i,), f"median |n| {float(np.median(np.abs(nu))):.3g}"
+                                          f" rev/s while thrust is commanded (median speed "
+                                          f"reference {float(np.median(n_r)):.3g} rev/s)"))
+                else:
+                    firm = (np.abs(nu) > 0.5 * n_r) & (np.abs(T) >= 1.0)
+                    if firm.sum() >= 10:
+                        wrong = float(np.mean(np.sign(nu[firm]) != np.sign(T[firm])))
+                        if wrong > 0.5:
+                            out.append(InputIssue(n_col, (i,), f"its sign is against T_pd on "
+                                                  f"{100 * wrong:.0f} % of the commanded rows"))
+        if t_col in frame.columns:
+            T = np.abs(frame[t_col].to_numpy(dtype=float))
+            T = T[np.isfinite(T)]
+            if T.size and float(np.max(T)) > ABSURD_FACTOR * th.max_thrust_N[k]:
+                out.append(InputIssue(t_col, (i,), f"|T_pd| reaches {float(np.max(T)):.3g} N, "
+                                      f"more than {ABSURD_FACTOR:g} x the thrust limit "
+                                      f"{th.max_thrust_N[k]:g} N"))
+        if v_col in frame.columns and cmd.sum() >= 10:
+            V = frame[v_col].to_numpy(dtype=float)[cmd]
+            V = V[np.isfinite(V)]
+            if V.size >= 10 and float(np.median(np.abs(V))) < 0.1:
+                out.append(InputIssue(v_col, (i,), f"median |V| {float(np.median(np.abs(V))):.3g}"
+                                      " V while thrust is commanded"))
+        if i_col in frame.columns:
+            q_max = (th.torque_limit_Nm[k] if th.torque_limit_Nm[k] > 0 else
+                     esc.K_1[k] * n_lim**2 + TWO_PI * esc.K_n[k] * n_lim + th.k_speed[k] * n_lim)
+            i_max = q_max / mo.K_e_Vs_rad[k]
+            cur = np.abs(frame[i_col].to_numpy(dtype=float))
+            cur = cur[np.isfinite(cur)]
+            if cur.size and float(np.percentile(cur, 99)) > ABSURD_FACTOR * i_max:
+                out.append(InputIssue(i_col, (i,), f"|I| reaches {float(np.max(cur)):.3g} A, more "
+                                      f"than {ABSURD_FACTOR:g} x the {i_max:.3g} A of the largest "
+                                      "motor-law torque"))
+    return out
+
+
+# ----------------------------------------------------------------------------- truth
+LOSS_TRUTH_DEFICIT = "deficit vs the file's C_n: C_n n_true|n_true| - F_i"
+LOSS_TRUTH_LOSS = "loss_true_i (equals the deficit only where the file's C_n is the plant's)"
+
+
+def loss_truth(frame: pd.DataFrame, vehicle: Vehicle, i: int) -> tuple[np.ndarray | None, str]:
+    """Truth of the loss estimand of thruster ``i`` (1..4) where a log carries truth.
+
+    The loss the estimators report is Delta_T of eq. (38) relative to the vehicle file's
+    C_n, the thrust deficit C_n n|n| - F_i (N). Its truth is C_n n_true|n_true| - F_i when
+    the log carries the true shaft speed ``n_true_i`` and the delivered thrust ``F_i``
+    (robustness-harness truth); otherwise ``loss_true_i`` (simulator runs on the file's
+    own constants, where the two agree); None without truth.
+    """
+    n_col, f_col, l_col = f"n_true_{i}", f"F_{i}", f"loss_true_{i}"
+    if n_col in frame.columns and f_col in frame.columns:
+        n = frame[n_col].to_numpy(dtype=float)
+        return (vehicle.thrusters.C_n[i - 1] * n * np.abs(n)
+                - frame[f_col].to_numpy(dtype=float)), LOSS_TRUTH_DEFICIT
+    if l_col in frame.columns:
+        return frame[l_col].to_numpy(dtype=float), LOSS_TRUTH_LOSS
+    return None, ""
