@@ -41,15 +41,20 @@ import pandas as pd
 from numba import njit
 
 from auvlog.errors import MissingChannelError
-from auvlog.model.params import C_N, pack
+from auvlog.model.params import C_N, D_PROP, K_Q, K_T, MOTOR_LAW, pack
 from auvlog.observers.gain import gain_gains, gain_observer_step
 from auvlog.observers.inputs import (
+    Q_M_MOTOR_LAW,
+    InputIssue,
+    check_inputs,
     check_time,
     gain_inputs,
+    loss_truth,
     missing,
+    motor_torque_rows,
 )
 from auvlog.observers.td import TD_STATE, td_gains, td_observer_step
-from auvlog.vehicle import Vehicle
+from auvlog.vehicle import Esc, Vehicle
 
 TWO_PI = 2.0 * math.pi
 T4 = (1, 2, 3, 4)
@@ -69,10 +74,9 @@ UNITS: dict[str, str] = {
     **{f"Q_m_used_{i}": "N*m" for i in T4},
 }
 
-# truth column -> estimate column(s) for RMSE
+# truth column -> estimate column(s) for RMSE (the loss: :func:`loss_truth`)
 _TRUTH = {
     **{f"d_hat_{k}": f"d_true_{k}" for k in (1, 3, 4, 5)},
-    **{f"loss_hat_{i}": f"loss_true_{i}" for i in T4},
     **{f"F_hat_{i}": f"F_{i}" for i in T4},
 }
 
@@ -82,9 +86,11 @@ class ReplayResult:
     """Replayed estimates; ``frame`` columns are in ``units`` (SI).
 
     ``rmse`` maps estimate column -> RMSE against the log's truth column (simulator logs:
-    ``d_true_*``, ``loss_true_i``, ``F_i``), computed over samples at least ``rmse_skip_s``
+    ``d_true_*``, ``F_i`` and the loss truth of :func:`auvlog.observers.inputs.loss_truth`,
+    named in ``settings["loss_truth"]``), computed over samples at least ``rmse_skip_s``
     after each segment start. ``q_m_source`` says where the gain observers' Q_m came from;
-    ``warnings`` are one-line notes (library code never prints).
+    ``input_issues`` lists channels that cannot be right (the estimates of the thrusters
+    they name are untrusted); ``warnings`` are one-line notes (library code never prints).
     """
 
     frame: pd.DataFrame
@@ -94,6 +100,7 @@ class ReplayResult:
     warnings: list[str] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
     smoother: Any = None
+    input_issues: list[InputIssue] = field(default_factory=list)
 
     def to_frame(self) -> pd.DataFrame:
         return self.frame
@@ -173,17 +180,21 @@ def _finite_rows(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> np.
     return ok
 
 
-def _rmse(frame: pd.DataFrame, est: pd.DataFrame, skip_s: float) -> dict[str, float]:
+def _rmse(frame: pd.DataFrame, est: pd.DataFrame, vehicle: Vehicle,
+          skip_s: float) -> dict[str, float]:
     seg = est["segment"].to_numpy()
     t = est["t"].to_numpy()
     settled = seg >= 0
     for s in np.unique(seg[seg >= 0]):
         m = seg == s
         settled &= ~(m & (t < t[m][0] + skip_s))
+    truths = {e: frame[c].to_numpy(dtype=float) for e, c in _TRUTH.items() if c in frame}
+    truths.update({f"loss_hat_{i}": x for i in T4
+                   if (x := loss_truth(frame, vehicle, i)[0]) is not None})
     out: dict[str, float] = {}
-    for e, truth in _TRUTH.items():
-        if e in est.columns and truth in frame.columns:
-            err = est[e].to_numpy() - frame[truth].to_numpy(dtype=float)
+    for e, truth in truths.items():
+        if e in est.columns:
+            err = est[e].to_numpy() - truth
             ok = settled & np.isfinite(err)
             if ok.any():
                 out[e] = float(np.sqrt(np.mean(err[ok] ** 2)))
@@ -193,8 +204,10 @@ def _rmse(frame: pd.DataFrame, est: pd.DataFrame, skip_s: float) -> dict[str, fl
 ESC_HELD_MAX_DT = 0.02
 """s; logs sampled faster than this replay the motor torque held per sample (as on board)."""
 
-TRUTH_COLUMNS = tuple(dict.fromkeys(_TRUTH.values()))
-"""Columns a truth table may carry: true loss, delivered thrust, force/moment errors."""
+TRUTH_COLUMNS = (*_TRUTH.values(), *(f"loss_true_{i}" for i in T4),
+                 *(f"n_true_{i}" for i in T4))
+"""Columns a truth table may carry: force/moment errors, delivered thrust, true loss, true
+shaft speed (with F_i it gives the truth of the loss estimand, the deficit vs the file)."""
 
 
 def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
@@ -292,14 +305,19 @@ def replay(
         raise ValueError(f"esc must be auto, held or continuous, got {esc!r}")
     dt_med = float(np.median(np.diff(t))) if n > 1 else 0.0
     esc_state = esc == "continuous" or (esc == "auto" and dt_med > ESC_HELD_MAX_DT)
-    if run_g and dt_med > ESC_HELD_MAX_DT:
-        warnings.append(
-            f"gain observers on a {1 / dt_med:.3g} Hz log: the motor torque between samples is "
-            "not in the log, and the loss reaches the shaft only through K_2 (0.01 N m of torque "
-            f"error reads as {0.01 / max(min(vehicle.thrusters.K_2), 1e-12):.2g} N of loss): "
-            "trust the smoother's loss, not loss_hat")
+    slow = run_g and dt_med > ESC_HELD_MAX_DT
+    issues = check_inputs(frame, vehicle)
     if run_g:
         Tpd, Pg, q_m_source, used = gain_inputs(frame, vehicle, arrays, q_m)
+        if q_m_source == Q_M_MOTOR_LAW and vehicle.esc_constants() != _plant_constants(vehicle):
+            # the ESC runs its own constants ([esc]) while the shaft model (41) uses
+            # [thrusters]: its torque per row, held, through the eq. (42) branch
+            Q, _, _ = motor_torque_rows(frame, vehicle, "motor-law")
+            TH = arrays.TH
+            Tpd = np.ascontiguousarray(Q * TH[K_T] / (TH[D_PROP] * TH[K_Q]))
+            Pg = arrays.P.copy()
+            Pg[MOTOR_LAW] = 1.0
+            esc_state = False
         Nm = np.ascontiguousarray(frame[[f"n_{i}" for i in T4]].to_numpy(dtype=float))
         ok_g = _finite_rows(frame, used)
     for name, ok in (("TD", ok_td if run_td else None), ("gain", ok_g if run_g else None)):
@@ -365,13 +383,46 @@ def replay(
             if c != "t":
                 est[c] = sm.frame[c].to_numpy()
                 units[c] = sm.units[c]
-        warnings.extend(sm.warnings)
-    rmse = _rmse(frame, est, rmse_skip_s)
+    if slow:
+        warnings.append(_slow_log_warning(dt_med, vehicle, sm))
+    warnings.extend(str(iss) for iss in issues)
     if sm is not None:
-        rmse.update(sm.rmse_against(frame, est["segment"].to_numpy(), t, rmse_skip_s))
+        warnings.extend(w for w in sm.warnings if w not in warnings)
+    rmse = _rmse(frame, est, vehicle, rmse_skip_s)
+    if sm is not None:
+        rmse.update(sm.rmse_against(frame, vehicle, est["segment"].to_numpy(), t, rmse_skip_s))
     settings = {"only": only, "gain_set": gain_set, "max_gap_s": max_gap_s, "h_max": h_max,
                 "esc": "continuous" if esc_state else "held",
                 "q_m_source": q_m_source, "segments": int(n_seg), "smoother": bool(smoother),
-                "rmse_skip_s": rmse_skip_s}
+                "rmse_skip_s": rmse_skip_s,
+                "loss_truth": next((loss_truth(frame, vehicle, i)[1] for i in T4
+                                    if loss_truth(frame, vehicle, i)[0] is not None), None)}
     return ReplayResult(frame=est, units=units, rmse=rmse, q_m_source=q_m_source,
-                        warnings=warnings, settings=settings, smoother=sm)
+                        warnings=warnings, settings=settings, smoother=sm, input_issues=issues)
+
+
+def _plant_constants(vehicle: Vehicle) -> Esc:
+    """The motor-law constants of ``[thrusters]`` (what the ESC runs without ``[esc]``)."""
+    t = vehicle.thrusters
+    return Esc(C_n=t.C_n, K_1=t.K_1, K_n=t.K_n)
+
+
+def _slow_log_warning(dt: float, vehicle: Vehicle, sm: Any) -> str:
+    """The gain observers on a log slower than the ESC, and what to use instead: the
+    smoother's loss only where its own verdict trusts it."""
+    head = (f"gain observers on a {1 / dt:.3g} Hz log: the motor torque between samples is "
+            "not in the log, and the loss reaches the shaft only through K_2 (0.01 N m of "
+            f"torque error reads as {0.01 / max(min(vehicle.thrusters.K_2), 1e-12):.2g} N of "
+            "loss): loss_hat is not an estimate at this rate")
+    if sm is None:
+        return head + "; run the smoother (--smoother) for loss_smooth_i"
+    ok = [i + 1 for i, tr in enumerate(sm.observability.trusted) if tr]
+    bad = [i + 1 for i, tr in enumerate(sm.observability.trusted) if not tr]
+    parts = []
+    if ok:
+        parts.append("the smoother's loss_smooth_i is trusted for thruster(s) "
+                     + ", ".join(map(str, ok)))
+    if bad:
+        parts.append("not identified for thruster(s) " + ", ".join(map(str, bad))
+                     + " (see the smoother's notes)")
+    return head + "; " + "; ".join(parts)

@@ -40,8 +40,12 @@ def _summary(res: Any, fit: Any) -> str:
         lines.append(f"  {c:<15} mean {_fmt(float(x[~(x != x)].mean()) if x.size else math.nan)}"
                      f" {unit}  std {_fmt(float(x[~(x != x)].std()) if x.size else math.nan)}"
                      f"{extra}")
+    if res.settings.get("loss_truth"):
+        lines.append(f"loss RMSE against: {res.settings['loss_truth']}")
     if res.smoother is not None:
-        lines.append(f"smoother: {res.smoother.settings}")
+        st = res.smoother.settings
+        lines.append(f"smoother ({st['estimand']}; ESC {st['esc']}, q_Delta "
+                     + ", ".join(f"{q:.3g}" for q in st["q_loss"]) + " N^2/s):")
         lines.extend("  " + n for n in res.smoother.observability.notes)
     if fit is not None:
         lines.append(f"misalignment wrench map A (d = A T, rows/cols X Z M N, {fit.regressor} "
@@ -117,6 +121,7 @@ def replay_cmd(
                 **res.smoother.settings,
                 "observability": res.smoother.observability.to_dict()},
             "misalignment": None if fit is None else fit.to_dict(),
+            "input_issues": [str(iss) for iss in res.input_issues],
             "warnings": res.warnings,
         })
     else:

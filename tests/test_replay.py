@@ -1,7 +1,8 @@
-"""Replay of the observers, the offline smoother and the misalignment fit (docs/replay.md).
+"""Replay of the observers and the misalignment fit, the replay CLI, layering (docs/replay.md).
 
 Accuracy tests run on simulator logs with seeds that were NOT used while developing or
-tuning (development used seeds 5, 7, 11, 21, 22, 31); the bounds are stated per test.
+tuning (development used seeds 5, 7, 11, 21, 22, 31); the bounds are stated per test. The
+smoother's own tests are in test_replay_smoother.py.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ import pytest
 
 from auvlog.errors import LogFormatError, MissingChannelError
 from auvlog.fit.misalignment import fit_misalignment, true_map
-from auvlog.observers.smoother import noise_floor, smooth
-from auvlog.replay import Q_M_MOTOR_CONSTANTS, Q_M_MOTOR_LAW, replay
+from auvlog.observers.inputs import Q_M_MOTOR_CONSTANTS, Q_M_MOTOR_LAW
+from auvlog.replay import replay
 from auvlog.sim import simulate
 from auvlog.vehicle import load_vehicle
 
@@ -37,11 +38,11 @@ def clean_log():
 
 @pytest.fixture(scope="module")
 def fresh_runs(vehicle):
-    """Fresh-seed noisy runs of both field tests (300 s), replayed with the smoother."""
+    """Fresh-seed noisy runs of both field tests (300 s), the observers replayed."""
     out = {}
     for sc, seed in zip(("field-test-1", "field-test-2"), FRESH_SEEDS, strict=True):
         log = simulate(f"scenarios/{sc}.toml", duration_s=300.0, noise=True, seed=seed).frame
-        out[sc] = (log, replay(log, vehicle, smoother=True))
+        out[sc] = (log, replay(log, vehicle))
     return out
 
 
@@ -146,73 +147,6 @@ def test_non_increasing_time_is_rejected(clean_log, vehicle):
         replay(log, vehicle)
 
 
-# ----------------------------------------------------------------------------- smoother
-def test_smoother_beats_the_gain_observer_on_fresh_seeds(fresh_runs):
-    """Bound: per thruster, smoother loss RMSE <= 0.5 x the designed gain observer's, and
-    <= 0.2 N absolute (loss truth is 0.05-0.8 N). Measured at writing: smoother 0.01-0.14 N,
-    gain observer about 0.4 N on every thruster (docs/replay.md has the table). Honest
-    caveat: at 0.5 m/s (field test 2) the loss is ~0.1 N and the likelihood picks a tiny
-    q_Delta, so the smoother's estimate is close to zero; it beats the gain observer there
-    because the observer is noisier than "no loss" (RMSE 0.4 N vs a 0.14 N truth). The
-    observability report marks those thrusters untrusted; where it trusts an estimate, the
-    smoother must also beat "no loss" by 2x (checked below).
-    """
-    for sc, (_, res) in fresh_runs.items():
-        for i in range(1, 5):
-            g, s = res.rmse[f"loss_hat_{i}"], res.rmse[f"loss_smooth_{i}"]
-            assert s <= 0.5 * g, (sc, i, s, g)
-            assert s <= 0.2, (sc, i, s)
-            assert res.rmse[f"F_smooth_{i}"] <= 0.5 * res.rmse[f"F_hat_{i}"]
-            # where the report trusts it, the smoother also beats "no loss" by 2x
-            if res.smoother.observability.trusted[i - 1]:
-                rms_truth = float(np.sqrt(np.mean(fresh_runs[sc][0][f"loss_true_{i}"] ** 2)))
-                assert s <= 0.5 * rms_truth, (sc, i, s, rms_truth)
-
-
-def test_smoother_noise_from_data(fresh_runs):
-    """Measurement variances come from the data (scenario std: u 0.01, n 0.02). They are
-    estimated on the smoother's 0.1 s grid, so they are variances of bin means: 10 rows of
-    the 100 Hz log per bin. For u the grid estimate recovers sigma^2 / 10; for the shaft speeds
-    it is larger than the white floor (the ESC moves the shaft within a bin), never smaller."""
-    log, res = fresh_runs["field-test-1"]
-    r = res.smoother.noise.r
-    rows = 10
-    assert np.sqrt(r[0] * rows) == pytest.approx(0.01, rel=0.15)
-    assert np.sqrt(r[4] * rows) >= 0.9 * 0.02
-    assert np.sqrt(noise_floor(log["n_1"].to_numpy())) == pytest.approx(0.02, rel=0.15)
-    ll = res.smoother.log_likelihood
-    assert res.smoother.noise.q_loss == max(ll, key=ll.get)
-
-
-def test_shaft_alone_cannot_see_the_loss(fresh_runs, vehicle):
-    """Observability: from n_i alone (K_2 = 0.0073 N m/N) the loss posterior is wide and the
-    report says so; the vehicle channel narrows it."""
-    log, _res = fresh_runs["field-test-1"]
-    short = log[log["t"] < 120.0]
-    shaft = smooth(short, vehicle, use=("n_1", "n_2", "n_3", "n_4"), q_loss_grid=None)
-    both = smooth(short, vehicle, q_loss_grid=None)
-    for i in range(4):
-        prior = shaft.observability.prior_std_N[i]
-        # the shaft alone leaves the prior of (39) almost untouched
-        assert shaft.observability.posterior_std_N[i] > 0.9 * prior
-        assert both.observability.posterior_std_N[i] < 0.85 * shaft.observability.posterior_std_N[i]
-    assert not any(shaft.observability.trusted)
-    assert any("do not trust" in w for w in shaft.warnings)
-    assert all(s > 0.1 for s in both.observability.shaft_resolution_N)
-
-
-def test_smoother_handles_gaps_and_windows(fresh_runs, vehicle):
-    log, _ = fresh_runs["field-test-2"]
-    t = log["t"].to_numpy()
-    cut = log[(t < 100.0) | (t > 110.0)].reset_index(drop=True)
-    sm = smooth(cut, vehicle, window_s=60.0, overlap_s=20.0, q_loss_grid=None)
-    assert sm.settings["windows"] > 3
-    x = sm.frame["loss_smooth_1"].to_numpy()
-    assert np.all(np.isfinite(x))
-    err = x - cut["loss_true_1"].to_numpy()
-    assert np.sqrt(np.mean(err[cut["t"].to_numpy() > 10.0] ** 2)) < 0.3
-
-
 # ----------------------------------------------------------------------------- misalignment
 def test_misalignment_map_from_fresh_logs(fresh_runs, vehicle):
     """Bound: the surge column of the wrench map (how the surge command leaks into Z, M, N
@@ -282,6 +216,16 @@ def test_cli_replay(tmp_path, vehicle):
 def test_library_does_not_import_typer():
     code = ("import sys, auvlog.replay, auvlog.observers.smoother, auvlog.fit.misalignment;"
             "print('typer' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_smoother_sits_below_replay():
+    """One-way layering: replay -> smoother -> observers.inputs; the smoother never imports
+    replay (what both need, check_time and the motor torque rows, is in observers.inputs)."""
+    code = ("import sys, auvlog.observers.smoother;"
+            "print('auvlog.replay' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "False"

@@ -47,6 +47,7 @@ Every estimate then passes a consistency test (NIS per channel) before it is tru
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -115,6 +116,8 @@ TORQUE_BIAS_Q_GRID = (1e-8, 1e-6, 1e-4, 1e-2)
 ALLOCATION_ERROR = {"estimate": "", "mixed": "ZM", "consider": "XZMN"}
 """Rows of dH carried as Schmidt (consider) states, per ``allocation_error`` setting: their
 uncertainty enters every covariance, their mean stays at the file's value."""
+RESOLUTION = 0.05
+"""A trusted loss has a band (rms std) of at most this fraction of the thruster's thrust."""
 NIS_MAX = 2.0
 """A channel whose mean normalized innovation squared exceeds this fails the consistency test."""
 EDGE_INFLATION = 2.0
@@ -962,12 +965,7 @@ def smooth(
     cov_dH += np.eye(16) * 1e-12 * max(1.0, float(np.max(np.diag(cov_dH))))
     if prior.gamma_rad == 0.0 and prior.l_m == 0.0:
         cov_dH[:] = 0.0
-    if allocation_error not in ALLOCATION_ERROR:
-        raise ValueError(f"allocation_error must be one of {', '.join(ALLOCATION_ERROR)}, got "
-                         f"{allocation_error!r}")
-    consider = np.zeros(NX, dtype=np.bool_)
-    for a, row in enumerate("XZMN"):
-        consider[I_H + 4 * a:I_H + 4 * a + 4] = row in ALLOCATION_ERROR[allocation_error]
+    consider = _consider_mask(allocation_error)
     md = _Model(P, TH, np.ascontiguousarray(arrays.HD), KS, LIM, cov_dH, prior, wrench_bias,
                 h, max(1, math.ceil(h / 0.025)), consider)
     if not wrench_bias:
@@ -1006,49 +1004,30 @@ def smooth(
                 loglik.update(lls)
                 edges = [e or x for e, x in zip(edges, edge, strict=True)]
 
+    Xs, Vs, Pk, NUa, Sa = _smooth_windows(grid, wins, noise, md)
+    D, F, sD, sF = _deficit(Xs, Pk, TH)
+    # sensitivity to the treatment of the misalignment error: the same smoother with every
+    # row of dH carried as uncertainty ("consider"), or estimated if that is the setting;
+    # an estimate that moves by more than its band is not robust: the move enters the band
+    alt = "estimate" if allocation_error == "consider" else "consider"
+    md_alt = dataclasses.replace(md, consider=_consider_mask(alt))
+    Xs_alt, _, Pk_alt, _, _ = _smooth_windows(grid, wins, noise, md_alt)
+    D_alt = _deficit(Xs_alt, Pk_alt, TH)[0]
+    sD = np.hypot(sD, D - D_alt)
+    sF = np.hypot(sF, D - D_alt)
     m = grid.t.size
-    Xs = np.empty((m, NX))
-    Vs = np.empty((m, NX))
-    Pk = np.zeros((m, 4, 3, 3))
-    NUa = np.full((m, 8), np.nan)
-    Sa = np.full((m, 8), np.nan)
-    for a, b, ka, kb in wins:
-        Xf, Pf, Phis, NU, S, Qd, held = _forward(grid, slice(a, b), noise, md, True)
-        xs = np.empty_like(Xf)
-        vs = np.empty_like(Xf)
-        pk = np.zeros((b - a, 4, 3, 3))
-        keep = np.zeros(b - a, dtype=np.bool_)
-        keep[ka - a:kb - a] = True
-        rts_backward(Xf, Pf, Phis, Qd, held, xs, vs, pk, keep)
-        Xs[ka:kb], Vs[ka:kb], Pk[ka:kb] = xs[ka - a:kb - a], vs[ka - a:kb - a], pk[ka - a:kb - a]
-        NUa[ka:kb], Sa[ka:kb] = NU[ka - a:kb - a], S[ka - a:kb - a]
-
-    # loss (deficit) and delivered thrust on the grid, with their std from the block of
-    # [n_i, Delta_i, c_i]: D = c C_n n|n| + Delta, F = C_n n|n| (1 - c) - Delta (38)
-    Cn = TH[C_N]
-    D = np.empty((m, 4))
-    F = np.empty((m, 4))
-    sD = np.empty((m, 4))
-    sF = np.empty((m, 4))
-    for i in range(4):
-        n, d, c = Xs[:, I_N + i], Xs[:, I_D + i], Xs[:, I_C + i]
-        g = Cn[i] * n * np.abs(n)
-        D[:, i] = c * g + d
-        F[:, i] = g - D[:, i]
-        gD = np.stack([2 * Cn[i] * np.abs(n) * c, np.ones(m), g], axis=1)
-        gF = np.stack([2 * Cn[i] * np.abs(n) * (1 - c), -np.ones(m), -g], axis=1)
-        sD[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gD, Pk[:, i], gD), 0.0))
-        sF[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gF, Pk[:, i], gF), 0.0))
-
     settled = np.ones(m, dtype=bool)
     for s in np.unique(grid.seg):
         gm = grid.seg == s
         settled &= ~(gm & (grid.t < grid.t[gm][0] + skip_s))
     # the deficit read as following thrust instantly (a C_n error) or through the lag of
-    # (39) (a loss): both fit the vehicle's motion; their difference enters the band
+    # (39) (a loss): both fit the vehicle's motion; the estimate is their midpoint and the
+    # half-difference enters the band
     lag = _lag_spread(grid, Xs, D, settled, TH, h)
-    sD = np.hypot(sD, lag)
-    sF = np.hypot(sF, lag)
+    D = D + 0.5 * lag
+    F = F - 0.5 * lag
+    sD = np.hypot(sD, 0.5 * lag)
+    sF = np.hypot(sF, 0.5 * lag)
     obs = _verdict(grid, D, sD, F, NUa, Sa, settled, noise, prior, TH, used, edges, issues)
     for i in range(4):
         sD[:, i] *= obs.band_inflation[i]
@@ -1098,9 +1077,64 @@ def smooth(
                           parameters=parameters, warnings=warnings, settings=settings)
 
 
+def _consider_mask(allocation_error: str) -> np.ndarray:
+    """States carried as Schmidt (consider) states for an ``allocation_error`` setting."""
+    if allocation_error not in ALLOCATION_ERROR:
+        raise ValueError(f"allocation_error must be one of {', '.join(ALLOCATION_ERROR)}, got "
+                         f"{allocation_error!r}")
+    consider = np.zeros(NX, dtype=np.bool_)
+    for a, row in enumerate("XZMN"):
+        consider[I_H + 4 * a:I_H + 4 * a + 4] = row in ALLOCATION_ERROR[allocation_error]
+    return consider
+
+
+def _smooth_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
+                    md: _Model) -> tuple[np.ndarray, ...]:
+    """Forward EKF + RTS over each window; smoothed means Xs (m, NX), variances Vs, the
+    [n_i, Delta_i, c_i] covariance blocks Pk (m, 4, 3, 3), innovations NU and variances S."""
+    m = grid.t.size
+    Xs = np.empty((m, NX))
+    Vs = np.empty((m, NX))
+    Pk = np.zeros((m, 4, 3, 3))
+    NUa = np.full((m, 8), np.nan)
+    Sa = np.full((m, 8), np.nan)
+    for a, b, ka, kb in wins:
+        Xf, Pf, Phis, NU, S, Qd, held = _forward(grid, slice(a, b), noise, md, True)
+        xs = np.empty_like(Xf)
+        vs = np.empty_like(Xf)
+        pk = np.zeros((b - a, 4, 3, 3))
+        keep = np.zeros(b - a, dtype=np.bool_)
+        keep[ka - a:kb - a] = True
+        rts_backward(Xf, Pf, Phis, Qd, held, xs, vs, pk, keep)
+        Xs[ka:kb], Vs[ka:kb], Pk[ka:kb] = xs[ka - a:kb - a], vs[ka - a:kb - a], pk[ka - a:kb - a]
+        NUa[ka:kb], Sa[ka:kb] = NU[ka - a:kb - a], S[ka - a:kb - a]
+    return Xs, Vs, Pk, NUa, Sa
+
+
+def _deficit(Xs: np.ndarray, Pk: np.ndarray, TH: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Loss (deficit) D and delivered thrust F on the grid with their std, from the block of
+    [n_i, Delta_i, c_i]: D = c C_n n|n| + Delta, F = C_n n|n| (1 - c) - Delta (eq. 38)."""
+    m = Xs.shape[0]
+    Cn = TH[C_N]
+    D = np.empty((m, 4))
+    F = np.empty((m, 4))
+    sD = np.empty((m, 4))
+    sF = np.empty((m, 4))
+    for i in range(4):
+        n, d, c = Xs[:, I_N + i], Xs[:, I_D + i], Xs[:, I_C + i]
+        g = Cn[i] * n * np.abs(n)
+        D[:, i] = c * g + d
+        F[:, i] = g - D[:, i]
+        gD = np.stack([2 * Cn[i] * np.abs(n) * c, np.ones(m), g], axis=1)
+        gF = np.stack([2 * Cn[i] * np.abs(n) * (1 - c), -np.ones(m), -g], axis=1)
+        sD[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gD, Pk[:, i], gD), 0.0))
+        sF[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gF, Pk[:, i], gF), 0.0))
+    return D, F, sD, sF
+
+
 def _lag_spread(grid: _Grid, Xs: np.ndarray, D: np.ndarray, settled: np.ndarray,
                 TH: np.ndarray, h: float) -> np.ndarray:
-    """|f (g - L_tau g)| per grid step and thruster (N): how far the deficit moves when its
+    """f (L_tau g - g) per grid step and thruster (N): how far the deficit moves when its
     thrust-proportional part f g (f the least-squares fraction of D on g = C_n n|n|) follows
     the thrust through the first-order lag of (39), L_tau, instead of instantly."""
     from scipy.signal import lfilter
@@ -1115,7 +1149,7 @@ def _lag_spread(grid: _Grid, Xs: np.ndarray, D: np.ndarray, settled: np.ndarray,
         for s in np.unique(grid.seg):
             gm = grid.seg == s
             lp, _ = lfilter([1.0 - a], [1.0, -a], g[gm], zi=[a * g[gm][0]])
-            out[gm, i] = np.abs(frac * (g[gm] - lp))
+            out[gm, i] = frac * (lp - g[gm])
     return out
 
 
@@ -1144,7 +1178,7 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
     rate = 1.0 / float(np.median(np.diff(grid.t))) if grid.t.size > 1 else 1.0
     out = Observability([], [], [], [], [], [], [], [], [], [], [])
     for i in range(4):
-        g = TH[C_N, i] * (F[settled, i] + D[settled, i])
+        g = F[settled, i] + D[settled, i]  # C_n n|n| (eq. 38)
         pr = math.sqrt((prior.thrust_scale * float(np.sqrt(np.mean(g**2)))) ** 2
                        + noise.q_loss[i] * TH[TAU, i] / 2.0) if g.size else math.nan
         po = float(np.sqrt(np.mean(sD[settled, i] ** 2))) if settled.any() else math.nan
@@ -1165,6 +1199,10 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
             reasons.append(f"not resolved from zero (std {po:.3g} N vs estimate rms {rms:.3g} N)")
         if not po < 0.8 * pr:
             reasons.append(f"the data barely narrow the prior (std {po:.3g} N, prior {pr:.3g} N)")
+        thrust_rms = float(np.sqrt(np.mean(g**2))) if g.size else math.nan
+        if not po <= RESOLUTION * thrust_rms:
+            reasons.append(f"band wider than {100 * RESOLUTION:g} % of the thrust (std {po:.3g} N,"
+                           f" thrust rms {thrust_rms:.3g} N)")
         infl = 1.0
         if math.isfinite(nis) and nis > NIS_MAX:
             infl = math.sqrt(nis)

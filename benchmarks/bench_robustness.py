@@ -1,0 +1,135 @@
+"""Robustness of the loss estimates on fresh harness draws (docs/replay.md, 'Measured').
+
+Script, not a test: ``python benchmarks/bench_robustness.py [--draws 20] [--seed 1000]
+[--duration 600]``. Each draw (:mod:`auvlog.harness`: a vehicle whose C_n, K_1, K_2 differ
++-30 % from the file, misalignment +-4 deg / 5 cm, an ESC with a torque limit, a 5-20 Hz
+CSV or MCAP logger, a 1 m/s or 0.5 m/s mission) is flown, written, ingested, and replayed
+with the vehicle file the team has (``draw.known``): the designed gain observers (43) and
+the smoother. Seeds 1000+ were not used while developing the smoother (that used 0-15 at
+200 s). Nothing is tuned here; the figures are what the estimators do.
+
+Truth of the loss estimand (:func:`auvlog.observers.inputs.loss_truth`): the deficit
+D_i = C_n,file n_true|n_true| - F_i of delivered thrust against the vehicle file's C_n (what
+``loss_smooth_i`` and ``loss_hat_i`` estimate). Per draw and thruster, on the rows 10 s
+after each segment start where the truth is finite:
+
+- ``rmse_s``, ``rmse_g``: RMSE of loss_smooth_i and of loss_hat_i against D_i (N);
+- ``rms``: RMS of D_i, i.e. the RMSE of a zero estimate (N);
+- ``nrmse`` = rmse_s / rms; ``vs_gain`` = rmse_s / rmse_g;
+- ``cover``: fraction of rows with |loss_smooth_i - D_i| <= 2 loss_smooth_std_i;
+- ``trusted``: the smoother's own verdict (``SmootherResult.observability.trusted``).
+
+The last line is ``RESULT draws=<n> smoother_nrmse_p90=<p90 of nrmse over draws x
+thrusters> smoother_vs_gain_p90=<p90 of vs_gain> band_coverage_trusted=<cover pooled over
+the rows of every trusted thruster (nan if none)> false_trust=<number of trusted thrusters
+with rmse_s > rms> trusted=<trusted thrusters>/<all>``. Above it: one line per draw and
+thruster, then the shortfalls against the targets (rmse_s <= 0.5 rmse_g and rmse_s <= rms
+on every draw; mains at 1 m/s rmse_s <= 0.5 rms), each with its numbers. For reference each
+line also gives the RMSE against the simulator's physical loss ``loss_true_i`` (which a
+C_n error of the file makes a different quantity) and of F_smooth_i against F_i.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _row(frame, res, D: np.ndarray, i: int, ok: np.ndarray) -> dict[str, float]:
+    est = res.frame[f"loss_smooth_{i}"].to_numpy()
+    std = res.frame[f"loss_smooth_std_{i}"].to_numpy()
+    gain = res.frame[f"loss_hat_{i}"].to_numpy()
+    m = ok & np.isfinite(D) & np.isfinite(est)
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(x[m] ** 2)))
+
+    return {
+        "rmse_s": rms(est - D), "rmse_g": rms(gain - D), "rms": rms(D),
+        "cover_n": float(np.sum(np.abs(est - D)[m] <= 2.0 * std[m])), "n": float(m.sum()),
+        "rmse_loss_true": rms(est - frame[f"loss_true_{i}"].to_numpy()),
+        "rms_loss_true": rms(frame[f"loss_true_{i}"].to_numpy()),
+        "rmse_F": rms(res.frame[f"F_smooth_{i}"].to_numpy() - frame[f"F_{i}"].to_numpy()),
+        "trusted": float(res.smoother.observability.trusted[i - 1]),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--draws", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--duration", type=float, default=600.0, help="s per mission")
+    args = ap.parse_args()
+
+    from auvlog.harness import Ranges, draw, run_draw
+    from auvlog.observers.inputs import loss_truth
+    from auvlog.replay import replay
+
+    rows: list[dict[str, float]] = []
+    short: list[str] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in range(args.seed, args.seed + args.draws):
+            t0 = time.perf_counter()
+            log = run_draw(draw(seed, Ranges(duration_s=args.duration)), Path(tmp) / str(seed))
+            d = log.draw
+            frame = log.frame.copy()
+            t = frame["t"].to_numpy(dtype=float)
+            for c in ("loss_true", "F", "n_true"):
+                for i in range(1, 5):
+                    frame[f"{c}_{i}"] = log.truth_at(t, f"{c}_{i}")
+            t1 = time.perf_counter()
+            res = replay(frame, d.known, only="gain", smoother=True)
+            el = time.perf_counter() - t1
+            seg = res.frame["segment"].to_numpy()
+            ok = seg >= 0
+            for s in np.unique(seg[ok]):
+                ok &= ~((seg == s) & (t < t[seg == s][0] + 10.0))
+            speed = float(d.mission.setpoints["u_d"].value)
+            lg = d.logger
+            print(f"draw {seed}: u_d {speed:g} m/s, {lg.rate_hz:g} Hz {lg.format}, attempt "
+                  f"{d.attempt}, fly {t1 - t0:.0f} s, replay+smoother {el:.1f} s; C_n/file "
+                  + " ".join(f"{p / k:.2f}" for p, k in zip(d.plant.thrusters.C_n,
+                                                            d.known.thrusters.C_n, strict=True)))
+            for i in range(1, 5):
+                r = _row(frame, res, loss_truth(frame, d.known, i)[0], i, ok)
+                r.update(seed=seed, thruster=i, speed=speed)
+                rows.append(r)
+                o = res.smoother.observability
+                print(f"  T{i} {'trusted' if r['trusted'] else 'not identified':<14} "
+                      f"rms {r['rms']:.3f} smoother {r['rmse_s']:.3f} gain {r['rmse_g']:.3g} "
+                      f"nrmse {r['rmse_s'] / r['rms']:.2f} cover {r['cover_n'] / r['n']:.2f} "
+                      f"| vs loss_true {r['rmse_loss_true']:.3f} (rms {r['rms_loss_true']:.3f}) "
+                      f"F {r['rmse_F']:.3f} N" + ("" if r["trusted"] else
+                                                   f" | {'; '.join(o.reasons[i - 1])[:110]}"))
+                tag = f"draw {seed} T{i}"
+                if r["rmse_s"] > 0.5 * r["rmse_g"]:
+                    short.append(f"{tag}: smoother {r['rmse_s']:.3f} N > 0.5 x gain "
+                                 f"{r['rmse_g']:.3f} N")
+                if r["rmse_s"] > r["rms"]:
+                    verdict = "trusted" if r["trusted"] else "flagged not identified"
+                    short.append(f"{tag}: smoother {r['rmse_s']:.3f} N > zero estimate "
+                                 f"{r['rms']:.3f} N ({verdict})")
+                if speed >= 1.0 and i <= 2 and r["rmse_s"] > 0.5 * r["rms"]:
+                    short.append(f"{tag} (main, 1 m/s): smoother {r['rmse_s']:.3f} N > 0.5 x "
+                                 f"truth rms {r['rms']:.3f} N")
+    nrmse = np.array([r["rmse_s"] / r["rms"] for r in rows])
+    vs_gain = np.array([r["rmse_s"] / r["rmse_g"] for r in rows])
+    tr = [r for r in rows if r["trusted"]]
+    cover = (sum(r["cover_n"] for r in tr) / sum(r["n"] for r in tr)) if tr else math.nan
+    false_trust = sum(1 for r in tr if r["rmse_s"] > r["rms"])
+    print("shortfalls:" if short else "shortfalls: none")
+    for s in short:
+        print("  " + s)
+    print(f"RESULT draws={args.draws} smoother_nrmse_p90={np.percentile(nrmse, 90):.3f} "
+          f"smoother_vs_gain_p90={np.percentile(vs_gain, 90):.4f} "
+          f"band_coverage_trusted={cover:.3f} false_trust={false_trust} "
+          f"trusted={len(tr)}/{len(rows)}")
+
+
+if __name__ == "__main__":
+    main()
