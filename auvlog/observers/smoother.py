@@ -105,6 +105,8 @@ UNITS = {
     **{f"n_smooth_{i}": "rev/s" for i in T4},
     "b_X_smooth": "N", "b_Z_smooth": "N", "b_M_smooth": "N*m", "b_N_smooth": "N*m",
 }
+FORCE_SCALE_GRID = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
+"""Candidate factors on the default model-error densities ``SmootherNoise.q_force``."""
 SCALE_Q_GRID = (1e-8, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
 """Candidate random-walk densities (1/s) of the thrust-proportional fraction c_i."""
 LOSS_Q_GRID = (1e-7, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
@@ -113,9 +115,6 @@ TORQUE_Q_GRID = (1e-8, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
 """Candidate white shaft-torque noise densities (N^2 m^2 s)."""
 TORQUE_BIAS_Q_GRID = (1e-8, 1e-6, 1e-4, 1e-2)
 """Candidate torque-bias random-walk densities (N^2 m^2 / s)."""
-ALLOCATION_ERROR = {"estimate": "", "mixed": "ZM", "consider": "XZMN"}
-"""Rows of dH carried as Schmidt (consider) states, per ``allocation_error`` setting: their
-uncertainty enters every covariance, their mean stays at the file's value."""
 RESOLUTION = 0.05
 """A trusted loss has a band (rms std) of at most this fraction of the thruster's thrust."""
 NIS_MAX = 2.0
@@ -362,8 +361,8 @@ def _transition(x, A0, KS, LIM, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph, term,
 
 
 @njit(cache=True)
-def ekf_forward(x0, P0, z, R, A0, KS, LIM, exo, h, n_sub, Qd, Pm, TH, HA, consider, store, Xf,
-                Pf, Phis, NU, S):
+def ekf_forward(x0, P0, z, R, A0, KS, LIM, exo, h, n_sub, Qd, Pm, TH, HA, store, Xf, Pf, Phis,
+                NU, S):
     """Forward EKF over ``z.shape[0]`` grid steps.
 
     z (m, 8) bin-mean measurements (NaN: none), R (m, 8) their variances, A0 (m, 4) the
@@ -422,14 +421,11 @@ def ekf_forward(x0, P0, z, R, A0, KS, LIM, exo, h, n_sub, Qd, Pm, TH, HA, consid
             for a in range(NX):
                 Kc[a] = Pc[a, c] / s
                 row[a] = Pc[c, a]
-            # Schmidt (consider) states: mean and own covariance block not updated
             for a in range(NX):
-                if not consider[a]:
-                    x[a] += Kc[a] * nu
+                x[a] += Kc[a] * nu
             for a in range(NX):
                 for b in range(NX):
-                    if not (consider[a] and consider[b]):
-                        Pc[a, b] -= Kc[a] * row[b]
+                    Pc[a, b] -= Kc[a] * row[b]
         for a in range(NX):
             for b in range(a + 1, NX):
                 sym = 0.5 * (Pc[a, b] + Pc[b, a])
@@ -496,7 +492,8 @@ def rts_backward(Xf, Pf, Phis, Qd, held, Xs, Vs, Ps_keep, keep):
             Pk = Pf[k]
             _propagate(Ph, Pk, G, Pp)
             for a in range(NX):
-                Pp[a, a] += Qd[a] + (1.0 if held[a] else 0.0)
+                # a relative jitter keeps the Cholesky factor of a near-singular P- finite
+                Pp[a, a] += Qd[a] + (1.0 if held[a] else 0.0) + 1e-9 * Pp[a, a]
             # B = Phi P_k (= (P_k Phi^T)^T); C^T = Pp^-1 B
             for a in range(NX):
                 for b in range(NX):
@@ -793,7 +790,6 @@ class _Model:
     wrench_bias: bool
     h: float
     n_sub: int
-    consider: np.ndarray
 
 
 def _forward(grid: _Grid, sl: slice, noise: SmootherNoise, md: _Model,
@@ -811,7 +807,7 @@ def _forward(grid: _Grid, sl: slice, noise: SmootherNoise, md: _Model,
     Qd = _qd(noise, md.P, md.TH, md.h)
     ekf_forward(x0, P0, z, R, np.ascontiguousarray(grid.A[sl]), md.KS, md.LIM,
                 np.ascontiguousarray(grid.exo[sl]), md.h, md.n_sub, Qd, md.P, md.TH, md.HA,
-                md.consider, store, Xf, Pf, Phis, NU, S)
+                store, Xf, Pf, Phis, NU, S)
     held = (np.diag(P0) == 0.0) & (Qd == 0.0)
     return Xf, Pf, Phis, NU, S, Qd, held
 
@@ -907,6 +903,7 @@ def smooth(
     prior: SmootherPrior | None = None,
     q_loss_grid: tuple[float, ...] | None = LOSS_Q_GRID,
     scale_grid: tuple[float, ...] | None = SCALE_Q_GRID,
+    force_grid: tuple[float, ...] | None = FORCE_SCALE_GRID,
     torque_grid: tuple[tuple[float, ...], tuple[float, ...]] | None = (TORQUE_Q_GRID,
                                                                       TORQUE_BIAS_Q_GRID),
     window_s: float = 600.0,
@@ -916,7 +913,6 @@ def smooth(
     esc: str = "auto",
     q_m: str = "auto",
     skip_s: float = 10.0,
-    allocation_error: str = "mixed",
 ) -> SmootherResult:
     """Smooth the thrust loss over a whole log (forward EKF + RTS), with a verdict.
 
@@ -965,9 +961,8 @@ def smooth(
     cov_dH += np.eye(16) * 1e-12 * max(1.0, float(np.max(np.diag(cov_dH))))
     if prior.gamma_rad == 0.0 and prior.l_m == 0.0:
         cov_dH[:] = 0.0
-    consider = _consider_mask(allocation_error)
     md = _Model(P, TH, np.ascontiguousarray(arrays.HD), KS, LIM, cov_dH, prior, wrench_bias,
-                h, max(1, math.ceil(h / 0.025)), consider)
+                h, max(1, math.ceil(h / 0.025)))
     if not wrench_bias:
         noise.q_bias = 0.0
     win = max(10, round(window_s / h))
@@ -993,6 +988,25 @@ def smooth(
             loglik[f"q_torque_{i + 1}"] = ll_t
             edges[i] = _pick(ll_t)[1]
         noise.q_torque, noise.q_torque_bias = tuple(qt), tuple(qb)
+    if force_grid:
+        # the model-error density of each of (4)'s equations from its own channel
+        base = noise.q_force
+        per = {}
+        for k in force_grid:
+            trial = SmootherNoise(**{**noise.__dict__,
+                                     "q_force": tuple(float(k) * q for q in base)})
+            _, _, _, NU, S, _, _ = _forward(grid, slice(*wins[0][:2]), trial, md, False)
+            per[float(k)] = _channel_loglik(NU, S)
+        qf = list(base)
+        for c, name in enumerate(("X", "Z", "M", "N")):
+            if used[c]:
+                ll = {k: float(v[c]) for k, v in per.items()}
+                loglik[f"q_force_{name}"] = ll
+                k, edge = _pick(ll)
+                qf[c] = k * base[c]
+                for i in (0, 1) if c in GROUP_CHANNELS[0] else (2, 3):
+                    edges[i] = edges[i] or edge
+        noise.q_force = tuple(qf)
     if q_loss_grid:
         # maximum likelihood of the innovations (forward pass, first window), the mains
         # from the u and r channels, the verticals from w and q: the loss noise, then the
@@ -1006,15 +1020,15 @@ def smooth(
 
     Xs, Vs, Pk, NUa, Sa = _smooth_windows(grid, wins, noise, md)
     D, F, sD, sF = _deficit(Xs, Pk, TH)
-    # sensitivity to the treatment of the misalignment error: the same smoother with every
-    # row of dH carried as uncertainty ("consider"), or estimated if that is the setting;
-    # an estimate that moves by more than its band is not robust: the move enters the band
-    alt = "estimate" if allocation_error == "consider" else "consider"
-    md_alt = dataclasses.replace(md, consider=_consider_mask(alt))
-    Xs_alt, _, Pk_alt, _, _ = _smooth_windows(grid, wins, noise, md_alt)
-    D_alt = _deficit(Xs_alt, Pk_alt, TH)[0]
-    sD = np.hypot(sD, D - D_alt)
-    sF = np.hypot(sF, D - D_alt)
+    # sensitivity to the misalignment error: the same smoother with the file's allocation
+    # taken as exact (dH held at zero); an estimate that moves by more than its band depends
+    # on what the log cannot separate from the misalignment: the move enters the band
+    if np.any(cov_dH):
+        md_file = dataclasses.replace(md, cov_dH=np.zeros_like(cov_dH))
+        Xs_f, _, Pk_f, _, _ = _smooth_windows(grid, wins, noise, md_file)
+        D_file = _deficit(Xs_f, Pk_f, TH)[0]
+        sD = np.hypot(sD, D - D_file)
+        sF = np.hypot(sF, D - D_file)
     m = grid.t.size
     settled = np.ones(m, dtype=bool)
     for s in np.unique(grid.seg):
@@ -1075,17 +1089,6 @@ def smooth(
                           units={c: UNITS[c] for c in cols if c != "t"}, noise=noise,
                           observability=obs, log_likelihood=loglik, input_issues=issues,
                           parameters=parameters, warnings=warnings, settings=settings)
-
-
-def _consider_mask(allocation_error: str) -> np.ndarray:
-    """States carried as Schmidt (consider) states for an ``allocation_error`` setting."""
-    if allocation_error not in ALLOCATION_ERROR:
-        raise ValueError(f"allocation_error must be one of {', '.join(ALLOCATION_ERROR)}, got "
-                         f"{allocation_error!r}")
-    consider = np.zeros(NX, dtype=np.bool_)
-    for a, row in enumerate("XZMN"):
-        consider[I_H + 4 * a:I_H + 4 * a + 4] = row in ALLOCATION_ERROR[allocation_error]
-    return consider
 
 
 def _smooth_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
