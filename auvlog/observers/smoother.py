@@ -86,10 +86,10 @@ from auvlog.observers.inputs import (
 from auvlog.vehicle import Misalignment, Vehicle
 
 TWO_PI = 2.0 * math.pi
-NX = 41
-NA = 12
-"""States with dynamics (u, w, q, r, n_i, Delta_i); the rest are constant or random walks."""
-I_N, I_D, I_C, I_Q, I_H, I_B, I_ONE = 4, 8, 12, 16, 20, 36, 40
+NX = 45
+NA = 16
+"""States with dynamics (u, w, q, r, n_i, Delta_i, l_i); the rest are constant or walks."""
+I_N, I_D, I_L, I_C, I_Q, I_H, I_B, I_ONE = 4, 8, 12, 16, 20, 24, 40, 44
 H_ROWS = (0, 2, 3, 4)
 """Rows X, Z, M, N of H (eq. 6) that the surge, heave, pitch and yaw equations use."""
 MEAS = ("u", "w", "q", "r", "n_1", "n_2", "n_3", "n_4")
@@ -105,7 +105,7 @@ UNITS = {
     **{f"n_smooth_{i}": "rev/s" for i in T4},
     "b_X_smooth": "N", "b_Z_smooth": "N", "b_M_smooth": "N*m", "b_N_smooth": "N*m",
 }
-FORCE_SCALE_GRID = (1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
+FORCE_SCALE_GRID = (1e-2, 1e-1, 1.0, 10.0)
 """Candidate factors on the default model-error densities ``SmootherNoise.q_force``."""
 SCALE_Q_GRID = (1e-8, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
 """Candidate random-walk densities (1/s) of the thrust-proportional fraction c_i."""
@@ -216,18 +216,21 @@ class SmootherResult:
 
 # ----------------------------------------------------------------------------- kernels
 @njit(cache=True)
-def _rhs(x, A0, KS, LIM, v, theta, P, TH, HA, f, out):
-    """Continuous model (4), (38), (41), (39) on the state; ``out`` (NX,)."""
+def _rhs(x, A0, KS, LIM, lagged, v, theta, P, TH, HA, f, out):
+    """Continuous model (4), (38), (41), (39) on the state; ``out`` (NX,). ``lagged``: the
+    thrust-proportional deficit follows the lagged thrust l (39's tau) instead of g."""
     free_accel(x[0], v, x[1], x[2], x[3], theta, P, f)
     for a in range(NX):
         out[a] = 0.0
     for i in range(4):
         n = x[I_N + i]
         g = TH[C_N, i] * n * abs(n)
-        # eqs. (38), (9): delivered thrust, file's C_n, deficit c g + Delta
-        F = g * (1.0 - x[I_C + i]) - x[I_D + i]
+        # eqs. (38), (9): delivered thrust, file's C_n, deficit c g + Delta (or c l + Delta)
+        F = g - x[I_C + i] * (x[I_L + i] if lagged else g) - x[I_D + i]
         for a in range(4):
             out[a] += (HA[H_ROWS[a], i] + x[I_H + 4 * a + i]) * F
+        # the thrust through the first-order lag of (39)
+        out[I_L + i] = (g - x[I_L + i]) / TH[TAU, i]
         # the ESC's motor law on the state speed, saturated
         Q = A0[i] - KS[i] * n
         if LIM[i] > 0.0:
@@ -245,7 +248,7 @@ def _rhs(x, A0, KS, LIM, v, theta, P, TH, HA, f, out):
 
 
 @njit(cache=True)
-def _jacobian(x, A0, KS, LIM, v, theta, P, TH, HA, f, f2, J):
+def _jacobian(x, A0, KS, LIM, lagged, v, theta, P, TH, HA, f, f2, J):
     """df/dx of :func:`_rhs`, rows 0..NA-1 (the others are zero): (NA, NX)."""
     for a in range(NA):
         for b in range(NX):
@@ -267,14 +270,20 @@ def _jacobian(x, A0, KS, LIM, v, theta, P, TH, HA, f, f2, J):
     for i in range(4):
         n = x[I_N + i]
         g = TH[C_N, i] * n * abs(n)
-        F = g * (1.0 - x[I_C + i]) - x[I_D + i]
-        dF_dn = 2.0 * TH[C_N, i] * abs(n) * (1.0 - x[I_C + i])
+        dg = 2.0 * TH[C_N, i] * abs(n)
+        base = x[I_L + i] if lagged else g
+        F = g - x[I_C + i] * base - x[I_D + i]
+        dF_dn = dg * (1.0 if lagged else 1.0 - x[I_C + i])
         for a in range(4):
             Ht = HA[H_ROWS[a], i] + x[I_H + 4 * a + i]
             J[a, I_N + i] = Ht * dF_dn / mass[a]
             J[a, I_D + i] = -Ht / mass[a]
-            J[a, I_C + i] = -Ht * g / mass[a]
+            J[a, I_C + i] = -Ht * base / mass[a]
+            if lagged:
+                J[a, I_L + i] = -Ht * x[I_C + i] / mass[a]
             J[a, I_H + 4 * a + i] = F / mass[a]
+        J[I_L + i, I_N + i] = dg / TH[TAU, i]
+        J[I_L + i, I_L + i] = -1.0 / TH[TAU, i]
         den = TWO_PI * TH[J_M, i]
         Q = A0[i] - KS[i] * n
         slope = 0.0 if (LIM[i] > 0.0 and abs(Q) >= LIM[i]) else -KS[i]
@@ -311,11 +320,11 @@ def _propagate(Ph, Pc, G, out):
 
 
 @njit(cache=True)
-def _transition(x, A0, KS, LIM, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph, term, tmp2,
+def _transition(x, A0, KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph, term, tmp2,
                 k1, k4, tmp, xp):
     """Predicted mean ``xp`` (RK4 sub-steps, inputs held) and Ph = exp(J h) (series to
     4th order, only rows 0..NA-1 differ from I), its last column the affine term."""
-    _jacobian(x, A0, KS, LIM, v, th, Pm, TH, HA, f, f2, J)
+    _jacobian(x, A0, KS, LIM, lagged, v, th, Pm, TH, HA, f, f2, J)
     for a in range(NX):
         for b in range(NX):
             Ph[a, b] = 1.0 if a == b else 0.0
@@ -343,7 +352,7 @@ def _transition(x, A0, KS, LIM, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph, term,
             tmp[a] = xp[a]
             k4[a] = 0.0
         for stage in range(4):
-            _rhs(tmp, A0, KS, LIM, v, th, Pm, TH, HA, f, k1)
+            _rhs(tmp, A0, KS, LIM, lagged, v, th, Pm, TH, HA, f, k1)
             wgt = 1.0 if stage in (0, 3) else 2.0
             step = hs if stage == 2 else 0.5 * hs
             for a in range(NX):
@@ -361,8 +370,8 @@ def _transition(x, A0, KS, LIM, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph, term,
 
 
 @njit(cache=True)
-def ekf_forward(x0, P0, z, R, A0, KS, LIM, exo, h, n_sub, Qd, Pm, TH, HA, store, Xf, Pf, Phis,
-                NU, S):
+def ekf_forward(x0, P0, z, R, A0, KS, LIM, lagged, exo, h, n_sub, Qd, Pm, TH, HA, store, Xf,
+                Pf, Phis, NU, S):
     """Forward EKF over ``z.shape[0]`` grid steps.
 
     z (m, 8) bin-mean measurements (NaN: none), R (m, 8) their variances, A0 (m, 4) the
@@ -394,7 +403,7 @@ def ekf_forward(x0, P0, z, R, A0, KS, LIM, exo, h, n_sub, Qd, Pm, TH, HA, store,
         if j > 0:
             v = 0.5 * (exo[j - 1, 0] + exo[j, 0])
             th = 0.5 * (exo[j - 1, 1] + exo[j, 1])
-            _transition(x, A0[j - 1], KS, LIM, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph,
+            _transition(x, A0[j - 1], KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph,
                         term, tmp2, k1, k4, tmp, xp)
             # P- = Phi P Phi^T + Q
             _propagate(Ph, Pc, G, Pn)
@@ -472,7 +481,7 @@ def rts_backward(Xf, Pf, Phis, Qd, held, Xs, Vs, Ps_keep, keep):
     exactly (zero rows and columns of P) get a unit variance in P- so that it can be
     inverted; their gain rows and columns are zero, so this changes nothing. Outputs the
     smoothed means Xs (m, NX), variances Vs (m, NX) and, where ``keep[k]``, the covariance
-    block of the states [n_i, Delta_i, c_i] in Ps_keep (m, 4, 3, 3).
+    block of the states [n_i, Delta_i, c_i, l_i] in Ps_keep (m, 4, 4, 4).
     """
     m = Xf.shape[0]
     Ps = Pf[m - 1].copy()
@@ -537,10 +546,10 @@ def rts_backward(Xf, Pf, Phis, Qd, held, Xs, Vs, Ps_keep, keep):
             Vs[k, a] = Ps[a, a]
         if keep[k]:
             for i in range(4):
-                for a in range(3):
-                    ia = (I_N + i, I_D + i, I_C + i)[a]
-                    for b in range(3):
-                        Ps_keep[k, i, a, b] = Ps[ia, (I_N + i, I_D + i, I_C + i)[b]]
+                for a in range(4):
+                    ia = (I_N + i, I_D + i, I_C + i, I_L + i)[a]
+                    for b in range(4):
+                        Ps_keep[k, i, a, b] = Ps[ia, (I_N + i, I_D + i, I_C + i, I_L + i)[b]]
 
 
 @njit(cache=True)
@@ -760,6 +769,10 @@ def _initial(z0: np.ndarray, R0: np.ndarray, noise: SmootherNoise, prior: Smooth
         # stationary variance of (39): q tau / 2
         P0[I_D + i, I_D + i] = max(noise.q_loss[i] * TH[TAU, i] / 2.0, 1e-4)
         P0[I_C + i, I_C + i] = prior.thrust_scale**2
+        # the lagged thrust starts on the first speed
+        n0 = x0[I_N + i]
+        x0[I_L + i] = TH[C_N, i] * n0 * abs(n0)
+        P0[I_L + i, I_L + i] = (2.0 * TH[C_N, i] * abs(n0)) ** 2 * P0[I_N + i, I_N + i]
         P0[I_Q + i, I_Q + i] = prior.torque_bias_Nm**2
         P0[I_B + i, I_B + i] = 1.0 if wrench_bias else 0.0
     P0[I_H:I_H + 16, I_H:I_H + 16] = cov_dH
@@ -790,6 +803,7 @@ class _Model:
     wrench_bias: bool
     h: float
     n_sub: int
+    lagged: bool = False
 
 
 def _forward(grid: _Grid, sl: slice, noise: SmootherNoise, md: _Model,
@@ -805,7 +819,7 @@ def _forward(grid: _Grid, sl: slice, noise: SmootherNoise, md: _Model,
     NU = np.empty((m, 8))
     S = np.empty((m, 8))
     Qd = _qd(noise, md.P, md.TH, md.h)
-    ekf_forward(x0, P0, z, R, np.ascontiguousarray(grid.A[sl]), md.KS, md.LIM,
+    ekf_forward(x0, P0, z, R, np.ascontiguousarray(grid.A[sl]), md.KS, md.LIM, md.lagged,
                 np.ascontiguousarray(grid.exo[sl]), md.h, md.n_sub, Qd, md.P, md.TH, md.HA,
                 store, Xf, Pf, Phis, NU, S)
     held = (np.diag(P0) == 0.0) & (Qd == 0.0)
@@ -961,7 +975,14 @@ def smooth(
     cov_dH += np.eye(16) * 1e-12 * max(1.0, float(np.max(np.diag(cov_dH))))
     if prior.gamma_rad == 0.0 and prior.l_m == 0.0:
         cov_dH[:] = 0.0
-    md = _Model(P, TH, np.ascontiguousarray(arrays.HD), KS, LIM, cov_dH, prior, wrench_bias,
+    # the main pass estimates the surge and yaw rows of dH; the heave and pitch rows, where
+    # the estimate absorbed the verticals' loss dynamics on development logs, stay at the
+    # file's values (their effect is measured below)
+    cov_main = cov_dH.copy()
+    rows_zm = np.r_[4:12]
+    cov_main[rows_zm, :] = 0.0
+    cov_main[:, rows_zm] = 0.0
+    md = _Model(P, TH, np.ascontiguousarray(arrays.HD), KS, LIM, cov_main, prior, wrench_bias,
                 h, max(1, math.ceil(h / 0.025)))
     if not wrench_bias:
         noise.q_bias = 0.0
@@ -1018,30 +1039,39 @@ def smooth(
                 loglik.update(lls)
                 edges = [e or x for e, x in zip(edges, edge, strict=True)]
 
-    Xs, Vs, Pk, NUa, Sa = _smooth_windows(grid, wins, noise, md)
-    D, F, sD, sF = _deficit(Xs, Pk, TH)
-    # sensitivity to the misalignment error: the same smoother with the file's allocation
-    # taken as exact (dH held at zero); an estimate that moves by more than its band depends
-    # on what the log cannot separate from the misalignment: the move enters the band
+    # readings of the model, averaged by their marginal likelihoods (the forward innovations,
+    # in which the priors of c, dH, b_Q are integrated: the Occam factor): the deficit's
+    # thrust-proportional part instantaneous (a C_n or column-scale error) or through (39)'s
+    # lag (a loss), the surge and yaw rows of dH estimated or the file's allocation exact
+    readings = {"instant": md, "lagged": dataclasses.replace(md, lagged=True)}
     if np.any(cov_dH):
-        md_file = dataclasses.replace(md, cov_dH=np.zeros_like(cov_dH))
-        Xs_f, _, Pk_f, _, _ = _smooth_windows(grid, wins, noise, md_file)
-        D_file = _deficit(Xs_f, Pk_f, TH)[0]
-        sD = np.hypot(sD, D - D_file)
-        sF = np.hypot(sF, D - D_file)
+        readings["file allocation"] = dataclasses.replace(md, cov_dH=0 * cov_dH)
+    runs = {k: _smooth_windows(grid, wins, noise, r) for k, r in readings.items()}
+    lls = {k: float(np.sum(_channel_loglik(r[3], r[4]))) for k, r in runs.items()}
+    top = max(lls.values())
+    wts = {k: math.exp(v - top) for k, v in lls.items()}
+    wts = {k: w / sum(wts.values()) for k, w in wts.items()}
+    parts = {k: _deficit(r[0], r[2], TH, readings[k].lagged) for k, r in runs.items()}
+    D = sum(w * parts[k][0] for k, w in wts.items())
+    F = sum(w * parts[k][1] for k, w in wts.items())
+    sD = np.sqrt(sum(w * (parts[k][2] ** 2 + (parts[k][0] - D) ** 2) for k, w in wts.items()))
+    sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items()))
+    best = max(wts, key=wts.get)
+    Xs, Vs, _, NUa, Sa = runs[best]
+    if np.any(cov_dH):
+        # sensitivity to the heave and pitch rows of dH, held at the file's values above (on
+        # development logs their estimate absorbed the verticals' loss dynamics): the best
+        # reading estimating them too; the move enters the band
+        r2 = _smooth_windows(grid, wins, noise,
+                             dataclasses.replace(readings[best], cov_dH=cov_dH))
+        move = np.abs(parts[best][0] - _deficit(r2[0], r2[2], TH, readings[best].lagged)[0])
+        sD = np.hypot(sD, move)
+        sF = np.hypot(sF, move)
     m = grid.t.size
     settled = np.ones(m, dtype=bool)
     for s in np.unique(grid.seg):
         gm = grid.seg == s
         settled &= ~(gm & (grid.t < grid.t[gm][0] + skip_s))
-    # the deficit read as following thrust instantly (a C_n error) or through the lag of
-    # (39) (a loss): both fit the vehicle's motion; the estimate is their midpoint and the
-    # half-difference enters the band
-    lag = _lag_spread(grid, Xs, D, settled, TH, h)
-    D = D + 0.5 * lag
-    F = F - 0.5 * lag
-    sD = np.hypot(sD, 0.5 * lag)
-    sF = np.hypot(sF, 0.5 * lag)
     obs = _verdict(grid, D, sD, F, NUa, Sa, settled, noise, prior, TH, used, edges, issues)
     for i in range(4):
         sD[:, i] *= obs.band_inflation[i]
@@ -1082,6 +1112,7 @@ def smooth(
                 "q_torque": list(noise.q_torque), "q_torque_bias": list(noise.q_torque_bias),
                 "wrench_bias": wrench_bias, "esc": esc, "q_m_source": q_m_source,
                 "prior": dict(prior.__dict__), "windows": len(wins),
+                "readings": {k: round(w, 4) for k, w in wts.items()},
                 "channels": [c for c, u in zip(MEAS, used, strict=True) if u],
                 "estimand": "thrust deficit vs the vehicle file's C_n (eq. 38): "
                             "C_n n|n| - F_i"}
@@ -1094,18 +1125,18 @@ def smooth(
 def _smooth_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
                     md: _Model) -> tuple[np.ndarray, ...]:
     """Forward EKF + RTS over each window; smoothed means Xs (m, NX), variances Vs, the
-    [n_i, Delta_i, c_i] covariance blocks Pk (m, 4, 3, 3), innovations NU and variances S."""
+    [n_i, Delta_i, c_i, l_i] covariance blocks Pk (m, 4, 4, 4), innovations NU and S."""
     m = grid.t.size
     Xs = np.empty((m, NX))
     Vs = np.empty((m, NX))
-    Pk = np.zeros((m, 4, 3, 3))
+    Pk = np.zeros((m, 4, 4, 4))
     NUa = np.full((m, 8), np.nan)
     Sa = np.full((m, 8), np.nan)
     for a, b, ka, kb in wins:
         Xf, Pf, Phis, NU, S, Qd, held = _forward(grid, slice(a, b), noise, md, True)
         xs = np.empty_like(Xf)
         vs = np.empty_like(Xf)
-        pk = np.zeros((b - a, 4, 3, 3))
+        pk = np.zeros((b - a, 4, 4, 4))
         keep = np.zeros(b - a, dtype=np.bool_)
         keep[ka - a:kb - a] = True
         rts_backward(Xf, Pf, Phis, Qd, held, xs, vs, pk, keep)
@@ -1114,46 +1145,31 @@ def _smooth_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: S
     return Xs, Vs, Pk, NUa, Sa
 
 
-def _deficit(Xs: np.ndarray, Pk: np.ndarray, TH: np.ndarray) -> tuple[np.ndarray, ...]:
+def _deficit(Xs: np.ndarray, Pk: np.ndarray, TH: np.ndarray,
+             lagged: bool) -> tuple[np.ndarray, ...]:
     """Loss (deficit) D and delivered thrust F on the grid with their std, from the block of
-    [n_i, Delta_i, c_i]: D = c C_n n|n| + Delta, F = C_n n|n| (1 - c) - Delta (eq. 38)."""
+    [n_i, Delta_i, c_i, l_i]: D = c b + Delta, F = C_n n|n| - D (eq. 38), b = C_n n|n| or,
+    ``lagged``, the lagged thrust l."""
     m = Xs.shape[0]
     Cn = TH[C_N]
     D = np.empty((m, 4))
     F = np.empty((m, 4))
     sD = np.empty((m, 4))
     sF = np.empty((m, 4))
+    one, zero = np.ones(m), np.zeros(m)
     for i in range(4):
-        n, d, c = Xs[:, I_N + i], Xs[:, I_D + i], Xs[:, I_C + i]
+        n, d, c, ell = Xs[:, I_N + i], Xs[:, I_D + i], Xs[:, I_C + i], Xs[:, I_L + i]
         g = Cn[i] * n * np.abs(n)
-        D[:, i] = c * g + d
+        dg = 2 * Cn[i] * np.abs(n)
+        b = ell if lagged else g
+        D[:, i] = c * b + d
         F[:, i] = g - D[:, i]
-        gD = np.stack([2 * Cn[i] * np.abs(n) * c, np.ones(m), g], axis=1)
-        gF = np.stack([2 * Cn[i] * np.abs(n) * (1 - c), -np.ones(m), -g], axis=1)
+        # gradients with respect to [n, Delta, c, l]
+        gD = np.stack([zero if lagged else dg * c, one, b, c if lagged else zero], axis=1)
+        gF = np.stack([dg - gD[:, 0], -one, -b, -gD[:, 3]], axis=1)
         sD[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gD, Pk[:, i], gD), 0.0))
         sF[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gF, Pk[:, i], gF), 0.0))
     return D, F, sD, sF
-
-
-def _lag_spread(grid: _Grid, Xs: np.ndarray, D: np.ndarray, settled: np.ndarray,
-                TH: np.ndarray, h: float) -> np.ndarray:
-    """f (L_tau g - g) per grid step and thruster (N): how far the deficit moves when its
-    thrust-proportional part f g (f the least-squares fraction of D on g = C_n n|n|) follows
-    the thrust through the first-order lag of (39), L_tau, instead of instantly."""
-    from scipy.signal import lfilter
-
-    out = np.zeros_like(D)
-    for i in range(4):
-        n = Xs[:, I_N + i]
-        g = TH[C_N, i] * n * np.abs(n)
-        gg = float(np.sum(g[settled] ** 2))
-        frac = float(np.sum(D[settled, i] * g[settled])) / gg if gg > 0 else 0.0
-        a = math.exp(-h / TH[TAU, i])
-        for s in np.unique(grid.seg):
-            gm = grid.seg == s
-            lp, _ = lfilter([1.0 - a], [1.0, -a], g[gm], zi=[a * g[gm][0]])
-            out[gm, i] = frac * (lp - g[gm])
-    return out
 
 
 def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.ndarray,

@@ -1,0 +1,305 @@
+"""The offline loss smoother (auvlog/observers/smoother.py, docs/replay.md section 2).
+
+Simulator logs with seeds not used while developing (development: harness seeds 0-15 at
+200 s and simulator seeds 1, 4101-4303); every accuracy bound is checked against the zero
+estimate and the truth's own size, and every band against the truth (coverage), so that a
+smoother which estimates nothing, or says "trusted" about a wrong number, fails.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from auvlog.harness import Ranges, draw, run_draw
+from auvlog.observers.inputs import check_inputs, loss_truth
+from auvlog.observers.smoother import (
+    NX,
+    SmootherNoise,
+    SmootherPrior,
+    _forward,
+    _make_grid,
+    _Model,
+    allocation_prior,
+    noise_floor,
+    rts_backward,
+    smooth,
+)
+from auvlog.replay import replay
+from auvlog.sim import simulate
+from auvlog.vehicle import load_vehicle
+
+T4 = (1, 2, 3, 4)
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle()
+
+
+@pytest.fixture(scope="module")
+def ft(vehicle):
+    """Fresh noisy runs of both field tests (200 s), the gain observers and the smoother."""
+    out = {}
+    for sc, seed in (("field-test-1", 5103), ("field-test-2", 5207)):
+        log = simulate(f"scenarios/{sc}.toml", duration_s=200.0, noise=True, seed=seed).frame
+        out[sc] = (log, replay(log, vehicle, only="gain", smoother=True))
+    return out
+
+
+def _scores(log: pd.DataFrame, sm, vehicle, skip_s: float = 10.0) -> list[dict[str, float]]:
+    """Per thruster: RMSE, truth rms, 2-sigma coverage, verdict (rows after ``skip_s``)."""
+    t = log["t"].to_numpy(dtype=float)
+    ok = t > t[0] + skip_s
+    out = []
+    for i in T4:
+        truth, _ = loss_truth(log, vehicle, i)
+        est = sm.frame[f"loss_smooth_{i}"].to_numpy()
+        std = sm.frame[f"loss_smooth_std_{i}"].to_numpy()
+        m = ok & np.isfinite(truth)
+        e = est[m] - truth[m]
+        out.append({"rmse": float(np.sqrt(np.mean(e**2))),
+                    "rms": float(np.sqrt(np.mean(truth[m] ** 2))),
+                    "cover": float(np.mean(np.abs(e) <= 2.0 * std[m])),
+                    "n": int(m.sum()), "trusted": sm.observability.trusted[i - 1]})
+    return out
+
+
+def _honest(scores: list[dict[str, float]]) -> None:
+    """No thruster trusted with an error above the truth's size; trusted bands cover >= 80 %;
+    all bands together cover >= 80 % of the rows."""
+    for i, s in enumerate(scores, 1):
+        if s["trusted"]:
+            assert s["rmse"] <= s["rms"], (i, s)
+            assert s["cover"] >= 0.8, (i, s)
+    pooled = sum(s["cover"] * s["n"] for s in scores) / sum(s["n"] for s in scores)
+    assert pooled >= 0.8, scores
+
+
+# ----------------------------------------------------------------------------- accuracy
+def test_smoother_beats_the_gain_observer_and_no_loss(ft, vehicle):
+    """On the file's own vehicle (the deficit then is the loss): every thruster at most 0.5 x
+    the designed gain observer's RMSE; at 1 m/s (field test 1, losses 0.1-0.8 N) the large
+    main loss is trusted and at most 0.5 x its rms (a zero estimate scores 1.0); nothing is
+    trusted that is wrong by more than its size, and the bands cover the truth. Measured at
+    writing: smoother 0.02-0.1 N, gain observer ~0.4 N."""
+    for sc, (log, res) in ft.items():
+        sc_ = _scores(log, res.smoother, vehicle)
+        for i in T4:
+            assert res.rmse[f"loss_smooth_{i}"] <= 0.5 * res.rmse[f"loss_hat_{i}"], (sc, i)
+        _honest(sc_)
+    log1, res1 = ft["field-test-1"]
+    s1 = _scores(log1, res1.smoother, vehicle)[0]
+    assert s1["trusted"] and s1["rmse"] <= 0.5 * s1["rms"], s1
+
+
+def test_smoother_tracks_a_torque_limited_spin_up(vehicle):
+    """An ESC torque limit (8 N m) binds at spin-up and at the dive (a dive start asks ~28 N m
+    at n = 0). The saturated law (zero slope while clipped) keeps the modelled shaft on the
+    measured one and the loss at its size: no kN (before: the clipped law at n = 0 held the
+    shaft at half the measured speed). Also with the limit left out of the file, the torque
+    bias and the likelihood's torque noise keep it bounded."""
+    v8 = vehicle.with_values(thrusters={"torque_limit_Nm": (8.0,) * 4})
+    log = simulate("scenarios/field-test-1.toml", duration_s=90.0, noise=True, seed=5311,
+                   vehicle=v8).frame
+    q = log[[f"Q_m_{i}" for i in T4]].abs().to_numpy()
+    assert (q >= 7.999).sum() > 20  # the limit binds
+    for veh in (v8, vehicle):
+        sm = smooth(log, veh)
+        for i in T4:
+            dn = sm.frame[f"n_smooth_{i}"].to_numpy() - log[f"n_{i}"].to_numpy()
+            assert np.sqrt(np.mean(dn**2)) < 3 * 0.02  # rpm noise 0.02 rev/s
+            assert np.max(np.abs(sm.frame[f"loss_smooth_{i}"])) < 3.0
+        _honest(_scores(log, sm, veh))
+
+
+def test_misaligned_plant(vehicle):
+    """The plant's misalignment differs from the file's by 3 deg and 3 cm on every angle and
+    offset; the smoother estimates the allocation error it can see and carries the rest in
+    its bands (the move against the file's allocation is part of the band)."""
+    rng = np.random.default_rng(5)
+    mis = vehicle.misalignment
+    plant = vehicle.with_values(misalignment={
+        "gamma_rad": tuple(g + math.radians(3.0) * s for g, s in
+                           zip(mis.gamma_rad, rng.choice([-1, 1], 8), strict=True)),
+        "l_m": tuple(v + 0.03 * s for v, s in zip(mis.l_m, rng.choice([-1, 1], 12),
+                                                    strict=True))})
+    log = simulate("scenarios/field-test-1.toml", duration_s=150.0, noise=True, seed=5421,
+                   plant=plant).frame
+    sm = smooth(log, vehicle)
+    sc = _scores(log, sm, vehicle)
+    _honest(sc)
+    assert all(s["rmse"] < s["rms"] + 0.3 for s in sc), sc  # bounded, no drift to newtons
+
+
+@pytest.mark.parametrize("seed", [3001, 3002])
+def test_harness_draws(tmp_path, seed):
+    """Fresh harness draws (vehicle constants +-30 %, misalignment, ESC torque limit, 5-20 Hz
+    CSV/MCAP logger), 200 s: the loss estimand is the deficit against the file's C_n, scored
+    against C_n n_true|n_true| - F_i. The smoother beats the gain observer by 2x everywhere
+    and is honest about what it cannot identify."""
+    log = run_draw(draw(seed, Ranges(duration_s=200.0)), tmp_path)
+    frame = log.frame.copy()
+    t = frame["t"].to_numpy(dtype=float)
+    for c in ("loss_true", "F", "n_true"):
+        for i in T4:
+            frame[f"{c}_{i}"] = log.truth_at(t, f"{c}_{i}")
+    res = replay(frame, log.draw.known, only="gain", smoother=True)
+    assert res.settings["loss_truth"].startswith("deficit")
+    for i in T4:
+        assert res.rmse[f"loss_smooth_{i}"] <= 0.5 * res.rmse[f"loss_hat_{i}"], i
+    _honest(_scores(frame, res.smoother, log.draw.known))
+
+
+# ----------------------------------------------------------------------------- verdict
+def test_shaft_alone_cannot_see_the_loss(ft, vehicle):
+    """From n_i alone (K_2 = 0.0073 N m/N, against the torque bias the shaft model needs)
+    the loss posterior stays at the prior and nothing is trusted; the vehicle channel
+    narrows it."""
+    log, res = ft["field-test-1"]
+    short = log[log["t"] < 100.0]
+    shaft = smooth(short, vehicle, use=("n_1", "n_2", "n_3", "n_4"))
+    both = smooth(short, vehicle)
+    assert not any(shaft.observability.trusted)
+    assert any("barely narrow the prior" in w for w in shaft.warnings)
+    for i in range(4):
+        assert (shaft.observability.posterior_std_N[i]
+                > 1.5 * both.observability.posterior_std_N[i]), i
+
+
+def test_grid_edge_is_untrusted_and_widened(ft, vehicle):
+    """A likelihood optimum on the top edge of its grid (here a loss-noise grid that stops at
+    1e-6 N^2/s) means the noise model does not fit: untrusted, band x 2."""
+    log, _ = ft["field-test-1"]
+    short = log[log["t"] < 100.0]
+    sm = smooth(short, vehicle, q_loss_grid=(1e-8, 1e-6), scale_grid=None)
+    o = sm.observability
+    assert all(o.ml_edge) and not any(o.trusted)
+    assert all(f >= 2.0 for f in o.band_inflation)
+    assert all(any("edge" in r for r in rs) for rs in o.reasons)
+
+
+def test_replay_warning_agrees_with_the_verdict(ft, vehicle):
+    """On a 10 Hz log the gain observer is no estimate; the warning names exactly the
+    thrusters the smoother trusts, and never says to trust an untrusted one."""
+    log, _ = ft["field-test-1"]
+    slow = log.iloc[::10].reset_index(drop=True)
+    res = replay(slow, vehicle, only="gain", smoother=True)
+    w = next(x for x in res.warnings if x.startswith("gain observers on a"))
+    trusted = [i + 1 for i, ok in enumerate(res.smoother.observability.trusted) if ok]
+    untrusted = [i for i in T4 if i not in trusted]
+    if trusted:
+        assert f"trusted for thruster(s) {', '.join(map(str, trusted))}" in w
+    if untrusted:
+        assert f"not identified for thruster(s) {', '.join(map(str, untrusted))}" in w
+    assert "trust the smoother" not in w
+    no_sm = replay(slow, vehicle, only="gain")
+    assert any("run the smoother" in x for x in no_sm.warnings)
+
+
+# ----------------------------------------------------------------------------- inputs
+@pytest.fixture(scope="module")
+def short_log():
+    return simulate("scenarios/field-test-1.toml", duration_s=60.0, noise=True,
+                    seed=5501).frame
+
+
+@pytest.mark.parametrize(("channel", "spoil", "words"), [
+    ("n_2", lambda x: 0.0 * x, "while thrust is commanded"),
+    ("n_4", lambda x: -x, "against T_pd"),
+    ("n_1", lambda x: 60.0 * x, "rpm read as rev/s"),
+    ("V_3", lambda x: 0.0 * x, "V while thrust is commanded"),
+])
+def test_channels_that_cannot_be_right(short_log, vehicle, channel, spoil, words):
+    """A stuck, reversed or mis-scaled rpm channel, a dead voltage: reported with the channel
+    and the thruster, the thruster untrusted, its band never a confident number."""
+    assert check_inputs(short_log, vehicle) == []
+    bad = short_log.assign(**{channel: spoil(short_log[channel])})
+    issues = check_inputs(bad, vehicle)
+    i = int(channel[-1])
+    assert [(x.channel, x.thrusters) for x in issues] == [(channel, (i,))], issues
+    assert words in issues[0].message
+    res = replay(bad, vehicle, only="gain", smoother=True)
+    assert any(w.startswith(f"input {channel} cannot be right") for w in res.warnings)
+    assert res.input_issues == issues
+    sm = res.smoother
+    assert not sm.observability.trusted[i - 1]
+    est = sm.frame[f"loss_smooth_{i}"].to_numpy()
+    std = sm.frame[f"loss_smooth_std_{i}"].to_numpy()
+    assert np.all(std >= np.abs(est))
+
+
+# ----------------------------------------------------------------------------- equations
+def test_compiled_rts_matches_filterpy(short_log, vehicle):
+    """The compiled backward pass equals filterpy's KalmanFilter.rts_smoother on the same
+    filtered (x, P), transitions and process noise (an independent implementation)."""
+    from filterpy.kalman import KalmanFilter
+
+    from auvlog.model.params import pack
+    from auvlog.observers.smoother import _esc_inputs
+
+    log = short_log[short_log["t"] < 20.0]
+    arrays = pack(vehicle)
+    A, KS, LIM, _, _ = _esc_inputs(log, vehicle, "continuous", "auto")
+    used = [True] * 8
+    grid = _make_grid(log, log["t"].to_numpy(), A, 0.1, 1.0, used, np.full(8, 1e-10))
+    prior = SmootherPrior()
+    md = _Model(arrays.P, arrays.TH, arrays.HD, KS, LIM, allocation_prior(vehicle, prior),
+                prior, False, 0.1, 4)
+    Xf, Pf, Phis, _, _, Qd, held = _forward(grid, slice(0, grid.t.size), SmootherNoise(),
+                                            md, True)
+    m = Xf.shape[0]
+    Xs, Vs, keep = np.empty_like(Xf), np.empty_like(Xf), np.ones(m, dtype=np.bool_)
+    Pk = np.zeros((m, 4, 3, 3))
+    rts_backward(Xf, Pf.copy(), Phis, Qd, held, Xs, Vs, Pk, keep)
+    Qs = np.zeros((m, NX, NX))
+    Qs[:, np.arange(NX), np.arange(NX)] = Qd + held
+    xs, Ps, _, _ = KalmanFilter(dim_x=NX, dim_z=8).rts_smoother(Xf, Pf, Phis, Qs)
+    np.testing.assert_allclose(Xs, xs, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(Vs, np.diagonal(Ps, axis1=1, axis2=2), rtol=1e-5, atol=1e-10)
+
+
+def test_esc_constants_drive_the_motor_law(short_log, vehicle):
+    """``[esc]`` holds what the ESC runs: the smoother's torque input follows it, not the
+    plant constants of ``[thrusters]`` (A = K_1e n_r|n_r| + 2 pi K_ne n_r + k_speed n_r,
+    n_r = sgn(T) sqrt(|T| / C_ne)); without ``[esc]`` both are the same."""
+    import dataclasses
+
+    from auvlog.observers.smoother import _esc_inputs
+    from auvlog.vehicle import Esc
+
+    esc = Esc(C_n=(1.0,) * 4, K_1=(0.04,) * 4, K_n=(0.1,) * 4)
+    v2 = dataclasses.replace(vehicle, esc=esc)
+    A1, *_ = _esc_inputs(short_log, vehicle, "continuous", "auto")
+    A2, KS, *_ = _esc_inputs(short_log, v2, "continuous", "auto")
+    T = short_log["T_pd_1"].to_numpy()
+    n_r = np.sign(T) * np.sqrt(np.abs(T) / 1.0)
+    np.testing.assert_allclose(A2[:, 0], 0.04 * n_r * np.abs(n_r) + 2 * np.pi * 0.1 * n_r
+                               + KS[0] * n_r)
+    assert not np.allclose(A1[:, 0], A2[:, 0])
+
+
+def test_noise_from_data(ft):
+    """Measurement variances come from the data, on the smoother's 0.1 s grid (10 rows of
+    the 100 Hz log per bin): for u the grid estimate recovers sigma^2 / 10 (scenario
+    std 0.01 m/s); the raw shaft channel's floor is its 0.02 rev/s."""
+    log, res = ft["field-test-1"]
+    r = res.smoother.noise.r
+    assert np.sqrt(r[0] * 10) == pytest.approx(0.01, rel=0.15)
+    assert np.sqrt(noise_floor(log["n_1"].to_numpy())) == pytest.approx(0.02, rel=0.15)
+    ll = res.smoother.log_likelihood["q_loss_mains"]
+    assert res.smoother.noise.q_loss[0] == max(ll, key=ll.get)
+
+
+def test_gaps_and_windows(ft, vehicle):
+    log, _ = ft["field-test-2"]
+    t = log["t"].to_numpy()
+    cut = log[(t < 80.0) | (t > 90.0)].reset_index(drop=True)
+    sm = smooth(cut, vehicle, window_s=40.0, overlap_s=10.0)
+    assert sm.settings["windows"] > 3
+    x = sm.frame["loss_smooth_1"].to_numpy()
+    assert np.all(np.isfinite(x))
+    _honest(_scores(cut, sm, vehicle))
