@@ -41,20 +41,27 @@ import pandas as pd
 from numba import njit
 
 from auvlog.errors import LogFormatError, MissingChannelError, OptionError
-from auvlog.model.params import C_N, D_PROP, K_E, K_Q, K_T, MOTOR_LAW, R_A, ModelArrays, pack
-from auvlog.model.thruster import motor_torque
+from auvlog.model.params import C_N, D_PROP, K_Q, K_T, MOTOR_LAW, pack
 from auvlog.observers.gain import gain_gains, gain_observer_step
+from auvlog.observers.inputs import (
+    Q_M_MOTOR_LAW,
+    InputIssue,
+    check_inputs,
+    check_time,
+    gain_inputs,
+    loss_truth,
+    missing,
+    motor_torque_rows,
+)
 from auvlog.observers.td import TD_STATE, td_gains, td_observer_step
 from auvlog.validate import Check
-from auvlog.vehicle import Vehicle
+from auvlog.vehicle import Esc, Vehicle
 
 TWO_PI = 2.0 * math.pi
 T4 = (1, 2, 3, 4)
 TD_NEEDS = ("t", "u", "v", "w", "q", "r", "theta", "psi", "X", "Z", "M", "N")
 """Channels the TD observers (29)-(32) read."""
 MEASURED = ("u", "v", "w", "q", "r", "x", "y", "z", "theta", "psi")
-Q_M_MOTOR_LAW = "motor law from T_pd"
-Q_M_MOTOR_CONSTANTS = "voltage/current via motor constants"
 
 UNITS: dict[str, str] = {
     "t": "s",
@@ -68,10 +75,9 @@ UNITS: dict[str, str] = {
     **{f"Q_m_used_{i}": "N*m" for i in T4},
 }
 
-# truth column -> estimate column(s) for RMSE
+# truth column -> estimate column(s) for RMSE (the loss: :func:`loss_truth`)
 _TRUTH = {
     **{f"d_hat_{k}": f"d_true_{k}" for k in (1, 3, 4, 5)},
-    **{f"loss_hat_{i}": f"loss_true_{i}" for i in T4},
     **{f"F_hat_{i}": f"F_{i}" for i in T4},
 }
 
@@ -81,9 +87,11 @@ class ReplayResult:
     """Replayed estimates; ``frame`` columns are in ``units`` (SI).
 
     ``rmse`` maps estimate column -> RMSE against the log's truth column (simulator logs:
-    ``d_true_*``, ``loss_true_i``, ``F_i``), computed over samples at least ``rmse_skip_s``
+    ``d_true_*``, ``F_i`` and the loss truth of :func:`auvlog.observers.inputs.loss_truth`,
+    named in ``settings["loss_truth"]``), computed over samples at least ``rmse_skip_s``
     after each segment start. ``q_m_source`` says where the gain observers' Q_m came from;
-    ``warnings`` are one-line notes (library code never prints).
+    ``input_issues`` lists channels that cannot be right (the estimates of the thrusters
+    they name are untrusted); ``warnings`` are one-line notes (library code never prints).
     """
 
     frame: pd.DataFrame
@@ -93,6 +101,7 @@ class ReplayResult:
     warnings: list[str] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
     smoother: Any = None
+    input_issues: list[InputIssue] = field(default_factory=list)
 
     def to_frame(self) -> pd.DataFrame:
         return self.frame
@@ -172,98 +181,21 @@ def _finite_rows(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> np.
     return ok
 
 
-def _missing(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> list[str]:
-    return [c for c in names if c not in frame.columns]
-
-
-def gain_inputs(frame: pd.DataFrame, vehicle: Vehicle, arrays: ModelArrays,
-                q_m: str = "auto") -> tuple[np.ndarray, np.ndarray, str, list[str]]:
-    """The gain observers' thrust input, parameter array, Q_m source and channels used.
-
-    ``q_m``: "auto" (T_pd if logged, else current, else voltage), "motor-law" or
-    "motor-constants". Raises :class:`MissingChannelError` naming what is missing.
-    """
-    n_cols = [f"n_{i}" for i in T4]
-    tpd = [f"T_pd_{i}" for i in T4]
-    cur = [f"I_{i}" for i in T4]
-    volt = [f"V_{i}" for i in T4]
-    miss_n = _missing(frame, n_cols)
-    if miss_n:
-        raise MissingChannelError(
-            f"missing channels {', '.join(miss_n)}: the gain observers (eq. 43, thrust loss "
-            "loss_hat_i, delivered thrust F_hat_i) need the shaft speeds n_1..n_4; "
-            "use --only td to run the disturbance observers alone", field="n")
-    have_tpd = not _missing(frame, tpd)
-    have_cur = not _missing(frame, cur)
-    have_volt = not _missing(frame, volt)
-    if q_m == "auto":
-        q_m = "motor-law" if have_tpd else "motor-constants"
-    if q_m == "motor-law":
-        if not have_tpd:
-            raise MissingChannelError(
-                f"missing channels {', '.join(_missing(frame, tpd))}: the gain observers' "
-                "motor law (Q_m from commanded thrust) needs T_pd_1..T_pd_4", field="T_pd")
-        return (np.ascontiguousarray(frame[tpd].to_numpy(dtype=float)), arrays.P,
-                Q_M_MOTOR_LAW, tpd + n_cols)
-    if q_m != "motor-constants":
-        raise ValueError(f"q_m must be auto, motor-law or motor-constants, got {q_m!r}")
-    if not (have_cur or have_volt):
-        raise MissingChannelError(
-            "missing channels T_pd_1..T_pd_4 and I_1..I_4 and V_1..V_4: the gain observers "
-            "(thrust loss) need the motor command moment Q_m, from commanded thrust (motor "
-            "law) or from current/voltage (motor constants)", field="T_pd")
-    TH = arrays.TH
-    nn = frame[n_cols].to_numpy(dtype=float)
-    if have_cur:
-        # DC motor: Q_m = K_t I, K_t = K_e (SI)
-        Q = frame[cur].to_numpy(dtype=float) * TH[K_E]
-        used = cur + n_cols
-    else:
-        # DC motor: I = (V - K_e 2 pi n) / R_a, Q_m = K_t I
-        Q = TH[K_E] * (frame[volt].to_numpy(dtype=float) - TH[K_E] * TWO_PI * nn) / TH[R_A]
-        used = volt + n_cols
-    # drive the kernel through eq. (42): Q_m = D K_Q / K_T * T_equiv
-    T_equiv = Q * TH[K_T] / (TH[D_PROP] * TH[K_Q])
-    Pg = arrays.P.copy()
-    Pg[MOTOR_LAW] = 1.0
-    return np.ascontiguousarray(T_equiv), Pg, Q_M_MOTOR_CONSTANTS, used
-
-
-@njit(cache=True)
-def _motor_law_rows(T, Nm, P, TH, out):
-    """out[k, i] = motor_torque(T[k, i], Nm[k, i]): the ESC's torque at the measured speed."""
-    for k in range(T.shape[0]):
-        for i in range(4):
-            out[k, i] = motor_torque(T[k, i], Nm[k, i], P, TH, i)
-
-
-def motor_torque_rows(frame: pd.DataFrame, vehicle: Vehicle, q_m: str = "auto",
-                      arrays: ModelArrays | None = None) -> tuple[np.ndarray, str, list[str]]:
-    """Motor command moment Q_m (N m) per row and thruster, its source and channels used.
-
-    Motor law: Q_m = motor_torque(T_pd, n) at the logged speed, held until the next row
-    (a digital ESC, as the simulator's closed loop); motor constants: from current or
-    voltage (module docstring). NaN where a channel is missing in a row.
-    """
-    arrays = arrays or pack(vehicle, misalignment=False, loss=False)
-    T, Pg, source, used = gain_inputs(frame, vehicle, arrays, q_m)
-    Nm = np.ascontiguousarray(frame[[f"n_{i}" for i in T4]].to_numpy(dtype=float))
-    Q = np.empty_like(T)
-    _motor_law_rows(T, Nm, Pg, arrays.TH, Q)
-    return Q, source, used
-
-
-def _rmse(frame: pd.DataFrame, est: pd.DataFrame, skip_s: float) -> dict[str, float]:
+def _rmse(frame: pd.DataFrame, est: pd.DataFrame, vehicle: Vehicle,
+          skip_s: float) -> dict[str, float]:
     seg = est["segment"].to_numpy()
     t = est["t"].to_numpy()
     settled = seg >= 0
     for s in np.unique(seg[seg >= 0]):
         m = seg == s
         settled &= ~(m & (t < t[m][0] + skip_s))
+    truths = {e: frame[c].to_numpy(dtype=float) for e, c in _TRUTH.items() if c in frame}
+    truths.update({f"loss_hat_{i}": x for i in T4
+                   if (x := loss_truth(frame, vehicle, i)[0]) is not None})
     out: dict[str, float] = {}
-    for e, truth in _TRUTH.items():
-        if e in est.columns and truth in frame.columns:
-            err = est[e].to_numpy() - frame[truth].to_numpy(dtype=float)
+    for e, truth in truths.items():
+        if e in est.columns:
+            err = est[e].to_numpy() - truth
             ok = settled & np.isfinite(err)
             if ok.any():
                 out[e] = float(np.sqrt(np.mean(err[ok] ** 2)))
@@ -273,8 +205,10 @@ def _rmse(frame: pd.DataFrame, est: pd.DataFrame, skip_s: float) -> dict[str, fl
 ESC_HELD_MAX_DT = 0.02
 """s; logs sampled faster than this replay the motor torque held per sample (as on board)."""
 
-TRUTH_COLUMNS = tuple(dict.fromkeys(_TRUTH.values()))
-"""Columns a truth table may carry: true loss, delivered thrust, force/moment errors."""
+TRUTH_COLUMNS = (*_TRUTH.values(), *(f"loss_true_{i}" for i in T4),
+                 *(f"n_true_{i}" for i in T4))
+"""Columns a truth table may carry: force/moment errors, delivered thrust, true loss, true
+shaft speed (with F_i it gives the truth of the loss estimand, the deficit vs the file)."""
 
 
 def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
@@ -292,19 +226,6 @@ def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
     left = frame.assign(t=frame["t"].astype(float))
     right = truth[["t", *cols]].astype(float).sort_values("t")
     return pd.merge_asof(left, right, on="t", direction="nearest", tolerance=0.5 * dt)
-
-
-def check_time(t: np.ndarray) -> None:
-    """Times must be finite and strictly increasing (s)."""
-    if t.size == 0:
-        raise LogFormatError("log has no rows", field="t")
-    if not np.all(np.isfinite(t)):
-        raise LogFormatError("non-finite times", field="t")
-    d = np.diff(t)
-    if d.size and not np.all(d > 0):
-        k = int(np.argmax(d <= 0)) + 1
-        raise LogFormatError(f"times must increase strictly (row {k}: t = {t[k]!r} after "
-                             f"{t[k - 1]!r})", field="t")
 
 
 MAX_SUBSTEPS = 50_000_000
@@ -387,7 +308,7 @@ def replay(
     if "t" not in frame.columns:
         raise MissingChannelError("missing channel t: every estimate needs the time", field="t")
     if run_td:
-        miss = _missing(frame, TD_NEEDS)
+        miss = missing(frame, TD_NEEDS)
         if miss:
             hint = "" if only == "td" else "; use --only gain to run the gain observers alone"
             raise MissingChannelError(
@@ -421,14 +342,19 @@ def replay(
         raise ValueError(f"esc must be auto, held or continuous, got {esc!r}")
     dt_med = float(np.median(np.diff(t))) if n > 1 else 0.0
     esc_state = esc == "continuous" or (esc == "auto" and dt_med > ESC_HELD_MAX_DT)
-    if run_g and dt_med > ESC_HELD_MAX_DT:
-        warnings.append(
-            f"gain observers on a {1 / dt_med:.3g} Hz log: the motor torque between samples is "
-            "not in the log, and the loss reaches the shaft only through K_2 (0.01 N m of torque "
-            f"error reads as {0.01 / max(min(vehicle.thrusters.K_2), 1e-12):.2g} N of loss): "
-            "trust the smoother's loss, not loss_hat")
+    slow = run_g and dt_med > ESC_HELD_MAX_DT
+    issues = check_inputs(frame, vehicle)
     if run_g:
         Tpd, Pg, q_m_source, used = gain_inputs(frame, vehicle, arrays, q_m)
+        if q_m_source == Q_M_MOTOR_LAW and vehicle.esc_constants() != _plant_constants(vehicle):
+            # the ESC runs its own constants ([esc]) while the shaft model (41) uses
+            # [thrusters]: its torque per row, held, through the eq. (42) branch
+            Q, _, _ = motor_torque_rows(frame, vehicle, "motor-law")
+            TH = arrays.TH
+            Tpd = np.ascontiguousarray(Q * TH[K_T] / (TH[D_PROP] * TH[K_Q]))
+            Pg = arrays.P.copy()
+            Pg[MOTOR_LAW] = 1.0
+            esc_state = False
         Nm = np.ascontiguousarray(frame[[f"n_{i}" for i in T4]].to_numpy(dtype=float))
         ok_g = _finite_rows(frame, used)
     for name, ok in (("TD", ok_td if run_td else None), ("gain", ok_g if run_g else None)):
@@ -494,13 +420,46 @@ def replay(
             if c != "t":
                 est[c] = sm.frame[c].to_numpy()
                 units[c] = sm.units[c]
-        warnings.extend(sm.warnings)
-    rmse = _rmse(frame, est, rmse_skip_s)
+    if slow:
+        warnings.append(_slow_log_warning(dt_med, vehicle, sm))
+    warnings.extend(str(iss) for iss in issues)
     if sm is not None:
-        rmse.update(sm.rmse_against(frame, est["segment"].to_numpy(), t, rmse_skip_s))
+        warnings.extend(w for w in sm.warnings if w not in warnings)
+    rmse = _rmse(frame, est, vehicle, rmse_skip_s)
+    if sm is not None:
+        rmse.update(sm.rmse_against(frame, vehicle, est["segment"].to_numpy(), t, rmse_skip_s))
     settings = {"only": only, "gain_set": gain_set, "max_gap_s": max_gap_s, "h_max": h_max,
                 "esc": "continuous" if esc_state else "held",
                 "q_m_source": q_m_source, "segments": int(n_seg), "smoother": bool(smoother),
-                "rmse_skip_s": rmse_skip_s}
+                "rmse_skip_s": rmse_skip_s,
+                "loss_truth": next((loss_truth(frame, vehicle, i)[1] for i in T4
+                                    if loss_truth(frame, vehicle, i)[0] is not None), None)}
     return ReplayResult(frame=est, units=units, rmse=rmse, q_m_source=q_m_source,
-                        warnings=warnings, settings=settings, smoother=sm)
+                        warnings=warnings, settings=settings, smoother=sm, input_issues=issues)
+
+
+def _plant_constants(vehicle: Vehicle) -> Esc:
+    """The motor-law constants of ``[thrusters]`` (what the ESC runs without ``[esc]``)."""
+    t = vehicle.thrusters
+    return Esc(C_n=t.C_n, K_1=t.K_1, K_n=t.K_n)
+
+
+def _slow_log_warning(dt: float, vehicle: Vehicle, sm: Any) -> str:
+    """The gain observers on a log slower than the ESC, and what to use instead: the
+    smoother's loss only where its own verdict trusts it."""
+    head = (f"gain observers on a {1 / dt:.3g} Hz log: the motor torque between samples is "
+            "not in the log, and the loss reaches the shaft only through K_2 (0.01 N m of "
+            f"torque error reads as {0.01 / max(min(vehicle.thrusters.K_2), 1e-12):.2g} N of "
+            "loss): loss_hat is not an estimate at this rate")
+    if sm is None:
+        return head + "; run the smoother (--smoother) for loss_smooth_i"
+    ok = [i + 1 for i, tr in enumerate(sm.observability.trusted) if tr]
+    bad = [i + 1 for i, tr in enumerate(sm.observability.trusted) if not tr]
+    parts = []
+    if ok:
+        parts.append("the smoother's loss_smooth_i is trusted for thruster(s) "
+                     + ", ".join(map(str, ok)))
+    if bad:
+        parts.append("not identified for thruster(s) " + ", ".join(map(str, bad))
+                     + " (see the smoother's notes)")
+    return head + "; " + "; ".join(parts)
