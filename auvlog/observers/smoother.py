@@ -1193,7 +1193,8 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
     ok = settled[:, None] & np.isfinite(e2)
     nis_c = np.array([float(np.mean(e2[ok[:, c], c])) if ok[:, c].any() else math.nan
                       for c in range(8)])
-    sig_n = np.sqrt(np.nanmedian(grid.R[:, 4:], axis=0)) if any(used[4:]) else np.full(4, np.nan)
+    sig_n = np.array([math.sqrt(float(np.median(grid.R[:, 4 + i]))) if used[4 + i] else math.nan
+                      for i in range(4)])
     rate = 1.0 / float(np.median(np.diff(grid.t))) if grid.t.size > 1 else 1.0
     out = Observability([], [], [], [], [], [], [], [], [], [], [])
     for i in range(4):
