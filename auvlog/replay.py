@@ -40,7 +40,7 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from auvlog.errors import MissingChannelError
+from auvlog.errors import LogFormatError, MissingChannelError
 from auvlog.model.params import C_N, D_PROP, K_Q, K_T, MOTOR_LAW, pack
 from auvlog.observers.gain import gain_gains, gain_observer_step
 from auvlog.observers.inputs import (
@@ -378,11 +378,15 @@ def replay(
 
         if progress:
             progress("running the offline smoother (forward EKF + RTS)")
-        sm = smooth(frame, vehicle, max_gap_s=max_gap_s, **(smoother_options or {}))
-        for c in sm.frame.columns:
-            if c != "t":
-                est[c] = sm.frame[c].to_numpy()
-                units[c] = sm.units[c]
+        try:
+            sm = smooth(frame, vehicle, max_gap_s=max_gap_s, **(smoother_options or {}))
+        except LogFormatError as err:
+            warnings.append(f"smoother skipped: {err}")
+        else:
+            for c in sm.frame.columns:
+                if c != "t":
+                    est[c] = sm.frame[c].to_numpy()
+                    units[c] = sm.units[c]
     if slow:
         warnings.append(_slow_log_warning(dt_med, vehicle, sm))
     warnings.extend(str(iss) for iss in issues)

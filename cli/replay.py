@@ -78,6 +78,8 @@ def replay_cmd(
              "to score the estimates against (simulator runs carry their truth)")] = None,
 ) -> None:
     """Replay the TD (29-32) and gain (43) observers, smooth the thrust loss, fit misalignment."""
+    import numpy as np
+
     from auvlog.errors import AuvlogError
     from auvlog.fit.misalignment import fit_misalignment
     from auvlog.replay import attach_truth, replay
@@ -101,7 +103,7 @@ def replay_cmd(
     if only != Only.gain and all(c in frame.columns for c in ("X", "Z", "M", "N")):
         try:
             fit = fit_misalignment(frame, res.frame, veh)
-        except AuvlogError as err:
+        except (AuvlogError, ValueError, np.linalg.LinAlgError) as err:
             res.warnings.append(f"misalignment fit skipped: {err}")
     if write_vehicle is not None:
         if fit is None:

@@ -181,7 +181,8 @@ def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
       lag makes a few rows disagree after every sign change of the command);
     - V_i dead: median |V_i| below 0.1 V (a DC motor that turns needs K_e 2 pi n volts);
 
-    and over all rows, the 99th percentile of |n_i| above ABSURD_FACTOR x the speed of the
+    and over all rows: a channel with no finite value or with infinite values; the 99th
+    percentile of |n_i| above ABSURD_FACTOR x the speed of the
     thrust limit, sqrt(max_thrust / C_n); |T_pd_i| above ABSURD_FACTOR x the thrust limit;
     |I_i| above ABSURD_FACTOR x the current of the largest motor-law torque; |u|, |w|, |q|,
     |r| beyond :data:`NAV_LIMITS` (these spoil every thruster's estimate).
@@ -189,6 +190,15 @@ def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
     th, mo = vehicle.thrusters, vehicle.motor
     esc = vehicle.esc_constants()
     out: list[InputIssue] = []
+    for c in frame.columns:
+        i = int(c[-1]) if c[-1:] in "1234" and c[:-1] in ("n_", "T_pd_", "V_", "I_") else 0
+        if i or c in NAV_LIMITS:
+            x = frame[c].to_numpy(dtype=float)
+            who = (i,) if i else T4
+            if x.size and not np.isfinite(x).any():
+                out.append(InputIssue(c, who, "it has no finite value"))
+            elif np.isinf(x).any():
+                out.append(InputIssue(c, who, f"{int(np.isinf(x).sum())} infinite values"))
     for c, lim in NAV_LIMITS.items():
         if c in frame.columns:
             x = np.abs(frame[c].to_numpy(dtype=float))

@@ -56,7 +56,7 @@ import numpy as np
 import pandas as pd
 from numba import njit
 
-from auvlog.errors import MissingChannelError
+from auvlog.errors import LogFormatError, MissingChannelError
 from auvlog.model.allocation import misaligned_allocation_matrix
 from auvlog.model.dynamics import free_accel
 from auvlog.model.params import (
@@ -115,6 +115,8 @@ TORQUE_Q_GRID = (1e-8, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
 """Candidate white shaft-torque noise densities (N^2 m^2 s)."""
 TORQUE_BIAS_Q_GRID = (1e-8, 1e-6, 1e-4, 1e-2)
 """Candidate torque-bias random-walk densities (N^2 m^2 / s)."""
+MIN_SPAN_S = 2.0
+"""s; shorter logs have too few grid steps for the noise estimates."""
 RESOLUTION = 0.05
 """A trusted loss has a band (rms std) of at most this fraction of the thruster's thrust."""
 NIS_MAX = 2.0
@@ -958,6 +960,9 @@ def smooth(
         raise ValueError(f"allocation must be 'vehicle' or 'nominal', got {allocation!r}")
     t = frame["t"].to_numpy(dtype=float)
     check_time(t)
+    if t[-1] - t[0] < MIN_SPAN_S:
+        raise LogFormatError(f"the log spans {t[-1] - t[0]:.3g} s; the smoother needs at least "
+                             f"{MIN_SPAN_S:g} s", field="t")
     prior = prior or SmootherPrior()
     arrays = pack(vehicle, misalignment=(allocation == "vehicle"), loss=False)
     P, TH = arrays.P, arrays.TH
