@@ -1,22 +1,24 @@
 """Offline thrust-loss smoother: forward extended Kalman filter + RTS backward pass.
 
-State (41), on a uniform grid of step ``h`` (bins of the log, default 0.1 s)::
+State (45), on a uniform grid of step ``h`` (bins of the log, default 0.1 s)::
 
-    x = [u, w, q, r, n_1..n_4, Delta_1..Delta_4, c_1..c_4, b_Q1..b_Q4,
+    x = [u, w, q, r, n_1..n_4, Delta_1..Delta_4, l_1..l_4, c_1..c_4, b_Q1..b_Q4,
          dH (rows X, Z, M, N x thrusters 1..4), b_X, b_Z, b_M, b_N, 1]
 
-(m/s, rad/s, rev/s, N, -, N m, -, N / N m, -). What the smoother estimates is the paper's
-thrust loss Delta_T of eqs. (38), (9) *relative to the vehicle file's C_n*: the deficit
-D_i = C_n n_i|n_i| - F_i between the thrust the file predicts and the thrust delivered.
-On a real vehicle that deficit is the loss plus any error of the file's C_n (and of the
-allocation column's scale): to the vehicle's motion and to the shaft a C_n error and a
-loss proportional to thrust are the same thing, so no lake log separates them
-(docs/replay.md). It is split into a thrust-proportional part c_i (constant) and a
-dynamic part Delta_i, the first-order process (39):
+(m/s, rad/s, rev/s, N, N, -, N m, -, N / N m, -). What the smoother estimates is the
+paper's thrust loss Delta_T of eqs. (38), (9) *relative to the vehicle file's C_n*: the
+deficit D_i = C_n n_i|n_i| - F_i between the thrust the file predicts and the thrust
+delivered. On a real vehicle that deficit is the loss plus any error of the file's C_n
+(and of the allocation column's scale): to the vehicle's motion and to the shaft a C_n
+error and a loss proportional to thrust are the same thing, so no lake log separates them
+(docs/replay.md, section 2). It is a thrust-proportional part plus the first-order process
+(39)::
 
-    D_i = c_i C_n n_i|n_i| + Delta_i,    F_i = C_n n_i|n_i| (1 - c_i) - Delta_i
+    D_i = c_i b_i + Delta_i,    F_i = C_n n_i|n_i| - D_i
 
-The continuous model couples
+with b_i the thrust C_n n_i|n_i| (instantaneous reading: a C_n error) or the thrust through
+(39)'s lag, dl_i/dt = (C_n n_i|n_i| - l_i) / tau_i (lagged reading: a loss), c_i a slow
+random walk. The continuous model couples
 
 - the vehicle dynamics (4) in surge, heave, pitch and yaw (nominal terms from
   ``free_accel``), driven by F through the allocation H_a + dH (eq. 10; H_a the file's
@@ -40,9 +42,11 @@ means exactly (its row/column of P stay zero).
 
 Noise from the data: measurement variances from the white-noise floor of each channel on
 the grid; each shaft's torque noise and torque-bias walk by maximum likelihood of a
-shaft-only filter's innovations; the loss noise q_Delta by maximum likelihood of the full
-filter's innovations, separately for the mains (u, r channels) and the verticals (w, q).
-Every estimate then passes a consistency test (NIS per channel) before it is trusted.
+shaft-only filter's innovations; the model error of each equation of (4), the loss noise
+q_Delta and the walk of c_i by maximum likelihood of the full filter's innovations (the
+mains from the u and r channels, the verticals from w and q). The readings (instantaneous,
+lagged, the file's allocation exact) are averaged by their marginal likelihoods, and each
+thruster gets a verdict (inputs, grid edges, NIS, resolution) before it is trusted.
 """
 
 from __future__ import annotations
@@ -131,8 +135,9 @@ class SmootherNoise:
 
     q_force [N^2/s] unmodelled force (X, Z) and [N^2 m^2/s] moment (M, N); q_torque
     [N^2 m^2 s] white shaft-torque noise and q_torque_bias [N^2 m^2/s] torque-bias walk per
-    thruster; q_loss [N^2/s] the w of eq. (39) per thruster; q_bias [N^2/s] wrench-bias
-    walk; r [unit^2] measurement variances of the bin means of u, w, q, r, n_1..n_4.
+    thruster; q_loss [N^2/s] the w of eq. (39) per thruster; q_scale [1/s] random walk of
+    the thrust-proportional fraction c_i; q_bias [N^2/s] wrench-bias walk; r [unit^2]
+    measurement variances of the bin means of u, w, q, r, n_1..n_4 (NaN: from the data).
     """
 
     q_force: tuple[float, float, float, float] = (0.05, 0.05, 0.01, 0.01)
@@ -162,7 +167,13 @@ class SmootherPrior:
 
 @dataclass
 class Observability:
-    """Per-thruster verdict on the loss estimate (see docs/replay.md, 'Verdict')."""
+    """Per-thruster verdict on the loss estimate (see docs/replay.md, 'Verdict').
+
+    prior_std_N, posterior_std_N (rms of the band over the log), estimate_rms_N [N]; the
+    loss the shaft alone would resolve in 10 s if its model were exact [N]; the worst NIS of
+    the thruster's channels; its q_Delta [N^2/s]; whether a likelihood optimum lay on a grid's
+    top edge; the factor its band was widened by; trusted, the reasons when not, one note.
+    """
 
     prior_std_N: list[float]
     posterior_std_N: list[float]
@@ -942,9 +953,12 @@ def smooth(
         (H, eq. 6); either way dH carries the error of that choice (``prior``).
     max_gap_s : [s] longer gaps split the log into independent segments.
     noise : process/measurement noise; measurement variances come from the data unless
-        given (finite ``noise.r``); q_torque / q_torque_bias by likelihood over
-        ``torque_grid`` and q_loss over ``q_loss_grid`` (None: keep ``noise``'s).
-    prior : prior std of c_i, b_Q, and of the misalignment behind dH.
+        given (finite ``noise.r``); by likelihood: q_torque / q_torque_bias over
+        ``torque_grid``, the model error q_force over ``force_grid`` (factors on
+        ``noise.q_force``), q_loss over ``q_loss_grid`` and q_scale over ``scale_grid``
+        (a grid of None keeps ``noise``'s value).
+    prior : prior std of c_i, b_Q, and of the misalignment behind dH (0 and 0: the file's
+        allocation is exact and only one allocation reading is smoothed).
     window_s, overlap_s : [s] long segments are smoothed in overlapping windows (memory).
     use : measured channels the filter may use (for observability studies).
     esc : "auto" (continuous when T_pd is logged), "continuous" (the ESC's saturated speed
