@@ -213,6 +213,25 @@ def test_cli_replay(tmp_path, vehicle):
     assert "n_2" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
+def test_cli_reports_inputs_that_cannot_be_right(tmp_path, clean_log):
+    """A shaft speed stuck at zero while thrust is commanded: in --json's input_issues and
+    warnings, exit 0 (the estimates say 'not identified'; nothing is an error)."""
+    from typer.testing import CliRunner
+
+    from auvlog.sim import UNITS
+    from auvlog.table import write_table
+    from auvlog_cli.app import app
+
+    bad = clean_log.assign(n_2=0.0)
+    p = write_table(bad, tmp_path / "bad.parquet", units={c: u for c, u in UNITS.items() if c in bad})
+    r = CliRunner().invoke(app, ["replay", str(p), "--vehicle", "vehicles/auv-r.toml", "--out",
+                                 str(tmp_path / "est.parquet"), "--json", "--no-smoother"])
+    assert r.exit_code == 0, r.output
+    data = json.loads(r.stdout)
+    assert len(data["input_issues"]) == 1 and data["input_issues"][0].startswith("input n_2")
+    assert data["input_issues"][0] in data["warnings"]
+
+
 def test_library_does_not_import_typer():
     code = ("import sys, auvlog.replay, auvlog.observers.smoother, auvlog.fit.misalignment;"
             "print('typer' in sys.modules)")

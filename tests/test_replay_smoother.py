@@ -309,3 +309,25 @@ def test_gaps_and_windows(ft, vehicle):
     x = sm.frame["loss_smooth_1"].to_numpy()
     assert np.all(np.isfinite(x))
     _honest(_scores(cut, sm, vehicle))
+
+
+def test_esc_section_loads_defaults_and_round_trips(tmp_path, vehicle):
+    """``[esc]``: optional, each key defaulting to ``[thrusters]``; unknown keys and bad
+    values are one-line errors naming the key; written and read back unchanged."""
+    import tomllib
+
+    from auvlog.errors import VehicleFileError
+    from auvlog.vehicle import vehicle_from_dict, vehicle_to_toml, write_vehicle
+
+    assert vehicle.esc is None and vehicle.esc_constants().C_n == vehicle.thrusters.C_n
+    data = tomllib.loads(vehicle_to_toml(vehicle))
+    data["esc"] = {"K_1": [0.02, 0.02, 0.02, 0.02]}
+    v2 = vehicle_from_dict(data, "v.toml")
+    assert v2.esc.K_1 == (0.02,) * 4 and v2.esc.C_n == vehicle.thrusters.C_n
+    assert v2.esc_vehicle().thrusters.K_1 == (0.02,) * 4
+    assert load_vehicle(write_vehicle(v2, tmp_path / "v.toml")).esc == v2.esc
+    for bad, field in (({"K_2": [1, 1, 1, 1]}, "esc.K_2"), ({"C_n": [1, 0, 1, 1]}, "esc.C_n[1]"),
+                       ({"K_n": [1, 1]}, "esc.K_n")):
+        with pytest.raises(VehicleFileError, match=field.replace("[", r"\[")) as err:
+            vehicle_from_dict({**data, "esc": bad}, "v.toml")
+        assert "\n" not in str(err.value) and "v.toml" in str(err.value)
