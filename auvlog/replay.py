@@ -415,11 +415,15 @@ def replay(
 
         if progress:
             progress("running the offline smoother (forward EKF + RTS)")
-        sm = smooth(frame, vehicle, max_gap_s=max_gap_s, **(smoother_options or {}))
-        for c in sm.frame.columns:
-            if c != "t":
-                est[c] = sm.frame[c].to_numpy()
-                units[c] = sm.units[c]
+        try:
+            sm = smooth(frame, vehicle, max_gap_s=max_gap_s, **(smoother_options or {}))
+        except LogFormatError as err:
+            warnings.append(f"smoother skipped: {err}")
+        else:
+            for c in sm.frame.columns:
+                if c != "t":
+                    est[c] = sm.frame[c].to_numpy()
+                    units[c] = sm.units[c]
     if slow:
         warnings.append(_slow_log_warning(dt_med, vehicle, sm))
     warnings.extend(str(iss) for iss in issues)

@@ -79,6 +79,8 @@ def replay_cmd(
              "to score the estimates against (simulator runs carry their truth)")] = None,
 ) -> None:
     """Replay the TD (29-32) and gain (43) observers, smooth the thrust loss, fit misalignment."""
+    import numpy as np
+
     from auvlog.errors import AuvlogError, OptionError
     from auvlog.fit.misalignment import misalignment_from_replay
     from auvlog.io import check_outputs, transaction
@@ -113,7 +115,7 @@ def replay_cmd(
     if only != Only.gain and all(c in frame.columns for c in ("X", "Z", "M", "N")):
         try:
             fit = misalignment_from_replay(frame, res.frame, veh)
-        except AuvlogError as err:
+        except (AuvlogError, ValueError, np.linalg.LinAlgError) as err:
             res.warnings.append(f"misalignment fit skipped: {err}")
     if write_vehicle is not None and fit is None:
         raise OptionError("no misalignment fit (it needs the TD observers and X, Z, M, N; see "
