@@ -357,16 +357,24 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     if pending is not None and any(os.path.realpath(t) == os.path.realpath(target)
                                    for _, t in pending):
         raise OutputError("written twice by one command", path=target)
+    tmp_path: Path | None = None
     try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    except OSError as err:
-        raise OutputError(f"cannot write: {err.strerror}", path=target,
-                          field=_option_of(target)) from None
-    tmp_path = Path(tmp)
+        # a signal between creating the temp file and the cleanup below would leave it
+        with _signals_deferred():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
+                                       dir=target.parent)
+            tmp_path = Path(tmp)
+            os.fchmod(fd, _file_mode())
+            os.close(fd)
+    except BaseException as err:  # an OSError, or the deferred signal as the block ended
+        if tmp_path is not None:
+            tmp_path.unlink(missing_ok=True)
+        if isinstance(err, OSError):
+            raise OutputError(f"cannot write: {err.strerror}", path=target,
+                              field=_option_of(target)) from None
+        raise
     try:
-        os.fchmod(fd, _file_mode())
-        os.close(fd)
         try:
             yield tmp_path
         except OSError as err:

@@ -52,7 +52,8 @@ def _lake_walkthrough(text: str) -> None:
                       r"([.\d]+)\]\s+bollard truth ([.\d]+)", text)
     assert len(fits) == 4, text[:3000]
     for _, c_n, lo, hi, true in fits:
-        assert abs(float(c_n) - float(true)) < 0.005 and float(lo) < float(c_n) < float(hi)
+        # the tank curve's eq. (38) coefficient from steady holds: within 1 % (docs/fit.md)
+        assert abs(float(c_n) / float(true) - 1) < 0.01 and float(lo) < float(c_n) < float(hi)
     itae = {m[0]: float(m[2]) for m in re.findall(
         r"^(log|smc|ssc|smc-dob)\s+([.\d]+)\s+([.\d]+)\s", text, re.M)}
     assert set(itae) == {"log", "smc", "ssc", "smc-dob"}, itae

@@ -7,7 +7,6 @@ returns a JSON-able summary for the client to record. Nothing here touches the c
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -170,9 +169,10 @@ def _fit(task: MissionTask, veh: Any, out: Path) -> dict[str, Any]:
             lo, hi = e.ci95[name]
             est.append({"thruster": int(i), "quantity": name, "value": float(v),
                         "ci_lo": float(lo), "ci_hi": float(hi), "held": name in e.held})
-    for name, v in fit.shared.items():
-        est.append({"thruster": 0, "quantity": name, "value": float(v), "ci_lo": math.nan,
-                    "ci_hi": math.nan, "held": False})
+    for name, c in fit.shared.items():
+        est.append({"thruster": 0, "quantity": name, "value": float(c.value),
+                    "ci_lo": float(c.ci95[0]), "ci_hi": float(c.ci95[1]),
+                    "held": not c.identified})
     table = pd.DataFrame(est, columns=["thruster", "quantity", "value", "ci_lo", "ci_hi", "held"])
     atomic_write(out, lambda tmp: table.to_parquet(tmp, index=False))
     return {"warnings": [w.message for w in fit.warnings], "estimates": est}
