@@ -17,8 +17,10 @@ Memory: a ``--hours`` h log at 100 Hz (3.6 M rows for 10 h, written in chunks) t
 of the same file in another.
 
 Ends with ``RESULT csv_rows_per_s= csv_vs_pyarrow= mcap_msgs_per_s= mcap_vs_iter_json=
-peak_mb=``: ``csv_vs_pyarrow`` is ingest time / read_csv time (1.0 = as fast as parsing
-alone), ``mcap_vs_iter_json`` is ingest throughput / iter_messages + json.loads throughput.
+peak_mb=`` (wall clock), then the same on CPU time (``csv_cpu_vs_pyarrow``,
+``mcap_msgs_per_cpu_s``: what an idle machine would show) and ``pyarrow_peak_mb``.
+``csv_vs_pyarrow`` is ingest time / read_csv time (1.0 = as fast as parsing alone),
+``mcap_vs_iter_json`` is ingest throughput / iter_messages + json.loads throughput.
 """
 
 from __future__ import annotations
@@ -106,15 +108,20 @@ def iter_json(path: Path) -> int:
     return n
 
 
-def medians(fns: dict[str, Callable[[], object]], repeat: int) -> dict[str, float]:
-    """Median wall time of each function, the runs interleaved so that load drifts are shared."""
-    times: dict[str, list[float]] = {k: [] for k in fns}
+def medians(fns: dict[str, Callable[[], object]], repeat: int
+            ) -> tuple[dict[str, float], dict[str, float]]:
+    """Median wall and CPU time (all threads) of each function, the runs interleaved so that
+    load drifts are shared. On a shared machine CPU time is what an idle one would take."""
+    wall: dict[str, list[float]] = {k: [] for k in fns}
+    cpu: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(repeat):
         for k, fn in fns.items():
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             fn()
-            times[k].append(time.perf_counter() - t0)
-    return {k: statistics.median(v) for k, v in times.items()}
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
+    return ({k: statistics.median(v) for k, v in wall.items()},
+            {k: statistics.median(v) for k, v in cpu.items()})
 
 
 _PEAK = """
@@ -149,22 +156,26 @@ def main() -> None:
         rows = pcsv.read_csv(csv_path).num_rows
         print(f"CSV  {rows} rows x {len(csv_map.channels) + 1} columns, "
               f"{csv_path.stat().st_size / 2**20:.0f} MB")
-        t = medians({"pyarrow": lambda: pcsv.read_csv(csv_path),
-                     "pandas": lambda: pd.read_csv(csv_path),
-                     "auvlog": lambda: ingest(csv_path, csv_map)}, args.repeat)
+        t, c = medians({"pyarrow": lambda: pcsv.read_csv(csv_path),
+                        "pandas": lambda: pd.read_csv(csv_path),
+                        "auvlog": lambda: ingest(csv_path, csv_map)}, args.repeat)
         csv_rate, csv_ratio = rows / t["auvlog"], t["auvlog"] / t["pyarrow"]
-        print(f"  pyarrow.csv.read_csv  {t['pyarrow']:7.3f} s")
-        print(f"  pandas.read_csv       {t['pandas']:7.3f} s")
-        print(f"  auvlog ingest         {t['auvlog']:7.3f} s  {csv_rate:12,.0f} rows/s  "
-              f"{csv_ratio:.2f}x pyarrow, {t['auvlog'] / t['pandas']:.2f}x pandas")
+        csv_cpu_ratio = c["auvlog"] / c["pyarrow"]
+        print(f"  pyarrow.csv.read_csv  {t['pyarrow']:7.3f} s wall {c['pyarrow']:7.3f} s CPU")
+        print(f"  pandas.read_csv       {t['pandas']:7.3f} s wall {c['pandas']:7.3f} s CPU")
+        print(f"  auvlog ingest         {t['auvlog']:7.3f} s wall {c['auvlog']:7.3f} s CPU  "
+              f"{csv_rate:10,.0f} rows/s  {csv_ratio:.2f}x pyarrow ({csv_cpu_ratio:.2f}x CPU), "
+              f"{t['auvlog'] / t['pandas']:.2f}x pandas")
         msgs = iter_json(mcap_path)
         print(f"MCAP {msgs} JSON messages on 6 topics, {mcap_path.stat().st_size / 2**20:.0f} MB")
-        t = medians({"iter_json": lambda: iter_json(mcap_path),
-                     "auvlog": lambda: ingest(mcap_path, mcap_map)}, args.repeat)
+        t, c = medians({"iter_json": lambda: iter_json(mcap_path),
+                        "auvlog": lambda: ingest(mcap_path, mcap_map)}, args.repeat)
         mcap_rate, mcap_ratio = msgs / t["auvlog"], t["iter_json"] / t["auvlog"]
-        print(f"  iter_messages + json  {t['iter_json']:7.3f} s  {msgs / t['iter_json']:12,.0f} msgs/s")
-        print(f"  auvlog ingest         {t['auvlog']:7.3f} s  {mcap_rate:12,.0f} msgs/s  "
-              f"({mcap_ratio:.1f}x)")
+        mcap_cpu_rate = msgs / c["auvlog"]
+        print(f"  iter_messages + json  {t['iter_json']:7.3f} s wall {c['iter_json']:7.3f} s CPU  "
+              f"{msgs / t['iter_json']:10,.0f} msgs/s")
+        print(f"  auvlog ingest         {t['auvlog']:7.3f} s wall {c['auvlog']:7.3f} s CPU  "
+              f"{mcap_rate:10,.0f} msgs/s ({mcap_ratio:.1f}x), {mcap_cpu_rate:,.0f} per CPU s")
         long_rows = round(args.hours * 3600 * 100)
         long_path = write_realistic_csv(tmp / "long.csv", long_rows, rate_hz=100.0)
         csv_path.unlink()
@@ -178,7 +189,9 @@ def main() -> None:
         print(f"  peak RSS: ingest_to_parquet {ours:.0f} MB, pyarrow.csv.read_csv {base:.0f} MB")
     print(f"load after: {os.getloadavg()[0]:.2f}")
     print(f"RESULT csv_rows_per_s={csv_rate:.0f} csv_vs_pyarrow={csv_ratio:.2f} "
-          f"mcap_msgs_per_s={mcap_rate:.0f} mcap_vs_iter_json={mcap_ratio:.2f} peak_mb={ours:.0f}")
+          f"mcap_msgs_per_s={mcap_rate:.0f} mcap_vs_iter_json={mcap_ratio:.2f} peak_mb={ours:.0f} "
+          f"csv_cpu_vs_pyarrow={csv_cpu_ratio:.2f} mcap_msgs_per_cpu_s={mcap_cpu_rate:.0f} "
+          f"pyarrow_peak_mb={base:.0f}")
 
 
 if __name__ == "__main__":

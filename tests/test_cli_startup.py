@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from conftest import REPO
+from mcap.writer import Writer
 from typer.testing import CliRunner
 
 from auvlog import jit
@@ -74,11 +75,16 @@ def test_unknown_command_is_a_usage_error():
 
 
 def test_cold_numba_cache_is_announced_once(tmp_path):
-    log = REPO / "sample_logs" / "field-test-2.mcap"
-    mapping = REPO / "sample_logs" / "field-test-2.map.toml"
+    log = tmp_path / "nosummary.mcap"  # info scans it: one small kernel to compile
+    with log.open("wb") as f:
+        w = Writer(f, use_statistics=False, use_summary_offsets=False)
+        w.start()
+        cid = w.register_channel("/d", "json", w.register_schema("d", "jsonschema", b"{}"))
+        for k in range(10):
+            w.add_message(cid, log_time=k * 10**8, publish_time=0, data=b'{"z": 1}')
+        w.finish()
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    argv = [sys.executable, "-m", "auvlog_cli.app", "ingest", str(log), "--map", str(mapping),
-            "--out", str(tmp_path / "f2.parquet")]
+    argv = [sys.executable, "-m", "auvlog_cli.app", "info", str(log)]
     cold = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tmp_path)
     assert cold.returncode == 0, cold.stderr
     assert cold.stderr.count(COMPILING) == 1

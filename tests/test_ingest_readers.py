@@ -38,9 +38,7 @@ def _same_ingest(a, b) -> None:
 def test_csv_in_many_pieces_equals_one_piece(tmp_path, monkeypatch):
     mapping = load_mapping(LOGS / "field-test-1.map.toml")
     whole = ingest(LOGS / "field-test-1.csv", mapping)
-    monkeypatch.setattr(csv_reader, "PIECE_BYTES", 4096)  # ~15 rows a piece, 400 pieces
-    _same_ingest(ingest(LOGS / "field-test-1.csv", mapping), whole)
-    monkeypatch.setattr(csv_reader, "PIECE_BYTES", 100)  # shorter than a line
+    monkeypatch.setattr(csv_reader, "PIECE_BYTES", 1 << 16)  # 24 pieces
     _same_ingest(ingest(LOGS / "field-test-1.csv", mapping), whole)
 
 
@@ -57,6 +55,8 @@ def test_csv_oddities_in_a_later_piece(tmp_path, monkeypatch):
     monkeypatch.setattr(csv_reader, "PIECE_BYTES", 2048)
     pieces = ingest(path, m)
     _same_ingest(pieces, whole)
+    monkeypatch.setattr(csv_reader, "PIECE_BYTES", 16)  # shorter than a line: grown
+    _same_ingest(ingest(path, m), whole)
     q = pieces.quality
     assert q.bad_cells == {"u": 1} and q.rows_without_time == 1 and q.rows_read == 400
     assert pieces.frame["t"].iloc[350] == pytest.approx(35.0005)
