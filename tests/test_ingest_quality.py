@@ -175,3 +175,24 @@ def test_inf_and_absurd_values_are_invalid_and_missing(tmp_path):
                      "u": {"source": "/nav:u", "max_gap_s": 1.0}}}))
     assert res.quality.invalid_values == {"u": 3}
     np.testing.assert_allclose(res.frame["u"], [1.0, 1.25, 1.5, 1.75, 2.0, 3.0])
+
+
+def test_bundled_and_real_logs_drop_what_they_should():
+    from conftest import REPO, SHARED
+
+    logs = REPO / "sample_logs"
+    f1 = ingest(logs / "field-test-1.csv", logs / "field-test-1.map.toml").quality
+    s = f1.streams["field-test-1.csv"]  # the planted 2 s gap at 240 s: one 2.1 s interval
+    assert (s["dropped"], s["drop_intervals"], s["expected"]) == (20, 1, 6001)
+    f2 = ingest(logs / "field-test-2.mcap", logs / "field-test-2.map.toml").quality
+    assert all(s["dropped"] == 0 for k, s in f2.streams.items() if k != "/setpoint")
+    assert f2.streams["/setpoint"]["regular"] is None and f2.problems == []
+    real = SHARED / "data" / "real" / "ardusub-bluerov2-logs"
+    if not real.exists():
+        pytest.skip("shared ArduSub logs not present")
+    tlog = ingest(real / "small.tlog", REPO / "docs" / "examples" / "ardusub-tlog.map.toml")
+    assert tlog.quality.streams["ATTITUDE"]["dropped"] == 59  # receive times: an upper bound
+    bin_streams = ingest(real / "small.BIN",
+                         REPO / "docs" / "examples" / "ardusub-bin.map.toml").quality.streams
+    assert {k: s["dropped"] for k, s in bin_streams.items()} == dict.fromkeys(
+        ["ATT", "IMU[0]", "BARO[1]", "XKF1[0]", "BAT[0]", "RCOU"], 0)  # the autopilot's clock

@@ -311,6 +311,7 @@ class _Topic:
     blobs: list[np.ndarray] = field(default_factory=list)  # payloads, newline-separated
     starts: list[np.ndarray] = field(default_factory=list)  # where each payload starts
     buffered: int = 0
+    size: int = 0  # bytes in blobs
     parts: list[dict[Leaf | str, np.ndarray]] = field(default_factory=list)
     sample: Any = None
     count: int = 0
@@ -319,8 +320,9 @@ class _Topic:
         """Buffer the messages ``sel`` of ``batch``; decode when a batch is full."""
         self.times.append((batch.publish_time if self.use_publish else batch.log_time)[sel])
         blob, at = batch.payloads(sel)
-        self.starts.append(at + sum(len(b) for b in self.blobs))
+        self.starts.append(at + self.size)
         self.blobs.append(blob)
+        self.size += len(blob)
         self.buffered += len(sel)
         if self.buffered >= BATCH:
             self.flush()
@@ -336,7 +338,7 @@ class _Topic:
         cols["log_time"] = np.concatenate(self.times)
         self.parts.append(cols)
         self.count += self.buffered
-        self.times, self.blobs, self.starts, self.buffered = [], [], [], 0
+        self.times, self.blobs, self.starts, self.buffered, self.size = [], [], [], 0, 0
 
     @staticmethod
     def _split(blob: np.ndarray, starts: np.ndarray) -> list[bytes]:

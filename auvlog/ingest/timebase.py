@@ -107,6 +107,7 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
     its own timestamps (no resampling asked for).
     """
     cleaned: list[tuple[Stream, np.ndarray]] = []
+    rates: list[float] = []  # median rate of each cleaned stream
     gaps_ns: list[tuple[int, int]] = []
     jumps_ns: list[tuple[int, int]] = []
     for s in streams:
@@ -137,7 +138,8 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
         cleaned.append((s, t))
         survey = drop_survey(t, clock_jump_s=mapping.clock_jump_s) if np.isfinite(gap) else {
             "period_s": None, "regular": None, **UNSURVEYED}  # published on change: no period
-        report.streams[s.name] = {"messages": s.count, "rate_hz": _rate_of(t), **survey,
+        rates.append(_rate_of(t))
+        report.streams[s.name] = {"messages": s.count, "rate_hz": rates[-1], **survey,
                                   **({"time": s.time_from} if s.time_from else {})}
     if not cleaned:
         raise LogFormatError("no samples in the mapped channels", path=path)
@@ -158,7 +160,7 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
                      mapping)
         return pd.DataFrame(data, copy=False), t0, None
 
-    rate = rate_hz or float(f"{max(_rate_of(t) for _, t in cleaned):.3g}")
+    rate = rate_hz or float(f"{max(rates):.3g}")
     if not rate:
         raise LogFormatError("cannot infer a rate (one sample per topic): give --rate",
                              path=path)
