@@ -275,9 +275,10 @@ def _csv_info(path: Path) -> dict[str, Any]:
 
 
 def info(log: str | Path) -> dict[str, Any]:
-    """Describe a log: MCAP topics, types, counts and rates; ArduPilot message types, counts,
-    rates, fields with units, firmware and corrupt records; Parquet channels with units,
-    duration, start time, gaps and quality; CSV columns and rows."""
+    """Describe a log: MCAP topics, types, counts, rates and dropped messages (from the
+    summary section when there is one); ArduPilot message types, counts, rates, drops, fields
+    with units, firmware and corrupt records; Parquet channels with units, duration, start
+    time, gaps and quality (from the footer); CSV columns and rows."""
     path = resolve_log(log)
     fmt = sniff_format(path)
     if fmt == "mcap":
