@@ -84,11 +84,13 @@ class LazyGroup(TyperGroup):
     listing = False
 
     def list_commands(self, ctx: typer.Context) -> list[str]:
-        return [*COMMANDS, *super().list_commands(ctx)]
+        return list(COMMANDS)
 
     def get_command(self, ctx: typer.Context, name: str) -> Any:
-        if name not in COMMANDS:
-            return super().get_command(ctx, name)
+        if name not in COMMANDS:  # registered by a module but not listed: found, not shown
+            found = (load_group(m).commands.get(name) for m in dict.fromkeys(
+                m for m, _ in COMMANDS.values()))
+            return next((c for c in found if c is not None), None)
         module, text = COMMANDS[name]
         if self.listing:
             return TyperCommand(name, help=text, short_help=text)

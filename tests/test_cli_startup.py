@@ -55,6 +55,12 @@ def test_help_lists_every_command_with_its_own_first_paragraph():
     assert "Turn a field log into the canonical, unit-checked table" in res.stdout
 
 
+def test_the_command_table_lists_every_registered_command():
+    for module in {m for m, _ in COMMANDS.values()}:
+        for name in load_group(module).commands:
+            assert COMMANDS.get(name, ("",))[0] == module, f"add {name!r} to COMMANDS"
+
+
 @pytest.mark.parametrize("argv", [[c] for c in COMMANDS if c != "fit"]
                          + [["fit", "thrust-curve"], ["fit", "thruster"]])
 def test_every_command_help_lists_its_options(argv):
