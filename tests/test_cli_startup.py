@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from conftest import REPO
+from mcap.writer import Writer
 from typer.testing import CliRunner
 
 from auvlog import jit
@@ -54,6 +55,12 @@ def test_help_lists_every_command_with_its_own_first_paragraph():
     assert "Turn a field log into the canonical, unit-checked table" in res.stdout
 
 
+def test_the_command_table_lists_every_registered_command():
+    for module in {m for m, _ in COMMANDS.values()}:
+        for name in load_group(module).commands:
+            assert COMMANDS.get(name, ("",))[0] == module, f"add {name!r} to COMMANDS"
+
+
 @pytest.mark.parametrize("argv", [[c] for c in COMMANDS if c != "fit"]
                          + [["fit", "thrust-curve"], ["fit", "thruster"]])
 def test_every_command_help_lists_its_options(argv):
@@ -74,11 +81,16 @@ def test_unknown_command_is_a_usage_error():
 
 
 def test_cold_numba_cache_is_announced_once(tmp_path):
-    log = REPO / "sample_logs" / "field-test-2.mcap"
-    mapping = REPO / "sample_logs" / "field-test-2.map.toml"
+    log = tmp_path / "nosummary.mcap"  # info scans it: one small kernel to compile
+    with log.open("wb") as f:
+        w = Writer(f, use_statistics=False, use_summary_offsets=False)
+        w.start()
+        cid = w.register_channel("/d", "json", w.register_schema("d", "jsonschema", b"{}"))
+        for k in range(10):
+            w.add_message(cid, log_time=k * 10**8, publish_time=0, data=b'{"z": 1}')
+        w.finish()
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    argv = [sys.executable, "-m", "auvlog_cli.app", "ingest", str(log), "--map", str(mapping),
-            "--out", str(tmp_path / "f2.parquet")]
+    argv = [sys.executable, "-m", "auvlog_cli.app", "info", str(log)]
     cold = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tmp_path)
     assert cold.returncode == 0, cold.stderr
     assert cold.stderr.count(COMPILING) == 1
