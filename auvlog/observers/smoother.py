@@ -121,6 +121,9 @@ TORQUE_BIAS_Q_GRID = (1e-8, 1e-6, 1e-4, 1e-2)
 """Candidate torque-bias random-walk densities (N^2 m^2 / s)."""
 MIN_SPAN_S = 2.0
 """s; shorter logs have too few grid steps for the noise estimates."""
+MIN_TRUSTED_N = 0.05
+"""N; a loss whose estimate's rms is below this is reported as not identified (errors of a
+few 0.01 N remain where the band says less: benchmark draw 1004, thruster 2)."""
 RESOLUTION = 0.05
 """A trusted loss has a band (rms std) of at most this fraction of the thruster's thrust."""
 NIS_MAX = 2.0
@@ -1201,9 +1204,10 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
     - likelihood: neither its q_Delta nor its shaft's q_torque lies on a grid edge;
     - consistency: on each channel that sees it (mains u, r, n_i; verticals w, q, n_i) the
       mean normalized innovation squared NIS = mean(nu^2 / s) is at most :data:`NIS_MAX`;
-    - resolution: the median std of the deficit is at most half its rms (the estimate is
-      resolved from zero, so its error is below the truth's size) and below 0.8 x the prior
-      std, sqrt((sigma_c rms(C_n n|n|))^2 + q_Delta tau / 2) (the data made it narrow).
+    - resolution: the band's rms is at most half the estimate's rms (resolved from zero, so
+      its error is below the truth's size), the estimate's rms at least MIN_TRUSTED_N, the
+      band below 0.8 x the prior std sqrt((sigma_c rms(C_n n|n|))^2 + q_Delta tau / 2) (the
+      data made it narrow) and at most RESOLUTION x the rms thrust.
 
     A failed NIS widens the band by sqrt(NIS), a grid edge by :data:`EDGE_INFLATION`.
     """
@@ -1236,6 +1240,8 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
             reasons.append(f"innovations inconsistent (NIS {nis:.3g} > {NIS_MAX:g})")
         if not po <= 0.5 * rms:
             reasons.append(f"not resolved from zero (std {po:.3g} N vs estimate rms {rms:.3g} N)")
+        elif not rms >= MIN_TRUSTED_N:
+            reasons.append(f"below the {MIN_TRUSTED_N:g} N resolved (estimate rms {rms:.3g} N)")
         if not po < 0.8 * pr:
             reasons.append(f"the data barely narrow the prior (std {po:.3g} N, prior {pr:.3g} N)")
         thrust_rms = float(np.sqrt(np.mean(g**2))) if g.size else math.nan
