@@ -1,12 +1,13 @@
 """Robustness of the loss estimates on fresh harness draws (docs/replay.md, 'Measured').
 
-Script, not a test: ``python benchmarks/bench_robustness.py [--draws 20] [--seed 1000]
+Script, not a test: ``python benchmarks/bench_robustness.py [--draws 20] [--seed 1100]
 [--duration 600]``. Each draw (:mod:`auvlog.harness`: a vehicle whose C_n, K_1, K_2 differ
 +-30 % from the file, misalignment +-4 deg / 5 cm, an ESC with a torque limit, a 5-20 Hz
 CSV or MCAP logger, a 1 m/s or 0.5 m/s mission) is flown, written, ingested, and replayed
 with the vehicle file the team has (``draw.known``): the designed gain observers (43) and
-the smoother. Seeds 1000+ were not used while developing the smoother (that used 0-15 at
-200 s). Nothing is tuned here; the figures are what the estimators do.
+the smoother. Development used seeds 0-15 at 200 s; seeds 1000-1019 were the first judging
+set and led to one change of the verdict (the 0.05 N floor, docs/replay.md), so the default
+set is 1100-1119, flown only after that. Nothing is tuned here.
 
 Truth of the loss estimand (:func:`auvlog.observers.inputs.loss_truth`): the deficit
 D_i = C_n,file n_true|n_true| - F_i of delivered thrust against the vehicle file's C_n (what
@@ -62,7 +63,7 @@ def _row(frame, res, D: np.ndarray, i: int, ok: np.ndarray) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--draws", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=1100)
     ap.add_argument("--duration", type=float, default=600.0, help="s per mission")
     args = ap.parse_args()
 
