@@ -972,12 +972,14 @@ def _constants(ctx: _Context) -> Section:
         rows = []
         for i in range(1, N_THRUSTERS + 1):
             e = tf.get(f"thruster_{i}") or {}
-            for key, label in (("K1", "K_1 [N·m/(rev/s)²]"), ("K2", "K_2 [N·m/N]"),
+            for key, label in (("K_1", "K_1 [N·m/(rev/s)²]"), ("K_2", "K_2 [N·m/N]"),
                                ("tau", "τ [s]"), ("K_n", "K_n [N·m·s]"), ("J_m", "J_m [kg·m²]"),
                                ("C_n", "C_n [N/(rev/s)²]")):
-                if key in e:
-                    rows.append([str(i), label, fmt(e[key]), _ci(e.get(f"{key}_ci95")),
-                                 fmt(e.get(f"{key}_vehicle"))])
+                c = e.get(key)
+                if isinstance(c, dict):  # auvlog.fit.thruster.Constant.to_dict()
+                    value = fmt(c.get("value")) + ("" if c.get("identified", True)
+                                                   else " (not identified, kept)")
+                    rows.append([str(i), label, value, _ci(c.get("ci95")), fmt(c.get("vehicle"))])
         if rows:
             sec.tables.append(Table(["thruster", "constant", "fitted", "95 % interval",
                                      "before"], rows,
