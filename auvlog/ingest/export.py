@@ -126,9 +126,9 @@ def topic_groups(columns: list[str], prefix: str = DEFAULT_PREFIX) -> dict[str, 
 def producer(meta: dict[str, Any], table: str | Path) -> tuple[str, str]:
     """``(producer, source)`` of a table: ingest and its log, replay and its log, simulate and
     its scenario, else ``table`` and the table itself."""
-    if "replay" in meta:
+    if meta.get("replay") is not None:
         return "replay", str(meta["replay"].get("log", table))
-    if "simulation" in meta:
+    if meta.get("simulation") is not None:
         return "simulate", str(meta["simulation"].get("scenario_file", table))
     if meta.get("source"):
         return "ingest", str(meta["source"])
