@@ -66,15 +66,11 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     metadata must have the types :func:`check_metadata` expects; anything else raises
     :class:`~auvlog.errors.TableError` naming the file and the column or key.
     """
-    path = check_input(path, TableError)
+    pf, meta = read_metadata(path)
     try:
-        table = pq.read_table(path)
+        table = pf.read()
     except (pa.ArrowException, OSError, ValueError) as err:
-        detail = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise TableError(f"not a readable Parquet file ({detail})", path=path) from None
-    raw = (table.schema.metadata or {}).get(META_KEY)
-    meta = check_metadata(load_json(raw, TableError, path, "metadata") if raw else {}, path)
-    check_schema(table.schema, path)
+        raise TableError(f"not a readable Parquet file ({_first_line(err)})", path=path) from None
     frame = table.to_pandas()
     if "t" in frame:
         t = frame["t"].to_numpy(dtype=float)
@@ -84,6 +80,10 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
             raise TableError(f"row {k}: t = {float(t[k])!r}, expected finite times (s)", path=path,
                              field="t")
     return frame, meta
+
+
+def _first_line(err: BaseException) -> str:
+    return str(err).splitlines()[0] if str(err) else type(err).__name__
 
 
 def check_schema(schema: pa.Schema, path: str | Path) -> None:
@@ -106,8 +106,7 @@ def read_metadata(path: str | Path) -> tuple[pq.ParquetFile, dict[str, Any]]:
     try:
         pf = pq.ParquetFile(path)
     except (pa.ArrowException, OSError, ValueError) as err:
-        detail = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise TableError(f"not a readable Parquet file ({detail})", path=path) from None
+        raise TableError(f"not a readable Parquet file ({_first_line(err)})", path=path) from None
     check_schema(pf.schema_arrow, path)
     raw = (pf.schema_arrow.metadata or {}).get(META_KEY)
     return pf, check_metadata(load_json(raw, TableError, path, "metadata") if raw else {}, path)
