@@ -56,6 +56,7 @@ def bollard_sweep(vehicle: Vehicle, seed: int = 0, thrusts_N: np.ndarray | None 
 
     At rest the loss settles at lam0 C_n n|n| (truth model), so the delivered thrust is
     (1 - lam0) C_n n|n|. Noise: thrust 1 % + 0.02 N, speed 0.005 rev/s, V 0.05 V, I 0.01 A.
+    One clock for the whole test (thrusters one after another, 60 s a step), as a rig logs it.
     """
     arrays = pack(vehicle)
     lam0 = vehicle.loss_truth.lam0
@@ -74,7 +75,7 @@ def bollard_sweep(vehicle: Vehicle, seed: int = 0, thrusts_N: np.ndarray | None 
             Q = motor_torque(T_pd, n, arrays.P, arrays.TH, i)
             for j in range(5):
                 rows.append({
-                    "t": 60.0 * k + 40.0 + 2.0 * j, "thruster": i + 1,
+                    "t": 60.0 * (i * len(thrusts_N) + k) + 40.0 + 2.0 * j, "thruster": i + 1,
                     "n": n + rng.normal(0, 0.005),
                     "thrust": F + rng.normal(0, 0.01 * abs(F) + 0.02),
                     "V": motor_voltage(Q, n, arrays.TH, i) + rng.normal(0, 0.05),

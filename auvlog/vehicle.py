@@ -10,12 +10,15 @@ A missing key, a wrong type, a non-finite or non-physical value raises
 from __future__ import annotations
 
 import dataclasses
+import os
 import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import tomlkit
 
 from auvlog.errors import VehicleFileError
 from auvlog.io import atomic_write_text, read_toml, toml_dumps
@@ -364,14 +367,26 @@ def vehicle_to_dict(vehicle: Vehicle) -> dict[str, Any]:
     return out
 
 
-def vehicle_to_toml(vehicle: Vehicle) -> str:
-    """Serialise a vehicle to the TOML format that :func:`load_vehicle` reads; the text is
-    parsed and validated again before it is returned, so it always loads."""
+def vehicle_to_toml(vehicle: Vehicle, relative_to: str | Path | None = None) -> str:
+    """Serialise a vehicle to the TOML format that :func:`load_vehicle` reads.
+
+    Where ``vehicle.source`` is a readable vehicle file, its text is edited in place (tomlkit):
+    comments, key order and the spelling of unchanged values are kept, changed values keep the
+    comment beside them. Provenance source paths are written relative to ``relative_to`` (the
+    folder of the file being written). The text is parsed and validated again before it is
+    returned, so it always loads."""
+    data = vehicle_to_dict(vehicle)
+    if relative_to is not None and "provenance" in data:
+        data["provenance"] = _relative_sources(data["provenance"], Path(relative_to))
     try:
-        text = toml_dumps(vehicle_to_dict(vehicle))
+        text = toml_dumps(data)
     except TypeError as err:
         raise VehicleFileError(f"cannot be written to TOML: {err}", path=vehicle.source or None,
                                field="provenance") from None
+    base = _base_document(vehicle.source)
+    if base is not None:
+        _merge(base, tomlkit.parse(text))
+        text = tomlkit.dumps(base)
     try:
         vehicle_from_dict(tomllib.loads(text), vehicle.source or "<vehicle>")
     except (tomllib.TOMLDecodeError, VehicleFileError) as err:
@@ -380,5 +395,48 @@ def vehicle_to_toml(vehicle: Vehicle) -> str:
 
 
 def write_vehicle(vehicle: Vehicle, path: str | Path) -> Path:
-    """Write a vehicle file atomically (temp file, then rename)."""
-    return atomic_write_text(path, vehicle_to_toml(vehicle))
+    """Write a vehicle file atomically (temp file, then rename), keeping the comments of the
+    file it was loaded from and writing provenance paths relative to ``path``."""
+    return atomic_write_text(path, vehicle_to_toml(vehicle, relative_to=Path(path).parent))
+
+
+def _base_document(source: str) -> tomlkit.TOMLDocument | None:
+    """The vehicle file ``source`` as an editable tomlkit document, or None when there is none
+    (a vehicle built in code, or a source that is gone or no longer parses)."""
+    if not source:
+        return None
+    try:
+        return tomlkit.parse(Path(source).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomlkit.exceptions.TOMLKitError):
+        return None
+
+
+def _merge(old: Any, new: Any) -> None:
+    """Make table ``old`` hold exactly the values of table ``new``, editing in place: keys gone
+    from ``new`` are removed, equal values keep their text, changed ones their comment."""
+    for key in [k for k in old if k not in new]:
+        del old[key]
+    for key, item in new.items():
+        if key not in old:
+            old[key] = item
+        elif isinstance(item, dict) and isinstance(old[key], dict) and not isinstance(
+                old[key], tomlkit.items.InlineTable):
+            _merge(old[key], item)
+        elif old[key].unwrap() != item.unwrap():
+            comment, ws = old[key].trivia.comment, old[key].trivia.comment_ws
+            old[key] = item
+            if comment and not isinstance(item, dict):
+                old[key].trivia.comment, old[key].trivia.comment_ws = comment, ws or "  "
+
+
+def _relative_sources(records: Any, folder: Path) -> Any:
+    """Provenance with every ``sources`` path relative to ``folder`` (as provenance() wrote
+    them, relative to the working directory or absolute)."""
+    if isinstance(records, list):
+        return [_relative_sources(r, folder) for r in records]
+    if not isinstance(records, dict):
+        return records
+    out = {k: _relative_sources(v, folder) for k, v in records.items()}
+    if isinstance(out.get("sources"), list) and all(isinstance(p, str) for p in out["sources"]):
+        out["sources"] = [os.path.relpath(Path(p).resolve(), folder.resolve()) for p in out["sources"]]
+    return out

@@ -5,6 +5,8 @@ Runs the same commands a user would type, in order, and stops at the first failu
 
 from __future__ import annotations
 
+import os
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -47,11 +49,19 @@ def _steps() -> list[tuple[str, list[str]]]:
     ]
 
 
+def _shown(arg: str) -> str:
+    """A path as the user can copy it: relative to the working directory when under it."""
+    if "/" not in arg:
+        return arg
+    rel = os.path.relpath(arg)
+    return arg if rel.startswith("..") else rel
+
+
 def main() -> None:
     OUT.mkdir(exist_ok=True)
     t0 = time.perf_counter()
     for title, args in _steps():
-        typer.echo(f"\n== {title}\n$ auvlog {' '.join(Path(a).name if '/' in a else a for a in args)}")
+        typer.echo(f"\n== {title}\n$ auvlog {shlex.join(_shown(a) for a in args)}")
         try:
             app(args, standalone_mode=False)
         except typer.Exit as stop:

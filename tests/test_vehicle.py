@@ -60,3 +60,34 @@ def test_round_trip(tmp_path, vehicle):
     back = load_vehicle(p)
     assert back == dataclasses.replace(changed, source=str(p))
     assert tomllib.loads(vehicle_to_toml(changed))["provenance"]["sha256"] == "abc"
+
+
+def test_rewrite_keeps_the_comments_of_the_source_file(tmp_path, vehicle):
+    source = default_vehicle_path().read_text()
+    changed = vehicle.with_values(thrusters={"C_n": (0.91, 0.88, 0.87, 0.85)})
+    text = write_vehicle(changed, tmp_path / "fitted.toml").read_text()
+    comments = [line.split("#", 1)[1] for line in source.splitlines() if "#" in line]
+    assert all(c in text for c in comments), "a comment of the source file was dropped"
+    (line,) = [ln for ln in text.splitlines() if ln.startswith("C_n")]
+    assert "0.91" in line and "# N/(rev/s)^2, F = C_n n|n| (eq. 38)" in line
+    # unchanged values keep their spelling ("8.0980", not "8.098")
+    assert "I_y_kgm2 = 8.0980" in text
+    assert load_vehicle(tmp_path / "fitted.toml").thrusters.C_n == (0.91, 0.88, 0.87, 0.85)
+
+
+def test_rewrite_without_a_source_file_writes_plain_toml(tmp_path, vehicle):
+    built = dataclasses.replace(vehicle, source="")
+    text = write_vehicle(built, tmp_path / "v.toml").read_text()
+    assert "#" not in text and load_vehicle(tmp_path / "v.toml") == dataclasses.replace(
+        built, source=str(tmp_path / "v.toml"))
+
+
+def test_provenance_paths_are_relative_to_the_written_file(tmp_path, vehicle):
+    log = tmp_path / "logs" / "dive.csv"
+    log.parent.mkdir()
+    log.write_text("t\n0\n")
+    changed = vehicle.with_values(provenance={"thrust_curve": {"tool": "x", "sources": [str(log)]}})
+    out = tmp_path / "vehicles" / "fitted.toml"
+    out.parent.mkdir()
+    write_vehicle(changed, out)
+    assert load_vehicle(out).provenance["thrust_curve"]["sources"] == ["../logs/dive.csv"]

@@ -1,20 +1,29 @@
 """Tank (bollard) test files -> a frame ``thruster``, ``n`` (rev/s, signed), ``F`` (N) in SI.
 
 :func:`load_tank` reads CSV or canonical Parquet with the columns and units given by
-arguments or a TOML mapping (flat keys, the same names as the arguments)::
+arguments or a mapping. The mapping is the log mapping `auvlog ingest` reads
+(docs/mapping.md), so one file serves both commands; the tank roles are the extra channels
+``thruster`` (id; absent: the whole file is one thruster), ``n_meas`` (shaft speed, any pint
+frequency unit), ``thrust_meas`` (any force unit), ``V_meas`` (V), ``I_meas`` (A) and
+``[time]``; options only a bollard table needs go in a ``[tank]`` section (``fit``
+reads it, ``ingest`` refuses it)::
 
-    id_col = "motor"          # thruster id column; absent: the whole file is one thruster
-    rpm_col = "RPM"           # shaft speed column
-    thrust_col = "Force"      # thrust column
-    speed_unit = "rpm"        # any pint unit of frequency (rpm, rev/s, rad/s, Hz)
-    thrust_unit = "kgf"       # any pint unit of force (N, kgf, lbf)
-    sign_col = "PWM"          # optional: speed is unsigned, direction from this column
+    [time]
+    column = "time_s"         # optional: the file is then a time series of holds
+    [extra.thruster]
+    column = "motor"
+    [extra.n_meas]
+    column = "RPM"
+    unit = "rpm"
+    [extra.thrust_meas]
+    column = "Force"
+    unit = "kgf"
+    [tank]
+    sign_column = "PWM"       # speed is unsigned, direction from this column
     sign_neutral = 1500.0     #   above: forward (+), below: reverse (-)
-    exclude_zeroed = true     # optional: flag rows with speed = 0 and thrust = 0 (a zeroed band)
-    time_col = "time_s"       # optional: time in s; the file is then a time series of holds
-    voltage_col = "V"         # optional: motor voltage in V (for ``auvlog fit motor``)
-    current_col = "I"         # optional: motor current in A
+    exclude_zeroed = true     # flag rows with speed = 0 and thrust = 0 (a zeroed band)
 
+A flat mapping with the keys of :data:`MAPPING_KEYS` (the arguments' names) is still read.
 Column names are matched after stripping surrounding white space. :func:`steady_holds`
 reduces a time series (a rig that holds each command for some seconds and logs at a fixed
 rate) to one steady thrust per hold. :func:`load_t200` reads
@@ -54,11 +63,11 @@ MAPPING_KEYS = (
     "current_col",
 )
 _ID_ALIASES = ("thruster", "thruster_id", "id")
-_SPEED_ALIASES = ("n", "rpm", "speed")
-_THRUST_ALIASES = ("F", "thrust", "force")
+_SPEED_ALIASES = ("n", "n_meas", "rpm", "speed")
+_THRUST_ALIASES = ("F", "thrust_meas", "thrust", "force")
 _TIME_ALIASES = ("t", "time", "time_s")
-_VOLTAGE_ALIASES = ("V", "voltage", "voltage_V")
-_CURRENT_ALIASES = ("I", "current", "current_A")
+_VOLTAGE_ALIASES = ("V", "V_meas", "voltage", "voltage_V")
+_CURRENT_ALIASES = ("I", "I_meas", "current", "current_A")
 
 T200_MAPPING: dict[str, Any] = {
     "id_col": "Voltage (V)",
@@ -74,9 +83,12 @@ T200_MAPPING: dict[str, Any] = {
 
 
 def load_mapping(path: str | Path) -> dict[str, Any]:
-    """Read a TOML tank mapping (keys: :data:`MAPPING_KEYS`)."""
+    """Read a tank mapping (a log mapping, or the flat keys of :data:`MAPPING_KEYS`) as the
+    flat keys :func:`load_tank` takes."""
     path = Path(path)
     data, _ = read_toml(path, MappingError)
+    if any(key in data for key in _LOG_SECTIONS):
+        return _from_log_mapping(data, path)
     for key in data:
         if key not in MAPPING_KEYS:
             raise MappingError(
@@ -99,6 +111,49 @@ def load_mapping(path: str | Path) -> dict[str, Any]:
             field="exclude_zeroed",
         )
     return data
+
+
+_LOG_SECTIONS = ("csv", "time", "resample", "quality", "channels", "extra", "tank")
+_TANK_ROLES = {"thruster": "id_col", "n_meas": "rpm_col", "thrust_meas": "thrust_col",
+               "V_meas": "voltage_col", "I_meas": "current_col"}
+_TANK_OPTIONS = {"sign_column": "sign_col", "sign_neutral": "sign_neutral",
+                 "exclude_zeroed": "exclude_zeroed"}
+_ROLE_UNITS = {"rpm_col": "speed_unit", "thrust_col": "thrust_unit"}
+_FIXED_UNITS = {"voltage_col": "V", "current_col": "A"}
+
+
+def _from_log_mapping(data: dict[str, Any], path: Path) -> dict[str, Any]:
+    """The flat tank keys of a log mapping (the extra channels of :data:`_TANK_ROLES`)."""
+    from auvlog.ingest.mapping import mapping_from_dict
+
+    tank = data.pop("tank", {})
+    if not isinstance(tank, dict):
+        raise MappingError("expected a table", path=path, field="tank")
+    mapping = mapping_from_dict(data, str(path))
+    flat: dict[str, Any] = {}
+    for key, value in tank.items():
+        if key not in _TANK_OPTIONS:
+            raise MappingError(f"unknown key (expected one of {', '.join(_TANK_OPTIONS)})",
+                               path=path, field=f"tank.{key}")
+        flat[_TANK_OPTIONS[key]] = value
+    if mapping.time_column is not None:
+        flat["time_col"] = mapping.time_column
+    for ch in mapping.channels.values():
+        role = _TANK_ROLES.get(ch.name)
+        if role is None:
+            continue
+        if ch.column is None:
+            raise MappingError("a tank channel needs a column", path=path, field=f"extra.{ch.name}")
+        flat[role] = ch.column
+        if role in _ROLE_UNITS and ch.unit_given:
+            flat[_ROLE_UNITS[role]] = ch.unit
+        if role in _FIXED_UNITS and ch.unit_given and ch.unit != _FIXED_UNITS[role]:
+            raise MappingError(f"expected unit {_FIXED_UNITS[role]!r}, got {ch.unit!r}",
+                               path=path, field=f"extra.{ch.name}.unit")
+    if "rpm_col" not in flat or "thrust_col" not in flat:
+        raise MappingError("a tank mapping needs [extra.n_meas] and [extra.thrust_meas]",
+                           path=path, field="extra")
+    return flat
 
 
 def _read_raw(path: Path) -> tuple[pd.DataFrame, dict[str, str]]:
