@@ -135,8 +135,8 @@ def _print_ardupilot(d: dict[str, Any]) -> None:
         senders = t.get("senders") or {}
         if len(senders) > 1:
             extra += f" from {','.join(senders)}"
-        echo(f"  {t['name']:<22} {t['messages']:>7} msgs {t['rate_hz']:>9.3f} Hz"
-                   f"{_dropped(t)}{extra}  {fields}")
+        rate = "   events" if t["rate_hz"] is None else f"{t['rate_hz']:>9.3f} Hz{_dropped(t)}"
+        echo(f"  {t['name']:<22} {t['messages']:>7} msgs {rate}{extra}  {fields}")
 
 
 def info_cmd(

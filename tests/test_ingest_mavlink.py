@@ -75,6 +75,11 @@ def test_info_small_bin_matches_source_md(real):
     assert _fields(d, "RCOU")["C1"] == "us" and _fields(d, "BARO")["Press"] == "Pa"
     assert _fields(d, "XKF1")["VN"] == "m/s" and _fields(d, "CTUN")["CRt"] == "cm/s"
     assert d["start_time_utc"] is None  # no GPS on this vehicle
+    # the data span 265.68-289.40 s (IMU first); PARM and MSG records written up to 401 s do not count
+    assert d["duration_s"] == pytest.approx(289.398 - 265.679, abs=0.01)
+    assert {t["name"]: t["rate_hz"] for t in d["message_types"]
+            if t["name"] in ("PARM", "MULT", "UNIT", "MSG")} == dict.fromkeys(
+        ("PARM", "MULT", "UNIT", "MSG"))  # event records have no rate (MULT was 393,939 Hz)
 
 
 def test_info_small_tlog_matches_source_md(real):
@@ -378,7 +383,7 @@ def test_synthetic_dataflash_gps_time_instances_and_multipliers(tmp_path):
     d = info(path)
     assert _types(d)["TST"] == 42 and d["bad_data"] == 1 and d["bad_bytes"] == 3
     assert _fields(d, "TST") == {"TimeUS": "us", "I": None, "D": "cm", "Hdg": "deg"}
-    assert d["start_time_utc"] == "2024-06-01T09:59:55+00:00"  # the UNIT records at TimeUS 0
+    assert d["start_time_utc"] == "2024-06-01T10:00:00+00:00"  # first data record (UNIT at 0 s is an event)
     m = mapping_from_dict({"channels": {"z": {"source": "TST[1]:D"},
                                         "psi": {"source": "TST[1]:Hdg"}}})
     res = ingest(path, m)

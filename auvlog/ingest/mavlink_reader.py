@@ -548,6 +548,12 @@ def _survey(time_ns: np.ndarray, interleaved: bool) -> dict[str, Any]:
     return drop_survey(np.unique(time_ns), clock_jump_s=DEFAULT_CLOCK_JUMP_S)
 
 
+EVENT_TYPES = frozenset({"FMT", "FMTU", "UNIT", "MULT", "PARM", "MSG", "EV", "MODE", "ARM",
+                         "ERR", "VER", "FILE", "CMD", "ORGN"})
+"""DataFlash records written on events (format, units, parameters, messages, modes): no rate,
+and they do not set the log's duration (ArduPilot writes PARM and MSG long after the last data)."""
+
+
 def dataflash_info(path: Path) -> dict[str, Any]:
     """Message types of a DataFlash log: counts, rates, fields with units, firmware, time."""
     log = scan_dataflash(path)
@@ -567,7 +573,8 @@ def dataflash_info(path: Path) -> dict[str, Any]:
         tus = log.time_us(t, rows)
         if tus is not None:
             e["times"].append(tus)
-            t_all.append(tus)
+            if t.name not in EVENT_TYPES:
+                t_all.append(tus)
         inst = t.instance_field
         if inst is not None:
             counts = e["instances"] or {}
@@ -583,7 +590,8 @@ def dataflash_info(path: Path) -> dict[str, Any]:
     for e in per.values():
         ts = np.sort(np.concatenate(e.pop("times"))) if e["times"] else np.empty(0, np.int64)
         span = (ts[-1] - ts[0]) / 1e6 if len(ts) > 1 else 0.0
-        types.append({**e, "rate_hz": round((len(ts) - 1) / span, 6) if span > 0 else 0.0,
+        rate = None if e["name"] in EVENT_TYPES else round((len(ts) - 1) / span, 6) if span > 0 else 0.0
+        types.append({**e, "rate_hz": rate,
                       "first_s": None if not len(ts) else ts[0] / 1e6,
                       "last_s": None if not len(ts) else ts[-1] / 1e6,
                       **_survey(ts * 1000, len(e["instances"] or {}) > 1)})
@@ -603,7 +611,7 @@ def dataflash_info(path: Path) -> dict[str, Any]:
         "start_time_utc": None if offset is None or t0 is None else utc_iso(t0 * 1000 + offset),
         "first_s": None if t0 is None else t0 / 1e6,
         "last_s": None if t1 is None else t1 / 1e6,
-        "duration_s": 0.0 if t0 is None else (t1 - t0) / 1e6,
+        "duration_s": 0.0 if t0 is None else (t1 - t0) / 1e6,  # data records only
         "bad_data": log.bad_regions,
         "bad_bytes": log.bad_bytes,
         "padding_bytes": log.padding_bytes,
