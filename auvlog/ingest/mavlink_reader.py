@@ -18,8 +18,11 @@ multi-instance message), ``"ATTITUDE.yaw"`` or ``"ATTITUDE:yaw"``, ``"BATTERY_ST
 Sample times are ``TimeUS`` (BIN: us since boot; absolute only when a GPS message with a
 fix gives the week and ms) or the tlog's own timestamps (absolute). Corrupt records
 (MAVLink BAD_DATA such as CRC failures, unframed bytes in a BIN) and messages of unknown
-types are counted in the quality report; a file cut inside a record is a
-:class:`~auvlog.errors.LogFormatError`.
+types are counted in the quality report; a file cut inside a record (a power loss, a
+copy made while the log was written) is read up to the cut, and the cut record counted
+there as one corrupt record whose reason says "truncated" (``--strict`` refuses it).
+:func:`ardupilot_events` reads what the report shows beyond the mapped channels:
+parameters, modes, arming, messages, battery and servo outputs.
 """
 
 from __future__ import annotations
@@ -283,6 +286,7 @@ class _DataFlash:
     bad_bytes: int
     padding_bytes: int  # 0x00 / 0xFF at the end (block-log padding)
     unknown: Counter  # header with a type id no FMT defined
+    truncated: str | None = None  # the file ends inside this record (what was read is kept)
 
     def by_name(self, name: str) -> list[_DFType]:
         return [t for t in self.types if t.name == name and t.offsets]
@@ -343,7 +347,8 @@ def _padding(tail: bytes) -> bool:
 
 
 def scan_dataflash(path: Path, progress: Progress | None = None) -> _DataFlash:
-    """Frame every record of a DataFlash log. Raises :class:`LogFormatError` if cut short."""
+    """Frame every record of a DataFlash log; a file cut inside a record is read up to the
+    cut (``truncated`` says where)."""
     import struct
 
     data = _read_bytes(path)
@@ -356,6 +361,7 @@ def scan_dataflash(path: Path, progress: Progress | None = None) -> _DataFlash:
     bad_regions = bad_bytes = padding = 0
     unpack_fmt = struct.Struct("<BB4s16s64s").unpack_from
     pos, next_progress = 0, _PROGRESS_STEP
+    truncated = None
     while pos < n:
         if progress and pos >= next_progress:
             progress(pos, n)
@@ -377,9 +383,9 @@ def scan_dataflash(path: Path, progress: Progress | None = None) -> _DataFlash:
             pos = n if nxt < 0 else nxt
             continue
         if pos + t.length > n:
-            raise LogFormatError(
-                f"truncated DataFlash log: the last {t.name} message at byte {pos} needs "
-                f"{t.length} bytes, the file has {n - pos} left", path=path)
+            truncated = (f"truncated DataFlash log: the last {t.name} message at byte {pos} "
+                         f"needs {t.length} bytes, the file has {n - pos} left")
+            break
         t.offsets.append(pos)
         if t is fmt_t:
             tid, length, name, fmt, cols = unpack_fmt(data, pos + 3)
@@ -395,7 +401,8 @@ def scan_dataflash(path: Path, progress: Progress | None = None) -> _DataFlash:
         pos += t.length
     if progress:
         progress(n, n)
-    log = _DataFlash(path, data, types, {}, {}, bad_regions, bad_bytes, padding, unknown)
+    log = _DataFlash(path, data, types, {}, {}, bad_regions, bad_bytes, padding, unknown,
+                     truncated)
     _units(log)
     return log
 
@@ -528,6 +535,7 @@ def _uniq(values: np.ndarray) -> list[Any]:
 
 
 def _report_corruption_df(log: _DataFlash, report: Any) -> None:
+    _report_truncation(log.truncated, report)
     if log.bad_regions:
         report.bad_data += log.bad_regions
         report.bad_data_detail["unframed bytes skipped (runs)"] = log.bad_regions
@@ -604,7 +612,8 @@ def dataflash_info(path: Path) -> dict[str, Any]:
         "first_s": None if t0 is None else t0 / 1e6,
         "last_s": None if t1 is None else t1 / 1e6,
         "duration_s": 0.0 if t0 is None else (t1 - t0) / 1e6,
-        "bad_data": log.bad_regions,
+        "bad_data": log.bad_regions + bool(log.truncated),
+        "truncated": log.truncated,
         "bad_bytes": log.bad_bytes,
         "padding_bytes": log.padding_bytes,
         "unknown_messages": dict(log.unknown),
@@ -626,6 +635,7 @@ class _Tlog:
     instances: dict[str, Counter] = field(default_factory=dict)  # multi-instance types
     bad_data: Counter = field(default_factory=Counter)  # reason -> count
     unknown: Counter = field(default_factory=Counter)
+    truncated: str | None = None  # the file ends inside a record (what was read is kept)
 
 
 def _dialect() -> Any:
@@ -645,7 +655,7 @@ def _bad_reason(reason: str, dialect: Any) -> str:
 def scan_tlog(path: Path, wanted: set[str] | None = None, progress: Progress | None = None
               ) -> _Tlog:
     """Decode every record of a tlog (CRC-checked); keep the messages of ``wanted`` types
-    (all if None). Raises :class:`LogFormatError` if the file ends inside a record."""
+    (all if None). A file that ends inside a record is read up to it (``truncated``)."""
     dia = _dialect()
     parser = dia.MAVLink(None)
     data = _read_bytes(path)
@@ -660,7 +670,8 @@ def scan_tlog(path: Path, wanted: set[str] | None = None, progress: Progress | N
             next_progress = pos + _PROGRESS_STEP
         p = pos + 8
         if p + 3 > n:
-            raise _cut(path, pos, n, 11)
+            out.truncated = _cut(pos, n, 11)
+            break
         marker, plen = data[p], data[p + 1]
         if marker not in MAVLINK_MARKERS:
             pos = _resync(data, pos, last_us, markers)
@@ -669,7 +680,8 @@ def scan_tlog(path: Path, wanted: set[str] | None = None, progress: Progress | N
             continue
         size = 8 + plen if marker == 0xFE else 12 + plen + (13 if data[p + 2] & 1 else 0)
         if p + size > n:
-            raise _cut(path, pos, n, 8 + size)
+            out.truncated = _cut(pos, n, 8 + size)
+            break
         us = int.from_bytes(data[pos:p], "big")
         pos = p + size
         out.records += 1
@@ -699,9 +711,9 @@ def scan_tlog(path: Path, wanted: set[str] | None = None, progress: Progress | N
     return out
 
 
-def _cut(path: Path, pos: int, n: int, need: int) -> LogFormatError:
-    return LogFormatError(f"truncated MAVLink telemetry log: the last record at byte {pos} "
-                          f"is cut short ({n - pos} of {need} bytes)", path=path)
+def _cut(pos: int, n: int, need: int) -> str:
+    return (f"truncated MAVLink telemetry log: the last record at byte {pos} is cut short "
+            f"({n - pos} of {need} bytes)")
 
 
 def _resync(data: bytes, pos: int, last_us: int | None, markers: re.Pattern) -> int:
@@ -806,7 +818,15 @@ def _read_tlog(path: Path, mapping: Mapping, report: Any, progress: Progress | N
     return streams, resolved, True, info
 
 
+def _report_truncation(truncated: str | None, report: Any) -> None:
+    """A cut last record counts as one corrupt record, its reason in the detail."""
+    if truncated:
+        report.bad_data += 1
+        report.bad_data_detail[truncated] = 1
+
+
 def _report_corruption_tlog(log: _Tlog, report: Any) -> None:
+    _report_truncation(log.truncated, report)
     for k, v in log.bad_data.items():
         report.bad_data += v
         report.bad_data_detail[k] = report.bad_data_detail.get(k, 0) + v
@@ -861,7 +881,8 @@ def tlog_info(path: Path) -> dict[str, Any]:
         "time": "tlog timestamps (UTC receive time)",
         "start_time_utc": None if t0 is None else utc_iso(t0 * 1000),
         "duration_s": 0.0 if t0 is None else (t1 - t0) / 1e6,
-        "bad_data": sum(log.bad_data.values()),
+        "bad_data": sum(log.bad_data.values()) + bool(log.truncated),
+        "truncated": log.truncated,
         "bad_data_detail": dict(log.bad_data.most_common()),
         "unknown_messages": dict(log.unknown),
         "message_types": sorted(types, key=lambda e: -e["messages"]),
@@ -891,3 +912,186 @@ def read_ardupilot_log(path: Path, fmt: str, mapping: Mapping | None, report: An
 def ardupilot_info(path: Path, fmt: str) -> dict[str, Any]:
     """:func:`dataflash_info` or :func:`tlog_info`."""
     return dataflash_info(path) if fmt == "dataflash" else tlog_info(path)
+
+
+# ============================================================================ events
+_MAV_TYPE = {"ArduSub": 12, "ArduCopter": 2, "ArduHeli": 4, "ArduPlane": 1, "ArduRover": 10,
+             "Rover": 10, "AntennaTracker": 5, "Blimp": 31}
+"""Firmware name -> MAV_TYPE (for the mode names of a DataFlash log, which has no HEARTBEAT)."""
+SEVERITY = ("emergency", "alert", "critical", "error", "warning", "notice", "info", "debug")
+"""MAVLink MAV_SEVERITY 0..7."""
+_EV_ARMED, _EV_DISARMED = 10, 11  # DataFlash EV ids (AP_Logger LogEvent)
+
+
+@dataclass
+class ArduPilotLog:
+    """What an ArduPilot log holds besides the mapped channels: what Flight Review shows.
+
+    Times are s since ``t0_us`` (the first battery, output or attitude record, which is
+    where an ingested table's time starts), so events before it are negative.
+    ``battery``: ``t`` [s], ``voltage`` [V], ``current`` [A], ``consumed`` [C] (charge
+    drawn, as logged; NaN where the log does not give it). ``outputs``: ``t`` [s] and one
+    array per output channel ``"1"``, ``"2"``, ... [s] (PWM pulse widths in seconds, SI).
+    ``truncated``: why the file ends inside a record, or None.
+    """
+
+    format: str
+    firmware: str | None
+    parameters: dict[str, float]
+    defaults: dict[str, float]
+    modes: list[tuple[float, int, str]]  # (t, mode number, name)
+    armed: list[tuple[float, bool]]
+    messages: list[tuple[float, str, str]]  # (t, severity, text)
+    battery: dict[str, np.ndarray]
+    outputs: dict[str, np.ndarray]
+    t0_us: int
+    truncated: str | None = None
+
+
+def _mode_names(mav_type: int | None) -> dict[int, str]:
+    from pymavlink import mavutil
+
+    return dict(mavutil.mode_mapping_bynumber(mav_type) or {}) if mav_type is not None else {}
+
+
+def _mode_name(names: dict[int, str], number: int) -> str:
+    return names.get(number, f"mode {number}")
+
+
+def _fw_type(firmware: str | None) -> int | None:
+    m = _FIRMWARE.match(firmware or "")
+    return _MAV_TYPE.get(m.group(1)) if m else None
+
+
+def _dataflash_events(path: Path) -> ArduPilotLog:
+    log = scan_dataflash(path)
+
+    def rows(name: str, *need: str) -> list[tuple[_DFType, np.ndarray]]:
+        return [(t, log.rows(t)) for t in log.by_name(name)
+                if t.dtype is not None and set(need) <= set(t.columns)]
+
+    texts = [(int(r["TimeUS"]), s) for t, rr in rows("MSG", "TimeUS", "Message")
+             for r, s in zip(rr, log.text(t, "Message"), strict=True)]
+    firmware = _firmware([s for _, s in texts])
+    starts = [int(rr["TimeUS"].min()) for n in ("BAT", "RCOU", "ATT")
+              for _, rr in rows(n, "TimeUS") if len(rr)]
+    t0 = min(starts) if starts else min((u for u, _ in texts), default=0)
+
+    def sec(us: Any) -> Any:
+        return (np.asarray(us, dtype=np.int64) - t0) / 1e6
+
+    params: dict[str, float] = {}
+    defaults: dict[str, float] = {}
+    for t, rr in rows("PARM", "Name", "Value"):
+        for name, r in zip(log.text(t, "Name"), rr, strict=True):
+            params[name] = float(r["Value"])
+            if "Default" in t.columns and np.isfinite(r["Default"]):
+                defaults[name] = float(r["Default"])
+    names = _mode_names(_fw_type(firmware))
+    modes = sorted((float(sec(r["TimeUS"])), int(r["Mode"]), _mode_name(names, int(r["Mode"])))
+                   for _, rr in rows("MODE", "TimeUS", "Mode") for r in rr)
+    armed = [(float(sec(r["TimeUS"])), bool(r["ArmState"]))
+             for _, rr in rows("ARM", "TimeUS", "ArmState") for r in rr]
+    if not armed:
+        armed = [(float(sec(r["TimeUS"])), int(r["Id"]) == _EV_ARMED)
+                 for _, rr in rows("EV", "TimeUS", "Id") for r in rr
+                 if int(r["Id"]) in (_EV_ARMED, _EV_DISARMED)]
+    battery: dict[str, np.ndarray] = {}
+    for t, rr in rows("BAT", "TimeUS", "Volt"):
+        inst = t.instance_field
+        if inst is not None:
+            rr = rr[rr[inst] == np.min(rr[inst])]  # the first battery monitor
+        cols = {"voltage": "Volt", "current": "Curr", "consumed": "CurrTot"}
+        battery = {"t": sec(rr["TimeUS"])}
+        for key, col in cols.items():
+            battery[key] = log.column(t, col, rr) if col in t.columns else np.full(len(rr),
+                                                                                      np.nan)
+        battery["consumed"] = battery["consumed"] * 3.6  # mAh -> C
+        break
+    outputs: dict[str, np.ndarray] = {}
+    for t, rr in rows("RCOU", "TimeUS"):
+        outputs = {"t": sec(rr["TimeUS"])}
+        for c in t.columns:
+            if re.fullmatch(r"C\d+", c):
+                outputs[c[1:]] = log.column(t, c, rr) * 1e-6  # us -> s
+        break
+    return ArduPilotLog("dataflash", firmware, params, defaults, modes, armed,
+                        [(float(sec(u)), "", s) for u, s in sorted(texts)], battery, outputs,
+                        t0, log.truncated)
+
+
+def _tlog_events(path: Path) -> ArduPilotLog:
+    wanted = {"PARAM_VALUE", "HEARTBEAT", "STATUSTEXT", "SYS_STATUS", "BATTERY_STATUS",
+              "SERVO_OUTPUT_RAW", "AUTOPILOT_VERSION"}
+    log = scan_tlog(path, wanted)
+    msgs = log.messages
+
+    def auto(name: str) -> list[tuple[int, Any]]:
+        """The autopilot's messages of one type: (us, message)."""
+        got = msgs.get(name, [])
+        if not got:
+            return []
+        sender = _pick_sender(Counter(s for _, s, _ in got))
+        return [(us, m) for us, s, m in got if s == sender]
+
+    starts = [v[0][0] for v in (auto("SYS_STATUS"), auto("SERVO_OUTPUT_RAW"), auto("HEARTBEAT"))
+              if v]
+    t0 = min(starts) if starts else 0
+
+    def sec(us: Any) -> Any:
+        return (np.asarray(us, dtype=np.int64) - t0) / 1e6
+
+    texts = [(us, int(m.severity), _instance_value(m.text)) for us, m in auto("STATUSTEXT")]
+    firmware = _firmware([s for *_, s in texts])
+    if firmware is None and auto("AUTOPILOT_VERSION"):
+        firmware = _version(int(auto("AUTOPILOT_VERSION")[0][1].flight_sw_version))
+    params = {_instance_value(m.param_id): float(m.param_value) for _, m in auto("PARAM_VALUE")}
+    modes: list[tuple[float, int, str]] = []
+    armed: list[tuple[float, bool]] = []
+    for us, m in auto("HEARTBEAT"):
+        names = _mode_names(int(m.type))
+        num, arm = int(m.custom_mode), bool(m.base_mode & 128)  # MAV_MODE_FLAG_SAFETY_ARMED
+        if not modes or modes[-1][1] != num:
+            modes.append((float(sec(us)), num, _mode_name(names, num)))
+        if not armed or armed[-1][1] != arm:
+            armed.append((float(sec(us)), arm))
+    battery: dict[str, np.ndarray] = {}
+    sys = auto("SYS_STATUS")
+    if sys:
+        us = np.array([u for u, _ in sys])
+        volt = np.array([m.voltage_battery for _, m in sys], dtype=float)
+        curr = np.array([m.current_battery for _, m in sys], dtype=float)
+        battery = {"t": sec(us), "voltage": np.where(volt == 65535, np.nan, volt * 1e-3),
+                   "current": np.where(curr < 0, np.nan, curr * 1e-2)}  # mV, cA; -1: none
+        bs = [(u, m) for u, m in auto("BATTERY_STATUS") if int(m.id) == 0]
+        if bs:
+            used = np.array([m.current_consumed for _, m in bs], dtype=float)
+            used = np.where(used < 0, np.nan, used * 3.6)  # mAh -> C; -1: not measured
+            battery["consumed"] = np.interp(battery["t"], sec([u for u, _ in bs]), used,
+                                            left=np.nan, right=np.nan)
+        else:
+            battery["consumed"] = np.full(len(us), np.nan)
+    outputs: dict[str, np.ndarray] = {}
+    srv = [(u, m) for u, m in auto("SERVO_OUTPUT_RAW") if int(m.port) == 0]
+    if srv:
+        outputs = {"t": sec([u for u, _ in srv])}
+        for k in range(1, 17):
+            f = f"servo{k}_raw"
+            if f in srv[0][1].fieldnames:
+                outputs[str(k)] = np.array([getattr(m, f) for _, m in srv], dtype=float) * 1e-6
+    return ArduPilotLog("tlog", firmware, params, {}, modes, armed,
+                        [(float(sec(u)), SEVERITY[s] if 0 <= s < 8 else str(s), x)
+                         for u, s, x in texts], battery, outputs, t0, log.truncated)
+
+
+def ardupilot_events(path: str | Path) -> ArduPilotLog:
+    """Parameters, flight modes, arming, messages (STATUSTEXT / MSG), battery and servo
+    outputs of a ``.BIN`` or ``.tlog`` (a file cut inside a record: what is before the cut).
+    Raises :class:`LogFormatError` if it is neither."""
+    path = Path(path)
+    with path.open("rb") as fh:
+        fmt = sniff_ardupilot(fh.read(16))
+    if fmt is None:
+        raise LogFormatError("not an ArduPilot DataFlash (.BIN) or telemetry (.tlog) log",
+                             path=path)
+    return _dataflash_events(path) if fmt == "dataflash" else _tlog_events(path)

@@ -30,6 +30,7 @@ from auvlog.io import atomic_path, check_input
 from auvlog.metrics import TRACKED, gap_threshold_s
 from auvlog.plausibility import GateResult, Refusal, gate_fitted
 from auvlog.report import figures as figs
+from auvlog.report import interactive as ix
 from auvlog.rerun import (
     CONTROLLER_NAMES,
     COVERAGE_PREFIX,
@@ -96,14 +97,18 @@ class Table:
     rows: list[list[str]]
     caption: str = ""
     highlight: set[tuple[int, int]] = field(default_factory=set)  # (row, col) to emphasise
+    collapsed: bool = False  # long tables (every parameter): folded under their caption
 
 
 @dataclass
 class ReportFigure:
-    """One figure and its caption (what to look at)."""
+    """One figure and its caption (what to look at). ``interactive``: a Bokeh plot of the
+    same data (:mod:`auvlog.report.interactive`) the HTML page shows instead; the PDF
+    always has ``figure``."""
 
     figure: Figure
     caption: str
+    interactive: Any = None
 
 
 @dataclass
@@ -601,6 +606,13 @@ def build_report(
             _summary(ctx), _quality(ctx), _tracking(ctx), _forces(ctx), _loss(ctx),
             _misalignment(ctx), _constants(ctx), _rerun(ctx),
         ]
+        from auvlog.report import ardupilot  # imports this module's dataclasses
+
+        ap, why = ardupilot.find_ardupilot(log, loaded.metadata)
+        if ap is not None:
+            sections[2:2] = ardupilot.ardupilot_sections(ap, ctx.warn)
+        elif why:
+            ctx.warn("missing", why, "quality")
     tick("report ready")
     order = {"warning": 0, "missing": 1, "info": 2}
     warnings = sorted(ctx.warnings, key=lambda n: order[n.level])
@@ -789,7 +801,8 @@ def _tracking(ctx: _Context) -> Section:
         sec.notes.append(Notice("missing", "no ITAE for " + ", ".join(missing)
                                 + " (channel or set-point not in the log)", "tracking"))
     sec.figures.append(ReportFigure(figs.tracking_figure(f, ctx.starts, ctx.gaps),
-                                    "Measured (black) against the set-point (dashed)."))
+                                    "Measured (black) against the set-point (dashed).",
+                                    ix.tracking(f, ctx.starts, ctx.gaps)))
     if ctx.scenario is not None:
         table = segment_itae(f, ctx.scenario.segments)
         sec.tables.append(_itae_table(table, "ITAE (eq. 54) of the mission per set-point "
@@ -829,7 +842,9 @@ def _forces(ctx: _Context) -> Section:
                     "thrusters do not deliver: misalignment plus thrust loss.")
     sec.figures.append(ReportFigure(figs.forces_figure(f, est, ctx.starts, ctx.gaps,
                                                        estimate_label=label),
-                                    "Generalized forces (paper Figs. 13-16, 27)."))
+                                    "Generalized forces (paper Figs. 13-16, 27).",
+                                    ix.forces(f, est, ctx.starts, ctx.gaps,
+                                              estimate_label=label)))
     if any(_thruster_channels(f)[i] for i in range(1, 5)) or any(
             _has(f, f"F_{i}") for i in range(1, 5)):
         note = ctx.extra.get("F_hat_note", "")
@@ -855,17 +870,16 @@ def _loss(ctx: _Context) -> Section:
         "observer (eq. 43) runs causally and is noisy; the smoother, where given, uses the "
         "whole log and is the estimate to trust. Loss should grow with speed and thrust "
         "(paper Figs. 23, 29, 35); a loss that does not is a sign of a wrong C_n.")
+    band = "loss_smooth_std_{i}" if "smoother" in ctx.loss_columns else None
     sec.figures.append(ReportFigure(
-        figs.loss_time_figure(f, est, ctx.loss_columns, ctx.gaps, ctx.starts,
-                              band="loss_smooth_std_{i}" if "smoother" in ctx.loss_columns
-                              else None),
-        f"Thrust loss per thruster over time ({ctx.estimate_source})."))
+        figs.loss_time_figure(f, est, ctx.loss_columns, ctx.gaps, ctx.starts, band=band),
+        f"Thrust loss per thruster over time ({ctx.estimate_source}).",
+        ix.loss(f, est, ctx.loss_columns, ctx.gaps, ctx.starts, band=band)))
     label, col = list(ctx.loss_columns.items())[-1]
     sec.figures.append(ReportFigure(
         figs.loss_scatter_figure(f, est, col, label),
         "Loss against |u| (top) and against commanded thrust (bottom): paper Figs. 23 and 29."))
     rows = []
-    band = "loss_smooth_std_{i}" if "smoother" in ctx.loss_columns else None
     for i in range(1, N_THRUSTERS + 1):
         y = est[col.format(i=i)].to_numpy(dtype=float) if col.format(i=i) in est else None
         cmd = f[f"T_pd_{i}"].to_numpy(dtype=float) if _has(f, f"T_pd_{i}") else None

@@ -1,8 +1,10 @@
 """Render a :class:`~auvlog.report.build.Report` as one self-contained HTML page (or a PDF).
 
-The page has no external reference of any kind: figures are PNG embedded as base64
-``data:`` URIs, the CSS is inline, fonts are the reader's system fonts, there is no script.
-Links are in-page anchors only (``#section``). It opens in any browser with no network.
+The page has no external reference of any kind: the time-series figures are interactive
+Bokeh plots whose JavaScript (BokehJS, about 1 MB) and data are inline
+(:mod:`auvlog.report.interactive`), the other figures PNG embedded as base64 ``data:`` URIs,
+the CSS is inline, fonts are the reader's system fonts. Links are in-page anchors only
+(``#section``). It opens in any browser with no network; the PDF has the static figures.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 
 from auvlog.report.figures import style
+from auvlog.report.interactive import embed
 
 if TYPE_CHECKING:
     from auvlog.report.build import Notice, Report, Section, Table
@@ -72,6 +75,8 @@ td.best { font-weight: 700; background: #e6f4ee; }
 .row > div { flex: 1 1 420px; min-width: 0; }
 p { margin: 6px 0; }
 footer { color: var(--muted); font-size: 12px; margin-top: 20px; }
+details > summary { cursor: pointer; color: var(--muted); font-size: 13px; margin: 6px 0; }
+.plot { margin: 12px 0 6px; min-height: 120px; }
 """
 
 
@@ -97,10 +102,13 @@ def _is_num(cell: str) -> bool:
 
 
 def render_table(t: Table) -> str:
-    """One table; key-value tables (two columns, empty header) get the compact style."""
+    """One table; key-value tables (two columns, empty header) get the compact style; a
+    ``collapsed`` one is folded under its caption (``<details>``, no script)."""
     kv = len(t.columns) == 2 and not any(t.columns)
     out = [f'<table class="{"kv" if kv else "grid"}">']
-    if t.caption:
+    if t.collapsed:
+        out.insert(0, f"<details><summary>{_e(t.caption)} ({len(t.rows):,} rows)</summary>")
+    elif t.caption:
         out.append(f"<caption>{_e(t.caption)}</caption>")
     if not kv:
         out.append("<thead><tr>" + "".join(f"<th>{_e(c)}</th>" for c in t.columns)
@@ -117,7 +125,7 @@ def render_table(t: Table) -> str:
             attr = f' class="{" ".join(cls)}"' if cls else ""
             cells.append(f"<td{attr}>{_e(cell)}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
-    out.append("</tbody></table>")
+    out.append("</tbody></table>" + ("</details>" if t.collapsed else ""))
     return "".join(out)
 
 
@@ -126,7 +134,9 @@ def render_notice(n: Notice) -> str:
     return f'<div class="notice {n.level}"><b>{label}</b>{_e(n.message)}</div>'
 
 
-def render_section(s: Section) -> str:
+def render_section(s: Section, plots: dict[int, str] | None = None) -> str:
+    """One section; ``plots`` maps ``id(figure.interactive)`` to its embedded ``<div>``,
+    shown instead of the PNG."""
     out = [f'<section id="{_e(s.key)}"><h2><span class="dot {s.status}"></span>{_e(s.title)}</h2>']
     if s.notes:
         out.append('<div class="notices">' + "".join(render_notice(n) for n in s.notes)
@@ -134,6 +144,11 @@ def render_section(s: Section) -> str:
     out += [f"<p>{_e(p)}</p>" for p in s.text]
     figs_html = []
     for f in s.figures:
+        if plots and id(f.interactive) in plots:
+            figs_html.append(f'<figure class="plot">{plots[id(f.interactive)]}'
+                             f"<figcaption>{_e(f.caption)} Wheel: zoom; drag: pan; legend: "
+                             "hide a line.</figcaption></figure>")
+            continue
         data = base64.b64encode(figure_png(f.figure)).decode("ascii")
         figs_html.append(f'<figure><img alt="{_e(f.caption)}" src="data:image/png;base64,'
                          f'{data}"><figcaption>{_e(f.caption)}</figcaption></figure>')
@@ -166,7 +181,11 @@ def render_html(report: Report) -> str:
     sub = (f"generated {_e(report.generated_utc)} by auvlog {_e(meta.get('auvlog_version', ''))}"
            f" · vehicle {_e(meta.get('vehicle', ''))}"
            + (f" · estimates: {_e(meta['estimates'])}" if meta.get("estimates") else ""))
-    body = "\n".join(render_section(s) for s in report.sections)
+    interactive = [f.interactive for s in report.sections for f in s.figures
+                   if f.interactive is not None]
+    script, divs = embed(interactive)
+    plots = {id(p): d for p, d in zip(interactive, divs, strict=True)}
+    body = "\n".join(render_section(s, plots) for s in report.sections)
     head = "\n".join([
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -182,7 +201,7 @@ def render_html(report: Report) -> str:
     return head + "\n" + body + (
         "\n<footer>Green dot: section complete; amber: some inputs missing; red: not "
         "available. Times in s since the log start; SI units, angles in degrees.</footer>"
-        "\n</main></body></html>\n")
+        "\n</main>\n" + script + "\n</body></html>\n")
 
 
 def _text_page(title: str, lines: list[str]) -> Figure:
