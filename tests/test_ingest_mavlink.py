@@ -220,22 +220,35 @@ def test_bad_data_counted_in_quality(real):
         ingest(real / BAD_TLOG, TLOG_MAP, strict=True)
 
 
-def test_truncated_copies_fail_in_one_line_with_exit_2(real, tmp_path):
-    cases = [("small.BIN", BIN_MAP, "truncated DataFlash log"),
-             ("small.tlog", TLOG_MAP, "truncated MAVLink telemetry log")]
-    for name, mapping, expected in cases:
+def test_truncated_copies_are_read_up_to_the_cut(real, tmp_path):
+    """A log cut mid-record (power loss, copy while written) is read as far as it goes; the
+    cut is one corrupt record in the quality report, and --strict refuses it in one line."""
+    cases = [("small.BIN", BIN_MAP, "truncated DataFlash log", 23.6),
+             ("small.tlog", TLOG_MAP, "truncated MAVLink telemetry log", 263.4)]
+    for name, mapping, expected, full_s in cases:
         data = (real / name).read_bytes()
         cut = tmp_path / f"cut {name}"
         cut.write_bytes(data[: len(data) // 2 + 7])
+        whole, half = ingest(real / name, mapping), ingest(cut, mapping)
+        q = half.quality
+        assert [k for k in q.bad_data_detail if expected in k] and q.bad_data == \
+            whole.quality.bad_data + 1
+        assert any("corrupt records" in p for p in q.problems)
+        assert 0 < q.rows_read < whole.quality.rows_read
+        assert 0.1 * full_s < half.frame["t"].iloc[-1] < 0.9 * full_s
+        assert info(cut)["truncated"].startswith(expected)
+        assert info(real / name)["truncated"] is None
         out = tmp_path / f"{name}.parquet"
-        for argv in (["ingest", str(cut), "--map", str(mapping), "--out", str(out)],
-                     ["info", str(cut)]):
-            res = runner.invoke(app, argv)
-            assert res.exit_code == 2, res.output
-            lines = stderr_lines(res.stderr)
-            assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-            assert expected in lines[0] and cut.name in lines[0]
-            assert "Traceback" not in res.output and not out.exists()
+        res = runner.invoke(app, ["ingest", str(cut), "--map", str(mapping), "--out", str(out),
+                                  "--strict"])
+        assert res.exit_code == 2, res.output
+        lines = stderr_lines(res.stderr)
+        assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+        assert "corrupt records" in lines[0] and cut.name in lines[0]
+        assert "Traceback" not in res.output and not out.exists()
+        res = runner.invoke(app, ["ingest", str(cut), "--map", str(mapping), "--out", str(out)])
+        assert res.exit_code == 0, res.output
+        assert read_table(out)[1]["quality"]["bad_data"] == q.bad_data
 
 
 def test_corrupt_bytes_are_counted_and_random_damage_only_raises_auvlog_errors(real, tmp_path,
@@ -249,7 +262,7 @@ def test_corrupt_bytes_are_counted_and_random_damage_only_raises_auvlog_errors(r
     assert res.quality.rows_read < 5 * 237 + 594  # the messages in the garbage are gone
     rng = np.random.default_rng(3)
     fuzz = tmp_path / "fuzz.BIN"
-    cut_failures = 0
+    cuts = 0
     for k in range(12):
         b = bytearray(data)
         if k % 3 == 0:
@@ -261,10 +274,11 @@ def test_corrupt_bytes_are_counted_and_random_damage_only_raises_auvlog_errors(r
             b[int(rng.integers(0, 20_000))] ^= 0xFF  # inside the FMT/UNIT/FMTU preamble
         fuzz.write_bytes(bytes(b))
         try:
-            ingest(fuzz, BIN_MAP)
-        except AuvlogError as err:  # anything else fails the test
-            cut_failures += k % 3 == 1 and "truncated" in str(err)
-    assert cut_failures >= 3  # a cut at a random byte is almost never a record boundary
+            res = ingest(fuzz, BIN_MAP)
+        except AuvlogError:  # anything else fails the test
+            continue
+        cuts += k % 3 == 1 and any("truncated" in r for r in res.quality.bad_data_detail)
+    assert cuts >= 3  # a cut at a random byte is almost never a record boundary
     tlog = (real / "small.tlog").read_bytes()
     first = 8 + 8 + tlog[9] + (4 if tlog[8] == 0xFD else 0)  # one record: time + packet
     (tmp_path / "junk.tlog").write_bytes(tlog[:first] + b"\x00junk" + tlog[first:])

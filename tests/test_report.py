@@ -36,8 +36,9 @@ SHORT = {
 }
 THRUSTER_PREFIXES = ("n_", "T_pd_", "V_", "I_", "Q_m_", "F_", "loss_", "n_hat_")
 EXTERNAL = re.compile(r"""(?:src|href|action|poster|data)\s*=\s*["']?\s*(?:https?:|ftp:|//)"""
-                      r"""|url\(\s*["']?\s*(?:https?:|//)|@import|<script|<link|<iframe""",
-                      re.IGNORECASE)
+                      r"""|url\(\s*["']?\s*(?:https?:|//)|@import|<script[^>]*\bsrc\b|<link"""
+                      r"""|<iframe""", re.IGNORECASE)
+SCRIPT = re.compile(r"<script[^>]*>.*?</script>", re.DOTALL | re.IGNORECASE)
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +77,11 @@ def test_every_section_present_with_nonempty_figures(report) -> None:
     for key, title in SECTIONS:
         assert f'id="{key}"' in html
         assert title.split(":")[0] in html
-    assert html.count("data:image/png;base64,") == sum(len(s.figures) for s in report.sections)
+    # the time series are interactive plots, the rest PNG; every figure is one or the other
+    plots = sum(f.interactive is not None for s in report.sections for f in s.figures)
+    assert plots == 3  # tracking, forces, loss
+    assert html.count('<figure class="plot">') == plots
+    assert html.count('<img alt="') + plots == sum(len(s.figures) for s in report.sections)
 
 
 def test_summary_and_tracking_content(report, log_frame: pd.DataFrame) -> None:
@@ -96,9 +101,16 @@ def test_html_is_self_contained(report, tmp_path: Path) -> None:
     out = write_report(report, tmp_path / "r.html")
     html = out.read_text(encoding="utf-8")
     assert html.startswith("<!DOCTYPE html>")
-    assert not EXTERNAL.search(html), EXTERNAL.search(html)
-    # No absolute URL anywhere outside the embedded images.
-    text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", html)
+    # Scripts are inline (BokehJS and the plots' data); the library's source mentions URLs
+    # it never loads here (tests/test_report_render.py watches the requests).
+    scripts = SCRIPT.findall(html)
+    assert len(scripts) >= 2
+    assert {re.match(r"<script[^>]*>", s).group(0) for s in scripts} <= {
+        "<script>", '<script type="text/javascript">'}  # no src: nothing fetched
+    page = SCRIPT.sub("", html)
+    assert not EXTERNAL.search(page), EXTERNAL.search(page)
+    # No absolute URL anywhere outside the scripts and the embedded images.
+    text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", page)
     assert "http://" not in text and "https://" not in text
     assert not list(tmp_path.glob(".*.tmp"))  # atomic write left nothing behind
 
@@ -205,7 +217,7 @@ def test_sample_logs(log: Path, tmp_path: Path) -> None:
     for s in rep.sections:
         assert s.figures, s.key
     html = write_report(rep, tmp_path / "r.html").read_text(encoding="utf-8")
-    assert not EXTERNAL.search(html)
+    assert not EXTERNAL.search(SCRIPT.sub("", html))
 
 
 def test_rerun_applies_thrust_and_torque_limits(log_frame: pd.DataFrame) -> None:

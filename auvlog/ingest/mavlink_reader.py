@@ -1001,12 +1001,16 @@ def _dataflash_events(path: Path) -> ArduPilotLog:
         inst = t.instance_field
         if inst is not None:
             rr = rr[rr[inst] == np.min(rr[inst])]  # the first battery monitor
-        cols = {"voltage": "Volt", "current": "Curr", "consumed": "CurrTot"}
         battery = {"t": sec(rr["TimeUS"])}
-        for key, col in cols.items():
-            battery[key] = log.column(t, col, rr) if col in t.columns else np.full(len(rr),
-                                                                                      np.nan)
-        battery["consumed"] = battery["consumed"] * 3.6  # mAh -> C
+        for key, col, si, usual in (("voltage", "Volt", "V", ("V", 1.0)),
+                                    ("current", "Curr", "A", ("A", 1.0)),
+                                    ("consumed", "CurrTot", "C", ("mA*h", 1.0))):
+            if col not in t.columns:
+                battery[key] = np.full(len(rr), np.nan)
+                continue
+            unit, k = log.unit(t, col) or usual  # FMTU's, else ArduPilot's usual unit
+            a, b = conversion(unit, si)
+            battery[key] = log.column(t, col, rr) * k * a + b
         break
     outputs: dict[str, np.ndarray] = {}
     for t, rr in rows("RCOU", "TimeUS"):

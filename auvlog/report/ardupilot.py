@@ -254,7 +254,7 @@ def _outputs(ap: ArduPilotLog) -> Section:
     ax.legend(loc="upper right", ncols=min(len(used), 7))
     ax.set_title("Servo outputs")
     sec.figures.append(ReportFigure(fig, "PWM per output channel (1500 µs = thruster stopped).",
-                                    ix.time_plot(t, [ix.Panel("PWM [µs]", series)],
+                                    ix.time_plot(t, [ix.Panel("PWM [µs]", series, height_px=340)],
                                                  title="Servo outputs", name="outputs")))
     return sec
 

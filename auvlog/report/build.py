@@ -752,6 +752,7 @@ def _quality(ctx: _Context) -> Section:
             ["cells that are not numbers (NaN)", fmt(sum((q.get("bad_cells") or {}).values()))],
             [f"gaps > {q.get('gap_threshold_s', 1.0):g} s", fmt(len(q.get("gaps", [])))],
             ["clock jumps", fmt(len(q.get("clock_jumps", [])))],
+            ["corrupt records (not decoded)", fmt(q.get("bad_data", 0))],
         ]
         for name, n in (q.get("out_of_range") or {}).items():
             lim = (q.get("range_limits") or {}).get(name)
@@ -782,6 +783,9 @@ def _quality(ctx: _Context) -> Section:
     if repaired:
         meaning.append("Repaired at ingest: " + "; ".join(repaired) + ". These affect single "
                        "samples and do not bias the estimates.")
+    meaning += [f"The file is {k[0].lower()}{k[1:]}: it is read up to the cut (counted as one "
+                "corrupt record)." for k in (q or {}).get("bad_data_detail", {})
+                if k.startswith("truncated")]
     if not problems and q is not None:
         meaning.append("The ingest found no problems.")
     sec.text += meaning

@@ -48,14 +48,16 @@ class Panel:
     series: list[Series]
     flip: bool = False
     labels: dict[int, str] = field(default_factory=dict)
+    height_px: int = PANEL_HEIGHT_PX
 
 
-def minmax_decimate(t: np.ndarray, y: np.ndarray, buckets: int = BUCKETS
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def minmax_decimate(t: np.ndarray, y: np.ndarray, buckets: int = BUCKETS, *,
+                    break_gaps: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Display decimation of the finite samples of ``y(t)``: per equal time bucket the two
     samples holding the minimum and the maximum (in time order), so peaks survive; a series
-    of at most ``2 * buckets`` finite samples is kept whole. A NaN is inserted after every
-    gap (finite samples more than 5 median steps apart), so lines break there."""
+    of at most ``2 * buckets`` finite samples is kept whole. With ``break_gaps`` a NaN is
+    inserted after every gap (finite samples more than 5 median steps apart), so lines
+    break there (not for step signals: their samples are changes)."""
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
     ok = np.isfinite(t) & np.isfinite(y)
@@ -71,6 +73,8 @@ def minmax_decimate(t: np.ndarray, y: np.ndarray, buckets: int = BUCKETS
         keep = np.union1d(order[first], order[np.r_[first[1:], True]])  # min, max
     else:
         keep = np.arange(len(tf))
+    if not break_gaps:
+        return tf[keep], yf[keep]
     dt = np.diff(tf)
     after = np.flatnonzero(dt > 5.0 * np.median(dt)) + 1  # first sample after each gap
     keep = np.union1d(keep, np.r_[after - 1, after])
@@ -117,7 +121,7 @@ def time_plot(t: np.ndarray, panels: Sequence[Panel], *, title: str, name: str,
     x_range = Range1d(t0, t1, bounds=(t0, t1), name=f"{name}-x")
     figs = []
     for k, p in enumerate(panels):
-        fig = figure(x_range=x_range, height=PANEL_HEIGHT_PX, sizing_mode="stretch_width",
+        fig = figure(x_range=x_range, height=p.height_px, sizing_mode="stretch_width",
                      tools="xpan,xwheel_zoom,box_zoom,reset,save", active_scroll="xwheel_zoom",
                      active_drag="xpan", title=title if k == 0 else None,
                      y_axis_label=p.ylabel, x_axis_label="time since the log start [s]"
@@ -130,7 +134,7 @@ def time_plot(t: np.ndarray, panels: Sequence[Panel], *, title: str, name: str,
                                 line_width=0.8, line_dash=[2, 2]))
         lines = []
         for s in p.series:
-            tt, yy = minmax_decimate(t, s.y, buckets)
+            tt, yy = minmax_decimate(t, s.y, buckets, break_gaps=not s.step)
             data: dict[str, Any] = {"t": tt, "y": yy}
             if s.band is not None:
                 _, lo = minmax_decimate(t, s.y - s.band, buckets)
@@ -160,6 +164,9 @@ def time_plot(t: np.ndarray, panels: Sequence[Panel], *, title: str, name: str,
             fig.legend.click_policy = "hide"
             fig.legend.label_text_font_size = "12px"
             fig.legend.background_fill_alpha = 0.6
+            if len(lines) > 4:  # many lines: one row above the plot, not over the data
+                fig.legend.orientation = "horizontal"
+                fig.add_layout(fig.legend[0], "above")
         _style(fig)
         figs.append(fig)
     return gridplot([[f] for f in figs], sizing_mode="stretch_width", merge_tools=True,
