@@ -241,6 +241,7 @@ def test_interactive_plot_zooms_offline(report_html: Path, tmp_path: Path) -> No
                         "Bokeh.documents[0].get_model_by_name('tracking-2').x_range.end]")
         resources = dev.js("performance.getEntriesByType('resource').map(e => e.name)")
         page = dev.requests()
+        proxied = page_requests(proxy.requests)
         # the detector sees a page's external request (same browser, same tab)
         control = tmp_path / "control.html"
         control.write_text('<!DOCTYPE html><img src="http://example.invalid/pixel.png">',
@@ -258,5 +259,6 @@ def test_interactive_plot_zooms_offline(report_html: Path, tmp_path: Path) -> No
     assert linked == after
     assert [u for u in page if not u.startswith(("file:", "data:"))] == [], page
     assert [u for u in resources if not u.startswith(("file:", "data:"))] == [], resources
-    assert page_requests(proxy.requests) == [], page_requests(proxy.requests)
+    assert proxied == [], proxied
     assert any("example.invalid" in u for u in seen), seen
+    assert any(b"example.invalid" in r for r in page_requests(proxy.requests))
