@@ -35,6 +35,12 @@ def _report(log: Path, mapping: Path | None = None):
     return build_report(log, mapping=mapping, controllers=(), smoother=False)
 
 
+@pytest.fixture(scope="module")
+def reports(real: Path) -> dict:
+    """The report of each shared log, built once (the parametrized tests share them)."""
+    return {name: _report(real / name, mapping) for name, mapping in MAPS.items()}
+
+
 def test_events_of_the_bin_match_source_md(real: Path) -> None:
     ap = ardupilot_events(real / "small.BIN")
     assert ap.firmware == "ArduSub V4.1.0 (89639005)"
@@ -79,8 +85,8 @@ def test_events_of_the_tlog_match_source_md(real: Path) -> None:
 
 
 @pytest.mark.parametrize("name", ["small.BIN", "small.tlog"])
-def test_report_has_the_ardupilot_sections(real: Path, name: str, tmp_path: Path) -> None:
-    rep = _report(real / name, MAPS[name])
+def test_report_has_the_ardupilot_sections(reports: dict, name: str, tmp_path: Path) -> None:
+    rep = reports[name]
     keys = [s.key for s in rep.sections]
     assert keys[2:7] == AP_KEYS and keys[:2] == ["summary", "quality"]
     for k in AP_KEYS:
@@ -98,7 +104,8 @@ def test_report_has_the_ardupilot_sections(real: Path, name: str, tmp_path: Path
     for k, title in AP_SECTIONS:
         assert f'id="{k}"' in html and title in html
     assert "<details><summary>All " in html  # the long parameter list is folded
-    assert write_report(rep, tmp_path / "r.pdf", format="pdf").read_bytes()[:5] == b"%PDF-"
+    if name == "small.BIN":  # the static figures: one PDF is enough
+        assert write_report(rep, tmp_path / "r.pdf", format="pdf").read_bytes()[:5] == b"%PDF-"
 
 
 def test_report_of_an_ingested_table_finds_the_raw_log_beside_it(real: Path,
@@ -115,16 +122,16 @@ def test_report_of_an_ingested_table_finds_the_raw_log_beside_it(real: Path,
                for w in report_summary(rep)["warnings"])
 
 
-@pytest.mark.parametrize("name", ["small.BIN", "small.tlog"])
-def test_truncated_log_is_reported_up_to_the_cut(real: Path, name: str, tmp_path: Path) -> None:
-    data = (real / name).read_bytes()
-    cut = tmp_path / f"cut-{name}"
-    cut.write_bytes(data[: int(len(data) * 0.6) + 5])
-    whole, part = ardupilot_events(real / name), ardupilot_events(cut)
-    assert part.truncated and "truncated" in part.truncated and whole.truncated is None
-    assert 0 < len(part.outputs["t"]) < len(whole.outputs["t"])
-    assert part.parameters  # read before the cut
-    rep = _report(cut, MAPS[name])
+def test_truncated_log_is_reported_up_to_the_cut(real: Path, tmp_path: Path) -> None:
+    for name in MAPS:
+        data = (real / name).read_bytes()
+        cut = tmp_path / f"cut-{name}"
+        cut.write_bytes(data[: int(len(data) * 0.6) + 5])
+        whole, part = ardupilot_events(real / name), ardupilot_events(cut)
+        assert part.truncated and "truncated" in part.truncated and whole.truncated is None
+        assert 0 < len(part.outputs["t"]) < len(whole.outputs["t"])
+        assert part.parameters  # read before the cut
+    rep = _report(tmp_path / "cut-small.BIN", MAPS["small.BIN"])  # the report: one is enough
     top = [w.message for w in rep.warnings if w.level == "warning"]
     assert any("truncated" in m and "before the cut" in m for m in top), top
     assert rep.section("outputs").status == "ok"

@@ -54,9 +54,10 @@ def find_ardupilot(log: Any, metadata: dict[str, Any]) -> tuple[ArduPilotLog | N
     except OSError:
         return None, ""
     if not raw:
-        if metadata.get("source_format") not in ("dataflash", "tlog"):
+        name = Path(str(metadata.get("source") or "")).name  # a name, never a path
+        if metadata.get("source_format") not in ("dataflash", "tlog") or not name:
             return None, ""
-        path = path.with_name(str(metadata.get("source", "")))
+        path = path.with_name(name)
         if not path.is_file():
             return None, (f"the table was ingested from {metadata.get('source')}, which is "
                           "not beside it: report the .BIN/.tlog itself (with --map) for its "
