@@ -164,7 +164,7 @@ def time_plot(t: np.ndarray, panels: Sequence[Panel], *, title: str, name: str,
             fig.legend.click_policy = "hide"
             fig.legend.label_text_font_size = "12px"
             fig.legend.background_fill_alpha = 0.6
-            if len(lines) > 4:  # many lines: one row above the plot, not over the data
+            if len(lines) > 3:  # many lines: one row above the plot, not over the data
                 fig.legend.orientation = "horizontal"
                 fig.add_layout(fig.legend[0], "above")
         _style(fig)
