@@ -1,50 +1,79 @@
-"""Fleet scale: a Monte Carlo campaign on 1 and 2 Dask workers, a batch ingest over many
-missions, and a query of a 1,000-mission catalogue.
+"""Fleet scale: a 1,000-draw Monte Carlo campaign, its scaling from 1 to 2 Dask workers, a
+batch ingest over many missions, and a query of a 1,000-mission catalogue.
 
-The campaign runs ``--draws`` draws (default 6) of the paper's eq. (53) scenario for the
-three controllers on a LocalCluster of 1, then 2, worker processes (after a warm-up that
-loads the compiled kernel in each worker); ``campaign_s`` is the 2-worker time *extrapolated
-linearly* to 1,000 draws (per-draw cost x 1000; cluster start excluded), and
-``scaling_2w`` the 1-worker / 2-worker time ratio. The batch ingests ``--missions`` logs
-(the first 60-600 s of field test 1, all different). ``catalog_query_ms`` is the median
-time of a filtered ``missions`` query over 1,000 catalogued missions. Ends with
+The campaign flies ``--draws`` draws (default 1000) of the paper's eq. (53) scenario (600 s)
+with smc-dob on a LocalCluster of 2 single-threaded worker processes; ``campaign_s`` is its
+wall time (after a warm-up that loads the compiled kernel in each worker; cluster start
+excluded). The draws are the harness's with the thruster constants and motor map at the
+vehicle file's values (:data:`HELD_RANGES`: misalignment, loss truth, tau, ESC limits and
+sensor noise drawn), under which smc-dob flies the whole 600 s: with the full harness ranges
+most draws lose control within seconds (docs/fleet.md) and cost next to nothing. ``--vary``
+takes a TOML of ranges instead. ``scaling_2w`` is the wall-time ratio of ``--scaling-draws``
+draws (default 200) on 1, then 2 workers, run back to back; ``scaling_2w_cpu`` the same
+ratio computed from the worker processes' CPU time (1 worker's / the busier of the 2), what
+the wall ratio would be with a core per worker and nothing else running. The batch ingests
+``--missions`` logs (the first 60-600 s of field test 1, all different; cluster start
+included). ``catalog_query_ms`` is the median time of a filtered ``missions`` query over
+1,000 catalogued missions. Ends with
 
-``RESULT campaign_draws=1000 campaign_s=<s> workers=2 scaling_2w=<x> batch_missions=<n>
-batch_s=<s> catalog_query_ms=<ms>`` (campaign_s extrapolated from the draws measured).
+``RESULT campaign_draws=<n> campaign_s=<s> workers=2 scaling_2w=<x> batch_missions=<n>
+batch_s=<s> catalog_query_ms=<ms> campaign_held=<n> scaling_2w_cpu=<x>
+draw_cpu_s=<s> loadavg=<1 min>``
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
 import shutil
 import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
+
+from auvlog.harness import Ranges
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "sample_logs"
-CONTROLLERS = ("smc", "ssc", "smc-dob")
+HELD_RANGES = dataclasses.replace(Ranges(), C_n=0.0, K_1=0.0, K_2=0.0, K_n=0.0, J_m=0.0,
+                                  R_a=0.0, K_e=0.0)
+"""The harness ranges with thruster constants and motor map at the vehicle file's values."""
 
 
-def campaign_seconds(root: Path, draws: int, workers: int, duration_s: float | None,
-                     per_task: int) -> float:
-    """Wall time of the campaign's tasks on ``workers`` processes (cluster start excluded)."""
+def loadavg() -> float:
+    return os.getloadavg()[0]
+
+
+def campaign_run(root: Path, draws: int, workers: int, ranges: Ranges, per_task: int | None,
+                 duration_s: float | None) -> dict[str, Any]:
+    """One smc-dob campaign on ``workers`` fresh processes: wall time, CPU time of the
+    tasks and of each worker process [s], draws that held control."""
     from auvlog.fleet.batch import dask_client
-    from auvlog.fleet.campaign import campaign_chunk, run_campaign
+    from auvlog.fleet.campaign import DEFAULT_SCENARIO, campaign_chunk, run_campaign
     from auvlog.fleet.catalog import Catalog
-    from auvlog.harness import Ranges
+    from auvlog.scenario import load_scenario
+    from auvlog.sim import resolve_vehicle
 
+    sc = load_scenario(DEFAULT_SCENARIO)
+    nominal = resolve_vehicle(sc, None)
     with dask_client(workers=workers) as client:
-        # warm-up: every worker loads the compiled closed loop once
-        client.gather([client.submit(campaign_chunk, str(REPO / "scenarios" / "paper-eq53.toml"),
-                                     c, [10_000 + w], Ranges(), 1.0, pure=False)
-                       for w in range(workers) for c in ("smc",)])
-        with Catalog(root / f"campaign-{workers}w.duckdb") as cat:
-            res = run_campaign(cat, draws=draws, controllers=CONTROLLERS,
+        addrs = list(client.scheduler_info()["workers"])
+        client.gather([client.submit(campaign_chunk, sc, nominal, "smc-dob", [10_000], ranges,
+                                     1.0, workers=[a], pure=False) for a in addrs])
+        cpu0 = client.run(time.process_time)
+        load0 = loadavg()
+        with Catalog(root / f"campaign-{workers}w-{draws}.duckdb") as cat:
+            res = run_campaign(cat, draws=draws, controllers=("smc-dob",), vary=ranges,
                                draws_per_task=per_task, duration_s=duration_s,
                                scheduler=client.scheduler.address)
-    return res.elapsed_s
+        cpu1 = client.run(time.process_time)
+    return {"wall_s": res.elapsed_s, "task_cpu_s": res.cpu_s,
+            "worker_cpu_s": [cpu1[a] - cpu0[a] for a in addrs],
+            "held": int(res.frame["lost_control_at_s"].isna().sum()),
+            "failed": int(res.frame["error"].notna().sum()),
+            "load": (load0 + loadavg()) / 2}
 
 
 def batch_seconds(root: Path, missions: int) -> float:
@@ -96,29 +125,51 @@ def query_ms(root: Path, n: int = 1000) -> float:
     return 1e3 * statistics.median(times)
 
 
+def _describe(tag: str, draws: int, r: dict[str, Any]) -> None:
+    cpu = ", ".join(f"{c:.1f}" for c in r["worker_cpu_s"])
+    print(f"campaign {tag}: {draws} draws smc-dob in {r['wall_s']:.1f} s wall, "
+          f"{r['held']} held the 600 s, {r['failed']} failed; task CPU {r['task_cpu_s']:.1f} s "
+          f"({r['task_cpu_s'] / draws:.3f} s a draw), worker CPU [{cpu}] s, "
+          f"load {r['load']:.1f}", flush=True)
+
+
 def main() -> None:
+    from auvlog.fleet.campaign import load_ranges
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--draws", type=int, default=6, help="draws measured (default 6)")
+    ap.add_argument("--draws", type=int, default=1000, help="campaign draws (default 1000)")
+    ap.add_argument("--scaling-draws", type=int, default=200,
+                    help="draws of the 1- and 2-worker scaling runs (default 200)")
+    ap.add_argument("--vary", type=Path, default=None,
+                    help="TOML of harness ranges (default: HELD_RANGES)")
     ap.add_argument("--duration", type=float, default=None,
                     help="mission length [s] (default: the scenario's 600 s)")
-    ap.add_argument("--per-task", type=int, default=2, help="draws per task (default 2)")
+    ap.add_argument("--per-task", type=int, default=None,
+                    help="draws per task (default: the campaign's)")
     ap.add_argument("--missions", type=int, default=12, help="logs in the batch (default 12)")
     args = ap.parse_args()
+    ranges = HELD_RANGES if args.vary is None else load_ranges(args.vary)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         q = query_ms(root)
-        print(f"catalog query over 1000 missions: {q:.1f} ms (median of 20)", flush=True)
+        print(f"catalog query over 1000 missions: {q:.1f} ms (median of 20), "
+              f"load {loadavg():.1f}", flush=True)
         b = batch_seconds(root, args.missions)
-        print(f"batch ingest of {args.missions} missions on 2 workers: {b:.1f} s", flush=True)
-        t1 = campaign_seconds(root, args.draws, 1, args.duration, args.per_task)
-        print(f"campaign {args.draws} draws x 3 controllers, 1 worker: {t1:.1f} s", flush=True)
-        t2 = campaign_seconds(root, args.draws, 2, args.duration, args.per_task)
-        per_draw = t2 / args.draws
-        print(f"campaign {args.draws} draws x 3 controllers, 2 workers: {t2:.1f} s "
-              f"({per_draw:.2f} s per draw of 3 runs; 1000 draws extrapolated linearly)")
-    print(f"RESULT campaign_draws=1000 campaign_s={1000 * per_draw:.0f} workers=2 "
-          f"scaling_2w={t1 / t2:.2f} batch_missions={args.missions} batch_s={b:.1f} "
-          f"catalog_query_ms={q:.1f}")
+        print(f"batch ingest of {args.missions} missions on 2 workers: {b:.1f} s, "
+              f"load {loadavg():.1f}", flush=True)
+        one = campaign_run(root, args.scaling_draws, 1, ranges, args.per_task, args.duration)
+        _describe("1 worker ", args.scaling_draws, one)
+        two = campaign_run(root, args.scaling_draws, 2, ranges, args.per_task, args.duration)
+        _describe("2 workers", args.scaling_draws, two)
+        full = campaign_run(root, args.draws, 2, ranges, args.per_task, args.duration)
+        _describe("2 workers", args.draws, full)
+    scaling = one["wall_s"] / two["wall_s"]
+    scaling_cpu = one["worker_cpu_s"][0] / max(two["worker_cpu_s"])
+    print(f"RESULT campaign_draws={args.draws} campaign_s={full['wall_s']:.1f} workers=2 "
+          f"scaling_2w={scaling:.2f} batch_missions={args.missions} batch_s={b:.1f} "
+          f"catalog_query_ms={q:.1f} campaign_held={full['held']} "
+          f"scaling_2w_cpu={scaling_cpu:.2f} draw_cpu_s={full['task_cpu_s'] / args.draws:.3f} "
+          f"loadavg={full['load']:.1f}")
 
 
 if __name__ == "__main__":

@@ -173,7 +173,9 @@ def campaign(
     controllers: Annotated[str, typer.Option(
         "--controllers", help="Comma-separated: smc, ssc, smc-dob.")] = "smc,ssc,smc-dob",
     seed: Annotated[int, typer.Option("--seed", help="Seed of the first draw.")] = 0,
-    per_task: Annotated[int, typer.Option("--per-task", help="Draws per Dask task.")] = 10,
+    per_task: Annotated[int | None, typer.Option(
+        "--per-task", help="Draws per Dask task, flown in one compiled call (default 16).")
+    ] = None,
     duration: Annotated[float | None, typer.Option(
         "--duration", help="Mission length [s] (default: the scenario's).")] = None,
     out: Annotated[Path | None, typer.Option(
@@ -215,11 +217,11 @@ def campaign(
     summary = res.summary()
     if as_json:
         echo_json({"campaign": res.campaign_id, "parquet": str(res.parquet),
-                   "html": str(res.html), "elapsed_s": res.elapsed_s,
+                   "html": str(res.html), "elapsed_s": res.elapsed_s, "cpu_s": res.cpu_s,
                    "summary": summary.to_dict("records")})
         return
     typer.echo(f"campaign {res.campaign_id}: {res.tasks_run} task(s) run in "
-               f"{res.elapsed_s:.1f} s on {res.workers} worker(s)")
+               f"{res.elapsed_s:.1f} s on {res.workers} worker(s), {res.cpu_s:.1f} s of CPU")
     for r in summary.itertuples():
         typer.echo(f"  {r.controller:<8} {r.axis:<6} held {r.held:>4} lost {r.lost:>4}  "
                    f"median {r.median:.4g}  5-95 % [{r.p05:.4g}, {r.p95:.4g}] {r.unit}")

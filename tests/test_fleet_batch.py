@@ -1,4 +1,6 @@
-"""Batches on a real multi-process Dask LocalCluster (2 workers, processes=True)."""
+"""Batches and campaigns on Dask LocalClusters: 2 single-threaded worker processes where the
+test needs process isolation (the sample logs, a killed worker, the CLI), 2 worker threads of
+this process elsewhere (the compiled kernels then load once)."""
 
 from __future__ import annotations
 
@@ -25,6 +27,15 @@ def cluster():
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def threads():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                       dashboard_address=":0") as c:
         yield c
 
@@ -74,46 +85,11 @@ def test_batch_ingest_over_sample_logs_with_a_corrupt_log(tmp_path, cluster):
     assert _no_temporaries(tmp_path)
 
 
-def test_killed_worker_loses_no_result(tmp_path, cluster):
-    from distributed import Client
-
-    folder = tmp_path / "logs"
-    for k in range(4):
-        _short_log(folder, f"dive-{k}", 600 + 50 * k)
-    killed = []
-    with Client(cluster) as client, Catalog(tmp_path / "c.duckdb") as cat:
-        cat.add([folder])
-
-        def kill_one(done: int, total: int, name: str, status: str) -> None:
-            if killed:
-                return
-            busy = [w for w, tasks in client.processing().items() if tasks]
-            target = busy[0] if busy else next(iter(client.scheduler_info()["workers"]))
-            pid = client.run(os.getpid, workers=[target])[target]
-            os.kill(pid, signal.SIGKILL)
-            killed.append(pid)
-
-        res = run_batch(cat, "replay", scheduler=cluster.scheduler_address, progress=kill_one)
-        assert killed
-        assert (res.ok, res.failed) == (4, 0)
-        m = cat.missions()
-        assert (m["ingest"] == "ok").all() and (m["replay"] == "ok").all()
-        for r in cat.results("replay").itertuples():
-            frame, _ = read_table(cat.result_path(r.path))
-            assert "loss_smooth_1" in frame
-        est = cat.estimates("AUV-R")
-        assert set(est["quantity"]) == {"loss_per_thrust"} and len(est) == 4 * 4
-        assert (est["ci_lo"] <= est["value"]).all() and (est["value"] <= est["ci_hi"]).all()
-        assert run_batch(cat, "replay", scheduler=cluster.scheduler_address).skipped == 4
-        client.wait_for_workers(2, timeout=60)  # the nanny restarted the killed one
-    assert _no_temporaries(tmp_path)
-
-
-def test_batch_fit_records_intervals(tmp_path, cluster):
-    _short_log(tmp_path / "logs", "long-dive", 3000)
+def test_batch_fit_records_intervals(tmp_path, threads):
+    _short_log(tmp_path / "logs", "dive", 600)
     with Catalog(tmp_path / "c.duckdb") as cat:
         cat.add([tmp_path / "logs"])
-        res = run_batch(cat, "fit", scheduler=cluster.scheduler_address)
+        res = run_batch(cat, "fit", scheduler=threads.scheduler_address)
         assert (res.ok, res.failed) == (1, 0), res.failures
         est = cat.estimates("AUV-R")
         cn = est[est["quantity"] == "C_n"]
@@ -123,26 +99,29 @@ def test_batch_fit_records_intervals(tmp_path, cluster):
         assert {"K_1", "tau", "C_n"} <= set(table["quantity"])
 
 
-def test_batch_report(tmp_path, cluster):
+def test_batch_report(tmp_path, threads):
     _short_log(tmp_path / "logs", "dive", 300)
     with Catalog(tmp_path / "c.duckdb") as cat:
         cat.add([tmp_path / "logs"])
-        res = run_batch(cat, "report", scheduler=cluster.scheduler_address)
+        res = run_batch(cat, "report", scheduler=threads.scheduler_address)
         assert (res.ok, res.failed) == (1, 0), res.failures
         html = cat.result_path(cat.results("report")["path"].iloc[0]).read_text()
         assert html.lstrip().lower().startswith("<!doctype html")
         assert "http://" not in html and "https://" not in html
 
 
-def test_cli_batch_on_a_local_cluster(tmp_path):
+def test_cli_batch(tmp_path, cluster):
     runner = CliRunner()
     _short_log(tmp_path / "logs", "dive", 300)
     cat = str(tmp_path / "c.duckdb")
     assert runner.invoke(app, ["catalog", "add", str(tmp_path / "logs"), "--catalog", cat]) \
         .exit_code == 0
-    res = runner.invoke(app, ["batch", "ingest", "--catalog", cat, "--workers", "1"])
+    res = runner.invoke(app, ["batch", "ingest", "--catalog", cat, "--workers", "0"])
+    assert res.exit_code == 2 and res.output.startswith("error: --workers: must be >= 1")
+    res = runner.invoke(app, ["batch", "ingest", "--catalog", cat,
+                              "--scheduler", cluster.scheduler_address])
     assert res.exit_code == 0, res.output
-    assert "ingest: 1 ok, 0 failed" in res.output
+    assert "ingest: 1 ok, 0 failed" in res.output and "2 workers" in res.output
     res = runner.invoke(app, ["batch", "ingest", "--catalog", cat, "--json"])
     assert res.exit_code == 0 and '"skipped": 1' in res.output
     res = runner.invoke(app, ["batch", "ingest", "--catalog", cat, "--where", "x;"])
@@ -150,7 +129,7 @@ def test_cli_batch_on_a_local_cluster(tmp_path):
 
 
 # ---------------------------------------------------------------------------- campaigns
-def test_campaign_records_resumes_and_reproduces_draws(tmp_path, cluster):
+def test_campaign_records_resumes_and_reproduces_draws(tmp_path, threads):
     from auvlog.fleet.campaign import run_campaign
     from auvlog.harness import draw
     from auvlog.metrics import itae_table
@@ -159,7 +138,7 @@ def test_campaign_records_resumes_and_reproduces_draws(tmp_path, cluster):
 
     with Catalog(tmp_path / "c.duckdb") as cat:
         kw = {"draws": 3, "controllers": ("ssc", "smc"), "draws_per_task": 2,
-              "duration_s": 10.0, "seed": 40, "scheduler": cluster.scheduler_address}
+              "duration_s": 5.0, "seed": 40, "scheduler": threads.scheduler_address}
         res = run_campaign(cat, **kw)
         assert res.tasks_run == 4 and len(res.frame) == 6
         assert sorted(res.frame["seed"].unique()) == [40, 41, 42]
@@ -173,7 +152,7 @@ def test_campaign_records_resumes_and_reproduces_draws(tmp_path, cluster):
         nominal = load_vehicle()
         run = simulate(str(REPO / "scenarios" / "paper-eq53.toml"), "ssc", vehicle=nominal,
                        plant=draw(42, nominal=nominal).plant, noise=True, seed=42,
-                       uncertainty=True, duration_s=10.0)
+                       uncertainty=True, duration_s=5.0)
         direct = itae_table(run.frame)
         row = res.frame[(res.frame["controller"] == "ssc") & (res.frame["seed"] == 42)]
         assert row[["itae_u", "itae_psi", "itae_theta", "itae_z"]].to_numpy()[0] == \
@@ -208,3 +187,38 @@ def test_vary_spec_is_read():
     spec = REPO / "docs" / "examples" / "campaign-mild.toml"
     r = load_ranges(spec)
     assert (r.C_n, r.K_1, r.tau_s) == (0.05, 0.05, (2.0, 6.0))
+
+
+def test_killed_worker_loses_no_result(tmp_path, cluster):
+    from distributed import Client
+
+    folder = tmp_path / "logs"
+    for k in range(4):
+        _short_log(folder, f"dive-{k}", 300 + 50 * k)
+    killed = []
+    with Client(cluster) as client, Catalog(tmp_path / "c.duckdb") as cat:
+        cat.add([folder])
+
+        def kill_one(done: int, total: int, name: str, status: str) -> None:
+            if killed:
+                return
+            busy = [w for w, tasks in client.processing().items() if tasks]
+            target = busy[0] if busy else next(iter(client.scheduler_info()["workers"]))
+            pid = client.run(os.getpid, workers=[target])[target]
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+        res = run_batch(cat, "replay", scheduler=cluster.scheduler_address, progress=kill_one)
+        assert killed
+        assert (res.ok, res.failed) == (4, 0)
+        m = cat.missions()
+        assert (m["ingest"] == "ok").all() and (m["replay"] == "ok").all()
+        for r in cat.results("replay").itertuples():
+            frame, _ = read_table(cat.result_path(r.path))
+            assert "loss_smooth_1" in frame
+        est = cat.estimates("AUV-R")
+        assert set(est["quantity"]) == {"loss_per_thrust"} and len(est) == 4 * 4
+        assert (est["ci_lo"] <= est["value"]).all() and (est["value"] <= est["ci_hi"]).all()
+        assert run_batch(cat, "replay", scheduler=cluster.scheduler_address).skipped == 4
+        client.wait_for_workers(2, timeout=60)  # the nanny restarted the killed one
+    assert _no_temporaries(tmp_path)
