@@ -128,7 +128,7 @@ def query_ms(root: Path, n: int = 1000) -> float:
 def _describe(tag: str, draws: int, r: dict[str, Any]) -> None:
     cpu = ", ".join(f"{c:.1f}" for c in r["worker_cpu_s"])
     print(f"campaign {tag}: {draws} draws smc-dob in {r['wall_s']:.1f} s wall, "
-          f"{r['held']} held the 600 s, {r['failed']} failed; task CPU {r['task_cpu_s']:.1f} s "
+          f"{r['held']} held control, {r['failed']} failed; task CPU {r['task_cpu_s']:.1f} s "
           f"({r['task_cpu_s'] / draws:.3f} s a draw), worker CPU [{cpu}] s, "
           f"load {r['load']:.1f}", flush=True)
 
