@@ -25,7 +25,6 @@ from auvlog.closed_loop import (
     N_COLUMNS,
     N_STATE,
     bounds_violation,
-    out_of_bounds,
     run_closed_loop,
     run_itae_batch,
 )
@@ -179,8 +178,9 @@ def _setup(scenario: Scenario | str | Path, controller: str, vehicle: Vehicle | 
     s0 = np.zeros(N_STATE)
     for j, name in enumerate(MEASURED):
         s0[j] = sc.initial.get(name, 0.0)
-    if out_of_bounds(s0):
-        raise ScenarioError(f"initial state outside the simulator's bounds: {bounds_violation(s0)}",
+    violation = bounds_violation(s0)  # in Python: nothing to compile before the run
+    if violation:
+        raise ScenarioError(f"initial state outside the simulator's bounds: {violation}",
                             path=sc.source, field="initial")
     gain_set = gain_observer or sc.gain_observer
     return _Setup(

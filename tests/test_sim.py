@@ -111,7 +111,7 @@ def test_compiled_and_plain_step_agree():
     plain = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                            check=True, cwd=REPO)
     compiled = simulate(EQ53, "smc-dob", duration_s=2.0, noise=True).frame.to_numpy()
-    np.testing.assert_allclose(np.array(json.loads(plain.stdout)), compiled, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(np.array(json.loads(plain.stdout)), compiled, rtol=1e-12, atol=1e-12)
 
 
 def test_noise_is_seeded():
