@@ -221,7 +221,8 @@ def short_log():
 ])
 def test_channels_that_cannot_be_right(short_log, vehicle, channel, spoil, words):
     """A stuck, reversed or mis-scaled rpm channel, a dead voltage: reported with the channel
-    and the thruster, the thruster untrusted, its band never a confident number."""
+    and the thruster, the thruster untrusted: its estimate the prior's (no deficit, F_smooth
+    the file's C_n n|n|) with a band at least the prior's 0.2 x the thrust."""
     assert check_inputs(short_log, vehicle) == []
     bad = short_log.assign(**{channel: spoil(short_log[channel])})
     issues = check_inputs(bad, vehicle)
@@ -235,7 +236,9 @@ def test_channels_that_cannot_be_right(short_log, vehicle, channel, spoil, words
     assert not sm.observability.trusted[i - 1]
     est = sm.frame[f"loss_smooth_{i}"].to_numpy()
     std = sm.frame[f"loss_smooth_std_{i}"].to_numpy()
-    assert np.all(std >= np.abs(est))
+    assert np.all(est == 0.0)
+    assert np.all(std >= 0.2 * np.abs(sm.frame[f"F_smooth_{i}"].to_numpy()) - 1e-12)
+    assert np.all(std > 0.0)
 
 
 # ----------------------------------------------------------------------------- equations
@@ -255,17 +258,27 @@ def test_compiled_rts_matches_filterpy(short_log, vehicle):
     prior = SmootherPrior()
     md = _Model(arrays.P, arrays.TH, arrays.HD, KS, LIM, allocation_prior(vehicle, prior),
                 prior, False, 0.1, 4)
-    Xf, Pf, Phis, _, _, Qd, held = _forward(grid, slice(0, grid.t.size), SmootherNoise(),
-                                            md, True)
-    m = Xf.shape[0]
+    Xf, Xp, Pf, Phis, _, _, Qd, act, nd = _forward(grid, slice(0, grid.t.size),
+                                                   SmootherNoise(), md, True)
+    m, na = Xf.shape[0], act.size
+    assert 20 < na < NX  # held and unused states are left out of the covariance
     Xs, Vs, keep = np.empty_like(Xf), np.empty_like(Xf), np.ones(m, dtype=np.bool_)
     Pk = np.zeros((m, 4, 4, 4))
-    rts_backward(Xf, Pf.copy(), Phis, Qd, held, Xs, Vs, Pk, keep)
-    Qs = np.zeros((m, NX, NX))
-    Qs[:, np.arange(NX), np.arange(NX)] = Qd + held
-    xs, Ps, _, _ = KalmanFilter(dim_x=NX, dim_z=8).rts_smoother(Xf, Pf, Phis, Qs)
-    np.testing.assert_allclose(Xs, xs, rtol=1e-5, atol=1e-6)  # P- carries a 1e-9 jitter
-    np.testing.assert_allclose(Vs, np.diagonal(Ps, axis1=1, axis2=2), rtol=1e-5, atol=1e-10)
+    rts_backward(Xf, Xp, Pf.copy(), Phis, Qd, act, nd, Xs, Vs, Pk, keep)
+    # filterpy on the active states plus a constant 1 that carries the EKF's affine part
+    F = np.tile(np.eye(na + 1), (m, 1, 1))
+    F[:, :nd, :na] = Phis
+    for j in range(1, m):
+        F[j, :na, na] = Xp[j, act] - F[j, :na, :na] @ Xf[j - 1, act]
+    Qs = np.zeros((m, na + 1, na + 1))
+    Qs[:, np.arange(na + 1), np.arange(na + 1)] = np.r_[Qd, 1.0]
+    xa = np.c_[Xf[:, act], np.ones(m)]
+    Pa = np.zeros((m, na + 1, na + 1))
+    Pa[:, :na, :na] = Pf
+    xs, Ps, _, _ = KalmanFilter(dim_x=na + 1, dim_z=8).rts_smoother(xa, Pa, F, Qs)
+    np.testing.assert_allclose(Xs[:, act], xs[:, :na], rtol=1e-5, atol=1e-6)  # 1e-9 jitter
+    np.testing.assert_allclose(Vs[:, act], np.diagonal(Ps, axis1=1, axis2=2)[:, :na],
+                               rtol=1e-5, atol=1e-10)
 
 
 def test_esc_constants_drive_the_motor_law(short_log, vehicle):

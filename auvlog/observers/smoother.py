@@ -53,6 +53,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -121,13 +123,19 @@ TORQUE_BIAS_Q_GRID = (1e-8, 1e-6, 1e-4, 1e-2)
 """Candidate torque-bias random-walk densities (N^2 m^2 / s)."""
 MIN_SPAN_S = 2.0
 """s; shorter logs have too few grid steps for the noise estimates."""
-MIN_TRUSTED_N = 0.05
-"""N; a loss whose estimate's rms is below this is reported as not identified (errors of a
-few 0.01 N remain where the band says less: benchmark draw 1004, thruster 2)."""
+SIGNAL_TO_BAND = 3.0
+"""A trusted loss's estimate rms is at least this many times its band's rms: with error e ~
+band, the truth's rms is then >= 2 e, so the estimate beats half of it (docs/replay.md)."""
 RESOLUTION = 0.05
 """A trusted loss has a band (rms std) of at most this fraction of the thruster's thrust."""
+PRIOR_CONFLICT = 3.0
+"""A constant unknown smoothed more than this many prior std from the file's value is a
+prior-data conflict: the thruster is not trusted (harness draw 1003: dH_X1 at 7.9 std, the
+mains' bands covering 16 % and 9 %)."""
 NIS_MAX = 2.0
 """A channel whose mean normalized innovation squared exceeds this fails the consistency test."""
+MIN_WEIGHT = 1e-9
+"""Readings whose likelihood weight is below this are left out of the average."""
 EDGE_INFLATION = 2.0
 """Band factor of an estimate whose likelihood optimum lies on the edge of its grid."""
 
@@ -212,10 +220,11 @@ class SmootherResult:
                      t: np.ndarray, skip_s: float) -> dict[str, float]:
         """RMSE of loss_smooth_i against the loss truth (:func:`~auvlog.observers.inputs.
         loss_truth`) and of F_smooth_i against F_i, on rows ``skip_s`` after each segment start."""
-        settled = segment >= 0
-        for s in np.unique(segment[segment >= 0]):
-            m = segment == s
-            settled &= ~(m & (t < t[m][0] + skip_s))
+        ok = segment >= 0
+        ids, first = np.unique(segment[ok], return_index=True)
+        t_ok = t[ok]
+        settled = np.zeros(t.size, dtype=bool)
+        settled[ok] = t_ok >= t_ok[first][np.searchsorted(ids, segment[ok])] + skip_s
         out: dict[str, float] = {}
         for i in T4:
             truths = {f"loss_smooth_{i}": loss_truth(log, vehicle, i)[0],
@@ -312,51 +321,56 @@ def _jacobian(x, A0, KS, LIM, lagged, v, theta, P, TH, HA, f, f2, J):
 
 
 @njit(cache=True)
-def _propagate(Ph, Pc, G, out):
-    """out = Ph Pc Ph^T for a transition whose rows NA.. are the identity (cost NA NX^2)."""
-    for a in range(NA):
-        for b in range(NX):
-            acc = 0.0
-            for k in range(NX):
-                acc += Ph[a, k] * Pc[k, b]
-            G[a, b] = acc
-    for a in range(NX):
-        for b in range(NX):
+def _propagate(Ph, Pc, nd, G, out):
+    """out = Ph Pc Ph^T on the active states, for a transition whose rows nd.. are the
+    identity (Ph (nd, na) holds the others); G = Ph Pc (nd, na). Cost nd na^2."""
+    na = Pc.shape[0]
+    for a in range(nd):
+        for b in range(na):
+            G[a, b] = 0.0
+        for k in range(na):
+            p = Ph[a, k]
+            if p != 0.0:
+                for b in range(na):
+                    G[a, b] += p * Pc[k, b]
+    for a in range(na):
+        for b in range(na):
             out[a, b] = Pc[a, b]
-    for a in range(NA):
-        for b in range(a, NA):
+    for a in range(nd):
+        for b in range(a, nd):
             acc = 0.0
-            for k in range(NX):
+            for k in range(na):
                 acc += G[a, k] * Ph[b, k]
             out[a, b] = acc
             out[b, a] = acc
-        for b in range(NA, NX):
+        for b in range(nd, na):
             out[a, b] = G[a, b]
             out[b, a] = G[a, b]
 
 
 @njit(cache=True)
-def _transition(x, A0, KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph, term, tmp2,
-                k1, k4, tmp, xp):
-    """Predicted mean ``xp`` (RK4 sub-steps, inputs held) and Ph = exp(J h) (series to
-    4th order, only rows 0..NA-1 differ from I), its last column the affine term."""
+def _transition(x, A0, KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, act, nd, f, f2, J, Ph,
+                term, tmp2, k1, k4, tmp, xp):
+    """Predicted mean ``xp`` (RK4 sub-steps, inputs held) and Ph = exp(J h) on the active
+    states ``act`` (series to 4th order; only its first nd rows, the active states with
+    dynamics, differ from I, and those are what Ph (nd, na) holds)."""
     _jacobian(x, A0, KS, LIM, lagged, v, th, Pm, TH, HA, f, f2, J)
-    for a in range(NX):
-        for b in range(NX):
-            Ph[a, b] = 1.0 if a == b else 0.0
-    for a in range(NA):
-        for b in range(NX):
-            term[a, b] = J[a, b] * h
-            Ph[a, b] += term[a, b]
+    na = act.shape[0]
+    for a in range(nd):
+        for b in range(na):
+            term[a, b] = J[act[a], act[b]] * h
+            Ph[a, b] = term[a, b] + (1.0 if a == b else 0.0)
     for p in range(2, 5):
-        for a in range(NA):
-            for b in range(NX):
-                acc = 0.0
-                for k in range(NA):
-                    acc += term[a, k] * J[k, b]
-                tmp2[a, b] = acc * h / p
-        for a in range(NA):
-            for b in range(NX):
+        for a in range(nd):
+            for b in range(na):
+                tmp2[a, b] = 0.0
+            for k in range(nd):
+                c = term[a, k] * h / p
+                if c != 0.0:
+                    for b in range(na):
+                        tmp2[a, b] += c * J[act[k], act[b]]
+        for a in range(nd):
+            for b in range(na):
                 term[a, b] = tmp2[a, b]
                 Ph[a, b] += term[a, b]
     hs = h / n_sub
@@ -377,61 +391,64 @@ def _transition(x, A0, KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, f, f2, J, P
         for a in range(NX):
             xp[a] += hs / 6.0 * k4[a]
     xp[I_ONE] = 1.0
-    # affine part in the column of the constant state: Ph x = x_pred
-    for a in range(NA):
-        acc = 0.0
-        for b in range(NX - 1):
-            acc += Ph[a, b] * x[b]
-        Ph[a, I_ONE] = xp[a] - acc
 
 
-@njit(cache=True)
-def ekf_forward(x0, P0, z, R, A0, KS, LIM, lagged, exo, h, n_sub, Qd, Pm, TH, HA, store, Xf,
-                Pf, Phis, NU, S):
+@njit(cache=True, nogil=True)
+def ekf_forward(x0, P0, act, nd, z, R, A0, KS, LIM, lagged, exo, h, n_sub, Qd, Pm, TH, HA,
+                store, Xf, Xp, Pf, Phis, NU, S):
     """Forward EKF over ``z.shape[0]`` grid steps.
 
-    z (m, 8) bin-mean measurements (NaN: none), R (m, 8) their variances, A0 (m, 4) the
-    ESC's unclipped torque at n = 0 (N m) over the interval from step j to j+1 in A0[j],
-    KS (4,) its speed gain, LIM (4,) its torque limit (0: none), exo (m, 2) [v, theta], Qd
-    (NX,) the discrete process-noise diagonal (Q_c h). With ``store``: the filtered Xf (m,
-    NX), Pf (m, NX, NX) and transitions Phis (m, NX, NX) (Phis[j] maps step j-1 to j; its
-    last column is the affine term, so Phis[j] @ Xf[j-1] is the EKF predicted mean). NU,
-    S (m, 8): innovations and their variances (NaN: no update).
+    The covariance lives on the active states ``act`` (sorted full indices; the first nd
+    have dynamics, the measured states 0..7 are act[0..7]); the others are held exactly
+    (zero variance, no noise) or feed nothing that is measured or reported. P0 (na, na),
+    Qd (na,) the discrete process-noise diagonal (Q_c h) on them. z (m, 8) bin-mean
+    measurements (NaN: none), R (m, 8) their variances, A0 (m, 4) the ESC's unclipped
+    torque at n = 0 (N m) over the interval from step j to j+1 in A0[j], KS (4,) its speed
+    gain, LIM (4,) its torque limit (0: none), exo (m, 2) [v, theta]. With ``store``: the
+    filtered Xf (m, NX), predicted Xp (m, NX) means, Pf (m, na, na) and the transitions'
+    dynamic rows Phis (m, nd, na) (Phis[j] maps step j-1 to j). NU, S (m, 8): innovations
+    and their variances (NaN: no update).
     """
     m = z.shape[0]
+    na = act.shape[0]
     x = x0.copy()
     Pc = P0.copy()
-    Pn = np.empty((NX, NX))
+    Pn = np.empty((na, na))
     f = np.empty(5)
     f2 = np.empty(5)
     J = np.empty((NA, NX))
-    Ph = np.empty((NX, NX))
-    term = np.empty((NA, NX))
-    tmp2 = np.empty((NA, NX))
-    G = np.empty((NA, NX))
+    Ph = np.zeros((max(nd, 1), na))
+    term = np.empty((max(nd, 1), na))
+    tmp2 = np.empty((max(nd, 1), na))
+    G = np.empty((max(nd, 1), na))
     k1 = np.empty(NX)
     k4 = np.empty(NX)
     tmp = np.empty(NX)
     xp = np.empty(NX)
-    row = np.empty(NX)
-    Kc = np.empty(NX)
+    row = np.empty(na)
+    Kc = np.empty(na)
     for j in range(m):
         if j > 0:
             v = 0.5 * (exo[j - 1, 0] + exo[j, 0])
             th = 0.5 * (exo[j - 1, 1] + exo[j, 1])
-            _transition(x, A0[j - 1], KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, f, f2, J, Ph,
-                        term, tmp2, k1, k4, tmp, xp)
+            _transition(x, A0[j - 1], KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, act, nd, f,
+                        f2, J, Ph, term, tmp2, k1, k4, tmp, xp)
             # P- = Phi P Phi^T + Q
-            _propagate(Ph, Pc, G, Pn)
-            for a in range(NX):
-                for b in range(NX):
+            _propagate(Ph, Pc, nd, G, Pn)
+            for a in range(na):
+                for b in range(na):
                     Pc[a, b] = Pn[a, b]
                 Pc[a, a] += Qd[a]
+            for a in range(NX):
                 x[a] = xp[a]
             if store:
-                Phis[j] = Ph
+                Phis[j] = Ph[:nd]
         elif store:
-            Phis[j] = np.eye(NX)
+            Phis[j] = 0.0
+            for a in range(nd):
+                Phis[j, a, a] = 1.0
+        if store:
+            Xp[j] = x
         # sequential scalar updates (R diagonal): K = P h / (h^T P h + r)
         for c in range(8):
             zc = z[j, c]
@@ -443,16 +460,16 @@ def ekf_forward(x0, P0, z, R, A0, KS, LIM, lagged, exo, h, n_sub, Qd, Pm, TH, HA
             nu = zc - x[c]
             NU[j, c] = nu
             S[j, c] = s
-            for a in range(NX):
+            for a in range(na):
                 Kc[a] = Pc[a, c] / s
                 row[a] = Pc[c, a]
-            for a in range(NX):
-                x[a] += Kc[a] * nu
-            for a in range(NX):
-                for b in range(NX):
+            for a in range(na):
+                x[act[a]] += Kc[a] * nu
+            for a in range(na):
+                for b in range(na):
                     Pc[a, b] -= Kc[a] * row[b]
-        for a in range(NX):
-            for b in range(a + 1, NX):
+        for a in range(na):
+            for b in range(a + 1, na):
                 sym = 0.5 * (Pc[a, b] + Pc[b, a])
                 Pc[a, b] = sym
                 Pc[b, a] = sym
@@ -463,7 +480,7 @@ def ekf_forward(x0, P0, z, R, A0, KS, LIM, lagged, exo, h, n_sub, Qd, Pm, TH, HA
 
 @njit(cache=True)
 def _cholesky_solve(A, B, L, out):
-    """out = A^-1 B for symmetric positive-definite A (NX, NX), B (NX, NX); L scratch."""
+    """out = A^-1 B for symmetric positive-definite A (n, n), B (n, n); L scratch."""
     n = A.shape[0]
     for j in range(n):
         acc = A[j, j]
@@ -488,84 +505,86 @@ def _cholesky_solve(A, B, L, out):
             out[i, c] = acc / L[i, i]
 
 
-@njit(cache=True)
-def rts_backward(Xf, Pf, Phis, Qd, held, Xs, Vs, Ps_keep, keep):
-    """Rauch-Tung-Striebel backward pass on the EKF's linearization.
+@njit(cache=True, nogil=True)
+def rts_backward(Xf, Xp, Pf, Phis, Qd, act, nd, Xs, Vs, Ps_keep, keep):
+    """Rauch-Tung-Striebel backward pass on the EKF's linearization (active states).
 
-    x_s,k = x_k + C_k (x_s,k+1 - Phi_k+1 x_k), P_s,k = P_k + C_k (P_s,k+1 - P-_k+1) C_k^T,
-    C_k = P_k Phi_k+1^T (P-_k+1)^-1, P-_k+1 = Phi_k+1 P_k Phi_k+1^T + Q. States ``held``
-    exactly (zero rows and columns of P) get a unit variance in P- so that it can be
-    inverted; their gain rows and columns are zero, so this changes nothing. Outputs the
-    smoothed means Xs (m, NX), variances Vs (m, NX) and, where ``keep[k]``, the covariance
-    block of the states [n_i, Delta_i, c_i, l_i] in Ps_keep (m, 4, 4, 4).
+    x_s,k = x_k + C_k (x_s,k+1 - x-_k+1), P_s,k = P_k + C_k (P_s,k+1 - P-_k+1) C_k^T,
+    C_k = P_k Phi_k+1^T (P-_k+1)^-1, P-_k+1 = Phi_k+1 P_k Phi_k+1^T + Q, x-_k+1 the EKF's
+    predicted mean Xp. The states outside ``act`` keep their filtered means (zero
+    variance). Outputs the smoothed means Xs (m, NX), variances Vs (m, NX) and, where
+    ``keep[k]``, the covariance block of the states [n_i, Delta_i, c_i, l_i] in Ps_keep
+    (m, 4, 4, 4) (zero for an inactive one).
     """
     m = Xf.shape[0]
+    na = act.shape[0]
+    pos = np.full(NX, -1)
+    for a in range(na):
+        pos[act[a]] = a
     Ps = Pf[m - 1].copy()
-    Pp = np.empty((NX, NX))
-    G = np.empty((NA, NX))
-    B = np.empty((NX, NX))
-    CT = np.empty((NX, NX))
-    L = np.zeros((NX, NX))
-    D = np.empty((NX, NX))
-    E = np.empty((NX, NX))
-    dx = np.empty(NX)
+    Pp = np.empty((na, na))
+    G = np.empty((max(nd, 1), na))
+    B = np.empty((na, na))
+    CT = np.empty((na, na))
+    L = np.zeros((na, na))
+    D = np.empty((na, na))
+    E = np.empty((na, na))
+    dx = np.empty(na)
     for a in range(NX):
         Xs[m - 1, a] = Xf[m - 1, a]
     for k in range(m - 1, -1, -1):
         if k < m - 1:
             Ph = Phis[k + 1]
             Pk = Pf[k]
-            _propagate(Ph, Pk, G, Pp)
-            for a in range(NX):
+            _propagate(Ph, Pk, nd, G, Pp)
+            for a in range(na):
                 # a relative jitter keeps the Cholesky factor of a near-singular P- finite
-                Pp[a, a] += Qd[a] + (1.0 if held[a] else 0.0) + 1e-9 * Pp[a, a]
+                Pp[a, a] += Qd[a] + 1e-9 * Pp[a, a]
             # B = Phi P_k (= (P_k Phi^T)^T); C^T = Pp^-1 B
-            for a in range(NX):
-                for b in range(NX):
-                    if a < NA:
-                        acc = 0.0
-                        for c in range(NX):
-                            acc += Ph[a, c] * Pk[c, b]
-                        B[a, b] = acc
-                    else:
-                        B[a, b] = Pk[a, b]
+            for a in range(na):
+                for b in range(na):
+                    B[a, b] = G[a, b] if a < nd else Pk[a, b]
             _cholesky_solve(Pp, B, L, CT)
-            # x_s,k = x_k + C (x_s,k+1 - Phi x_k)
+            # x_s,k = x_k + C (x_s,k+1 - x-_k+1)
             for a in range(NX):
+                Xs[k, a] = Xf[k, a]
+            for a in range(na):
+                dx[a] = Xs[k + 1, act[a]] - Xp[k + 1, act[a]]
+            for a in range(na):
                 acc = 0.0
-                for c in range(NX):
-                    acc += Ph[a, c] * Xf[k, c]
-                dx[a] = Xs[k + 1, a] - acc
-            for a in range(NX):
-                acc = 0.0
-                for c in range(NX):
+                for c in range(na):
                     acc += CT[c, a] * dx[c]
-                Xs[k, a] = Xf[k, a] + acc
+                Xs[k, act[a]] += acc
             # P_s,k = P_k + C (P_s,k+1 - Pp) C^T
-            for a in range(NX):
-                for b in range(NX):
-                    D[a, b] = Ps[a, b] - Pp[a, b] + (1.0 if (a == b and held[a]) else 0.0)
-            for a in range(NX):
-                for b in range(NX):
+            for a in range(na):
+                for b in range(na):
+                    D[a, b] = Ps[a, b] - Pp[a, b]
+            for a in range(na):
+                for b in range(na):
+                    E[a, b] = 0.0
+                for c in range(na):
+                    q = CT[c, a]
+                    if q != 0.0:
+                        for b in range(na):
+                            E[a, b] += q * D[c, b]
+            for a in range(na):
+                for b in range(a, na):
                     acc = 0.0
-                    for c in range(NX):
-                        acc += CT[c, a] * D[c, b]
-                    E[a, b] = acc
-            for a in range(NX):
-                for b in range(a, NX):
-                    acc = 0.0
-                    for c in range(NX):
+                    for c in range(na):
                         acc += E[a, c] * CT[c, b]
                     Ps[a, b] = Pk[a, b] + acc
                     Ps[b, a] = Ps[a, b]
         for a in range(NX):
-            Vs[k, a] = Ps[a, a]
+            Vs[k, a] = 0.0
+        for a in range(na):
+            Vs[k, act[a]] = Ps[a, a]
         if keep[k]:
             for i in range(4):
                 for a in range(4):
-                    ia = (I_N + i, I_D + i, I_C + i, I_L + i)[a]
+                    pa = pos[(I_N + i, I_D + i, I_C + i, I_L + i)[a]]
                     for b in range(4):
-                        Ps_keep[k, i, a, b] = Ps[ia, (I_N + i, I_D + i, I_C + i, I_L + i)[b]]
+                        pb = pos[(I_N + i, I_D + i, I_C + i, I_L + i)[b]]
+                        Ps_keep[k, i, a, b] = Ps[pa, pb] if pa >= 0 and pb >= 0 else 0.0
 
 
 @njit(cache=True)
@@ -711,15 +730,17 @@ def _make_grid(frame: pd.DataFrame, t: np.ndarray, A_rows: np.ndarray, h: float,
     channel's bin means (at least ``r_min``); channels not ``used`` stay NaN."""
     seg_rows = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
     ts, zs, As, es, ss = [], [], [], [], []
-    for s in np.unique(seg_rows):
-        m = seg_rows == s
+    data = {name: frame[name].to_numpy(dtype=float) for name in (*MEAS, "v", "theta")
+            if name in frame.columns}
+    for s, (a, b) in enumerate(_runs(seg_rows)):
+        m = slice(a, b)
         tt = t[m]
         nb = math.floor((tt[-1] - tt[0]) / h) + 1
         idx = np.minimum(((tt - tt[0]) / h).astype(np.int64), nb - 1)
         z = np.full((nb, 8), np.nan)
         for c, name in enumerate(MEAS):
             if used[c]:
-                z[:, c] = _bin_means(idx, frame[name].to_numpy(dtype=float)[m], nb)[0]
+                z[:, c] = _bin_means(idx, data[name][m], nb)[0]
         # torque inputs: row k's Q_m acts over (t_k, t_k+1]; the transition from bin centre
         # j to j+1 integrates the rows in [c_j, c_j+1), i.e. bins shifted by h/2, so that
         # their mean is the zero-order-hold average
@@ -729,8 +750,8 @@ def _make_grid(frame: pd.DataFrame, t: np.ndarray, A_rows: np.ndarray, h: float,
             A[:, i] = _ffill(_bin_means(idx_in, A_rows[m, i], nb)[0])
         exo = np.empty((nb, 2))
         for c, name in enumerate(("v", "theta")):
-            if name in frame.columns:
-                exo[:, c] = _ffill(_bin_means(idx, frame[name].to_numpy(dtype=float)[m], nb)[0])
+            if name in data:
+                exo[:, c] = _ffill(_bin_means(idx, data[name][m], nb)[0])
             else:
                 exo[:, c] = 0.0
         ts.append(tt[0] + (np.arange(nb) + 0.5) * h)
@@ -822,24 +843,40 @@ class _Model:
     lagged: bool = False
 
 
+def _active(P0: np.ndarray, Qd: np.ndarray, lagged: bool) -> np.ndarray:
+    """Full indices of the states the covariance is kept for: those with a prior variance
+    or process noise, less the lagged thrusts l_i when the reading does not use them (they
+    then feed nothing measured or reported). Sorted: the dynamic ones (< NA) come first."""
+    on = (np.diag(P0) > 0.0) | (Qd > 0.0)
+    on[:8] = True
+    if not lagged:
+        on[I_L:I_L + 4] = False
+    return np.flatnonzero(on)
+
+
 def _forward(grid: _Grid, sl: slice, noise: SmootherNoise, md: _Model,
-             store: bool) -> tuple[np.ndarray, ...]:
+             store: bool) -> tuple[Any, ...]:
+    """Forward EKF over grid slice ``sl``: Xf, Xp, Pf, Phis, NU, S, Qd (on the active states),
+    act, nd (see :func:`ekf_forward`)."""
     z, R = np.ascontiguousarray(grid.z[sl]), np.ascontiguousarray(grid.R[sl])
     m = z.shape[0]
     first = int(np.argmax(np.isfinite(z).any(axis=1)))
     x0, P0 = _initial(z[first], R[first], noise, md.prior, md.TH, md.cov_dH, md.wrench_bias)
-    shape = (m, NX) if store else (1, NX)
-    Xf = np.empty(shape)
-    Pf = np.empty((*shape, NX))
-    Phis = np.empty((*shape, NX))
+    Qd = _qd(noise, md.P, md.TH, md.h)
+    act = _active(P0, Qd, md.lagged)
+    na, nd = act.size, int(np.sum(act < NA))
+    k = m if store else 1
+    Xf, Xp = np.empty((k, NX)), np.empty((k, NX))
+    Pf = np.empty((k, na, na))
+    Phis = np.empty((k, nd, na))
     NU = np.empty((m, 8))
     S = np.empty((m, 8))
-    Qd = _qd(noise, md.P, md.TH, md.h)
-    ekf_forward(x0, P0, z, R, np.ascontiguousarray(grid.A[sl]), md.KS, md.LIM, md.lagged,
-                np.ascontiguousarray(grid.exo[sl]), md.h, md.n_sub, Qd, md.P, md.TH, md.HA,
-                store, Xf, Pf, Phis, NU, S)
-    held = (np.diag(P0) == 0.0) & (Qd == 0.0)
-    return Xf, Pf, Phis, NU, S, Qd, held
+    Qa = np.ascontiguousarray(Qd[act])
+    ekf_forward(x0, np.ascontiguousarray(P0[np.ix_(act, act)]), act, nd, z, R,
+                np.ascontiguousarray(grid.A[sl]), md.KS, md.LIM, md.lagged,
+                np.ascontiguousarray(grid.exo[sl]), md.h, md.n_sub, Qa, md.P, md.TH, md.HA,
+                store, Xf, Xp, Pf, Phis, NU, S)
+    return Xf, Xp, Pf, Phis, NU, S, Qa, act, nd
 
 
 def _channel_loglik(NU: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -849,12 +886,16 @@ def _channel_loglik(NU: np.ndarray, S: np.ndarray) -> np.ndarray:
     return np.nansum(terms, axis=0)
 
 
+def _runs(seg: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) of the runs of equal values of a nondecreasing ``seg``, in order (O(n))."""
+    cut = (np.flatnonzero(np.diff(seg)) + 1).tolist()
+    return list(zip([0, *cut], [*cut, seg.size], strict=True))
+
+
 def _windows(seg: np.ndarray, win: int, overlap: int) -> list[tuple[int, int, int, int]]:
     """(start, stop, keep_from, keep_to) grid-index windows within each segment."""
     out = []
-    for s in np.unique(seg):
-        idx = np.flatnonzero(seg == s)
-        a, b = int(idx[0]), int(idx[-1]) + 1
+    for a, b in _runs(seg):
         start = a
         while True:
             stop = min(b, start + win)
@@ -878,11 +919,12 @@ def _group_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherNo
     verticals that of w and q (:data:`GROUP_CHANNELS`).
     """
     a, b, _, _ = win
-    per: dict[float, np.ndarray] = {}
-    for q in values:
+
+    def loglik_at(q: float) -> np.ndarray:
         trial = SmootherNoise(**{**noise.__dict__, name: (float(q),) * 4})
-        _, _, _, NU, S, _, _ = _forward(grid, slice(a, b), trial, md, False)
-        per[float(q)] = _channel_loglik(NU, S)
+        return _channel_loglik(*_forward(grid, slice(a, b), trial, md, False)[4:6])
+
+    per = dict(zip(map(float, values), _map(loglik_at, list(values)), strict=True))
     best: list[float] = []
     edges: list[bool] = []
     lls: dict[str, dict[float, float]] = {}
@@ -1034,12 +1076,13 @@ def smooth(
     if force_grid:
         # the model-error density of each of (4)'s equations from its own channel
         base = noise.q_force
-        per = {}
-        for k in force_grid:
+
+        def ll_force(k: float) -> np.ndarray:
             trial = SmootherNoise(**{**noise.__dict__,
                                      "q_force": tuple(float(k) * q for q in base)})
-            _, _, _, NU, S, _, _ = _forward(grid, slice(*wins[0][:2]), trial, md, False)
-            per[float(k)] = _channel_loglik(NU, S)
+            return _channel_loglik(*_forward(grid, slice(*wins[0][:2]), trial, md, False)[4:6])
+
+        per = dict(zip(map(float, force_grid), _map(ll_force, list(force_grid)), strict=True))
         qf = list(base)
         for c, name in enumerate(("X", "Z", "M", "N")):
             if used[c]:
@@ -1068,11 +1111,16 @@ def smooth(
     readings = {"instant": md, "lagged": dataclasses.replace(md, lagged=True)}
     if np.any(cov_dH):
         readings["file allocation"] = dataclasses.replace(md, cov_dH=0 * cov_dH)
-    runs = {k: _smooth_windows(grid, wins, noise, r) for k, r in readings.items()}
-    lls = {k: float(np.sum(_channel_loglik(r[3], r[4]))) for k, r in runs.items()}
+    lls = dict(zip(readings, _map(lambda r: _loglik_windows(grid, wins, noise, r),
+                                  list(readings.values())), strict=True))
     top = max(lls.values())
     wts = {k: math.exp(v - top) for k, v in lls.items()}
+    # a reading of negligible weight changes the mean and band by < MIN_WEIGHT x its move:
+    # it is not smoothed
+    wts = {k: w for k, w in wts.items() if w >= MIN_WEIGHT}
     wts = {k: w / sum(wts.values()) for k, w in wts.items()}
+    runs = dict(zip(wts, _map(lambda k: _smooth_windows(grid, wins, noise, readings[k]),
+                              list(wts)), strict=True))
     parts = {k: _deficit(r[0], r[2], TH, readings[k].lagged) for k, r in runs.items()}
     D = sum(w * parts[k][0] for k, w in wts.items())
     F = sum(w * parts[k][1] for k, w in wts.items())
@@ -1091,27 +1139,46 @@ def smooth(
         sF = np.hypot(sF, move)
     m = grid.t.size
     settled = np.ones(m, dtype=bool)
-    for s in np.unique(grid.seg):
-        gm = grid.seg == s
-        settled &= ~(gm & (grid.t < grid.t[gm][0] + skip_s))
-    obs = _verdict(grid, D, sD, F, NUa, Sa, settled, noise, prior, TH, used, edges, issues)
+    for a, b in _runs(grid.seg):
+        settled[a:b] = grid.t[a:b] >= grid.t[a] + skip_s
+    # prior-data conflict: how many prior std the constant unknowns of each thruster's column
+    # (c_i, the estimated entries of dH) sit from the file's values (rms over the log)
+    sd = np.r_[np.full(4, prior.thrust_scale), np.sqrt(np.diag(readings[best].cov_dH))]
+    conflict = []
+    sel = settled if settled.any() else np.ones(m, dtype=bool)
+    for i in range(4):
+        js = [(I_C + i, sd[i])] + [(I_H + 4 * a + i, sd[4 + 4 * a + i]) for a in range(4)]
+        z = {j: float(np.sqrt(np.mean(Xs[sel, j] ** 2))) / s for j, s in js if s > 0.0}
+        conflict.append(max(z.items(), key=lambda kv: kv[1]) if z else (I_C + i, 0.0))
+    # the thrusters of a group share the vehicle channels that split their thrust: a conflict
+    # in one column leaves the other's share unexplained too
+    conflict = [max((conflict[k] for k in range(4) if GROUP_OF[k] == GROUP_OF[i]),
+                    key=lambda jk: jk[1]) for i in range(4)]
+    obs = _verdict(grid, D, sD, F, NUa, Sa, settled, noise, prior, TH, used, edges, issues,
+                   conflict)
+    g = F + D  # C_n n|n| (eq. 38)
     for i in range(4):
         sD[:, i] *= obs.band_inflation[i]
         sF[:, i] *= obs.band_inflation[i]
-        if any(i + 1 in iss.thrusters for iss in issues):
-            # a channel that cannot be right: never a confident number
-            sD[:, i] = np.maximum(sD[:, i], np.abs(D[:, i]) + obs.prior_std_N[i])
-            sF[:, i] = np.maximum(sF[:, i], np.abs(D[:, i]) + obs.prior_std_N[i])
+        if not obs.trusted[i]:
+            # not identified: report the prior's mean (no deficit, F = C_n n|n|) with a band
+            # that covers the prior std of c_i g + Delta_i and the data's reading, |D| + band
+            pr = np.hypot(prior.thrust_scale * g[:, i], math.sqrt(noise.q_loss[i]
+                                                                   * TH[TAU, i] / 2.0))
+            sD[:, i] = np.maximum(pr, np.abs(D[:, i]) + sD[:, i])
+            sF[:, i] = np.maximum(pr, np.abs(D[:, i]) + sF[:, i])
+            D[:, i] = 0.0
+            F[:, i] = g[:, i]
 
     # back onto the log's rows: linear interpolation within each segment
-    seg_rows = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
+    spans = list(zip(_runs(np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])),
+                     _runs(grid.seg), strict=True))
     cols: dict[str, np.ndarray] = {"t": t}
 
     def rows(y: np.ndarray) -> np.ndarray:
-        out = np.full(t.size, np.nan)
-        for s in np.unique(seg_rows):
-            rm, gm = seg_rows == s, grid.seg == s
-            out[rm] = np.interp(t[rm], grid.t[gm], y[gm])
+        out = np.empty(t.size)
+        for (a, b), (ga, gb) in spans:
+            out[a:b] = np.interp(t[a:b], grid.t[ga:gb], y[ga:gb])
         return out
 
     for i in range(4):
@@ -1144,6 +1211,26 @@ def smooth(
                           parameters=parameters, warnings=warnings, settings=settings)
 
 
+def _map(fn: Any, items: list[Any]) -> list[Any]:
+    """``[fn(x) for x in items]`` on up to cpu_count threads (the compiled passes release
+    the GIL)."""
+    workers = min(len(items), os.cpu_count() or 1)
+    if workers <= 1:
+        return [fn(x) for x in items]
+    with ThreadPoolExecutor(workers) as pool:
+        return list(pool.map(fn, items))
+
+
+def _loglik_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
+                    md: _Model) -> float:
+    """Innovation log-likelihood of a reading over the kept part of every window."""
+    total = 0.0
+    for a, b, ka, kb in wins:
+        NU, S = _forward(grid, slice(a, b), noise, md, False)[4:6]
+        total += float(np.sum(_channel_loglik(NU[ka - a:kb - a], S[ka - a:kb - a])))
+    return total
+
+
 def _smooth_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
                     md: _Model) -> tuple[np.ndarray, ...]:
     """Forward EKF + RTS over each window; smoothed means Xs (m, NX), variances Vs, the
@@ -1155,13 +1242,13 @@ def _smooth_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: S
     NUa = np.full((m, 8), np.nan)
     Sa = np.full((m, 8), np.nan)
     for a, b, ka, kb in wins:
-        Xf, Pf, Phis, NU, S, Qd, held = _forward(grid, slice(a, b), noise, md, True)
+        Xf, Xp, Pf, Phis, NU, S, Qd, act, nd = _forward(grid, slice(a, b), noise, md, True)
         xs = np.empty_like(Xf)
         vs = np.empty_like(Xf)
         pk = np.zeros((b - a, 4, 4, 4))
         keep = np.zeros(b - a, dtype=np.bool_)
         keep[ka - a:kb - a] = True
-        rts_backward(Xf, Pf, Phis, Qd, held, xs, vs, pk, keep)
+        rts_backward(Xf, Xp, Pf, Phis, Qd, act, nd, xs, vs, pk, keep)
         Xs[ka:kb], Vs[ka:kb], Pk[ka:kb] = xs[ka - a:kb - a], vs[ka - a:kb - a], pk[ka - a:kb - a]
         NUa[ka:kb], Sa[ka:kb] = NU[ka - a:kb - a], S[ka - a:kb - a]
     return Xs, Vs, Pk, NUa, Sa
@@ -1197,17 +1284,24 @@ def _deficit(Xs: np.ndarray, Pk: np.ndarray, TH: np.ndarray,
 def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.ndarray,
              S: np.ndarray, settled: np.ndarray, noise: SmootherNoise, prior: SmootherPrior,
              TH: np.ndarray, used: list[bool], edges: list[bool],
-             issues: list[InputIssue]) -> Observability:
+             issues: list[InputIssue], conflict: list[tuple[int, float]]) -> Observability:
     """Per-thruster verdict: trusted only when every test passes (docs/replay.md).
 
     - inputs: no channel of the thruster (or of the vehicle) fails :func:`check_inputs`;
+    - prior consistency: no c_k nor estimated entry of column k of dH, k in its group
+      (mains or verticals, which share the channels that split their thrust), lies more
+      than :data:`PRIOR_CONFLICT` prior std from the file's value (``conflict``: the worst
+      (state index, distance) per thruster); the linearized band cannot hold a bilinear
+      model pulled that far (c_i and a column's scale trade against each other);
     - likelihood: neither its q_Delta nor its shaft's q_torque lies on a grid edge;
     - consistency: on each channel that sees it (mains u, r, n_i; verticals w, q, n_i) the
       mean normalized innovation squared NIS = mean(nu^2 / s) is at most :data:`NIS_MAX`;
-    - resolution: the band's rms is at most half the estimate's rms (resolved from zero, so
-      its error is below the truth's size), the estimate's rms at least MIN_TRUSTED_N, the
-      band below 0.8 x the prior std sqrt((sigma_c rms(C_n n|n|))^2 + q_Delta tau / 2) (the
-      data made it narrow) and at most RESOLUTION x the rms thrust.
+    - resolution: the estimate's rms is at least :data:`SIGNAL_TO_BAND` x the band's rms
+      (resolved from zero, so its error is well below the truth's size), the band below
+      0.8 x the prior std sqrt((sigma_c rms(C_n n|n|))^2 + q_Delta tau / 2) (the data made
+      it narrow) and at most RESOLUTION x the rms thrust.
+
+    A thruster not trusted reports the prior's mean (no deficit) in ``smooth``.
 
     A failed NIS widens the band by sqrt(NIS), a grid edge by :data:`EDGE_INFLATION`.
     """
@@ -1233,15 +1327,20 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
         s_n = TH[K_2, i] / (TH[K_SPEED, i] + TWO_PI * TH[K_N, i])
         resol = float(sig_n[i]) / math.sqrt(max(1.0, 10.0 * rate)) / s_n if s_n else math.inf
         reasons = [str(iss) for iss in issues if i + 1 in iss.thrusters]
+        j, k = conflict[i]
+        if not k <= PRIOR_CONFLICT:
+            col = (j - I_C + 1) if j < I_H else (j - I_H) % 4 + 1
+            name = f"c_{col}" if j < I_H else f"dH_{'XZMN'[(j - I_H) // 4]}{col}"
+            reasons.append(f"{name} lies {k:.3g} prior std from the file (> {PRIOR_CONFLICT:g}):"
+                           " the data contradict the model's priors")
         if edges[i]:
             reasons.append("a likelihood optimum (q_Delta or q_torque) lies on its grid's edge:"
                            " the noise model does not fit")
         if not math.isfinite(nis) or nis > NIS_MAX:
             reasons.append(f"innovations inconsistent (NIS {nis:.3g} > {NIS_MAX:g})")
-        if not po <= 0.5 * rms:
-            reasons.append(f"not resolved from zero (std {po:.3g} N vs estimate rms {rms:.3g} N)")
-        elif not rms >= MIN_TRUSTED_N:
-            reasons.append(f"below the {MIN_TRUSTED_N:g} N resolved (estimate rms {rms:.3g} N)")
+        if not SIGNAL_TO_BAND * po <= rms:
+            reasons.append(f"not resolved from zero (std {po:.3g} N vs estimate rms {rms:.3g} N,"
+                           f" needs {SIGNAL_TO_BAND:g} x)")
         if not po < 0.8 * pr:
             reasons.append(f"the data barely narrow the prior (std {po:.3g} N, prior {pr:.3g} N)")
         thrust_rms = float(np.sqrt(np.mean(g**2))) if g.size else math.nan
