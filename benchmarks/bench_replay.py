@@ -4,7 +4,8 @@ Script, not a test: ``python benchmarks/bench_replay.py [--hours H]``. A simulat
 log (field test 1, 600 s) is tiled to the requested length (default 1 h) and replayed:
 
 - observers: the compiled loop, all TD (29)-(32) and gain (43) observers together;
-- smoother: forward EKF + filterpy RTS on the 0.1 s grid, samples of the 100 Hz log per s;
+- smoother: the whole `smooth` (likelihood search, forward EKF + compiled RTS per reading)
+  on the 0.1 s grid, samples of the 100 Hz log per s;
 - baseline: the same observer loop with numba's JIT disabled (NUMBA_DISABLE_JIT=1 in a
   subprocess), i.e. the same equations as a plain Python loop, on a short slice.
 
@@ -90,7 +91,7 @@ def main() -> None:
     sm_rate = n / t_sm
     print(f"smoother: {n} samples in {t_sm:.2f} s = {sm_rate:,.0f} samples/s "
           f"({sm.settings['windows']} windows, grid {sm.settings['h_s']} s, "
-          f"likelihood search over {len(sm.log_likelihood)} q_loss values)")
+          f"{len(sm.log_likelihood)} likelihood grids, readings {sm.settings['readings']})")
     base = _baseline(args.baseline_samples)
     print(f"baseline: plain Python loop (NUMBA_DISABLE_JIT=1), {args.baseline_samples} "
           f"samples: {base:,.0f} samples/s; compiled speed-up {obs_rate / base:,.0f}x")

@@ -1,13 +1,14 @@
 """Robustness of the loss estimates on fresh harness draws (docs/replay.md, 'Measured').
 
-Script, not a test: ``python benchmarks/bench_robustness.py [--draws 20] [--seed 1100]
-[--duration 600]``. Each draw (:mod:`auvlog.harness`: a vehicle whose C_n, K_1, K_2 differ
-+-30 % from the file, misalignment +-4 deg / 5 cm, an ESC with a torque limit, a 5-20 Hz
-CSV or MCAP logger, a 1 m/s or 0.5 m/s mission) is flown, written, ingested, and replayed
-with the vehicle file the team has (``draw.known``): the designed gain observers (43) and
-the smoother. Development used seeds 0-15 at 200 s; seeds 1000-1019 were the first judging
-set and led to one change of the verdict (the 0.05 N floor, docs/replay.md), so the default
-set is 1100-1119, flown only after that. Nothing is tuned here.
+Script, not a test: ``python benchmarks/bench_robustness.py [--draws 20] [--seed 1200]
+[--duration 600] [--jobs 1]``. Each draw (:mod:`auvlog.harness`: a vehicle whose C_n, K_1,
+K_2 differ +-30 % from the file, misalignment +-4 deg / 5 cm, an ESC with a torque limit, a
+5-20 Hz CSV or MCAP logger, a 1 m/s or 0.5 m/s mission) is flown, written, ingested, and
+replayed with the vehicle file the team has (``draw.known``): the designed gain observers
+(43) and the smoother; ``--jobs`` draws at a time in separate processes. Development used
+seeds 0-15 at 200 s and the earlier judging sets 1000-1019 and 1100-1119 (their shortfalls
+led to the signal-to-band and prior-conflict rules of the verdict), so the default set is
+1200-1219 (and 1300-1319 the second), flown only after those changes. Nothing is tuned here.
 
 Truth of the loss estimand (:func:`auvlog.observers.inputs.loss_truth`): the deficit
 D_i = C_n,file n_true|n_true| - F_i of delivered thrust against the vehicle file's C_n (what
@@ -25,7 +26,8 @@ thrusters> smoother_vs_gain_p90=<p90 of vs_gain> band_coverage_trusted=<cover po
 the rows of every trusted thruster (nan if none)> false_trust=<number of trusted thrusters
 with rmse_s > rms> trusted=<trusted thrusters>/<all>``. Above it: one line per draw and
 thruster, then the shortfalls against the targets (rmse_s <= 0.5 rmse_g and rmse_s <= rms
-on every draw; mains at 1 m/s rmse_s <= 0.5 rms), each with its numbers. For reference each
+on every draw; mains at 1 m/s rmse_s <= 0.5 rms), each with its numbers and verdict (a
+thruster not identified reports the prior, 0, so it scores rmse_s = rms). For reference each
 line also gives the RMSE against the simulator's physical loss ``loss_true_i`` (which a
 C_n error of the file makes a different quantity) and of F_smooth_i against F_i.
 """
@@ -36,6 +38,7 @@ import argparse
 import math
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -60,13 +63,8 @@ def _row(frame, res, D: np.ndarray, i: int, ok: np.ndarray) -> dict[str, float]:
     }
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--draws", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=1100)
-    ap.add_argument("--duration", type=float, default=600.0, help="s per mission")
-    args = ap.parse_args()
-
+def _fly(seed: int, duration: float) -> tuple[str, list[dict[str, float]], list[str]]:
+    """One draw: flown, written, ingested, replayed; its printed lines, rows and shortfalls."""
     from auvlog.harness import Ranges, draw, run_draw
     from auvlog.observers.inputs import loss_truth
     from auvlog.replay import replay
@@ -74,50 +72,69 @@ def main() -> None:
     rows: list[dict[str, float]] = []
     short: list[str] = []
     with tempfile.TemporaryDirectory() as tmp:
-        for seed in range(args.seed, args.seed + args.draws):
-            t0 = time.perf_counter()
-            log = run_draw(draw(seed, Ranges(duration_s=args.duration)), Path(tmp) / str(seed))
-            d = log.draw
-            frame = log.frame.copy()
-            t = frame["t"].to_numpy(dtype=float)
-            for c in ("loss_true", "F", "n_true"):
-                for i in range(1, 5):
-                    frame[f"{c}_{i}"] = log.truth_at(t, f"{c}_{i}")
-            t1 = time.perf_counter()
-            res = replay(frame, d.known, only="gain", smoother=True)
-            el = time.perf_counter() - t1
-            seg = res.frame["segment"].to_numpy()
-            ok = seg >= 0
-            for s in np.unique(seg[ok]):
-                ok &= ~((seg == s) & (t < t[seg == s][0] + 10.0))
-            speed = float(d.mission.setpoints["u_d"].value)
-            lg = d.logger
-            print(f"draw {seed}: u_d {speed:g} m/s, {lg.rate_hz:g} Hz {lg.format}, attempt "
-                  f"{d.attempt}, fly {t1 - t0:.0f} s, replay+smoother {el:.1f} s; C_n/file "
-                  + " ".join(f"{p / k:.2f}" for p, k in zip(d.plant.thrusters.C_n,
-                                                            d.known.thrusters.C_n, strict=True)))
+        t0 = time.perf_counter()
+        log = run_draw(draw(seed, Ranges(duration_s=duration)), Path(tmp) / str(seed))
+        frame = log.frame.copy()
+        t = frame["t"].to_numpy(dtype=float)
+        for c in ("loss_true", "F", "n_true"):
             for i in range(1, 5):
-                r = _row(frame, res, loss_truth(frame, d.known, i)[0], i, ok)
-                r.update(seed=seed, thruster=i, speed=speed)
-                rows.append(r)
-                o = res.smoother.observability
-                print(f"  T{i} {'trusted' if r['trusted'] else 'not identified':<14} "
-                      f"rms {r['rms']:.3f} smoother {r['rmse_s']:.3f} gain {r['rmse_g']:.3g} "
-                      f"nrmse {r['rmse_s'] / r['rms']:.2f} cover {r['cover_n'] / r['n']:.2f} "
-                      f"| vs loss_true {r['rmse_loss_true']:.3f} (rms {r['rms_loss_true']:.3f}) "
-                      f"F {r['rmse_F']:.3f} N" + ("" if r["trusted"] else
-                                                   f" | {'; '.join(o.reasons[i - 1])[:110]}"))
-                tag = f"draw {seed} T{i}"
-                if r["rmse_s"] > 0.5 * r["rmse_g"]:
-                    short.append(f"{tag}: smoother {r['rmse_s']:.3f} N > 0.5 x gain "
-                                 f"{r['rmse_g']:.3f} N")
-                if r["rmse_s"] > r["rms"]:
-                    verdict = "trusted" if r["trusted"] else "flagged not identified"
-                    short.append(f"{tag}: smoother {r['rmse_s']:.3f} N > zero estimate "
-                                 f"{r['rms']:.3f} N ({verdict})")
-                if speed >= 1.0 and i <= 2 and r["rmse_s"] > 0.5 * r["rms"]:
-                    short.append(f"{tag} (main, 1 m/s): smoother {r['rmse_s']:.3f} N > 0.5 x "
-                                 f"truth rms {r['rms']:.3f} N")
+                frame[f"{c}_{i}"] = log.truth_at(t, f"{c}_{i}")
+    d = log.draw
+    t1 = time.perf_counter()
+    res = replay(frame, d.known, only="gain", smoother=True)
+    el = time.perf_counter() - t1
+    seg = res.frame["segment"].to_numpy()
+    ok = seg >= 0
+    for s in np.unique(seg[ok]):
+        ok &= ~((seg == s) & (t < t[seg == s][0] + 10.0))
+    speed = float(d.mission.setpoints["u_d"].value)
+    lg = d.logger
+    lines = [f"draw {seed}: u_d {speed:g} m/s, {lg.rate_hz:g} Hz {lg.format}, attempt "
+             f"{d.attempt}, fly {t1 - t0:.0f} s, replay+smoother {el:.1f} s; C_n/file "
+             + " ".join(f"{p / k:.2f}" for p, k in zip(d.plant.thrusters.C_n,
+                                                       d.known.thrusters.C_n, strict=True))]
+    o = res.smoother.observability
+    for i in range(1, 5):
+        r = _row(frame, res, loss_truth(frame, d.known, i)[0], i, ok)
+        r.update(seed=seed, thruster=i, speed=speed)
+        rows.append(r)
+        lines.append(f"  T{i} {'trusted' if r['trusted'] else 'not identified':<14} "
+                     f"rms {r['rms']:.3f} smoother {r['rmse_s']:.3f} gain {r['rmse_g']:.3g} "
+                     f"nrmse {r['rmse_s'] / r['rms']:.2f} cover {r['cover_n'] / r['n']:.2f} "
+                     f"| vs loss_true {r['rmse_loss_true']:.3f} (rms {r['rms_loss_true']:.3f}) "
+                     f"F {r['rmse_F']:.3f} N" + ("" if r["trusted"] else
+                                                  f" | {'; '.join(o.reasons[i - 1])[:110]}"))
+        tag = f"draw {seed} T{i}"
+        if r["rmse_s"] > 0.5 * r["rmse_g"]:
+            short.append(f"{tag}: smoother {r['rmse_s']:.3f} N > 0.5 x gain "
+                         f"{r['rmse_g']:.3f} N")
+        if r["rmse_s"] > r["rms"]:
+            verdict = "trusted" if r["trusted"] else "flagged not identified"
+            short.append(f"{tag}: smoother {r['rmse_s']:.3f} N > zero estimate "
+                         f"{r['rms']:.3f} N ({verdict})")
+        if speed >= 1.0 and i <= 2 and r["rmse_s"] > 0.5 * r["rms"]:
+            verdict = "trusted" if r["trusted"] else "flagged not identified"
+            short.append(f"{tag} (main, 1 m/s): smoother {r['rmse_s']:.3f} N > 0.5 x "
+                         f"truth rms {r['rms']:.3f} N ({verdict})")
+    return "\n".join(lines), rows, short
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--draws", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=1200)
+    ap.add_argument("--duration", type=float, default=600.0, help="s per mission")
+    ap.add_argument("--jobs", type=int, default=1, help="draws flown in parallel processes")
+    args = ap.parse_args()
+
+    rows: list[dict[str, float]] = []
+    short: list[str] = []
+    seeds = range(args.seed, args.seed + args.draws)
+    with ProcessPoolExecutor(max(1, args.jobs)) as pool:
+        for text, r, s in pool.map(_fly, seeds, [args.duration] * args.draws):
+            print(text, flush=True)
+            rows += r
+            short += s
     nrmse = np.array([r["rmse_s"] / r["rms"] for r in rows])
     vs_gain = np.array([r["rmse_s"] / r["rmse_g"] for r in rows])
     tr = [r for r in rows if r["trusted"]]
