@@ -176,6 +176,28 @@ def test_shaft_alone_cannot_see_the_loss(ft, vehicle):
                 > 1.5 * both.observability.posterior_std_N[i]), i
 
 
+def test_prior_conflict_is_untrusted(vehicle):
+    """Main 1 is 25 % weaker than the file (a deficit of ~3 N): with the default 0.2 prior of
+    c_i it is resolved and trusted; under a 0.02 prior the data pull c_1 many prior std
+    from the file, a prior-data conflict: both mains (which share the channels that split
+    their thrust) are not identified and report the prior, 0, with a band that covers the
+    deficit."""
+    cn = list(vehicle.thrusters.C_n)
+    cn[0] *= 0.75
+    log = simulate("scenarios/field-test-1.toml", duration_s=90.0, noise=True, seed=5601,
+                   plant=vehicle.with_values(thrusters={"C_n": tuple(cn)})).frame
+    assert smooth(log, vehicle).observability.trusted[0]
+    sm = smooth(log, vehicle, prior=SmootherPrior(thrust_scale=0.02))
+    o = sm.observability
+    assert not o.trusted[0] and not o.trusted[1]
+    assert all(any("c_1 lies" in r for r in o.reasons[i]) for i in (0, 1))
+    assert (sm.frame["loss_smooth_1"] == 0.0).all()
+    # its band covers the deficit C_n,file n|n| - F_1 (F_smooth_1 is C_n,file n|n| here)
+    ok = (log["t"] > 10.0).to_numpy()
+    deficit = (sm.frame["F_smooth_1"] - log["F_1"]).to_numpy()[ok]
+    assert np.mean(np.abs(deficit) <= 2.0 * sm.frame["loss_smooth_std_1"].to_numpy()[ok]) >= 0.8
+
+
 def test_grid_edge_is_untrusted_and_widened(ft, vehicle):
     """A likelihood optimum on the top edge of its grid (here a loss-noise grid that stops at
     1e-6 N^2/s) means the noise model does not fit: untrusted, band x 2."""

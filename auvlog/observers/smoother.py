@@ -46,7 +46,9 @@ shaft-only filter's innovations; the model error of each equation of (4), the lo
 q_Delta and the walk of c_i by maximum likelihood of the full filter's innovations (the
 mains from the u and r channels, the verticals from w and q). The readings (instantaneous,
 lagged, the file's allocation exact) are averaged by their marginal likelihoods, and each
-thruster gets a verdict (inputs, grid edges, NIS, resolution) before it is trusted.
+thruster gets a verdict (inputs, prior-data conflict, grid edges, NIS, signal to band)
+before it is trusted; one not trusted reports the prior (no deficit) with a covering band.
+The covariance is kept for the active states only (prior variance or noise; docs/replay.md).
 """
 
 from __future__ import annotations
@@ -1119,21 +1121,23 @@ def smooth(
     # it is not smoothed
     wts = {k: w for k, w in wts.items() if w >= MIN_WEIGHT}
     wts = {k: w / sum(wts.values()) for k, w in wts.items()}
-    runs = dict(zip(wts, _map(lambda k: _smooth_windows(grid, wins, noise, readings[k]),
-                              list(wts)), strict=True))
+    best = max(wts, key=wts.get)
+    models = {k: readings[k] for k in wts}
+    if np.any(cov_dH):
+        # sensitivity to the heave and pitch rows of dH, held at the file's values above (on
+        # development logs their estimate absorbed the verticals' loss dynamics): the best
+        # reading estimating them too; the move enters the band
+        models["sensitivity"] = dataclasses.replace(readings[best], cov_dH=cov_dH)
+    runs = dict(zip(models, _map(lambda r: _smooth_windows(grid, wins, noise, r),
+                                 list(models.values())), strict=True))
+    r2 = runs.pop("sensitivity", None)
     parts = {k: _deficit(r[0], r[2], TH, readings[k].lagged) for k, r in runs.items()}
     D = sum(w * parts[k][0] for k, w in wts.items())
     F = sum(w * parts[k][1] for k, w in wts.items())
     sD = np.sqrt(sum(w * (parts[k][2] ** 2 + (parts[k][0] - D) ** 2) for k, w in wts.items()))
     sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items()))
-    best = max(wts, key=wts.get)
     Xs, Vs, _, NUa, Sa = runs[best]
-    if np.any(cov_dH):
-        # sensitivity to the heave and pitch rows of dH, held at the file's values above (on
-        # development logs their estimate absorbed the verticals' loss dynamics): the best
-        # reading estimating them too; the move enters the band
-        r2 = _smooth_windows(grid, wins, noise,
-                             dataclasses.replace(readings[best], cov_dH=cov_dH))
+    if r2 is not None:
         move = np.abs(parts[best][0] - _deficit(r2[0], r2[2], TH, readings[best].lagged)[0])
         sD = np.hypot(sD, move)
         sF = np.hypot(sF, move)
