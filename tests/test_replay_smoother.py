@@ -176,6 +176,28 @@ def test_shaft_alone_cannot_see_the_loss(ft, vehicle):
                 > 1.5 * both.observability.posterior_std_N[i]), i
 
 
+def test_prior_conflict_is_untrusted(vehicle):
+    """Main 1 is 25 % weaker than the file (a deficit of ~3 N): with the default 0.2 prior of
+    c_i it is resolved and trusted; under a 0.02 prior the data pull c_1 many prior std
+    from the file, a prior-data conflict: both mains (which share the channels that split
+    their thrust) are not identified and report the prior, 0, with a band that covers the
+    deficit."""
+    cn = list(vehicle.thrusters.C_n)
+    cn[0] *= 0.75
+    log = simulate("scenarios/field-test-1.toml", duration_s=90.0, noise=True, seed=5601,
+                   plant=vehicle.with_values(thrusters={"C_n": tuple(cn)})).frame
+    assert smooth(log, vehicle).observability.trusted[0]
+    sm = smooth(log, vehicle, prior=SmootherPrior(thrust_scale=0.02))
+    o = sm.observability
+    assert not o.trusted[0] and not o.trusted[1]
+    assert all(any("c_1 lies" in r for r in o.reasons[i]) for i in (0, 1))
+    assert (sm.frame["loss_smooth_1"] == 0.0).all()
+    # its band covers the deficit C_n,file n|n| - F_1 (F_smooth_1 is C_n,file n|n| here)
+    ok = (log["t"] > 10.0).to_numpy()
+    deficit = (sm.frame["F_smooth_1"] - log["F_1"]).to_numpy()[ok]
+    assert np.mean(np.abs(deficit) <= 2.0 * sm.frame["loss_smooth_std_1"].to_numpy()[ok]) >= 0.8
+
+
 def test_grid_edge_is_untrusted_and_widened(ft, vehicle):
     """A likelihood optimum on the top edge of its grid (here a loss-noise grid that stops at
     1e-6 N^2/s) means the noise model does not fit: untrusted, band x 2."""
@@ -221,7 +243,8 @@ def short_log():
 ])
 def test_channels_that_cannot_be_right(short_log, vehicle, channel, spoil, words):
     """A stuck, reversed or mis-scaled rpm channel, a dead voltage: reported with the channel
-    and the thruster, the thruster untrusted, its band never a confident number."""
+    and the thruster, the thruster untrusted: its estimate the prior's (no deficit, F_smooth
+    the file's C_n n|n|) with a band at least the prior's 0.2 x the thrust."""
     assert check_inputs(short_log, vehicle) == []
     bad = short_log.assign(**{channel: spoil(short_log[channel])})
     issues = check_inputs(bad, vehicle)
@@ -235,7 +258,9 @@ def test_channels_that_cannot_be_right(short_log, vehicle, channel, spoil, words
     assert not sm.observability.trusted[i - 1]
     est = sm.frame[f"loss_smooth_{i}"].to_numpy()
     std = sm.frame[f"loss_smooth_std_{i}"].to_numpy()
-    assert np.all(std >= np.abs(est))
+    assert np.all(est == 0.0)
+    assert np.all(std >= 0.2 * np.abs(sm.frame[f"F_smooth_{i}"].to_numpy()) - 1e-12)
+    assert np.all(std > 0.0)
 
 
 # ----------------------------------------------------------------------------- equations
@@ -255,17 +280,27 @@ def test_compiled_rts_matches_filterpy(short_log, vehicle):
     prior = SmootherPrior()
     md = _Model(arrays.P, arrays.TH, arrays.HD, KS, LIM, allocation_prior(vehicle, prior),
                 prior, False, 0.1, 4)
-    Xf, Pf, Phis, _, _, Qd, held = _forward(grid, slice(0, grid.t.size), SmootherNoise(),
-                                            md, True)
-    m = Xf.shape[0]
+    Xf, Xp, Pf, Phis, _, _, Qd, act, nd = _forward(grid, slice(0, grid.t.size),
+                                                   SmootherNoise(), md, True)
+    m, na = Xf.shape[0], act.size
+    assert 20 < na < NX  # held and unused states are left out of the covariance
     Xs, Vs, keep = np.empty_like(Xf), np.empty_like(Xf), np.ones(m, dtype=np.bool_)
     Pk = np.zeros((m, 4, 4, 4))
-    rts_backward(Xf, Pf.copy(), Phis, Qd, held, Xs, Vs, Pk, keep)
-    Qs = np.zeros((m, NX, NX))
-    Qs[:, np.arange(NX), np.arange(NX)] = Qd + held
-    xs, Ps, _, _ = KalmanFilter(dim_x=NX, dim_z=8).rts_smoother(Xf, Pf, Phis, Qs)
-    np.testing.assert_allclose(Xs, xs, rtol=1e-5, atol=1e-6)  # P- carries a 1e-9 jitter
-    np.testing.assert_allclose(Vs, np.diagonal(Ps, axis1=1, axis2=2), rtol=1e-5, atol=1e-10)
+    rts_backward(Xf, Xp, Pf.copy(), Phis, Qd, act, nd, Xs, Vs, Pk, keep)
+    # filterpy on the active states plus a constant 1 that carries the EKF's affine part
+    F = np.tile(np.eye(na + 1), (m, 1, 1))
+    F[:, :nd, :na] = Phis
+    for j in range(1, m):
+        F[j, :na, na] = Xp[j, act] - F[j, :na, :na] @ Xf[j - 1, act]
+    Qs = np.zeros((m, na + 1, na + 1))
+    Qs[:, np.arange(na + 1), np.arange(na + 1)] = np.r_[Qd, 1.0]
+    xa = np.c_[Xf[:, act], np.ones(m)]
+    Pa = np.zeros((m, na + 1, na + 1))
+    Pa[:, :na, :na] = Pf
+    xs, Ps, _, _ = KalmanFilter(dim_x=na + 1, dim_z=8).rts_smoother(xa, Pa, F, Qs)
+    np.testing.assert_allclose(Xs[:, act], xs[:, :na], rtol=1e-5, atol=1e-6)  # 1e-9 jitter
+    np.testing.assert_allclose(Vs[:, act], np.diagonal(Ps, axis1=1, axis2=2)[:, :na],
+                               rtol=1e-5, atol=1e-10)
 
 
 def test_esc_constants_drive_the_motor_law(short_log, vehicle):
