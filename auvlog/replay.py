@@ -41,8 +41,10 @@ import pandas as pd
 from numba import njit
 
 from auvlog.errors import LogFormatError, MissingChannelError, OptionError
+from auvlog.model.dynamics import free_accel
 from auvlog.model.params import C_N, D_PROP, K_Q, K_T, MOTOR_LAW, pack
-from auvlog.observers.gain import gain_gains, gain_observer_step
+from auvlog.model.thruster import motor_torque
+from auvlog.observers.gain import gain_gains, gain_observer_advance
 from auvlog.observers.inputs import (
     Q_M_MOTOR_LAW,
     InputIssue,
@@ -53,7 +55,7 @@ from auvlog.observers.inputs import (
     missing,
     motor_torque_rows,
 )
-from auvlog.observers.td import TD_STATE, td_gains, td_observer_step
+from auvlog.observers.td import TD_STATE, substeps, td_gains, td_observer_advance
 from auvlog.validate import Check
 from auvlog.vehicle import Esc, Vehicle
 
@@ -61,7 +63,6 @@ TWO_PI = 2.0 * math.pi
 T4 = (1, 2, 3, 4)
 TD_NEEDS = ("t", "u", "v", "w", "q", "r", "theta", "psi", "X", "Z", "M", "N")
 """Channels the TD observers (29)-(32) read."""
-MEASURED = ("u", "v", "w", "q", "r", "x", "y", "z", "theta", "psi")
 
 UNITS: dict[str, str] = {
     "t": "s",
@@ -108,63 +109,83 @@ class ReplayResult:
 
 
 # ----------------------------------------------------------------------------- kernel
-@njit(cache=True, nogil=True)
-def replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, max_gap, h_max,
-                P, Pg, TH, G, K, xo_out, xg_out, seg, esc_on_state=False):
+@njit(cache=True, nogil=True, error_model="numpy")
+def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH, G, K,
+                out, rows_td, rows_g, seg, esc_on_state):
     """Compiled loop over samples; the observers are those of the simulator.
 
-    t (n,) s; Y (n, 10) measured [u, v, w, q, r, x, y, z, theta, psi]; Tc (n, 5) commanded
-    [X, 0, Z, M, N]; Tpd (n, 4) the gain kernel's thrust input (N); Nm (n, 4) shaft
-    speeds (rev/s); ok_td / ok_g (n,) usable rows; ``Pg`` the parameter array the gain
-    kernel reads (its motor-law flag may differ from ``P``). Outputs: xo_out (n, 10),
-    xg_out (n, 8) (NaN where not run), seg (n,) segment id (-1 unused). Returns the
-    number of segments.
+    t (n,) s; ``Y`` the 7 measured columns (u, v, w, q, r, theta, psi), ``Tc`` the 4
+    commanded (X, Z, M, N), ``Tpd`` the 4 gain-kernel thrust inputs (N), ``Nm`` the 4 shaft
+    speeds (rev/s): tuples of (n,) columns, read in place; ``ok`` (n,) usable rows; ``Pg``
+    the parameter array the gain kernel reads (its motor-law flag may differ from ``P``).
+    Writes entry j of the TD state (29)-(32) into row ``rows_td[j]`` of ``out`` (m, n) and
+    entry j of the gain state (43) into row ``rows_g[j]`` (-1: not written; NaN in unusable
+    rows), the segment id into seg (n,) (-1 unused). Each interval is
+    :func:`~auvlog.observers.td.td_observer_step` /
+    :func:`~auvlog.observers.gain.gain_observer_step` with the held inputs copied into
+    fixed buffers (no array view per sample), the nominal terms (12) once per interval.
+    Returns the number of segments.
     """
     n = t.shape[0]
     xo = np.zeros(10)
     xg = np.zeros(8)
-    work_td = np.empty((6, 10))
-    work_g = np.empty((6, 8))
+    y = np.zeros(10)  # [u, v, w, q, r, x, y, z, theta, psi]; x, y, z unused
+    T = np.zeros(5)  # [X, 0, Z, M, N]
+    f = np.zeros(5)
+    k1, k2, k3, k4, tmp = np.empty(10), np.empty(10), np.empty(10), np.empty(10), np.empty(10)
+    g1, g2, g3, g4, gt = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
+    tpd, n0, n1, Q = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    u, v, w, q, r, th, ps = Y
+    X, Z, M, N = Tc
+    T1, T2, T3, T4 = Tpd
+    N1, N2, N3, N4 = Nm
     last = -1
     s = -1
     for k in range(n):
-        usable = (ok_td[k] or not run_td) and (ok_g[k] or not run_g)
-        if not usable:
+        if not ok[k]:
             seg[k] = -1
             for j in range(10):
-                xo_out[k, j] = math.nan
+                if rows_td[j] >= 0:
+                    out[rows_td[j], k] = math.nan
             for j in range(8):
-                xg_out[k, j] = math.nan
+                if rows_g[j] >= 0:
+                    out[rows_g[j], k] = math.nan
             continue
-        restart = last < 0 or t[k] - t[last] > max_gap
-        if restart:
+        if run_td:
+            y[0], y[1], y[2], y[3], y[4], y[8], y[9] = u[k], v[k], w[k], q[k], r[k], th[k], ps[k]
+        if run_g:
+            n1[0], n1[1], n1[2], n1[3] = N1[k], N2[k], N3[k], N4[k]
+        if last < 0 or t[k] - t[last] > max_gap:
             s += 1
             if run_td:
                 for j in range(10):
                     xo[j] = 0.0
                 # td_initial_state: started on the measurement, zero disturbances
-                xo[0] = Y[k, 0]
-                xo[2] = Y[k, 2]
-                xo[4] = Y[k, 8]
-                xo[5] = Y[k, 3]
-                xo[7] = Y[k, 9]
-                xo[8] = Y[k, 4]
+                xo[0], xo[2], xo[4], xo[5], xo[7], xo[8] = y[0], y[2], y[8], y[3], y[9], y[4]
             if run_g:
                 for i in range(4):
-                    xg[i] = Nm[k, i]
+                    xg[i] = n1[i]
                     xg[4 + i] = 0.0
         else:
-            dt = t[k] - t[last]
+            n_sub, h = substeps(t[k] - t[last], h_max)
             if run_td:
-                td_observer_step(xo, Y[k], Tc[last], dt, h_max, P, G, work_td)
+                T[0], T[2], T[3], T[4] = X[last], Z[last], M[last], N[last]
+                free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
+                td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp)
             if run_g:
-                gain_observer_step(xg, Tpd[last], Nm[last], Nm[k], dt, h_max, Pg, TH, K,
-                                   work_g, esc_on_state)
+                tpd[0], tpd[1], tpd[2], tpd[3] = T1[last], T2[last], T3[last], T4[last]
+                n0[0], n0[1], n0[2], n0[3] = N1[last], N2[last], N3[last], N4[last]
+                for i in range(4):
+                    Q[i] = motor_torque(tpd[i], n0[i], Pg, TH, i)
+                gain_observer_advance(xg, Q, tpd, n0, n1, n_sub, h, Pg, TH, K, g1, g2, g3, g4,
+                                      gt, esc_on_state)
         seg[k] = s
         for j in range(10):
-            xo_out[k, j] = xo[j] if run_td else math.nan
+            if rows_td[j] >= 0:
+                out[rows_td[j], k] = xo[j]
         for j in range(8):
-            xg_out[k, j] = xg[j] if run_g else math.nan
+            if rows_g[j] >= 0:
+                out[rows_g[j], k] = xg[j]
         last = k
     return s + 1
 
@@ -181,25 +202,38 @@ def _finite_rows(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> np.
     return ok
 
 
+def settled_rows(t: np.ndarray, seg: np.ndarray, skip_s: float) -> np.ndarray:
+    """Rows of a segment (ids 0, 1, ... in order, -1 unused) at least ``skip_s`` (s) after
+    its first row: one pass, whatever the number of segments."""
+    used = np.flatnonzero(seg >= 0)
+    ids = seg[used]
+    first = used[np.r_[True, ids[1:] != ids[:-1]]] if used.size else used
+    out = np.zeros(seg.shape, dtype=np.bool_)
+    out[used] = t[used] >= t[first][ids] + skip_s
+    return out
+
+
 def _rmse(frame: pd.DataFrame, est: pd.DataFrame, vehicle: Vehicle,
-          skip_s: float) -> dict[str, float]:
-    seg = est["segment"].to_numpy()
-    t = est["t"].to_numpy()
-    settled = seg >= 0
-    for s in np.unique(seg[seg >= 0]):
-        m = seg == s
-        settled &= ~(m & (t < t[m][0] + skip_s))
-    truths = {e: frame[c].to_numpy(dtype=float) for e, c in _TRUTH.items() if c in frame}
-    truths.update({f"loss_hat_{i}": x for i in T4
-                   if (x := loss_truth(frame, vehicle, i)[0]) is not None})
+          skip_s: float) -> tuple[dict[str, float], str | None]:
+    """RMSE of each estimate against its truth over the settled rows, and which loss truth
+    (:func:`~auvlog.observers.inputs.loss_truth`) scored the loss (None: no loss truth)."""
+    settled = settled_rows(est["t"].to_numpy(), est["segment"].to_numpy(), skip_s)
+    truths = {e: c for e, c in _TRUTH.items() if c in frame}
+    label = None
     out: dict[str, float] = {}
+    for i in T4:
+        x, what = loss_truth(frame, vehicle, i)
+        if x is not None:
+            truths[f"loss_hat_{i}"] = x
+            label = label or what
     for e, truth in truths.items():
         if e in est.columns:
-            err = est[e].to_numpy() - truth
+            x = frame[truth].to_numpy(dtype=float) if isinstance(truth, str) else truth
+            err = est[e].to_numpy() - x
             ok = settled & np.isfinite(err)
             if ok.any():
                 out[e] = float(np.sqrt(np.mean(err[ok] ** 2)))
-    return out
+    return out, label
 
 
 ESC_HELD_MAX_DT = 0.02
@@ -323,19 +357,15 @@ def replay(
     check_replay_size(t, max_gap_s, h_max, smoother, (smoother_options or {}).get("h", 0.1))
     warnings: list[str] = []
 
-    Y = np.zeros((n, 10))
-    Tc = np.zeros((n, 5))
-    ok_td = np.ones(n, dtype=np.bool_)
-    if run_td:
-        for j, c in enumerate(MEASURED):
-            if c in frame.columns:
-                Y[:, j] = frame[c].to_numpy(dtype=float)
-        for j, c in ((0, "X"), (2, "Z"), (3, "M"), (4, "N")):
-            Tc[:, j] = frame[c].to_numpy(dtype=float)
-        ok_td = _finite_rows(frame, TD_NEEDS)
-    Tpd = np.zeros((n, 4))
-    Nm = np.zeros((n, 4))
-    ok_g = np.ones(n, dtype=np.bool_)
+    zero = np.zeros(n)
+    Y = tuple(_column(frame, c) if run_td else zero
+              for c in ("u", "v", "w", "q", "r", "theta", "psi"))
+    Tc = tuple(_column(frame, c) if run_td else zero for c in ("X", "Z", "M", "N"))
+    ok = _finite_rows(frame, TD_NEEDS) if run_td else np.ones(n, dtype=np.bool_)
+    if run_td and not ok.all():
+        warnings.append(f"{int((~ok).sum())} rows lack a channel the TD observers need; "
+                        "they are skipped")
+    Tpd = Nm = (zero,) * 4
     Pg = arrays.P
     q_m_source = None
     if esc not in ("auto", "held", "continuous"):
@@ -343,71 +373,76 @@ def replay(
     dt_med = float(np.median(np.diff(t))) if n > 1 else 0.0
     esc_state = esc == "continuous" or (esc == "auto" and dt_med > ESC_HELD_MAX_DT)
     slow = run_g and dt_med > ESC_HELD_MAX_DT
-    issues = check_inputs(frame, vehicle)
     if run_g:
-        Tpd, Pg, q_m_source, used = gain_inputs(frame, vehicle, arrays, q_m)
+        T_in, Pg, q_m_source, used = gain_inputs(frame, vehicle, arrays, q_m)
         if q_m_source == Q_M_MOTOR_LAW and vehicle.esc_constants() != _plant_constants(vehicle):
             # the ESC runs its own constants ([esc]) while the shaft model (41) uses
             # [thrusters]: its torque per row, held, through the eq. (42) branch
             Q, _, _ = motor_torque_rows(frame, vehicle, "motor-law")
             TH = arrays.TH
-            Tpd = np.ascontiguousarray(Q * TH[K_T] / (TH[D_PROP] * TH[K_Q]))
+            T_in = Q * TH[K_T] / (TH[D_PROP] * TH[K_Q])
             Pg = arrays.P.copy()
             Pg[MOTOR_LAW] = 1.0
             esc_state = False
-        Nm = np.ascontiguousarray(frame[[f"n_{i}" for i in T4]].to_numpy(dtype=float))
+        elif q_m_source == Q_M_MOTOR_LAW:
+            T_in = None  # the logged T_pd columns, read in place
+        Tpd = tuple(_column(frame, f"T_pd_{i}") for i in T4) if T_in is None else tuple(
+            np.ascontiguousarray(T_in[:, i]) for i in range(4))
+        Nm = tuple(_column(frame, f"n_{i}") for i in T4)
         ok_g = _finite_rows(frame, used)
-    for name, ok in (("TD", ok_td if run_td else None), ("gain", ok_g if run_g else None)):
-        if ok is not None and not ok.all():
-            warnings.append(f"{int((~ok).sum())} rows lack a channel the {name} observers "
+        if not ok_g.all():
+            warnings.append(f"{int((~ok_g).sum())} rows lack a channel the gain observers "
                             "need; they are skipped")
+        ok &= ok_g
     G = td_gains(vehicle.observers.td)
     K = gain_gains(vehicle.observers.gain, gain_set)
-    xo = np.empty((n, 10))
-    xg = np.empty((n, 8))
+    # the estimates, written in place by the kernel: one float block, rows = columns
+    names = ["t", *(["d_hat_1", "d_hat_3", "d_hat_4", "d_hat_5"] if run_td else []),
+             *([c for i in T4 for c in (f"loss_hat_{i}", f"F_hat_{i}")] if run_g else []),
+             *([c for c in TD_STATE if not c.startswith("d_hat")] if run_td else []),
+             *([f"n_hat_{i}" for i in T4] if run_g else [])]
+    row = {c: j for j, c in enumerate(names)}
+    rows_td = np.array([row.get(c, -1) for c in TD_STATE])
+    rows_g = np.array([row.get(c, -1) for c in (*(f"n_hat_{i}" for i in T4),
+                                                 *(f"loss_hat_{i}" for i in T4))])
+    block = np.empty((len(names), n))
+    block[0] = t
     seg = np.empty(n, dtype=np.int64)
     if progress:
         progress(f"replaying observers over {n} samples")
     # the step functions take ceil(dt / h_max) sub-steps: a relative tolerance keeps float
     # jitter of logged times (0.01 s read back as 0.010000000000000009) from doubling them
     h_eff = float(h_max) * (1.0 + 1e-9)
-    if run_td and run_g:
-        # the TD and gain observers are independent: two threads (the kernel releases the
-        # GIL), each over the rows both can use, so segments are the same as in one loop
-        ok = ok_td & ok_g
-        seg2 = np.empty(n, dtype=np.int64)
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            a = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, ok, True, False,
-                            float(max_gap_s), h_eff, arrays.P, Pg, arrays.TH, G, K, xo, xg, seg)
-            b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, ok, False, True,
-                            float(max_gap_s), h_eff, arrays.P, Pg, arrays.TH, G, K,
-                            np.empty((n, 10)), xg2 := np.empty((n, 8)), seg2, esc_state)
-            n_seg = a.result()
-            b.result()
-        xg = xg2
-    else:
-        n_seg = replay_loop(t, Y, Tc, Tpd, Nm, ok_td, ok_g, run_td, run_g, float(max_gap_s),
-                            h_eff, arrays.P, Pg, arrays.TH, G, K, xo, xg, seg, esc_state)
+    args = (float(max_gap_s), h_eff, arrays.P, Pg, arrays.TH, G, K, block)
+    none = np.full(10, -1)
+    # Two threads (the kernel releases the GIL) over the same usable rows, so that segments
+    # are those of one loop: the TD observers, and the gain observers with the input
+    # checks (about equal work).
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        if run_td and run_g:
+            a = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, True, False, *args, rows_td,
+                            none, seg, esc_state)
+            b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, False, True, *args, none,
+                            rows_g, np.empty(n, dtype=np.int64), esc_state)
+        else:
+            a = b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, run_td, run_g, *args,
+                                rows_td, rows_g, seg, esc_state)
+        issues = check_inputs(frame, vehicle)
+        n_seg = a.result()
+        b.result()
     if n_seg > 1:
         warnings.append(f"{n_seg - 1} gap(s) longer than {max_gap_s} s: the observers "
                         f"restarted, {n_seg} segments")
-
-    cols: dict[str, np.ndarray] = {"t": t, "segment": seg}
-    if run_td:
-        for j, name in enumerate(TD_STATE):
-            cols[name] = xo[:, j]
     if run_g:
         Cn = arrays.TH[C_N]
-        for i in range(4):
-            cols[f"loss_hat_{i + 1}"] = xg[:, 4 + i]
+        for i in T4:
             # eqs. (38), (9): delivered thrust F' = C_n n|n| - Delta_T
-            cols[f"F_hat_{i + 1}"] = Cn[i] * Nm[:, i] * np.abs(Nm[:, i]) - xg[:, 4 + i]
-            cols[f"n_hat_{i + 1}"] = xg[:, i]
-    est = pd.DataFrame(cols)
-    order = ["t", "segment"] + [c for c in ("d_hat_1", "d_hat_3", "d_hat_4", "d_hat_5")
-                                if c in est] + [c for c in est.columns if c.startswith(
-                                    ("loss_hat", "F_hat"))]
-    est = est[order + [c for c in est.columns if c not in order]]
+            F = block[row[f"F_hat_{i}"]]
+            np.multiply(Nm[i - 1], Cn[i - 1], out=F)
+            F *= np.abs(Nm[i - 1])
+            F -= block[row[f"loss_hat_{i}"]]
+    est = pd.DataFrame(block.T, columns=names, copy=False)
+    est.insert(1, "segment", seg)
     units = {c: UNITS[c] for c in est.columns}
     sm = None
     if smoother:
@@ -429,15 +464,14 @@ def replay(
     warnings.extend(str(iss) for iss in issues)
     if sm is not None:
         warnings.extend(w for w in sm.warnings if w not in warnings)
-    rmse = _rmse(frame, est, vehicle, rmse_skip_s)
+    rmse, truth_used = _rmse(frame, est, vehicle, rmse_skip_s)
     if sm is not None:
         rmse.update(sm.rmse_against(frame, vehicle, est["segment"].to_numpy(), t, rmse_skip_s))
     settings = {"only": only, "gain_set": gain_set, "max_gap_s": max_gap_s, "h_max": h_max,
                 "esc": "continuous" if esc_state else "held",
                 "q_m_source": q_m_source, "segments": int(n_seg), "smoother": bool(smoother),
                 "rmse_skip_s": rmse_skip_s,
-                "loss_truth": next((loss_truth(frame, vehicle, i)[1] for i in T4
-                                    if loss_truth(frame, vehicle, i)[0] is not None), None)}
+                "loss_truth": truth_used}
     return ReplayResult(frame=est, units=units, rmse=rmse, q_m_source=q_m_source,
                         warnings=warnings, settings=settings, smoother=sm, input_issues=issues)
 
