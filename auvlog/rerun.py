@@ -214,6 +214,8 @@ def rerun(
     scenario: LogScenario | None = None,
     uncertainty: bool = True,
     progress: Callable[[str], None] | None = None,
+    max_rows: int | None = None,
+    columns: Sequence[str] | None = None,
 ) -> dict[str, SimResult]:
     """Simulate each controller on the log's set-points: ``{controller: SimResult}``.
 
@@ -223,19 +225,32 @@ def rerun(
     ``scenario`` defaults to :func:`scenario_from_log` (thrust saturation on); each result's
     ``metadata`` also gives the ``max_thrust_N`` (None without saturation) and
     ``torque_limit_Nm`` (0 = none) the rerun applied.
-    ``progress`` is called with a short message before each run.
+    ``progress`` is called with a short message before each run. For long logs, bound the
+    memory: ``max_rows`` logs every k-th control tick, k the least whole number that keeps a
+    run within ``max_rows`` rows (``metadata["log_every_ticks"]``; the ITAE of such a run is
+    the trapezoid over its logged rows), and ``columns`` keeps only those columns.
     """
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
     ls = scenario or scenario_from_log(frame, uncertainty=uncertainty)
     limits = {"max_thrust_N": list(veh.thrusters.max_thrust_N) if ls.scenario.saturation
               else None, "torque_limit_Nm": list(veh.thrusters.torque_limit_Nm)}
+    sc = ls.scenario
+    every = 1 if max_rows is None else max(1, math.ceil(
+        (sc.duration_s * sc.control_rate_hz + 1) / max_rows))
     out: dict[str, SimResult] = {}
     for c in controllers:
         if progress is not None:
             progress(f"rerun {c}")
-        res = simulate(ls.scenario, c, vehicle=veh, uncertainty=ls.scenario.uncertainty)
-        out[c] = SimResult(res.frame, {**res.metadata, **limits})
+        res = simulate(sc, c, vehicle=veh, uncertainty=sc.uncertainty,
+                       log_rate_hz=sc.control_rate_hz / every if every > 1 else None)
+        frame = res.frame if columns is None else res.frame[[x for x in columns
+                                                             if x in res.frame]]
+        out[c] = SimResult(frame, {**res.metadata, **limits, "log_every_ticks": every})
     return out
+
+
+TRACKING_COLUMNS = ("t", *TRACKED, *TRACKED.values())
+"""What :func:`itae_comparison` and the report's rerun figure read of a rerun."""
 
 
 COVERAGE_PREFIX = "coverage_"
@@ -251,7 +266,8 @@ def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
     and ``coverage_<channel>``: the fraction of the span with finite samples. Where it is
     below 1 (NaN samples, or a gap in the time base: :func:`~auvlog.metrics.gap_threshold_s`)
     the ITAE is over the finite samples only (:func:`~auvlog.metrics.itae_over_finite`).
-    Time in each segment counts from its start; "all" from the first sample.
+    Time in each segment counts from its start; "all" from the first sample. Times ascend
+    (as in canonical logs and simulator frames): each span is a slice.
     ``lost_control_at_s`` (a rerun that stopped): the segments not finished by then and
     "all" get NaN, coverage 0.
     """
@@ -264,12 +280,12 @@ def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
     spans += [(seg.index, seg.start_s, seg.end_s) for seg in segments]
     rows = []
     for label, start, stop in spans:
-        m = (t >= start) & (t <= stop)
+        m = slice(np.searchsorted(t, start, "left"), np.searchsorted(t, stop, "right"))
         done = lost_control_at_s is None or (label != "all" and stop < lost_control_at_s)
         row: dict[str, object] = {"segment": label, "start_s": start, "end_s": stop}
         for x, e in errs.items():
             p = (itae_over_finite(t[m], e[m] * scale[x], max_step_s=step)
-                 if done and m.sum() > 1 else None)
+                 if done and m.stop - m.start > 1 else None)
             row[x] = math.nan if p is None else p.value
             row[COVERAGE_PREFIX + x] = 0.0 if p is None else p.coverage
         rows.append(row)

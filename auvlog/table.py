@@ -23,6 +23,8 @@ from auvlog.schema import CHANNELS
 from auvlog.validate import Check
 
 META_KEY = b"auvlog"
+ROW_GROUP = 1 << 18
+"""Rows per Parquet row group that :func:`write_table` writes (2 MB a float column)."""
 
 
 def column_units(columns: list[str], extra: dict[str, str] | None = None) -> dict[str, str]:
@@ -52,11 +54,18 @@ def write_table(
         **(metadata or {}),
         "units": column_units(list(frame.columns), units),
     }
-    table = pa.Table.from_pandas(frame, preserve_index=False)
-    table = table.replace_schema_metadata(
-        {**(table.schema.metadata or {}), META_KEY: json.dumps(meta, default=str).encode()}
-    )
-    return atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+    schema = pa.Schema.from_pandas(frame.iloc[:0], preserve_index=False)
+    schema = schema.with_metadata(
+        {**(schema.metadata or {}), META_KEY: json.dumps(meta, default=str).encode()})
+
+    def write(tmp: Path) -> None:
+        # one row group at a time: memory of one group beside the frame, not a copy of it
+        with pq.ParquetWriter(tmp, schema) as out:
+            for k in range(0, max(len(frame), 1), ROW_GROUP):
+                out.write_table(pa.Table.from_pandas(frame.iloc[k:k + ROW_GROUP],
+                                                     schema=schema, preserve_index=False))
+
+    return atomic_write(path, write)
 
 
 def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
@@ -71,7 +80,9 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
         table = pf.read()
     except (pa.ArrowException, OSError, ValueError) as err:
         raise TableError(f"not a readable Parquet file ({_first_line(err)})", path=path) from None
-    frame = table.to_pandas()
+    # one column at a time, each freed from Arrow once in pandas: the peak is the frame
+    frame = table.to_pandas(split_blocks=True, self_destruct=True)
+    del table
     if "t" in frame:
         t = frame["t"].to_numpy(dtype=float)
         bad = ~np.isfinite(t)

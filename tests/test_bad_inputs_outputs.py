@@ -43,7 +43,7 @@ def test_replay_write_vehicle_and_table_both_or_neither(ws: Path, monkeypatch) -
     """The table fails after the vehicle was written: neither appears (was: the vehicle)."""
     out, veh = ws / "est-partial.parquet", ws / "fitted-partial.toml"
     before = _snapshot(ws)
-    monkeypatch.setattr(pq, "write_table", _no_space)
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", _no_space)
     res = runner.invoke(app, ["replay", str(ws / "log.parquet"), "--vehicle",
                               str(ws / "vehicle.toml"), "--no-smoother", "--out", str(out),
                               "--write-vehicle", str(veh)])

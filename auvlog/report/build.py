@@ -33,6 +33,7 @@ from auvlog.report import figures as figs
 from auvlog.rerun import (
     CONTROLLER_NAMES,
     COVERAGE_PREFIX,
+    TRACKING_COLUMNS,
     LogScenario,
     Segment,
     itae_comparison,
@@ -69,6 +70,9 @@ COVERAGE_GROUPS: dict[str, tuple[str, ...]] = {
 COVERAGE_CHANNELS = tuple(c for g in COVERAGE_GROUPS.values() for c in g)
 
 GAP_WARN_FRACTION = 0.05
+RERUN_MAX_ROWS = 400_000
+"""Rows a rerun keeps (tracked channels and set-points only): a longer mission's reruns log
+every k-th control tick (:func:`auvlog.rerun.rerun`), so memory stays flat."""
 """Gaps covering more than this fraction of the mission are a warning."""
 FIT_R2_WARN = 0.98
 FIT_CI_WARN = 0.10
@@ -590,7 +594,12 @@ def build_report(
         tick("rerunning the controllers")
         try:
             ctx.reruns = rerun(loaded.frame, ctx.fitted, controllers, scenario=ctx.scenario,
-                               progress=rp)
+                               progress=rp, max_rows=RERUN_MAX_ROWS, columns=TRACKING_COLUMNS)
+            every = max((r.metadata["log_every_ticks"] for r in ctx.reruns.values()),
+                        default=1)
+            if every > 1:
+                ctx.warn("info", f"long mission: the reruns log every {every}th control tick "
+                         "(their ITAE is the trapezoid over those rows)", "rerun")
         except AuvlogError as err:
             ctx.warn("missing", f"no rerun: {err}", "rerun")
     else:

@@ -195,10 +195,10 @@ def track_figure(frame: pd.DataFrame, starts: Sequence[float]) -> Figure:
     lo = 0.0
     cmap = matplotlib.colormaps["viridis"]
     for k, hi in enumerate(edges):
-        m = (t >= lo) & (t <= hi)
-        s = thin(int(m.sum()))
+        a, b = np.searchsorted(t, lo, "left"), np.searchsorted(t, hi, "right")
+        s = slice(a, b, thin(b - a).step)
         c = cmap(k / max(len(edges) - 1, 1))
-        ax.plot(y[m][s], x[m][s], color=c, lw=1.8, label=f"S{k + 1}")
+        ax.plot(y[s], x[s], color=c, lw=1.8, label=f"S{k + 1}")
         lo = hi
     i0 = np.flatnonzero(np.isfinite(x) & np.isfinite(y))
     if len(i0):
