@@ -20,13 +20,19 @@ than 3 sd from the truth. Prints one line per draw and
 ``RESULT draws= K1_err_p90= tau_err_p90= Cn_err_p90= ci_coverage= false_identifiable=
 fit_failures= ...``
 
-Usage: ``python benchmarks/bench_fit_draws.py [--seeds 7001-7024] [--out DIR]``.
+``K1_within5`` counts every draw (a K_1 not identified scores the file's value);
+``K1_within5_identified`` only the draws whose mains' K_1 are both identified (``K1_identified``
+of them).
+
+Usage: ``python benchmarks/bench_fit_draws.py [--seeds 7001-7024] [--out DIR] [--jobs N]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
+import multiprocessing
 import tempfile
 import time
 from pathlib import Path
@@ -83,6 +89,9 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
             ident.append(c.identified)
         row[f"{name}_err"] = max(errs)
         row[f"{name}_id"] = all(ident)
+    # the data's own 95 % half-width of K_1 (relative), identified or not: 1.96 sd sqrt(ratio)
+    row["K_1_half"] = max(1.959964 * fit.priors.K_1_rel
+                          * math.sqrt(fit.thrusters[i].constants["K_1"].info_ratio) for i in (1, 2))
     try:
         mis = misalignment_from_replay(log.frame, None, log.draw.known)
         g_true = np.asarray(truth["gamma_rad"])
@@ -108,32 +117,37 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="7001-7024", help="a-b (inclusive); fresh seeds")
     ap.add_argument("--out", type=Path, default=None, help="keep the draws here")
+    ap.add_argument("--jobs", type=int, default=1, help="draws fitted in parallel")
     args = ap.parse_args()
     seeds = _seeds(args.seeds)
     with tempfile.TemporaryDirectory() as tmp:
         out = args.out or Path(tmp)
         rows = []
-        for s in seeds:
-            r = score_draw(s, out)
-            rows.append(r)
-            if "failure" in r and "fit_s" not in r:
-                print(f"draw {s}: FAILED {r['failure']}", flush=True)
-                continue
-            print(f"draw {s}: u {r['speed']:.2f} m/s, I {r['current']}, V {r['voltage']}: "
-                  f"K_1 {100 * r['K_1_err']:.1f}%{'' if r['K_1_id'] else ' (n.i.)'}, "
-                  f"tau {100 * r['tau_err']:.1f}%{'' if r['tau_id'] else ' (n.i.)'}, "
-                  f"C_n {100 * r['C_n_err']:.2f}%, covered {r['inside']}/{r['total']}, "
-                  f"gamma id {r.get('gamma_identified')} false {r.get('gamma_false')}, "
-                  f"l id {r.get('l_identified')} false {r.get('l_false')}, "
-                  f"tank C_n {100 * r['tank_Cn_err']:.2f}%, validation {r['validation_score']:.3f}, "
-                  f"{r['fit_s']:.0f} s" + (f", {r['failure']}" if "failure" in r else ""),
-                  flush=True)
+        with multiprocessing.Pool(args.jobs) as pool:
+            scored = pool.imap(functools.partial(score_draw, out=out), seeds)
+            for s, r in zip(seeds, scored, strict=True):
+                rows.append(r)
+                if "failure" in r and "fit_s" not in r:
+                    print(f"draw {s}: FAILED {r['failure']}", flush=True)
+                    continue
+                print(f"draw {s}: u {r['speed']:.2f} m/s, I {r['current']}, V {r['voltage']}: "
+                      f"K_1 {100 * r['K_1_err']:.1f}%{'' if r['K_1_id'] else ' (n.i.)'} "
+                      f"(data +-{100 * r['K_1_half']:.1f}%), "
+                      f"tau {100 * r['tau_err']:.1f}%{'' if r['tau_id'] else ' (n.i.)'}, "
+                      f"C_n {100 * r['C_n_err']:.2f}%, covered {r['inside']}/{r['total']}, "
+                      f"gamma id {r.get('gamma_identified')} false {r.get('gamma_false')}, "
+                      f"l id {r.get('l_identified')} false {r.get('l_false')}, "
+                      f"tank C_n {100 * r['tank_Cn_err']:.2f}%, validation {r['validation_score']:.3f}, "
+                      f"{r['fit_s']:.0f} s" + (f", {r['failure']}" if "failure" in r else ""),
+                      flush=True)
     df = pd.DataFrame(rows)
     ok = df[df["fit_s"].notna()] if "fit_s" in df else df.iloc[:0]
 
     def p90(c: str) -> float:
         return float(np.percentile(ok[c], 90)) if len(ok) else math.nan
 
+    idk = ok[ok["K_1_id"].astype(bool)]
+    slow, fast = ok[ok["speed"] < 0.75], ok[ok["speed"] >= 0.75]
     fails = int(df["failure"].notna().sum()) if "failure" in df else 0
     cov = float(ok["inside"].sum() / ok["total"].sum()) if len(ok) else math.nan
     cov_id = float(ok["inside_id"].sum() / max(ok["total_id"].sum(), 1)) if len(ok) else math.nan
@@ -141,6 +155,10 @@ def main() -> None:
           f"Cn_err_p90={p90('C_n_err'):.4f} ci_coverage={cov:.3f} "
           f"false_identifiable={int(ok['gamma_false'].sum())} fit_failures={fails} "
           f"K1_within5={float((ok['K_1_err'] < 0.05).mean()):.2f} "
+          f"K1_identified={int(ok['K_1_id'].sum())} "
+          f"K1_within5_identified={float((idk['K_1_err'] < 0.05).mean()):.2f} "
+          f"K1_halfwidth_median_slow={float(slow['K_1_half'].median()):.3f} "
+          f"K1_halfwidth_median_fast={float(fast['K_1_half'].median()):.3f} "
           f"tau_within15={float((ok['tau_err'] < 0.15).mean()):.2f} "
           f"Cn_within2={float((ok['C_n_err'] < 0.02).mean()):.2f} "
           f"ci_coverage_identified={cov_id:.3f} false_identifiable_l={int(ok['l_false'].sum())} "

@@ -64,9 +64,16 @@ def test_recovers_the_mains_and_the_truth_is_inside_the_intervals(draw_fit):
     assert len(consts) == 18 and sum(inside) >= 15, [k for k, ok in zip(consts, inside,
                                                                          strict=True) if not ok]
     # every constant not identified keeps the vehicle file's value and the prior's interval
-    for c in consts.values():
+    # (its info_ratio says what the data reached)
+    for k, c in consts.items():
         if not c.identified:
-            assert c.value == c.prior and c.info_ratio == 1.0
+            name = k.partition("[")[0]
+            sd = getattr(fit.priors, name) if name in ("lam0", "lam1") else fit.priors.rel(name)
+            half = 1.959964 * sd
+            expect = ((max(c.prior - half, 0.0), c.prior + half) if name in ("lam0", "lam1")
+                      else (c.prior * math.exp(-half), c.prior * math.exp(half)))
+            assert c.value == c.prior and c.ci95 == pytest.approx(expect) and c.note
+            assert 0.0 < c.info_ratio <= 1.0 + 1e-9
 
 
 def test_voltage_torque_is_cross_checked_against_the_esc_law(draw_fit):

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import fft as sfft
 from scipy import optimize
 
 Z95 = 1.959964
@@ -101,8 +102,11 @@ def tau_int(r: np.ndarray, max_lag: int = 200) -> float:
         return 1.0
     r = r - r.mean()
     n = r.size
-    f = np.fft.rfft(r, 2 * n)
-    ac = np.fft.irfft(f * np.conj(f))[: min(n, max_lag)]
+    lags = min(n, max_lag)
+    # zero-padded to a fast length >= n + lags: the circular correlation is the linear one
+    m = sfft.next_fast_len(n + lags, real=True)
+    f = sfft.rfft(r, m)
+    ac = sfft.irfft(f * np.conj(f), m)[:lags]
     if ac[0] <= 0:
         return 1.0
     ac = ac / ac[0]

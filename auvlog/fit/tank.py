@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import math
 import re
 from pathlib import Path
 from typing import Any
@@ -333,26 +334,54 @@ def _hold_runs(t: np.ndarray, n: np.ndarray) -> list[np.ndarray]:
     return runs
 
 
-def _transient_ls(t: np.ndarray, F: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """F = F_ss + A exp(-(t - t_0) / tau) by least squares (tau = 0: constant)."""
-    X = np.ones((t.size, 1)) if tau <= 0 else np.column_stack(
-        [np.ones(t.size), np.exp(-(t - t[0]) / tau)])
-    coef, *_ = np.linalg.lstsq(X, F, rcond=None)
-    r = F - X @ coef
-    return coef, X, float(r @ r)
+def _lowpass(t: np.ndarray, x: np.ndarray, tau: float) -> np.ndarray:
+    """First-order lag of ``x`` with time constant ``tau`` [s] (eq. 39: the loss follows
+    lam0 C_n n|n| so), exact for ``x`` linear between samples at each stretch's median
+    step; restarted settled (lag = x) after a time gap."""
+    from scipy.signal import lfilter
+
+    out = np.empty_like(x)
+    cuts = [0, *(np.flatnonzero(np.diff(t) > 5.0 * float(np.median(np.diff(t)))) + 1), x.size]
+    for lo, hi in itertools.pairwise(cuts):
+        xs = x[lo:hi]
+        dt = float(np.median(np.diff(t[lo:hi]))) if hi - lo > 1 else 1.0
+        a = math.exp(-dt / tau)
+        b = (1.0 - a) * tau / dt  # y_k = a y_k-1 + (1 - b) x_k + (b - a) x_k-1
+        out[lo:hi] = lfilter([1.0 - b, b - a], [1.0, -a], xs, zi=[b * xs[0]])[0]
+    return out
+
+
+def _hold_fit(F: np.ndarray, z: np.ndarray, runs: list[np.ndarray], sig: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """F[r] = F_ss,h + beta z[r] over the holds h (runs), weighted by 1 / sig_h: the steady
+    thrusts F_ss (one per hold), their (unscaled) variances, the residuals and the weighted
+    residual sum of squares."""
+    idx = np.concatenate(runs)
+    owner = np.concatenate([np.full(r.size, h) for h, r in enumerate(runs)])
+    X = np.zeros((idx.size, len(runs) + 1))
+    X[np.arange(idx.size), owner] = 1.0
+    X[:, -1] = z[idx]
+    w = 1.0 / sig[owner]
+    coef, *_ = np.linalg.lstsq(X * w[:, None], F[idx] * w, rcond=None)
+    res = F[idx] - X @ coef
+    var = np.diag(np.linalg.pinv((X * w[:, None]).T @ (X * w[:, None])))[: len(runs)]
+    return coef[: len(runs)], var, res, float(np.sum((res * w) ** 2))
 
 
 def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFrame:
     """Reduce a tank time series (``thruster``, ``t`` [s], ``n`` [rev/s], ``F`` [N]) to one
     row per steady hold: ``n`` (the hold's mean), ``F`` (the steady thrust), ``F_sd``.
 
-    The loss after each step settles with a time constant (eq. 39, 2-6 s on the harness rig)
-    that a 5-15 s hold may not outlast, so each hold's thrust is fitted as
-    F(t) = F_ss + A exp(-(t - t_0) / tau), tau shared by the thruster's holds (profiled on a
-    grid, each hold weighted by its own noise). F_sd combines the statistical error of F_ss
-    (inflated by the residuals' autocorrelation time: an effective sample size) and the
-    systematic error of extrapolating an unsettled hold: half the spread of F_ss over the
-    tau interval (profile likelihood, 95 %). ``attrs["holds"]``: per thruster (holds,
+    The loss settles with a time constant (eq. 39 at u = 0, 2-6 s on the harness rig) that a
+    5-15 s hold may not outlast. With x = n|n| from the logged speed and L_tau x its
+    first-order lag (:func:`_lowpass`, the whole series: a hold starts from the previous
+    one's loss), eq. (39) gives F = C_n x - lam0 C_n L_tau x, i.e. in each hold h
+    F(t) = F_ss,h + beta (x - L_tau x)(t): one steady thrust per hold (no curve shape
+    assumed), the transient's amplitude beta = lam0 C_n and tau shared by the thruster's
+    holds (tau profiled on a grid, each hold weighted by its own noise). F_sd combines the
+    statistical error of F_ss (inflated by the residuals' autocorrelation time: an effective
+    sample size) and the systematic error of an unsettled hold: half the spread of F_ss over
+    the tau interval (profile likelihood, 95 %). ``attrs["holds"]``: per thruster (holds,
     unsettled holds: shorter than 3 tau).
     """
     keep = np.isfinite(pd.to_numeric(data["t"], errors="coerce").to_numpy(dtype=float))
@@ -370,26 +399,27 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
             raise FitError(f"{len(runs)} steady holds found in the time series; need >= 3 "
                            "(holds of >= 5 samples at a constant speed)", path=source,
                            field=f"thruster {tid}")
-        sig = np.array([max(np.sqrt(_transient_ls(t[r], F[r], 0.0)[2] / r.size), 1e-9)
-                        for r in runs])
+        x = n * np.abs(n)
+        zs = [x - _lowpass(t, x, float(tau)) for tau in TAU_GRID]
+        sig = np.array([max(float(np.std(F[r])), 1e-9) for r in runs])
         for _ in range(2):
-            prof = np.array([sum(_transient_ls(t[r], F[r], tau)[2] / s ** 2
-                                 for r, s in zip(runs, sig, strict=True)) for tau in TAU_GRID])
+            prof = np.array([_hold_fit(F, z, runs, sig)[3] for z in zs])
             best = int(np.argmin(prof))
-            tau = float(TAU_GRID[best])
-            sig = np.array([max(np.sqrt(_transient_ls(t[r], F[r], tau)[2] / max(r.size - 2, 1)),
-                                1e-9) for r in runs])
-        dof = sum(r.size for r in runs) - 2 * len(runs) - 1
+            Fss, var, res, _ = _hold_fit(F, zs[best], runs, sig)
+            pos = np.cumsum([0, *(r.size for r in runs)])
+            sig = np.array([max(math.sqrt(float(res[a:b] @ res[a:b]) / max(b - a - 1, 1)), 1e-9)
+                            for a, b in itertools.pairwise(pos)])
+        tau = float(TAU_GRID[best])
+        dof = sum(r.size for r in runs) - len(runs) - 2
         scale = prof[best] / max(dof, 1)
-        inside = TAU_GRID[prof <= prof[best] + 3.84 * max(scale, 1.0)]
+        inside = [z for z, p in zip(zs, prof, strict=True)
+                  if p <= prof[best] + 3.84 * max(scale, 1.0)]
+        spread = np.array([_hold_fit(F, z, runs, sig)[0] for z in inside])
         unsettled = 0
-        for r, s in zip(runs, sig, strict=True):
-            coef, X, _ = _transient_ls(t[r], F[r], tau)
-            res = F[r] - X @ coef
-            stat = s * np.sqrt(np.linalg.inv(X.T @ X)[0, 0] * tau_int(res))
-            ss = [_transient_ls(t[r], F[r], x)[0][0] for x in inside]
-            sys = 0.5 * (max(ss) - min(ss))
-            rows.append({"thruster": tid, "n": float(np.mean(n[r])), "F": float(coef[0]),
+        for h, r in enumerate(runs):
+            stat = math.sqrt(var[h] * tau_int(res[pos[h]:pos[h + 1]]))
+            sys = 0.5 * float(spread[:, h].max() - spread[:, h].min())
+            rows.append({"thruster": tid, "n": float(np.mean(n[r])), "F": float(Fss[h]),
                          "F_sd": float(np.hypot(stat, sys)),
                          "settled": bool(t[r][-1] - t[r][0] > 3.0 * tau)})
             unsettled += not rows[-1]["settled"]

@@ -96,7 +96,8 @@ class Constant:
     prior: float
     identified: bool
     info_ratio: float
-    """Posterior over prior variance (1: the data said nothing)."""
+    """Posterior over prior variance the fit reached, also when the constant is not identified
+    (1: nothing estimated)."""
     held_share: float = 0.0
     """Fraction of the variance from held constants (misalignment, motor map, ...)."""
     note: str = ""
@@ -398,6 +399,7 @@ def fit_thruster(
     consts: dict[int, dict[str, Constant]] = {i: {} for i in members}
     shared: dict[str, Constant] = {}
     wrench: dict[str, Constant] = {}
+    ratios: dict[str, float] = {}  # posterior / prior variance by label (not identified too)
     for g, res in results.items():
         est = res.estimate
         summaries[g] = GroupSummary(
@@ -409,6 +411,7 @@ def fit_thruster(
                          bool(est.identified[j]), float(est.info_ratio[j]),
                          float(est.held_share[j]) if est.held_share.size else 0.0)
             if not c.identified and not q.name.startswith("H_Delta"):
+                ratios[q.name] = c.info_ratio
                 continue  # reported below at the prior
             if q.name.startswith("H_Delta"):
                 wrench[q.name] = c
@@ -424,11 +427,13 @@ def fit_thruster(
                 if p in fit and p not in consts[i + 1]:
                     consts[i + 1][p] = _prior_constant(
                         p, float(getattr(vehicle.thrusters, p)[i]), priors.rel(p), True,
-                        f"{g} group failed" if g in failed else "not identified")
+                        f"{g} group failed" if g in failed else "not identified",
+                        ratios.get(f"{p}[{i + 1}]", 1.0))
     for p in SHARED:
         if p in fit and p not in shared:
             shared[p] = _prior_constant(p, float(getattr(vehicle.loss_truth, p)),
-                                        getattr(priors, p), False, "not identified")
+                                        getattr(priors, p), False, "not identified",
+                                        ratios.get(p, 1.0))
     # stage 2: shafts
     shaft_fit = tuple(p for p in SHAFT_PARAMS if p in fit)
     torque_text: dict[int, str] = {}
@@ -470,6 +475,7 @@ def fit_thruster(
                 est.tau_int, est.nfev)
             for j, q in enumerate(est.params):
                 ident = bool(est.identified[j]) and res_s.step_ratio <= PREDICT_WARN
+                ratios[f"{q.name}[{i}]"] = float(est.info_ratio[j])
                 if ident:
                     consts[i][q.name] = Constant(q.name, float(est.values[j]), est.ci95(j),
                                                  q.prior, True, float(est.info_ratio[j]),
@@ -477,7 +483,8 @@ def fit_thruster(
         for p in shaft_fit:
             if p not in consts[i]:
                 consts[i][p] = _prior_constant(p, prior_vals[p], priors.rel(p), True,
-                                               reason or "not identified")
+                                               reason or "not identified",
+                                               ratios.get(f"{p}[{i}]", 1.0))
     for w in _correlation_warnings(summaries):
         warnings.append(w)
     estimates = {i: ThrusterEstimate(i, next(g for g in groups if i - 1 in GROUP_SPECS[g].members),
@@ -488,12 +495,15 @@ def fit_thruster(
                        priors=priors, torque=torque)
 
 
-def _prior_constant(name: str, value: float, sd: float, log: bool, note: str) -> Constant:
+def _prior_constant(name: str, value: float, sd: float, log: bool, note: str,
+                    info_ratio: float = 1.0) -> Constant:
     """A constant kept at the vehicle file's value with the prior's 95 % interval (a loss
-    fraction's clipped at 0)."""
+    fraction's clipped at 0). ``info_ratio``: what the fit that did not identify it reached
+    (posterior / prior variance; 1 when nothing was estimated): the data's 95 % half-width
+    is 1.96 sd sqrt(info_ratio) (relative for a positive constant)."""
     z = 1.959964 * sd
     ci = (value * math.exp(-z), value * math.exp(z)) if log else (max(value - z, 0.0), value + z)
-    return Constant(name, value, ci, value, False, 1.0, 0.0, note)
+    return Constant(name, value, ci, value, False, info_ratio, 0.0, note)
 
 
 def _correlation_warnings(summaries: dict[str, GroupSummary]) -> list[FitWarning]:
