@@ -383,24 +383,35 @@ def test_harness_tank_series_within_1_percent_of_the_bollard_constant():
 
 
 def test_steady_holds_extrapolate_an_unsettled_transient():
+    """4 s holds, the loss of eq. (39) at u = 0 with tau = 3 s and lam0 = 0.1 (integrated
+    finely, logged at 10 Hz, from rest): each hold's steady thrust (1 - lam0) C_n n|n| is
+    recovered within its F_sd, though no hold settles and each starts from the previous
+    one's loss."""
     from auvlog.fit.tank import steady_holds
 
     rng = np.random.default_rng(4)
-    rows = []
-    t0 = 0.0
-    for n in (1.0, 2.0, 3.0, -1.5, -2.5):
-        t = t0 + np.arange(0, 4.0, 0.1)  # 4 s holds, tau = 3 s: not settled
-        F_ss = 0.9 * n * abs(n)
-        F = F_ss + 0.1 * F_ss * np.exp(-(t - t0) / 3.0) + rng.normal(0, 0.01, t.size)
-        rows.append(pd.DataFrame({"thruster": 1, "t": t, "n": n, "F": F}))
-        t0 = t[-1] + 0.1
-    holds = steady_holds(pd.concat(rows, ignore_index=True))
+    C, lam0, tau, h = 0.9, 0.1, 3.0, 0.001
+    levels = (0.0, 1.0, 2.0, 3.0, -1.5, -2.5)  # the rig starts at rest (settled)
+    t_fine = np.arange(0.0, 4.0 * len(levels), h)
+    n_fine = np.array(levels)[np.minimum((t_fine / 4.0).astype(int), len(levels) - 1)]
+    x = C * n_fine * np.abs(n_fine)
+    loss = np.empty_like(x)
+    d = 0.0
+    for k in range(x.size):  # tau dDelta/dt = lam0 C_n n|n| - Delta (exact per fine step)
+        d = lam0 * x[k] + (d - lam0 * x[k]) * math.exp(-h / tau)
+        loss[k] = d
+    every = round(0.1 / h)
+    t, n, F = t_fine[::every], n_fine[::every], (x - loss)[::every]
+    F = F + rng.normal(0, 0.01, t.size)
+    holds = steady_holds(pd.DataFrame({"thruster": 1, "t": t, "n": n, "F": F}))
     assert len(holds) == 5 and holds.attrs["holds"][1] == (5, 5)
-    truth = 0.9 * holds.n * holds.n.abs()
+    truth = (1 - lam0) * C * holds.n * holds.n.abs()
     assert np.all(np.abs(holds.F - truth) < 3 * holds.F_sd)
-    assert np.all(np.abs(holds.F - truth) < 0.02 * truth.abs() + 0.01)
+    assert np.all(np.abs(holds.F - truth) < 0.01 * truth.abs() + 0.01)
     # the last samples' mean, the naive steady value, is biased by the transient
-    assert float(np.abs(holds.F - truth).max()) < 0.25 * 0.1 * float(truth.abs().min())
+    naive = np.array([F[(t > 4.0 * j + 3.0) & (t < 4.0 * j + 3.95)].mean()
+                      for j in range(1, len(levels))])
+    assert float(np.abs(naive - truth).min()) > 5 * float(np.abs(holds.F - truth).max())
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -351,21 +351,21 @@ def _lowpass(t: np.ndarray, x: np.ndarray, tau: float) -> np.ndarray:
     return out
 
 
-def _hold_fit(F: np.ndarray, z: np.ndarray, runs: list[np.ndarray], sig: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """F[r] = F_ss,h + beta z[r] over the holds h (runs), weighted by 1 / sig_h: the steady
-    thrusts F_ss (one per hold), their (unscaled) variances, the residuals and the weighted
-    residual sum of squares."""
+def _transient_fit(F: np.ndarray, x: np.ndarray, z: np.ndarray, runs: list[np.ndarray],
+                   sig: np.ndarray) -> tuple[float, float, np.ndarray, float]:
+    """The loss transient's amplitude beta [N per (rev/s)^2] in F = c_+- x + beta z over the
+    holds (runs; c_+- per direction, weighted by 1 / sig_h): beta, its (unscaled) variance,
+    the residuals and the weighted residual sum of squares."""
     idx = np.concatenate(runs)
     owner = np.concatenate([np.full(r.size, h) for h, r in enumerate(runs)])
-    X = np.zeros((idx.size, len(runs) + 1))
-    X[np.arange(idx.size), owner] = 1.0
-    X[:, -1] = z[idx]
+    fwd = x[idx] > 0
+    X = np.column_stack([x[idx] * fwd, x[idx] * ~fwd, z[idx]])
+    X = X[:, np.any(X != 0, axis=0)]
     w = 1.0 / sig[owner]
     coef, *_ = np.linalg.lstsq(X * w[:, None], F[idx] * w, rcond=None)
     res = F[idx] - X @ coef
-    var = np.diag(np.linalg.pinv((X * w[:, None]).T @ (X * w[:, None])))[: len(runs)]
-    return coef[: len(runs)], var, res, float(np.sum((res * w) ** 2))
+    var = float(np.linalg.pinv((X * w[:, None]).T @ (X * w[:, None]))[-1, -1])
+    return float(coef[-1]), var, res, float(np.sum((res * w) ** 2))
 
 
 def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFrame:
@@ -374,15 +374,17 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
 
     The loss settles with a time constant (eq. 39 at u = 0, 2-6 s on the harness rig) that a
     5-15 s hold may not outlast. With x = n|n| from the logged speed and L_tau x its
-    first-order lag (:func:`_lowpass`, the whole series: a hold starts from the previous
-    one's loss), eq. (39) gives F = C_n x - lam0 C_n L_tau x, i.e. in each hold h
-    F(t) = F_ss,h + beta (x - L_tau x)(t): one steady thrust per hold (no curve shape
-    assumed), the transient's amplitude beta = lam0 C_n and tau shared by the thruster's
-    holds (tau profiled on a grid, each hold weighted by its own noise). F_sd combines the
-    statistical error of F_ss (inflated by the residuals' autocorrelation time: an effective
-    sample size) and the systematic error of an unsettled hold: half the spread of F_ss over
-    the tau interval (profile likelihood, 95 %). ``attrs["holds"]``: per thruster (holds,
-    unsettled holds: shorter than 3 tau).
+    first-order lag (:func:`_lowpass`, over the whole series: a hold starts from the previous
+    one's loss; the series, and each stretch after a time gap, starts settled), eqs.
+    (38), (39) give F = C_n x - lam0 C_n L_tau x = c x + beta (x - L_tau x)
+    with c = (1 - lam0) C_n the bollard constant and beta = lam0 C_n. beta and tau (profiled
+    on a grid) come from that fit over the thruster's holds (c per direction, each hold
+    weighted by its own noise); each hold's steady thrust is then its mean of
+    F - beta (x - L_tau x), which assumes no curve shape. F_sd combines the statistical error
+    of that mean (inflated by the autocorrelation time: an effective sample size), beta's,
+    and the systematic error of an unsettled hold: half the spread of F_ss over the tau
+    interval (profile likelihood, 95 %). ``attrs["holds"]``: per thruster (holds, unsettled
+    holds: shorter than 3 tau).
     """
     keep = np.isfinite(pd.to_numeric(data["t"], errors="coerce").to_numpy(dtype=float))
     if "excluded" in data.columns:
@@ -402,24 +404,27 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
         x = n * np.abs(n)
         zs = [x - _lowpass(t, x, float(tau)) for tau in TAU_GRID]
         sig = np.array([max(float(np.std(F[r])), 1e-9) for r in runs])
+        pos = np.cumsum([0, *(r.size for r in runs)])
         for _ in range(2):
-            prof = np.array([_hold_fit(F, z, runs, sig)[3] for z in zs])
+            prof = np.array([_transient_fit(F, x, z, runs, sig)[3] for z in zs])
             best = int(np.argmin(prof))
-            Fss, var, res, _ = _hold_fit(F, zs[best], runs, sig)
-            pos = np.cumsum([0, *(r.size for r in runs)])
+            beta, var_beta, res, _ = _transient_fit(F, x, zs[best], runs, sig)
             sig = np.array([max(math.sqrt(float(res[a:b] @ res[a:b]) / max(b - a - 1, 1)), 1e-9)
                             for a, b in itertools.pairwise(pos)])
         tau = float(TAU_GRID[best])
-        dof = sum(r.size for r in runs) - len(runs) - 2
-        scale = prof[best] / max(dof, 1)
-        inside = [z for z, p in zip(zs, prof, strict=True)
-                  if p <= prof[best] + 3.84 * max(scale, 1.0)]
-        spread = np.array([_hold_fit(F, z, runs, sig)[0] for z in inside])
+        dof = sum(r.size for r in runs) - 3
+        scale = max(prof[best] / max(dof, 1), 1.0)
+        inside = [k for k, p in enumerate(prof) if p <= prof[best] + 3.84 * scale]
+        spread = np.array([[float(np.mean(F[r] - _transient_fit(F, x, zs[k], runs, sig)[0]
+                                          * zs[k][r])) for r in runs] for k in inside])
+        z = zs[best]
         unsettled = 0
         for h, r in enumerate(runs):
-            stat = math.sqrt(var[h] * tau_int(res[pos[h]:pos[h + 1]]))
+            Fh = F[r] - beta * z[r]
+            stat = math.sqrt(float(np.var(Fh)) / r.size * tau_int(Fh - Fh.mean())
+                             + var_beta * scale * float(np.mean(z[r])) ** 2)
             sys = 0.5 * float(spread[:, h].max() - spread[:, h].min())
-            rows.append({"thruster": tid, "n": float(np.mean(n[r])), "F": float(Fss[h]),
+            rows.append({"thruster": tid, "n": float(np.mean(n[r])), "F": float(np.mean(Fh)),
                          "F_sd": float(np.hypot(stat, sys)),
                          "settled": bool(t[r][-1] - t[r][0] > 3.0 * tau)})
             unsettled += not rows[-1]["settled"]
