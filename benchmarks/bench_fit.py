@@ -6,7 +6,8 @@ Robotics T200 tables) x 20 logged samples per step = 16,080 rows, noise 0.05 N +
 ``time_thruster_fit()``: the thruster fit (eqs. 4, 9, 38, 39, 41; docs/fit.md) on a 600 s,
 10 Hz log, all four thrusters (target: under 10 s on a 2-core machine). Accuracy on unseen
 vehicles is ``bench_fit_draws.py``. The script ends with the line
-``RESULT thrust_curve_s=<s> thruster_fit_s=<s> evaluations=<n>``.
+``RESULT thrust_curve_s=<s> thruster_fit_s=<s> evaluations=<n> thruster_fit_4x_gaps_s=<s>
+per_copy_ratio=<r>`` (the 4x log: four copies with 30 s gaps; a ratio near 1 is linear cost).
 """
 
 from __future__ import annotations
@@ -78,6 +79,29 @@ def time_thruster_fit() -> tuple[float, int]:
     return seconds, fit.evaluations
 
 
+def time_repeated_fit(copies: int = 4) -> float:
+    """Seconds of the same thruster fit on ``copies`` copies of the 600 s log, 30 s gaps
+    between them (issue 12 item 4: cost linear in log length, no failure on gaps)."""
+    from auvlog.fit.thruster import fit_thruster
+    from auvlog.sim import simulate
+    from auvlog.synth import true_vehicle
+    from auvlog.vehicle import REPO_ROOT, load_vehicle
+
+    vehicle = load_vehicle()
+    frame = simulate(REPO_ROOT / "scenarios" / "field-test-1.toml", vehicle=vehicle,
+                     plant=true_vehicle(vehicle), duration_s=600.0, noise=True, seed=1).frame
+    log = frame.iloc[::10].reset_index(drop=True)
+    span = float(log["t"].iloc[-1] - log["t"].iloc[0]) + 30.0
+    big = pd.concat([log.assign(t=log["t"] + k * span) for k in range(copies)],
+                    ignore_index=True)
+    t0 = time.perf_counter()
+    fit = fit_thruster([big], vehicle)
+    seconds = time.perf_counter() - t0
+    print(f"thruster fit, {copies} copies with gaps: {len(big)} rows: {seconds:.3f} s, "
+          f"{fit.evaluations} model evaluations, {len(fit.warnings)} warnings")
+    return seconds
+
+
 def plain_cost_per_row_evaluation() -> float:
     """Seconds per (model evaluation x log row) of the same thruster fit with numba's JIT
     disabled (NUMBA_DISABLE_JIT=1, a subprocess): the plain-Python baseline, on 30 s of log."""
@@ -108,8 +132,10 @@ def main() -> None:
     print(f"thruster-fit model cost per evaluation per log row: compiled {compiled * 1e9:.0f} ns, "
           f"plain Python (NUMBA_DISABLE_JIT=1) {plain * 1e9:.0f} ns: ratio {plain / compiled:.0f}x "
           "(the plain run fits one thruster, the compiled one two per group: the ratio understates)")
+    repeated_s = time_repeated_fit(4)
     print(f"RESULT thrust_curve_s={thrust_curve_s:.4f} thruster_fit_s={thruster_fit_s:.3f} "
-          f"evaluations={evaluations}")
+          f"evaluations={evaluations} thruster_fit_4x_gaps_s={repeated_s:.3f} "
+          f"per_copy_ratio={repeated_s / (4 * thruster_fit_s):.2f}")
 
 
 if __name__ == "__main__":
