@@ -73,7 +73,7 @@ def test_recovers_the_mains_and_the_truth_is_inside_the_intervals(draw_fit):
             expect = ((max(c.prior - half, 0.0), c.prior + half) if name in ("lam0", "lam1")
                       else (c.prior * math.exp(-half), c.prior * math.exp(half)))
             assert c.value == c.prior and c.ci95 == pytest.approx(expect) and c.note
-            assert 0.0 < c.info_ratio <= 1.0 + 1e-9
+            assert c.info_ratio > 0.0  # > 1 where held constants' uncertainty adds to it
 
 
 def test_voltage_torque_is_cross_checked_against_the_esc_law(draw_fit):
@@ -317,3 +317,19 @@ def test_torque_calibration_against_the_law_removes_the_errors_in_variables_bias
     y = L - 5.0 * n_log
     ols = float((Q / Kt) @ y / ((Q / Kt) @ (Q / Kt)))
     assert abs(ols / Kt - 1) > 3 * abs(tm.check["K_t_law"] / Kt - 1)
+
+
+def test_a_log_repeated_with_gaps_fits_as_its_copies(draw_fit):
+    """Issue 12 item 4: the same stretch twice with a 30 s gap between the copies is two
+    segments of one log: it fits (no exit 2), to the same values as one copy."""
+    log, _, _ = draw_fit
+    one = log.frame.iloc[:1200].reset_index(drop=True)
+    span = float(one["t"].iloc[-1] - one["t"].iloc[0])
+    two = pd.concat([one, one.assign(t=one["t"] + span + 30.0)], ignore_index=True)
+    sel = {"fit": ("C_n", "tau"), "thrusters": (1, 2)}
+    a = fit_thruster([one], log.draw.known, **sel)
+    b = fit_thruster([two], log.draw.known, **sel)
+    assert not any(w.kind == "failed" for w in b.warnings)
+    for i in (1, 2):
+        ca, cb = a.thrusters[i].constants["C_n"], b.thrusters[i].constants["C_n"]
+        assert cb.value == pytest.approx(ca.value, rel=0.01)
