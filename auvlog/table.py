@@ -83,6 +83,10 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     # one column at a time, each freed from Arrow once in pandas: the peak is the frame
     frame = table.to_pandas(split_blocks=True, self_destruct=True)
     del table
+    for name in frame.columns:  # zero-copy columns are read-only views of Arrow memory
+        values = frame[name].to_numpy()
+        if not values.flags.writeable:
+            frame[name] = values.copy()  # one column at a time: the peak stays the frame
     if "t" in frame:
         t = frame["t"].to_numpy(dtype=float)
         bad = ~np.isfinite(t)

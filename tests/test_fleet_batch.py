@@ -5,6 +5,7 @@ this process elsewhere (the compiled kernels then load once)."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 from pathlib import Path
@@ -63,19 +64,19 @@ def test_batch_ingest_over_sample_logs_with_a_corrupt_log(tmp_path, cluster):
         res = run_batch(cat, "ingest", scheduler=cluster.scheduler_address,
                         progress=lambda d, n, name, st: done.append((d, n, name, st)))
         m = cat.missions().set_index("name")
-        assert res.ok == 2 and res.failed == 2  # broken.mcap, and the tank test is no mission
+        assert res.ok == 3 and res.failed == 1  # broken.mcap (the tank test ingests with its map)
         assert [d for d, *_ in done] == [1, 2, 3, 4] and {n for _, n, *_ in done} == {4}
         assert m.loc["field-test-1", "ingest"] == "ok" and m.loc["field-test-2", "ingest"] == "ok"
         assert m.loc["field-test-1", "duration_s"] == pytest.approx(600.0, abs=0.2)
         assert m.loc["field-test-1", "distance_m"] == pytest.approx(600.0, rel=0.02)
         assert m.loc["field-test-2", "start_utc"] == pd.Timestamp("2021-06-14 11:05:00")
-        assert m.loc["broken", "ingest"] == "failed"
+        assert m.loc["broken", "ingest"] == "failed" and m.loc["tank-test", "ingest"] == "ok"
         errors = dict(res.failures)
         assert "broken.mcap" in errors["broken"] and "\n" not in errors["broken"]
         for r in cat.results("ingest").itertuples():
             if r.status == "ok":
                 frame, meta = read_table(cat.result_path(r.path))
-                assert meta["source_sha256"] == r.sha256 and len(frame) > 1000
+                assert meta["source_sha256"] == r.sha256 and len(frame) >= 520  # tank: 520 rows
         # a finished batch again does no work (no cluster is even contacted)
         again = run_batch(cat, "ingest", scheduler="tcp://127.0.0.1:9")
         assert (again.ok, again.failed, again.skipped, again.workers) == (0, 0, 4, 0)
@@ -107,7 +108,11 @@ def test_batch_report(tmp_path, threads):
         assert (res.ok, res.failed) == (1, 0), res.failures
         html = cat.result_path(cat.results("report")["path"].iloc[0]).read_text()
         assert html.lstrip().lower().startswith("<!doctype html")
-        assert "http://" not in html and "https://" not in html
+        # self-contained outside the inline scripts (BokehJS holds URL strings it never
+        # loads; tests/test_report_render.py watches the page's requests)
+        page = re.sub(r"<script[^>]*>.*?</script>", "", html, flags=re.DOTALL | re.IGNORECASE)
+        assert "<script src" not in html.lower()
+        assert "http://" not in page and "https://" not in page
 
 
 def test_cli_batch(tmp_path, cluster):
