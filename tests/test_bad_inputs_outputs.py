@@ -132,6 +132,12 @@ def test_a_failed_rename_puts_back_the_files_already_replaced(tmp_path: Path,
 
 
 # ----------------------------------------------------------------------------- signals
+def _interruptible() -> None:
+    """SIGINT as at a terminal: a test run started in the background of a shell without job
+    control inherits SIGINT ignored, and Python then never raises KeyboardInterrupt."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _wait_for_temp(folder: Path, proc: subprocess.Popen, limit_s: float = 120.0) -> None:
     t0 = time.monotonic()
     while not any(p.name.endswith(".tmp") for p in folder.iterdir()):
@@ -148,7 +154,7 @@ def test_sigint_and_sigterm_during_synth_leave_nothing(tmp_path: Path) -> None:
         d = tmp_path / sig.name
         d.mkdir()
         runs[sig] = (d, subprocess.Popen([*AUVLOG, "synth", str(d)], stdout=subprocess.PIPE,
-                                         stderr=subprocess.PIPE))
+                                         stderr=subprocess.PIPE, preexec_fn=_interruptible))
     for sig, (d, proc) in runs.items():
         _wait_for_temp(d, proc)
         proc.send_signal(sig)
@@ -172,7 +178,8 @@ def test_sigint_and_sigterm_during_export_leave_no_temp_file(tmp_path: Path) -> 
         d = tmp_path / sig.name
         d.mkdir()
         procs[sig] = (d, subprocess.Popen([*AUVLOG, "export", str(big), "--to", "mcap", "--out",
-                                           str(d / "big.mcap")], stderr=subprocess.PIPE))
+                                           str(d / "big.mcap")], stderr=subprocess.PIPE,
+                                          preexec_fn=_interruptible))
     for sig, (d, proc) in procs.items():
         _wait_for_temp(d, proc)
         proc.send_signal(sig)
