@@ -76,10 +76,7 @@ def _parameters(ap: ArduPilotLog) -> Section:
     sec = Section("parameters", dict(SECTIONS)["parameters"])
     p, d = ap.parameters, ap.defaults
     if not p:
-        sec.status = "missing"
-        sec.notes.append(Notice("missing", "the log holds no parameters (PARM / PARAM_VALUE)",
-                                "parameters"))
-        return sec
+        return sec.mark_missing("the log holds no parameters (PARM / PARAM_VALUE)")
     changed = sorted(k for k in p if k in d and not np.isclose(p[k], d[k], rtol=1e-6,
                                                                    atol=1e-9))
     sec.text.append(f"{len(p):,} parameters" + (f" ({ap.firmware})" if ap.firmware else "")
@@ -98,10 +95,7 @@ def _parameters(ap: ArduPilotLog) -> Section:
 def _modes(ap: ArduPilotLog, t_end: float) -> Section:
     sec = Section("modes", dict(SECTIONS)["modes"])
     if not ap.modes and not ap.armed:
-        sec.status = "missing"
-        sec.notes.append(Notice("missing", "the log records no mode or arming (MODE, ARM, EV, "
-                                "HEARTBEAT)", "modes"))
-        return sec
+        return sec.mark_missing("the log records no mode or arming (MODE, ARM, EV, HEARTBEAT)")
     events = sorted([(t, "mode", name) for t, _, name in ap.modes]
                     + [(t, "arming", "armed" if a else "disarmed") for t, a in ap.armed])
     armed_s = _armed_time(ap.armed, t_end)
@@ -159,10 +153,7 @@ def _armed_time(armed: list[tuple[float, bool]], t_end: float) -> float:
 def _messages(ap: ArduPilotLog) -> Section:
     sec = Section("messages", dict(SECTIONS)["messages"])
     if not ap.messages:
-        sec.status = "missing"
-        sec.notes.append(Notice("missing", "the log holds no text messages (MSG / STATUSTEXT)",
-                                "messages"))
-        return sec
+        return sec.mark_missing("the log holds no text messages (MSG / STATUSTEXT)")
     sec.text.append(f"{len(ap.messages)} message(s) from the autopilot; a negative time is "
                     "before the log's data start (boot).")
     cols = ["t [s]", "severity", "message"] if ap.format == "tlog" else ["t [s]", "message"]
@@ -178,10 +169,7 @@ def _battery(ap: ArduPilotLog) -> Section:
     sec = Section("battery", dict(SECTIONS)["battery"])
     b = ap.battery
     if not b or not len(b["t"]):
-        sec.status = "missing"
-        sec.notes.append(Notice("missing", "the log has no battery records (BAT / SYS_STATUS)",
-                                "battery"))
-        return sec
+        return sec.mark_missing("the log has no battery records (BAT / SYS_STATUS)")
     t = b["t"]
     rows_def = (("voltage", "voltage [V]", 1.0), ("current", "current [A]", 1.0),
                 ("consumed", "charge drawn [mAh]", MAH))
@@ -221,10 +209,7 @@ def _outputs(ap: ArduPilotLog) -> Section:
     sec = Section("outputs", dict(SECTIONS)["outputs"])
     o = ap.outputs
     if not o or not len(o["t"]):
-        sec.status = "missing"
-        sec.notes.append(Notice("missing", "the log has no servo outputs (RCOU / "
-                                "SERVO_OUTPUT_RAW)", "outputs"))
-        return sec
+        return sec.mark_missing("the log has no servo outputs (RCOU / SERVO_OUTPUT_RAW)")
     t = o["t"]
     chans = [c for c in o if c != "t"]
     used = [c for c in chans if np.isfinite(o[c]).any() and np.nanmax(o[c]) > 0]

@@ -136,6 +136,12 @@ class Section:
     figures: list[ReportFigure] = field(default_factory=list)
     notes: list[Notice] = field(default_factory=list)
 
+    def mark_missing(self, message: str) -> Section:
+        """Mark the section missing, saying why in a note under it; returns the section."""
+        self.status = "missing"
+        self.notes.append(Notice("missing", message, self.key))
+        return self
+
 
 @dataclass
 class Report:
@@ -842,9 +848,7 @@ def _forces(ctx: _Context) -> Section:
     f, est = ctx.frame, ctx.estimates
     sec = Section("forces", dict(SECTIONS)["forces"])
     if not any(_has(f, c) for c in FORCE_CHANNELS):
-        sec.status = "missing"
-        sec.notes.append(Notice("missing", "the log has no controller forces X, Z, M, N",
-                                "forces"))
+        sec.mark_missing("the log has no controller forces X, Z, M, N")
     if est is None or not any(_has(est, f"d_hat_{k}") for k in (1, 3, 4, 5)):
         sec.status = "partial" if sec.status == "ok" else sec.status
         sec.notes.append(Notice("missing", "no TD-observer estimate d_hat: delivered forces "
@@ -1015,10 +1019,8 @@ def _constants(ctx: _Context) -> Section:
         for w in tf.get("warnings", []):
             ctx.warn("warning", f"thruster fit: {w}", "constants")
     if not (ctx.tank_fits or prov or tf):
-        sec.status = "missing"
-        sec.notes.append(Notice("missing", "no fitted constants: give --tank TANK.csv or a "
-                                "vehicle file written by `auvlog fit thrust-curve "
-                                "--write-vehicle`", "constants"))
+        sec.mark_missing("no fitted constants: give --tank TANK.csv or a vehicle file written "
+                         "by `auvlog fit thrust-curve --write-vehicle`")
     sec.tables.append(Table(
         ["constant", *[f"thruster {i}" for i in range(1, 5)]],
         [["C_n [N/(rev/s)²] (used)", *[fmt(c) for c in ctx.fitted.thrusters.C_n]],
