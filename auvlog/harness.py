@@ -33,7 +33,6 @@ from numba import njit
 
 from auvlog import __version__
 from auvlog.ingest import ingest
-from auvlog.ingest.csv_reader import parse_utc
 from auvlog.io import atomic_write_text
 from auvlog.model.params import TORQUE_LIMIT, pack
 from auvlog.model.thruster import (
@@ -45,10 +44,11 @@ from auvlog.model.thruster import (
     speed_reference,
     thrust,
 )
-from auvlog.scenario import Scenario, scenario_from_dict
 from auvlog.sim import UNITS, simulate
+from auvlog.sim.scenario import Scenario, scenario_from_dict
 from auvlog.synth_writers import write_multirate_mcap, write_tank_csv, write_vehicle_logger_csv
 from auvlog.table import write_table
+from auvlog.utc import parse_utc
 from auvlog.vehicle import Vehicle, load_vehicle, write_vehicle
 
 TRUTH_COLUMNS = (

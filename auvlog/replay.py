@@ -7,7 +7,7 @@ Between row ``k-1`` and row ``k`` the observers are advanced over ``dt = t_k - t
 with the command of row ``k-1`` held (X, Z, M, N for the TD observers, T_pd for the gain
 observers) and the measurement of row ``k`` (the TD observers) or the shaft speed
 interpolated from row ``k-1`` to row ``k`` (the gain observers), exactly as
-:func:`auvlog.closed_loop.run_closed_loop` does on board. RK4 sub-steps of at most
+:func:`auvlog.sim.closed_loop.run_closed_loop` does on board. RK4 sub-steps of at most
 ``h_max`` keep the stiff observers stable at any sample time (10 Hz logs, irregular dt).
 
 Gaps: when ``dt > max_gap_s`` (or a row lacks a channel an observer needs, the gap then

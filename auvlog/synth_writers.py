@@ -19,9 +19,9 @@ import numpy as np
 import pandas as pd
 from mcap.writer import Writer
 
-from auvlog.ingest.csv_reader import parse_utc
 from auvlog.io import atomic_path, atomic_write_text
 from auvlog.schema import N_THRUSTERS
+from auvlog.utc import parse_utc
 
 KNOT = 1852.0 / 3600.0  # m/s
 GAP_S = 2.0

@@ -20,6 +20,7 @@ from auvlog import __version__
 from auvlog.errors import MappingError, TableError
 from auvlog.io import atomic_write, check_input, load_json
 from auvlog.schema import CHANNELS
+from auvlog.utc import parse_utc
 from auvlog.validate import Check
 
 META_KEY = b"auvlog"
@@ -153,8 +154,6 @@ def check_metadata(meta: Any, path: str | Path | None = None) -> dict[str, Any]:
             c.table(meta[key], f"metadata.{key}")
     start = c.optional_string(meta.get("start_time_utc"), "metadata.start_time_utc")
     if start is not None:
-        from auvlog.ingest.csv_reader import parse_utc  # auvlog.ingest imports this module
-
         try:
             parse_utc(start)
         except (MappingError, OverflowError, ValueError):

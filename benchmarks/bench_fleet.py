@@ -53,8 +53,8 @@ def campaign_run(root: Path, draws: int, workers: int, ranges: Ranges, per_task:
     from auvlog.fleet.batch import dask_client
     from auvlog.fleet.campaign import DEFAULT_SCENARIO, campaign_chunk, run_campaign
     from auvlog.fleet.catalog import Catalog
-    from auvlog.scenario import load_scenario
     from auvlog.sim import resolve_vehicle
+    from auvlog.sim.scenario import load_scenario
 
     sc = load_scenario(DEFAULT_SCENARIO)
     nominal = resolve_vehicle(sc, None)

@@ -93,8 +93,8 @@ def main() -> None:
         return
     import numba
 
-    from auvlog.scenario import load_scenario
     from auvlog.sim import simulate, simulate_itae
+    from auvlog.sim.scenario import load_scenario
     from auvlog.vehicle import load_vehicle
 
     sc = load_scenario(SCENARIO)

@@ -189,7 +189,7 @@ def campaign(
     """Monte Carlo over misalignment, thrust loss, thruster constants and sensor noise: ITAE
     distributions per controller and axis, recorded in the catalogue, with an HTML summary."""
     from auvlog.fleet.campaign import DEFAULT_SCENARIO, load_ranges, run_campaign
-    from auvlog.scenario import load_scenario
+    from auvlog.sim.scenario import load_scenario
 
     # inputs first: a bad scenario or spec leaves no catalogue behind
     load_scenario(scenario or DEFAULT_SCENARIO)

@@ -156,7 +156,7 @@ def compare_cmd(
     """The paper's comparison (Tables 3-6): SMC without uncertainty, then SMC, S-plane and
     SMC with the dual observer under uncertainty; prints ITAE of u, psi, theta, z, or the
     time a run lost control."""
-    from auvlog.compare import GAIN_SETS, RUNS, compare
+    from auvlog.sim.compare import GAIN_SETS, RUNS, compare
 
     if gain_set is not None and gain_set not in GAIN_SETS:
         raise OptionError(f"unknown gain set {gain_set!r}, expected one of "

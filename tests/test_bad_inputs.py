@@ -88,7 +88,7 @@ def ws(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("bad-inputs")
     (d / "vehicle.toml").write_text(VEHICLE_TEXT)
     (d / "scenario.toml").write_text(SCENARIO_TEXT)
-    from auvlog.scenario import scenario_from_dict
+    from auvlog.sim.scenario import scenario_from_dict
 
     sc = scenario_from_dict({"name": "ws", "duration_s": 40.0, "setpoints": {
         "u_d": {"value": 0.6}, "psi_d": {"steps": [[0.0, 0.0], [20.0, 0.5]]},

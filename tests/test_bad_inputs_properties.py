@@ -27,7 +27,7 @@ from auvlog.errors import AuvlogError, ScenarioError, VehicleFileError
 from auvlog.ingest import info, ingest
 from auvlog.ingest.export import export_table
 from auvlog.io import toml_dumps
-from auvlog.scenario import scenario_from_dict
+from auvlog.sim.scenario import scenario_from_dict
 from auvlog.table import read_table, write_table
 from auvlog.vehicle import load_vehicle, vehicle_from_dict, vehicle_to_toml, write_vehicle
 

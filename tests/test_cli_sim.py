@@ -11,9 +11,9 @@ import pytest
 from conftest import REPO, SCENARIOS, stderr_lines
 from typer.testing import CliRunner
 
-from auvlog.compare import RUNS, compare
 from auvlog.metrics import itae_table
 from auvlog.sim import simulate
+from auvlog.sim.compare import RUNS, compare
 from auvlog.table import read_table, write_table
 from auvlog_cli.app import app
 
@@ -141,7 +141,7 @@ def test_bad_inputs_give_one_line_and_exit_2(tmp_path):
 
 
 def test_library_does_not_import_typer():
-    code = ("import sys, auvlog, auvlog.sim, auvlog.compare, auvlog.metrics;"
+    code = ("import sys, auvlog, auvlog.sim, auvlog.sim.compare, auvlog.metrics;"
             "import pkgutil, importlib;"
             "[importlib.import_module(m.name) for m in pkgutil.walk_packages(auvlog.__path__, 'auvlog.')];"
             "print('typer' in sys.modules)")

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from auvlog.angles import wrap_angle
-from auvlog.closed_loop import N_STATE, rk4_step
 from auvlog.model.allocation import allocation_matrix, misaligned_allocation_matrix
 from auvlog.model.dynamics import free_accel
 from auvlog.model.params import pack
 from auvlog.model.thruster import motor_torque, shaft_accel, thrust
+from auvlog.sim.closed_loop import N_STATE, rk4_step
 from auvlog.vehicle import Misalignment
 
 

@@ -14,9 +14,9 @@ from typer.testing import CliRunner
 
 from auvlog.report import SECTIONS, build_report, report_summary, write_report
 from auvlog.report.html import render_html
-from auvlog.rerun import detect_steps, itae_comparison, rerun, scenario_from_log
-from auvlog.scenario import scenario_from_dict
 from auvlog.sim import simulate
+from auvlog.sim.rerun import detect_steps, itae_comparison, rerun, scenario_from_log
+from auvlog.sim.scenario import scenario_from_dict
 
 REPO = Path(__file__).resolve().parents[1]
 VEHICLE = REPO / "vehicles" / "auv-r.toml"
@@ -243,7 +243,7 @@ def test_rerun_applies_thrust_and_torque_limits(log_frame: pd.DataFrame) -> None
 
 
 def test_segment_itae_states_coverage_and_lost_control(log_frame: pd.DataFrame) -> None:
-    from auvlog.rerun import segment_itae
+    from auvlog.sim.rerun import segment_itae
 
     ls = scenario_from_log(log_frame)
     gappy = log_frame.copy()

@@ -32,8 +32,8 @@ import pytest
 from conftest import needs
 
 from auvlog.report import build_report, write_report
-from auvlog.scenario import scenario_from_dict
 from auvlog.sim import simulate
+from auvlog.sim.scenario import scenario_from_dict
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if Path("/usr/bin/chromium").exists()

@@ -10,8 +10,8 @@ import pytest
 from auvlog import table
 from auvlog.metrics import gap_threshold_s, itae_over_finite, tracking_errors
 from auvlog.replay import settled_rows
-from auvlog.rerun import TRACKING_COLUMNS, rerun, scenario_from_log, segment_itae
 from auvlog.sim import simulate
+from auvlog.sim.rerun import TRACKING_COLUMNS, rerun, scenario_from_log, segment_itae
 
 
 def test_settled_rows_equal_a_mask_per_segment():

@@ -12,8 +12,8 @@ import pytest
 from conftest import REPO, SCENARIOS
 
 from auvlog.metrics import gap_threshold_s, itae, itae_over_finite, itae_table, tracking_errors
-from auvlog.scenario import scenario_from_dict
 from auvlog.sim import simulate
+from auvlog.sim.scenario import scenario_from_dict
 
 EQ53 = SCENARIOS / "paper-eq53.toml"
 
@@ -142,7 +142,7 @@ def test_loss_compensation_guard_prevents_runaway(vehicle):
     corrects runs away unless the compensation is bounded (max_loss_fraction)."""
     import dataclasses
 
-    from auvlog.scenario import load_scenario
+    from auvlog.sim.scenario import load_scenario
     from auvlog.synth import true_vehicle
 
     sc = dataclasses.replace(load_scenario(SCENARIOS / "field-test-1.toml"), saturation=False)
@@ -158,7 +158,7 @@ def test_loss_compensation_guard_prevents_runaway(vehicle):
 def test_a_run_that_loses_control_stops_and_says_when():
     """Table 2's l = 0.2 m pitches plain SMC past 80 deg in the first seconds: the compiled
     loop stops at the first tick beyond the bounds and the frame ends before it."""
-    from auvlog.closed_loop import BOUNDS
+    from auvlog.sim.closed_loop import BOUNDS
 
     run = simulate(SCENARIOS / "table2-stress.toml", "smc", duration_s=10.0)
     lost = run.metadata["lost_control_at_s"]

@@ -32,8 +32,8 @@ from auvlog.fleet.errors import CampaignError
 from auvlog.harness import Ranges, draw
 from auvlog.io import atomic_write, read_toml
 from auvlog.provenance import sha256
-from auvlog.scenario import Scenario, load_scenario
 from auvlog.sim import resolve_vehicle, simulate_itae
+from auvlog.sim.scenario import Scenario, load_scenario
 from auvlog.vehicle import REPO_ROOT, Vehicle
 
 DEFAULT_SCENARIO = REPO_ROOT / "scenarios" / "paper-eq53.toml"
@@ -189,7 +189,7 @@ def run_campaign(catalog: Catalog, scenario: str | Path = DEFAULT_SCENARIO, *, d
 
     meta = {"campaign": cid, "scenario": sc.name, "draws": draws, "seed": seed,
             "duration_s": dur, "controllers": ",".join(controllers), "ranges": ranges_json}
-    campaign_page(frame, meta, html)
+    campaign_page(frame, itae_summary(frame), AXIS_UNITS, meta, html)
     con.execute("UPDATE campaigns SET status = 'done', path = ?, html = ?, "
                 "elapsed_s = coalesce(elapsed_s, 0) + ? WHERE campaign_id = ?",
                 [str(parquet.relative_to(catalog.results_dir)), str(html.resolve()), elapsed, cid])

@@ -63,15 +63,13 @@ def _page(title: str, subtitle: str, parts: list[str]) -> str:
             + "".join(parts) + "</body></html>\n")
 
 
-def campaign_figure(frame: pd.DataFrame) -> Figure:
-    """Per axis, the ITAE distribution of each controller over the draws that held control
-    (histograms on logarithmic bins)."""
-    from auvlog.fleet.campaign import AXES, AXIS_UNITS
-
+def campaign_figure(frame: pd.DataFrame, axis_units: dict[str, str]) -> Figure:
+    """Per axis (``axis_units``: axis -> unit of its ITAE), the ITAE distribution of each
+    controller over the draws that held control (histograms on logarithmic bins)."""
     fig = Figure(figsize=(11, 6.5))
     axes = fig.subplots(2, 2)
     held = frame[frame["lost_control_at_s"].isna() & frame["error"].isna()]
-    for ax, a in zip(axes.ravel(), AXES, strict=True):
+    for ax, a in zip(axes.ravel(), axis_units, strict=True):
         col = held[f"itae_{a}"].to_numpy(dtype=float)
         col = col[np.isfinite(col) & (col > 0)]
         if col.size:
@@ -83,24 +81,24 @@ def campaign_figure(frame: pd.DataFrame) -> Figure:
                         color=COLORS.get(str(ctl)))
             ax.set_xscale("log")
         ax.set_title(f"ITAE {a}")
-        ax.set_xlabel(f"ITAE [{AXIS_UNITS[a]}]")
+        ax.set_xlabel(f"ITAE [{axis_units[a]}]")
         ax.set_ylabel("draws")
     axes[0, 0].legend()
     fig.tight_layout()
     return fig
 
 
-def campaign_page(frame: pd.DataFrame, meta: dict[str, Any], out: str | Path) -> Path:
-    """Write the campaign summary page: distributions, the quantile table, the settings."""
-    from auvlog.fleet.campaign import itae_summary
-
+def campaign_page(frame: pd.DataFrame, summary: pd.DataFrame, axis_units: dict[str, str],
+                  meta: dict[str, Any], out: str | Path) -> Path:
+    """Write the campaign summary page: distributions, the quantile table (``summary``),
+    the settings (``meta``)."""
     settings = pd.DataFrame({"setting": list(meta), "value": [str(v) for v in meta.values()]})
     text = _page(
         f"Campaign {meta['campaign']}: ITAE over {meta['draws']} draws",
         f"scenario {meta['scenario']}, {meta['duration_s']:g} s, controllers "
         f"{meta['controllers']}; ITAE (eq. 54) of the draws that held control",
-        ["<h2>Distributions</h2>", _img(campaign_figure(frame), "ITAE distributions"),
-         "<h2>Quantiles</h2>", _table(itae_summary(frame)),
+        ["<h2>Distributions</h2>", _img(campaign_figure(frame, axis_units), "ITAE distributions"),
+         "<h2>Quantiles</h2>", _table(summary),
          "<h2>Settings</h2>", _table(settings)])
     return atomic_write_text(out, text)
 

@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 
 from auvlog import __version__
 from auvlog.errors import LogFormatError, MappingError
-from auvlog.ingest.csv_reader import parse_utc, read_csv_log, read_header
+from auvlog.ingest.csv_reader import read_csv_log, read_header
 from auvlog.ingest.mapping import Mapping, header_mapping, load_mapping
 from auvlog.ingest.mavlink_reader import (
     DATAFLASH_MAGIC,
@@ -35,6 +35,7 @@ from auvlog.ingest.timebase import assemble
 from auvlog.io import check_input
 from auvlog.provenance import sha256
 from auvlog.table import read_metadata, write_table
+from auvlog.utc import parse_utc, utc_iso
 from auvlog.vehicle import Vehicle, load_vehicle
 
 __all__ = ["IngestResult", "QualityReport", "info", "ingest", "ingest_to_parquet"]
@@ -51,11 +52,6 @@ class IngestResult:
     quality: QualityReport
     metadata: dict[str, Any]
     units: dict[str, str]
-
-
-def utc_iso(ns: int) -> str:
-    """Epoch ns -> ISO 8601 UTC string."""
-    return pd.Timestamp(int(ns), tz="UTC").isoformat()
 
 
 def resolve_log(path: str | Path) -> Path:

@@ -27,18 +27,6 @@ PIECE_BYTES = 1 << 24  # about 16 MB of the file per pyarrow read
 _MAX_NS = 2.0**62  # |time| in ns beyond this (year 2116) is not a time
 
 
-def parse_utc(text: str, *, path: str | None = None, field: str | None = None) -> int:
-    """An ISO 8601 date-time (UTC if no zone given) -> int ns since the epoch."""
-    try:
-        ts = pd.Timestamp(text)
-    except (ValueError, TypeError):
-        raise MappingError(f"not an ISO 8601 time: {text!r}", path=path, field=field) from None
-    if ts is pd.NaT:
-        raise MappingError(f"not an ISO 8601 time: {text!r}", path=path, field=field)
-    ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
-    return int(ts.value)
-
-
 def read_header(path: Path, encoding: str, delimiter: str) -> list[str]:
     """Column names of a CSV; a clear error for an empty, binary or mis-encoded file."""
     try:

@@ -27,12 +27,12 @@ from mcap.writer import Writer
 
 from auvlog import __version__
 from auvlog.errors import LogFormatError, OptionError, TableError
-from auvlog.ingest.csv_reader import parse_utc
 from auvlog.ingest.layouts import base_link, foxglove_layout, plotjuggler_layout
 from auvlog.io import atomic_path
 from auvlog.schema import N_THRUSTERS
 from auvlog.table import read_table
 from auvlog.units import display_unit
+from auvlog.utc import parse_utc
 
 FORMATS = ("csv", "mcap")
 DEFAULT_PREFIX = "/auvlog"

@@ -49,6 +49,7 @@ from auvlog.errors import MappingError
 from auvlog.io import read_toml
 from auvlog.schema import ANGLE_CHANNELS, CHANNELS
 from auvlog.units import conversion, display_unit, registry
+from auvlog.utc import parse_utc
 from auvlog.validate import Check
 
 TIME_FORMATS = ("epoch_s", "epoch_ms", "epoch_us", "epoch_ns", "iso8601", "seconds")
@@ -290,8 +291,6 @@ def mapping_from_dict(data: dict[str, Any], path: str = "<mapping>", text: str =
     conversion(tunit, "s", path=path, field="time.unit")
     start = _string(time, "start_utc", "time", path, None)
     if start is not None:
-        from auvlog.ingest.csv_reader import parse_utc
-
         parse_utc(start, path=path, field="time.start_utc")
     delimiter = _string(csv, "delimiter", "csv", path, ",") or ","
     if len(delimiter) != 1:

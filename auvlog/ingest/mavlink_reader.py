@@ -48,6 +48,7 @@ from auvlog.ingest.quality import UNSURVEYED, drop_survey
 from auvlog.ingest.timebase import Stream
 from auvlog.schema import CHANNELS
 from auvlog.units import conversion, registry
+from auvlog.utc import utc_iso
 
 Progress = Callable[[int, int], None]
 
@@ -604,8 +605,6 @@ def dataflash_info(path: Path) -> dict[str, Any]:
                       "last_s": None if not len(ts) else ts[-1] / 1e6,
                       **_survey(ts * 1000, len(e["instances"] or {}) > 1)})
     offset = _gps_offset_ns(log)
-    from auvlog.ingest import utc_iso
-
     messages = sum(e["messages"] for e in types)
     return {
         "format": "dataflash",
@@ -876,8 +875,6 @@ def tlog_info(path: Path) -> dict[str, Any]:
             **_survey(ts * 1000, len(log.instances.get(name, ())) > 1
                       or len(log.senders[name]) > 1),
         })
-    from auvlog.ingest import utc_iso
-
     return {
         "format": "tlog",
         "path": str(path),

@@ -38,11 +38,13 @@ from auvlog.ingest.mapping import (
     EPOCH_NS_PER_UNIT,
     ChannelMap,
     Mapping,
+    mapping_from_dict,
     parse_field_path,
 )
 from auvlog.ingest.quality import drop_survey
 from auvlog.ingest.timebase import Stream
 from auvlog.schema import CHANNELS
+from auvlog.utc import utc_iso
 
 BATCH = 1 << 15  # messages buffered per topic before bulk decoding
 Progress = Callable[[int, int], None]
@@ -435,8 +437,6 @@ def _decoder_for(channel: Channel, schema: Schema | None, path: Path, factory: D
 # ----------------------------------------------------------------------------- reading
 def auto_mapping(path: Path) -> Mapping:
     """Mapping for an MCAP whose JSON topics use canonical field names (as auvlog export writes)."""
-    from auvlog.ingest.mapping import mapping_from_dict
-
     first: dict[int, Any] = {}
     channels: dict[int, Channel] = {}
     with path.open("rb") as f:
@@ -680,8 +680,6 @@ def mcap_info(path: Path) -> dict[str, Any]:
             "last_s": None if not count else (int(ts[-1]) - t0) / 1e9,
             **survey,
         })
-    from auvlog.ingest import utc_iso
-
     return {
         "format": "mcap",
         "path": str(path),

@@ -21,7 +21,7 @@ from auvlog.errors import AuvlogError
 from auvlog.ingest.mavlink_reader import ArduPilotLog, ardupilot_events, sniff_ardupilot
 from auvlog.report import figures as figs
 from auvlog.report import interactive as ix
-from auvlog.report.build import Notice, ReportFigure, Section, Table, fmt
+from auvlog.report.document import Notice, ReportFigure, Section, Table, fmt
 
 SECTIONS = (
     ("parameters", "Parameters"),

@@ -1,4 +1,4 @@
-"""Render a :class:`~auvlog.report.build.Report` as one self-contained HTML page (or a PDF).
+"""Render a :class:`~auvlog.report.document.Report` as one self-contained HTML page (or a PDF).
 
 The page has no external reference of any kind: the time-series figures are interactive
 Bokeh plots whose JavaScript (BokehJS, about 1 MB) and data are inline
@@ -14,16 +14,14 @@ import html
 import io
 import textwrap
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 
+from auvlog.io import atomic_path
+from auvlog.report.document import Notice, Report, Section, Table
 from auvlog.report.figures import style
 from auvlog.report.interactive import embed
-
-if TYPE_CHECKING:
-    from auvlog.report.build import Notice, Report, Section, Table
 
 PNG_DPI = 100
 
@@ -238,3 +236,19 @@ def write_pdf(report: Report, path: str | Path) -> None:
             pdf.savefig(_text_page(s.title, lines))
             for f in s.figures:
                 pdf.savefig(f.figure)
+
+
+def write_report(report: Report, out: str | Path, format: str = "html") -> Path:
+    """Write ``report`` to ``out`` atomically as ``"html"`` (one self-contained page) or
+    ``"pdf"`` (matplotlib, one page per figure after a text page per section)."""
+    out = Path(out)
+    if format == "html":
+        text = render_html(report)
+        with atomic_path(out) as tmp:
+            tmp.write_text(text, encoding="utf-8")
+        return out
+    if format == "pdf":
+        with atomic_path(out) as tmp:
+            write_pdf(report, tmp)
+        return out
+    raise ValueError(f"unknown report format {format!r}: expected 'html' or 'pdf'")

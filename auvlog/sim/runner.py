@@ -19,7 +19,15 @@ import numpy as np
 import pandas as pd
 
 from auvlog import __version__
-from auvlog.closed_loop import (
+from auvlog.controllers import CONTROLLERS
+from auvlog.controllers.smc import smc_gains
+from auvlog.controllers.ssc import ssc_gains
+from auvlog.errors import OptionError, ScenarioError
+from auvlog.model.params import ModelArrays, pack
+from auvlog.observers.gain import gain_gains
+from auvlog.observers.td import td_gains, td_initial_state
+from auvlog.schema import CHANNELS
+from auvlog.sim.closed_loop import (
     COLUMNS,
     MEASURED,
     N_COLUMNS,
@@ -28,15 +36,7 @@ from auvlog.closed_loop import (
     run_closed_loop,
     run_itae_batch,
 )
-from auvlog.controllers import CONTROLLERS
-from auvlog.controllers.smc import smc_gains
-from auvlog.controllers.ssc import ssc_gains
-from auvlog.errors import OptionError, ScenarioError
-from auvlog.model.params import ModelArrays, pack
-from auvlog.observers.gain import gain_gains
-from auvlog.observers.td import td_gains, td_initial_state
-from auvlog.scenario import Scenario, check_run_size, load_scenario
-from auvlog.schema import CHANNELS
+from auvlog.sim.scenario import Scenario, check_run_size, load_scenario
 from auvlog.table import write_table
 from auvlog.validate import Check
 from auvlog.vehicle import Vehicle, load_vehicle

@@ -2,7 +2,7 @@
 
 A log records what the vehicle was asked to do (set-point channels ``u_d``, ``psi_d``,
 ``z_d``, ``theta_d``) and how it started. :func:`scenario_from_log` turns that into a
-:class:`~auvlog.scenario.Scenario` (each set-point a sequence of held steps, detected from
+:class:`~auvlog.sim.scenario.Scenario` (each set-point a sequence of held steps, detected from
 the log; the initial state from the log's first valid samples); :func:`rerun` simulates
 smc, ssc and smc-dob on it with a vehicle (typically the fitted one, after the
 plausibility gate of :mod:`auvlog.plausibility`) with the vehicle's thrust and torque limits,
@@ -28,8 +28,8 @@ import pandas as pd
 from auvlog.angles import wrap_angles
 from auvlog.errors import MissingChannelError
 from auvlog.metrics import ANGLES, TRACKED, gap_threshold_s, itae_over_finite, tracking_errors
-from auvlog.scenario import INITIAL, SETPOINTS, Scenario, Setpoint
-from auvlog.sim import SimResult, simulate
+from auvlog.sim.runner import SimResult, simulate
+from auvlog.sim.scenario import INITIAL, SETPOINTS, Scenario, Setpoint
 from auvlog.vehicle import Vehicle, load_vehicle
 
 CONTROLLER_NAMES = ("smc", "ssc", "smc-dob")

@@ -7,8 +7,8 @@ from typing import Any
 
 from auvlog.errors import ScenarioError
 from auvlog.metrics import itae_table
-from auvlog.scenario import Scenario, load_scenario
-from auvlog.sim import resolve_vehicle, simulate
+from auvlog.sim.runner import resolve_vehicle, simulate
+from auvlog.sim.scenario import Scenario, load_scenario
 from auvlog.vehicle import Vehicle
 
 RUNS = {
