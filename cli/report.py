@@ -40,6 +40,9 @@ def report(
                                                   "file.")] = None,
     smoother: Annotated[bool, typer.Option("--smoother/--no-smoother", help="Run the offline "
                                            "loss smoother in the replay.")] = True,
+    compare_params: Annotated[Path | None, typer.Option(
+        "--compare-params", help="Another ArduPilot log (.BIN or .tlog) of the vehicle: the "
+        "Parameters section lists those that differ from it.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object: the file, "
                                           "its sections and warnings.")] = False,
@@ -48,7 +51,7 @@ def report(
     from auvlog.io import check_outputs
     from auvlog.report import build_report, write_report
 
-    check_outputs({"--out": out}, (log, vehicle, tank, map_, tank_map))
+    check_outputs({"--out": out}, (log, vehicle, tank, map_, tank_map, compare_params))
     fmt = format.value if format is not None else ("pdf" if out.suffix.lower() == ".pdf"
                                                    else "html")
     t0 = time.perf_counter()
@@ -58,7 +61,7 @@ def report(
             note(f"[{step}/{total}] {message} ({time.perf_counter() - t0:.1f} s)")
 
     rep = build_report(log, vehicle, tank, progress, mapping=map_, tank_mapping=tank_map,
-                       smoother=smoother)
+                       smoother=smoother, compare_params=compare_params)
     if not quiet:
         note(f"writing {fmt}")
     path = write_report(rep, out, format=fmt)

@@ -17,6 +17,7 @@ from auvlog.ingest import ingest_to_parquet
 from auvlog.ingest.mavlink_reader import ardupilot_events
 from auvlog.report import build_report, report_summary, write_report
 from auvlog.report.ardupilot import SECTIONS as AP_SECTIONS
+from auvlog.report.ardupilot import parameter_diff
 
 REPO = Path(__file__).resolve().parents[1]
 REAL = REPO.parent / "shared" / "data" / "real" / "ardusub-bluerov2-logs"
@@ -31,14 +32,41 @@ def real() -> Path:
     return REAL
 
 
-def _report(log: Path, mapping: Path | None = None):
-    return build_report(log, mapping=mapping, controllers=(), smoother=False)
+def _report(log: Path, mapping: Path | None = None, **kw):
+    return build_report(log, mapping=mapping, controllers=(), smoother=False, **kw)
 
 
 @pytest.fixture(scope="module")
 def reports(real: Path) -> dict:
-    """The report of each shared log, built once (the parametrized tests share them)."""
-    return {name: _report(real / name, mapping) for name, mapping in MAPS.items()}
+    """The report of each shared log, built once (the parametrized tests share them): the
+    .BIN with no mapping (the bundled one is used) and its parameters compared with the
+    .tlog's, the .tlog with its mapping."""
+    return {"small.BIN": _report(real / "small.BIN", compare_params=real / "small.tlog"),
+            "small.tlog": _report(real / "small.tlog", MAPS["small.tlog"])}
+
+
+def test_parameter_diff_by_hand() -> None:
+    this = {"A": 1.0, "B": 2.0, "C": 3.0}
+    other = {"A": 1.0 + 1e-9, "B": 2.5, "D": 4.0}
+    assert parameter_diff(this, other) == [("B", 2.0, 2.5), ("C", 3.0, None), ("D", None, 4.0)]
+    assert parameter_diff(this, this) == []
+
+
+def test_bin_without_mapping_and_parameters_against_another_log(reports: dict,
+                                                                real: Path) -> None:
+    rep = reports["small.BIN"]
+    top = [w.message for w in rep.warnings if w.level == "warning"]
+    assert any("no mapping given" in m and "ardusub-bin.map.toml" in m for m in top), top
+    assert rep.section("tracking").status != "missing"  # the bundled mapping read psi, z
+    bin_p = ardupilot_events(real / "small.BIN").parameters
+    tlog_p = ardupilot_events(real / "small.tlog").parameters
+    expected = sorted(k for k in bin_p.keys() | tlog_p.keys()
+                      if k not in bin_p or k not in tlog_p or abs(bin_p[k] - tlog_p[k])
+                      > 1e-6 * abs(tlog_p[k]) + 1e-9)
+    sec = rep.section("parameters")
+    (diff,) = [t for t in sec.tables if t.columns == ["parameter", "this log", "small.tlog"]]
+    assert [r[0] for r in diff.rows] == expected and expected
+    assert f"{len(expected)} parameter(s) differ from small.tlog." in sec.text
 
 
 def test_events_of_the_bin_match_source_md(real: Path) -> None:

@@ -49,6 +49,7 @@ from auvlog.ingest.timebase import Stream
 from auvlog.schema import CHANNELS
 from auvlog.units import conversion, registry
 from auvlog.utc import utc_iso
+from auvlog.vehicle import REPO_ROOT
 
 Progress = Callable[[int, int], None]
 
@@ -895,6 +896,15 @@ def tlog_info(path: Path) -> dict[str, Any]:
 
 
 # ============================================================================ entry points
+EXAMPLE_MAPPINGS = {"dataflash": "ardusub-bin.map.toml", "tlog": "ardusub-tlog.map.toml"}
+"""The bundled mappings of a BlueROV2's ArduSub logs (in docs/examples/), per format."""
+
+
+def example_mapping(fmt: str) -> Path:
+    """The bundled ArduSub mapping of a ``"dataflash"`` or ``"tlog"`` log."""
+    return REPO_ROOT / "docs" / "examples" / EXAMPLE_MAPPINGS[fmt]
+
+
 def read_ardupilot_log(path: Path, fmt: str, mapping: Mapping | None, report: Any,
                        progress: Progress | None = None
                        ) -> tuple[list[Stream], Mapping, bool, dict[str, dict]]:
@@ -904,9 +914,9 @@ def read_ardupilot_log(path: Path, fmt: str, mapping: Mapping | None, report: An
     ``report`` gets ``rows_read``, ``bad_data`` and ``unknown_messages``.
     """
     if mapping is None:
-        example = "ardusub-bin.map.toml" if fmt == "dataflash" else "ardusub-tlog.map.toml"
         raise MappingError(f"an ArduPilot log needs a mapping: give --map MAPPING.toml (e.g. "
-                           f"docs/examples/{example}, see docs/log-schema.md)", path=path)
+                           f"docs/examples/{EXAMPLE_MAPPINGS[fmt]}, see docs/log-schema.md)",
+                           path=path)
     _check_time_source(mapping, fmt)
     reader = _read_dataflash if fmt == "dataflash" else _read_tlog
     streams, resolved, absolute, info = reader(path, mapping, report, progress)

@@ -72,7 +72,10 @@ def _t_label() -> str:
     return "time since the log start [s]"
 
 
-def _parameters(ap: ArduPilotLog) -> Section:
+def _parameters(ap: ArduPilotLog, baseline: ArduPilotLog | None = None,
+                baseline_name: str = "") -> Section:
+    """The parameters: those that differ from the firmware defaults (a .BIN gives them) and
+    from ``baseline``'s (another log of the vehicle, named ``baseline_name``), then all."""
     sec = Section("parameters", dict(SECTIONS)["parameters"])
     p, d = ap.parameters, ap.defaults
     if not p:
@@ -86,10 +89,30 @@ def _parameters(ap: ArduPilotLog) -> Section:
         sec.tables.append(Table(["parameter", "value", "default"],
                                 [[k, fmt(p[k], 6), fmt(d[k], 6)] for k in changed],
                                 "Parameters that differ from the firmware default."))
+    if baseline is not None:
+        diff = parameter_diff(p, baseline.parameters)
+        sec.text.append(f"{len(diff)} parameter(s) differ from {baseline_name}.")
+        if diff:
+            sec.tables.append(Table(["parameter", "this log", baseline_name],
+                                    [[k, fmt(a, 6), fmt(b, 6)] for k, a, b in diff],
+                                    f"Parameters that differ from {baseline_name} "
+                                    "(– : not in that log)."))
     rows = [[k, fmt(p[k], 6), fmt(d.get(k), 6)] for k in sorted(p)]
     sec.tables.append(Table(["parameter", "value", "default"], rows,
                             f"All {len(p):,} parameters (last value logged).", collapsed=True))
     return sec
+
+
+def parameter_diff(this: dict[str, float], other: dict[str, float]
+                   ) -> list[tuple[str, float | None, float | None]]:
+    """``(name, this value, other value)`` of every parameter whose values differ (relative
+    1e-6) or that only one of the two has (None there), sorted by name."""
+    out = []
+    for k in sorted(this.keys() | other.keys()):
+        a, b = this.get(k), other.get(k)
+        if a is None or b is None or not np.isclose(a, b, rtol=1e-6, atol=1e-9):
+            out.append((k, a, b))
+    return out
 
 
 def _modes(ap: ArduPilotLog, t_end: float) -> Section:
@@ -245,12 +268,15 @@ def _outputs(ap: ArduPilotLog) -> Section:
     return sec
 
 
-def ardupilot_sections(ap: ArduPilotLog, warn: Warn) -> list[Section]:
+def ardupilot_sections(ap: ArduPilotLog, warn: Warn, baseline: ArduPilotLog | None = None,
+                       baseline_name: str = "") -> list[Section]:
     """The five sections of :data:`SECTIONS`; ``warn(level, message, section)`` gets what
-    belongs at the top of the page (a truncated file)."""
+    belongs at the top of the page (a truncated file). ``baseline``: another log whose
+    parameters are compared with this one's (named ``baseline_name`` on the page)."""
     if ap.truncated:
         warn("warning", f"{ap.truncated}: everything before the cut is shown", "parameters")
     ends = [float(a[-1]) for a in (ap.battery.get("t"), ap.outputs.get("t")) if a is not None
             and len(a)] + [t for t, *_ in ap.modes] + [t for t, _ in ap.armed]
     t_end = max(ends, default=0.0)
-    return [_parameters(ap), _modes(ap, t_end), _messages(ap), _battery(ap), _outputs(ap)]
+    return [_parameters(ap, baseline, baseline_name), _modes(ap, t_end), _messages(ap),
+            _battery(ap), _outputs(ap)]

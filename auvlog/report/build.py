@@ -22,6 +22,8 @@ import numpy as np
 
 from auvlog import __version__
 from auvlog.errors import AuvlogError, LogFormatError
+from auvlog.ingest.mavlink_reader import ardupilot_events
+from auvlog.io import check_input
 from auvlog.plausibility import gate_fitted
 from auvlog.report import figures as figs
 from auvlog.report.ardupilot import ardupilot_sections, find_ardupilot
@@ -226,6 +228,7 @@ def build_report(
     controllers: tuple[str, ...] = CONTROLLER_NAMES,
     smoother: bool = True,
     title: str | None = None,
+    compare_params: str | Path | None = None,
 ) -> Report:
     """Build the post-mission report of ``log``.
 
@@ -234,7 +237,9 @@ def build_report(
     vehicle file or :class:`Vehicle` (default the bundled AUV-R). ``tank``: a tank test to fit
     the thrust curve (eq. 38) from; the fitted C_n is used for the replay and the reruns.
     ``smoother``: also run the offline loss smoother in the replay (slower, better loss).
-    ``progress(message, step, total)`` is called before each long step.
+    ``compare_params``: another ArduPilot log whose parameters the Parameters section
+    compares with the log's. ``progress(message, step, total)`` is called before each long
+    step.
     """
     total = 6
     step = 0
@@ -246,6 +251,8 @@ def build_report(
             progress(msg, min(step, total), total)
 
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
+    baseline = None if compare_params is None else ardupilot_events(
+        check_input(compare_params, LogFormatError))
     tick("reading the log")
     loaded = load_log(log, mapping=mapping, vehicle=veh)
     if "t" not in loaded.frame or len(loaded.frame) < 2:
@@ -259,6 +266,10 @@ def build_report(
     if loaded.metadata.get("mapping_found"):
         ctx.warn("info", f"mapping {loaded.metadata['mapping_found']} found beside the log and "
                  "used (--map gives another)", "quality")
+    if loaded.metadata.get("mapping_default"):
+        ctx.warn("warning", f"no mapping given: the bundled ArduSub mapping "
+                 f"{loaded.metadata['mapping_default']} was used (a BlueROV2's: depth from "
+                 "BARO[1]; check it fits this vehicle, --map gives another)", "quality")
     if loaded.metadata.get("truth_file"):
         ctx.warn("info", f"truth {loaded.metadata['truth_file']} found beside the log: the "
                  "estimates are scored against it", "loss")
@@ -303,9 +314,13 @@ def build_report(
 
         ap, why = find_ardupilot(log, loaded.metadata)
         if ap is not None:
-            sections[2:2] = ardupilot_sections(ap, ctx.warn)
+            sections[2:2] = ardupilot_sections(ap, ctx.warn, baseline,
+                                               Path(str(compare_params)).name)
         elif why:
             ctx.warn("missing", why, "quality")
+        if ap is None and baseline is not None:
+            ctx.warn("warning", f"parameters not compared with {Path(str(compare_params)).name}: "
+                     "the log is not an ArduPilot log", "quality")
     tick("report ready")
     order = {"warning": 0, "missing": 1, "info": 2}
     warnings = sorted(ctx.warnings, key=lambda n: order[n.level])

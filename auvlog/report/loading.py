@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from auvlog.errors import LogFormatError
+from auvlog.ingest.mavlink_reader import example_mapping, sniff_ardupilot
 from auvlog.io import check_input
 from auvlog.metrics import gap_threshold_s
 from auvlog.table import read_table
@@ -42,8 +43,9 @@ def find_mapping(path: Path) -> Path | None:
 
 def load_log(log: Any, *, mapping: str | Path | None = None,
              vehicle: Vehicle | None = None) -> LoadedLog:
-    """A canonical log from a Parquet table, a raw CSV/MCAP (ingested with its mapping, found
-    beside it if not given), an ``IngestResult`` or a DataFrame with a ``t`` column."""
+    """A canonical log from a Parquet table, a raw CSV/MCAP/ArduPilot log (ingested with its
+    mapping, found beside it if not given; an ArduPilot log without one gets the bundled
+    ArduSub mapping), an ``IngestResult`` or a DataFrame with a ``t`` column."""
     if isinstance(log, pd.DataFrame):
         return LoadedLog(log, "<frame>", dict(log.attrs), log.attrs.get("quality"),
                          log.attrs.get("start_time_utc"))
@@ -55,8 +57,8 @@ def load_log(log: Any, *, mapping: str | Path | None = None,
                          None if start is None else str(start))
     path = check_input(log, LogFormatError)  # a FIFO or a device would block the read
     with path.open("rb") as fh:
-        head = fh.read(4)
-    if head == b"PAR1":
+        head = fh.read(16)
+    if head[:4] == b"PAR1":
         frame, meta = read_table(path)
         return LoadedLog(frame, path.name, meta, meta.get("quality"), meta.get("start_time_utc"))
     try:
@@ -65,11 +67,17 @@ def load_log(log: Any, *, mapping: str | Path | None = None,
         raise LogFormatError("cannot read raw logs: auvlog.ingest is not available; give a "
                              "Parquet table", path=path) from None
     found = None if mapping else find_mapping(path)
-    res = ingest(path, mapping=mapping or found, vehicle=vehicle)
+    ardupilot = sniff_ardupilot(head)
+    default = None
+    if not mapping and found is None and ardupilot is not None:
+        default = example_mapping(ardupilot)  # a Flight Review-like report needs no mapping
+    res = ingest(path, mapping=mapping or found or default, vehicle=vehicle)
     start = res.start_time_utc.isoformat() if res.start_time_utc is not None else None
     frame, meta = res.frame, dict(res.metadata)
     if found is not None:
         meta["mapping_found"] = found.name
+    if default is not None:
+        meta["mapping_default"] = f"docs/examples/{default.name}"
     truth = path.with_name(path.stem + ".truth.parquet")
     if truth.exists():
         frame = with_truth(frame, read_table(truth)[0])

@@ -330,6 +330,7 @@ def run_itae_batch(s0, xo0, sp, noise, dt, sub, controller, feedforward, saturat
     only under smc-dob, the one controller that reads them.
     """
     no_rows = np.empty((0, N_COLUMNS))
+    log_every = np.int64(1)  # not the literal 1: that would compile run_closed_loop twice
     for d in prange(P_plants.shape[0]):
         s = s0.copy()
         xo = xo0.copy()
@@ -338,7 +339,7 @@ def run_itae_batch(s0, xo0, sp, noise, dt, sub, controller, feedforward, saturat
         nz = noise[d] if noise.shape[0] > 1 else noise[0]
         ticks[d] = run_closed_loop(s, xo, xg, sp, nz, dt, sub, controller, feedforward, saturate,
                                    P_plants[d], TH_plants[d], P, TH, HDs[d], pinvH, G_smc, G_ssc,
-                                   G_td, K_gain, max_loss_fraction, h_max, controller == 2, 1,
+                                   G_td, K_gain, max_loss_fraction, h_max, controller == 2, log_every,
                                    no_rows, acc)
         for j in range(4):
             itae[d, j] = acc[j]
