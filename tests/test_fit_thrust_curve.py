@@ -382,6 +382,27 @@ def test_harness_tank_series_within_1_percent_of_the_bollard_constant():
     assert unsettled > 0
 
 
+def test_harness_tank_series_intervals_are_not_too_narrow():
+    """Fresh seeds (never tuned on), drawn holds: the 95 % intervals of the bollard constant
+    contain the truth for >= 10 of 12 thrusters, and the errors in units of the interval's
+    sd have an RMS below 1.4 (intervals that ignore the holds' shared beta and tau, or a
+    loss fitted to the tachometer noise, gave 1.6-1.9 and 70 % coverage)."""
+    from auvlog.harness import Ranges, draw, tank_series
+
+    z = []
+    for seed in (8213, 8214, 8215):
+        d = draw(seed, Ranges(log_rates_hz=(10.0,)))
+        fits = fit_thrust_curve(tank_series(d).rename(columns={"thrust": "F"})
+                                .drop(columns=["V", "I"]))
+        truth = d.truth_dict()["plant"]["bollard_C_n"]
+        for k, f in fits.items():
+            sd = (f.C_n_ci95[1] - f.C_n_ci95[0]) / (2 * 1.96)
+            z.append((f.C_n - truth[int(k) - 1]) / sd)
+    z = np.array(z)
+    assert np.sum(np.abs(z) < 1.96) >= 10, z
+    assert np.sqrt(np.mean(z**2)) < 1.4, z
+
+
 def test_steady_holds_extrapolate_an_unsettled_transient():
     """4 s holds, the loss of eq. (39) at u = 0 with tau = 3 s and lam0 = 0.1 (integrated
     finely, logged at 10 Hz, from rest): each hold's steady thrust (1 - lam0) C_n n|n| is
@@ -406,7 +427,8 @@ def test_steady_holds_extrapolate_an_unsettled_transient():
     holds = steady_holds(pd.DataFrame({"thruster": 1, "t": t, "n": n, "F": F}))
     assert len(holds) == 5 and holds.attrs["holds"][1] == (5, 5)
     truth = (1 - lam0) * C * holds.n * holds.n.abs()
-    assert np.all(np.abs(holds.F - truth) < 3 * holds.F_sd)
+    sd = np.sqrt(holds.F_sd**2 + holds.F_sys_beta**2 + holds.F_sys_tau**2)
+    assert np.all(np.abs(holds.F - truth) < 3 * sd)
     assert np.all(np.abs(holds.F - truth) < 0.01 * truth.abs() + 0.01)
     # the last samples' mean, the naive steady value, is biased by the transient
     naive = np.array([F[(t > 4.0 * j + 3.0) & (t < 4.0 * j + 3.95)].mean()

@@ -425,7 +425,9 @@ def _transient_fit(F: np.ndarray, x: np.ndarray, z: np.ndarray, runs: list[np.nd
 
 def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFrame:
     """Reduce a tank time series (``thruster``, ``t`` [s], ``n`` [rev/s], ``F`` [N]) to one
-    row per steady hold: ``n`` (the hold's mean), ``F`` (the steady thrust), ``F_sd``.
+    row per steady hold: ``n`` (the hold's mean), ``F`` (the steady thrust, N), ``F_sd`` (its
+    independent error, N) and ``F_sys_beta``, ``F_sys_tau`` (N: the 1-sd shifts of every
+    hold's F together, from the thruster's shared beta and tau).
 
     The loss settles with a time constant (eq. 39 at u = 0, 2-6 s on the harness rig) that a
     5-15 s hold may not outlast. With x = n|n| from the logged speed and L_tau x its
@@ -435,10 +437,13 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
     with c = (1 - lam0) C_n the bollard constant and beta = lam0 C_n. beta and tau (profiled
     on a grid) come from that fit over the thruster's holds (c per direction, each hold
     weighted by its own noise); each hold's steady thrust is then its mean of
-    F - beta (x - L_tau x), which assumes no curve shape. F_sd combines the statistical error
-    of that mean (inflated by the autocorrelation time: an effective sample size), beta's,
-    and the systematic error of an unsettled hold: half the spread of F_ss over the tau
-    interval (profile likelihood, 95 %). ``attrs["holds"]``: per thruster (holds, unsettled
+    F - beta (x - L_tau x), which assumes no curve shape. ``F_sd`` is the statistical error
+    of that mean (inflated by the autocorrelation time: an effective sample size). beta and
+    tau are shared by the holds, so their errors move every hold at once and do not
+    average out over holds: ``F_sys_beta`` = sd(beta) mean(z_h), ``F_sys_tau`` = the change
+    of each hold's F across the tau interval (profile likelihood, 95 %, at least one grid
+    step either side) over 2 x 1.96; both variances are scaled by chi^2 / dof and the
+    residuals' autocorrelation time. ``attrs["holds"]``: per thruster (holds, unsettled
     holds: shorter than 3 tau).
     """
     keep = np.isfinite(pd.to_numeric(data["t"], errors="coerce").to_numpy(dtype=float))
@@ -456,8 +461,14 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
             raise FitError(f"{len(runs)} steady holds found in the time series; need >= 3 "
                            "(holds of >= 5 samples at a constant speed)", path=source,
                            field=f"thruster {tid}")
+        # z from x with each hold's mean in the hold: the tachometer noise would enter
+        # x - L_tau x whole at small tau (errors in variables) and fit as a fast "loss"
         x = n * np.abs(n)
-        zs = [x - _lowpass(t, x, float(tau)) for tau in TAU_GRID]
+        xh = x.copy()
+        for r in runs:
+            m = float(np.mean(n[r]))
+            xh[r] = m * abs(m)
+        zs = [xh - _lowpass(t, xh, float(tau)) for tau in TAU_GRID]
         sig = np.array([max(float(np.std(F[r])), 1e-9) for r in runs])
         pos = np.cumsum([0, *(r.size for r in runs)])
         for _ in range(2):
@@ -468,19 +479,24 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
                             for a, b in itertools.pairwise(pos)])
         tau = float(TAU_GRID[best])
         dof = sum(r.size for r in runs) - 3
-        scale = max(prof[best] / max(dof, 1), 1.0)
+        # chi^2 / dof (>= 1) times the autocorrelation time of the weighted residuals
+        owner = np.concatenate([np.full(r.size, h) for h, r in enumerate(runs)])
+        scale = max(prof[best] / max(dof, 1), 1.0) * tau_int(res / sig[owner])
         inside = [k for k, p in enumerate(prof) if p <= prof[best] + 3.84 * scale]
-        spread = np.array([[float(np.mean(F[r] - _transient_fit(F, x, zs[k], runs, sig)[0]
-                                          * zs[k][r])) for r in runs] for k in inside])
+        lo, hi = max(min(inside[0], best - 1), 0), min(max(inside[-1], best + 1), TAU_GRID.size - 1)
+        F_ends = [np.array([float(np.mean(F[r] - _transient_fit(F, x, zs[k], runs, sig)[0]
+                                          * zs[k][r])) for r in runs]) for k in (lo, hi)]
+        F_tau = (F_ends[1] - F_ends[0]) / (2.0 * 1.959964)
+        sd_beta = math.sqrt(var_beta * scale)
         z = zs[best]
         unsettled = 0
         for h, r in enumerate(runs):
             Fh = F[r] - beta * z[r]
-            stat = math.sqrt(float(np.var(Fh)) / r.size * tau_int(Fh - Fh.mean())
-                             + var_beta * scale * float(np.mean(z[r])) ** 2)
-            sys = 0.5 * float(spread[:, h].max() - spread[:, h].min())
             rows.append({"thruster": tid, "n": float(np.mean(n[r])), "F": float(np.mean(Fh)),
-                         "F_sd": float(np.hypot(stat, sys)),
+                         "F_sd": math.sqrt(float(np.var(Fh)) / r.size
+                                           * tau_int(Fh - Fh.mean())),
+                         "F_sys_beta": sd_beta * float(np.mean(z[r])),
+                         "F_sys_tau": float(F_tau[h]),
                          "settled": bool(t[r][-1] - t[r][0] > 3.0 * tau)})
             unsettled += not rows[-1]["settled"]
         holds[tid] = (len(runs), unsettled)

@@ -31,7 +31,10 @@ weighted residuals (s^2 = sum w r^2 / (N - p)), and the 95 % intervals are
 t(0.975, N - p) standard errors from s^2 (J^T W J)^-1, J the model Jacobian (it includes
 n_0 when a dead zone is fitted). A column ``F_sd`` (N) in the data, e.g. the standard
 deviation of the samples averaged into each speed step, replaces the variance model
-(``w = 1/F_sd^2``); ``weighting="uniform"`` gives ordinary least squares.
+(``w = 1/F_sd^2``); ``weighting="uniform"`` gives ordinary least squares. Columns
+``F_sys_*`` (N) are errors shared by all rows (one sd; e.g. the loss transient's beta and
+tau of :func:`steady_holds`): with theta = G F, G = (J^T W J)^-1 J^T W, each adds
+(G f)(G f)^T to the covariance: they do not average out over rows.
 
 R^2 is 1 - sum (F - F_hat)^2 / sum (F - mean F)^2, unweighted, over the rows used.
 """
@@ -197,7 +200,8 @@ def _linear(n: np.ndarray, F: np.ndarray, w: np.ndarray, n0: float, asymmetric: 
 
 
 def _fit_candidate(
-    n: np.ndarray, F: np.ndarray, w: np.ndarray, *, asymmetric: bool, dead_zone: bool
+    n: np.ndarray, F: np.ndarray, w: np.ndarray, *, asymmetric: bool, dead_zone: bool,
+    modes: np.ndarray | None = None,
 ) -> _Candidate:
     name = ("asymmetric" if asymmetric else "symmetric") + ("+dead-zone" if dead_zone else "")
     n0 = 0.0
@@ -232,9 +236,13 @@ def _fit_candidate(
     s2 = ssw / dof if dof > 0 else math.nan
     JtWJ = J.T @ (J * w[:, None])
     try:
-        cov = s2 * np.linalg.inv(JtWJ)
+        inv = np.linalg.inv(JtWJ)
     except np.linalg.LinAlgError:
-        cov = np.full((p, p), math.nan)
+        inv = np.full((p, p), math.nan)
+    cov = s2 * inv
+    if modes is not None:  # errors shared by all rows: the parameters move by G f_m
+        G = inv @ (J * w[:, None]).T @ modes
+        cov = cov + G @ G.T
     return _Candidate(name, params, cov, fitted, ssw, p, dead_zone, asymmetric)
 
 
@@ -285,6 +293,7 @@ def _fit_one(
     n: np.ndarray,
     F: np.ndarray,
     w_given: np.ndarray | None,
+    modes: np.ndarray | None,
     n_excluded: int,
     *,
     asymmetric: bool,
@@ -340,7 +349,7 @@ def _fit_one(
     cands: dict[str, _Candidate] = {}
     for a in [False, True] if can_asym else [False]:
         for d in [False, True] if (can_dz and dead_zone is not False) else [False]:
-            c = _fit_candidate(n, F, w, asymmetric=a, dead_zone=d)
+            c = _fit_candidate(n, F, w, asymmetric=a, dead_zone=d, modes=modes)
             c.ic = _information(c, w, criterion)
             cands[c.name] = c
 
@@ -474,6 +483,10 @@ def fit_thrust_curve(
     if "F_sd" in data.columns:
         sd_all = pd.to_numeric(data["F_sd"], errors="coerce").to_numpy(dtype=float)
         keep &= np.isfinite(sd_all) & (sd_all > 0)
+    sys_cols = [c for c in data.columns if str(c).startswith("F_sys_")]
+    modes_all = data[sys_cols].to_numpy(dtype=float) if sys_cols else None
+    if modes_all is not None:
+        keep &= np.all(np.isfinite(modes_all), axis=1)
     if "excluded" in data.columns:
         keep &= ~data["excluded"].fillna(False).to_numpy(dtype=bool)
     ids = data["thruster"].to_numpy()
@@ -487,6 +500,7 @@ def fit_thrust_curve(
             n_all[use],
             F_all[use],
             None if sd_all is None else 1.0 / sd_all[use] ** 2,
+            None if modes_all is None else modes_all[use],
             int(np.sum(rows & ~keep)),
             asymmetric=bool(asymmetric),
             dead_zone=dead_zone,
