@@ -22,7 +22,9 @@ fit_failures= ...``
 
 ``K1_within5`` counts every draw (a K_1 not identified scores the file's value);
 ``K1_within5_identified`` only the draws whose mains' K_1 are both identified (``K1_identified``
-of them).
+of them); likewise ``tau_within15`` and ``tau_within15_identified`` (``tau_identified``), and
+``tau_ni_covered``: of the draws with a main's tau not identified, those whose every main tau
+interval contains the truth.
 
 Usage: ``python benchmarks/bench_fit_draws.py [--seeds 7001-7024] [--out DIR] [--jobs N]``.
 """
@@ -82,13 +84,15 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
             total_id += 1
     row.update(inside=inside, total=total, inside_id=inside_id, total_id=total_id)
     for name in ("K_1", "tau", "C_n"):
-        errs, ident = [], []
+        errs, ident, covered = [], [], []
         for i in (1, 2):
             c = fit.thrusters[i].constants[name]
             errs.append(abs(c.value / truth[name][i - 1] - 1.0))
             ident.append(c.identified)
+            covered.append(c.ci95[0] <= truth[name][i - 1] <= c.ci95[1])
         row[f"{name}_err"] = max(errs)
         row[f"{name}_id"] = all(ident)
+        row[f"{name}_covered"] = all(covered)
     # the data's own 95 % half-width of K_1 (relative), identified or not: 1.96 sd sqrt(ratio)
     row["K_1_half"] = max(1.959964 * fit.priors.K_1_rel
                           * math.sqrt(fit.thrusters[i].constants["K_1"].info_ratio) for i in (1, 2))
@@ -147,6 +151,7 @@ def main() -> None:
         return float(np.percentile(ok[c], 90)) if len(ok) else math.nan
 
     idk = ok[ok["K_1_id"].astype(bool)]
+    idt, nit = ok[ok["tau_id"].astype(bool)], ok[~ok["tau_id"].astype(bool)]
     slow, fast = ok[ok["speed"] < 0.75], ok[ok["speed"] >= 0.75]
     fails = int(df["failure"].notna().sum()) if "failure" in df else 0
     cov = float(ok["inside"].sum() / ok["total"].sum()) if len(ok) else math.nan
@@ -160,6 +165,9 @@ def main() -> None:
           f"K1_halfwidth_median_slow={float(slow['K_1_half'].median()):.3f} "
           f"K1_halfwidth_median_fast={float(fast['K_1_half'].median()):.3f} "
           f"tau_within15={float((ok['tau_err'] < 0.15).mean()):.2f} "
+          f"tau_identified={len(idt)} "
+          f"tau_within15_identified={float((idt['tau_err'] < 0.15).mean()):.2f} "
+          f"tau_ni_covered={int(nit['tau_covered'].sum())}/{len(nit)} "
           f"Cn_within2={float((ok['C_n_err'] < 0.02).mean()):.2f} "
           f"ci_coverage_identified={cov_id:.3f} false_identifiable_l={int(ok['l_false'].sum())} "
           f"tank_Cn_err_max={float(ok['tank_Cn_err'].max()):.4f} "
