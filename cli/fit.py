@@ -26,6 +26,21 @@ fit_app = typer.Typer(
 )
 
 
+# options shared by the fit commands (fit_motor, fit_thruster)
+MapOption = Annotated[Path | None, typer.Option(
+    "--map", help="TOML tank mapping (columns, units).")]
+ThrustersOption = Annotated[list[int] | None, typer.Option(
+    "--thruster", help="Thrusters to fit (default all).")]
+BaseVehicleOption = Annotated[Path | None, typer.Option(
+    "--vehicle", help="Base vehicle for --write-vehicle (default: bundled AUV-R).")]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print JSON.")]
+
+
+def write_option(what: str) -> Any:
+    """``--write-vehicle``: write a vehicle file with ``what``."""
+    return typer.Option("--write-vehicle", help=f"Write a vehicle file with {what}.")
+
+
 class Preset(StrEnum):
     t200 = "t200"
 
@@ -156,7 +171,7 @@ def thrust_curve(
             "T200-Thrusters-<V>V.csv with --preset t200)."
         ),
     ],
-    map_: Annotated[Path | None, typer.Option("--map", help="TOML column/unit mapping.")] = None,
+    map_: MapOption = None,
     preset: Annotated[
         Preset | None, typer.Option(help="Built-in layout: t200 = Blue Robotics T200 tables.")
     ] = None,
@@ -190,16 +205,12 @@ def thrust_curve(
     ] = True,
     criterion: Annotated[Criterion, typer.Option(help="Information criterion.")] = Criterion.aicc,
     plot: Annotated[Path | None, typer.Option(help="Write the data/fit/residual figure.")] = None,
-    write_vehicle: Annotated[
-        Path | None, typer.Option(help="Write a vehicle file with the fitted C_n.")
-    ] = None,
-    vehicle: Annotated[
-        Path | None, typer.Option(help="Base vehicle for --write-vehicle (default: bundled AUV-R).")
-    ] = None,
+    write_vehicle: Annotated[Path | None, write_option("the fitted C_n")] = None,
+    vehicle: BaseVehicleOption = None,
     all_thrusters: Annotated[
         bool, typer.Option(help="Apply a single-thruster fit to all 4 thrusters.")
     ] = False,
-    json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    json: JsonOption = False,
 ) -> None:
     """Fit F = C_n n|n| (eq. 38, n in rev/s) per thruster by weighted least squares."""
     check_outputs({"--plot": plot, "--write-vehicle": write_vehicle}, (tank, map_, vehicle))

@@ -13,7 +13,14 @@ from auvlog.io import check_outputs
 from auvlog.provenance import provenance as make_provenance
 from auvlog.schema import N_THRUSTERS
 from auvlog_cli.common import echo, echo_json, handle_errors
-from auvlog_cli.fit import fit_app
+from auvlog_cli.fit import (
+    BaseVehicleOption,
+    JsonOption,
+    MapOption,
+    ThrustersOption,
+    fit_app,
+    write_option,
+)
 from auvlog_cli.helpfmt import Command
 
 
@@ -56,18 +63,12 @@ def _report(fits: dict[int | str, MotorFit]) -> str:
 def motor(
     source: Annotated[Path, typer.Argument(help="Tank test (CSV/Parquet with thruster, n, V, "
                                                 "I) or a canonical log with V_i, I_i, n_i.")],
-    map_: Annotated[Path | None, typer.Option("--map", help="TOML tank mapping.")] = None,
-    thruster_ids: Annotated[
-        list[int] | None, typer.Option("--thruster", help="Thrusters to fit (default all).")
-    ] = None,
+    map_: MapOption = None,
+    thruster_ids: ThrustersOption = None,
     method: Annotated[str, typer.Option(help="iv (instrumental variables) or ls.")] = "iv",
-    vehicle: Annotated[
-        Path | None, typer.Option(help="Base vehicle for --write-vehicle (default: AUV-R).")
-    ] = None,
-    write_vehicle: Annotated[
-        Path | None, typer.Option(help="Write a vehicle file with the fitted [motor] map.")
-    ] = None,
-    json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    vehicle: BaseVehicleOption = None,
+    write_vehicle: Annotated[Path | None, write_option("the fitted [motor] map")] = None,
+    json: JsonOption = False,
 ) -> None:
     """Fit R_a and K_e (K_t = K_e) per thruster, with 95 % intervals, from V, I and n."""
     from auvlog.vehicle import load_vehicle

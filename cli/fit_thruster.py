@@ -24,7 +24,7 @@ from auvlog.provenance import provenance as make_provenance
 from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
 from auvlog_cli.common import echo, echo_json, handle_errors, naming
-from auvlog_cli.fit import fit_app
+from auvlog_cli.fit import JsonOption, ThrustersOption, fit_app, write_option
 from auvlog_cli.helpfmt import Command
 
 Torque = StrEnum("Torque", {name: name for name in TORQUE_SOURCES})
@@ -76,9 +76,7 @@ def thruster(
     validate_logs: Annotated[
         list[Path] | None, typer.Option("--validate", help="Other logs to score the fit on.")
     ] = None,
-    thruster_ids: Annotated[
-        list[int] | None, typer.Option("--thruster", help="Thrusters to fit (default all).")
-    ] = None,
+    thruster_ids: ThrustersOption = None,
     param: Annotated[
         list[str] | None,
         typer.Option("--param", help=f"Constants to fit (default: {' '.join(DEFAULT_FIT)}; "
@@ -92,13 +90,11 @@ def thruster(
     torque: Annotated[
         Torque, typer.Option(help=f"Source of Q_m: {', '.join(TORQUE_SOURCES)}.")
     ] = Torque["auto"],
-    write_vehicle: Annotated[
-        Path | None, typer.Option(help="Write a vehicle file with the identified constants.")
-    ] = None,
+    write_vehicle: Annotated[Path | None, write_option("the identified constants")] = None,
     force: Annotated[
         bool, typer.Option(help="Write even when the fit validates worse than the input vehicle.")
     ] = False,
-    json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    json: JsonOption = False,
 ) -> None:
     """Fit C_n, tau, lam0, lam1 (eqs. 4, 9, 38, 39) and K_1, K_n (eq. 41) per thruster; a
     constant the logs cannot determine keeps the vehicle file's value and is not written."""
