@@ -41,13 +41,21 @@ def _truth(log, label):
 
 # ----------------------------------------------------------------------------- unseen vehicle
 def test_the_draw_differs_from_the_file_in_K_n_motor_map_and_misalignment(draw_fit):
+    """The plant is not the file: the mains' K_n and C_n are further from the file than the
+    tolerances the recovery test below allows (the file's value cannot pass it), the motor
+    map is 15-20 % off on the mains and every mounting angle is off by > 0.5 deg."""
     log, _, _ = draw_fit
     p, k = log.draw.plant, log.draw.known
-    assert max(abs(a / b - 1) for a, b in zip(p.thrusters.K_n, k.thrusters.K_n, strict=True)) > 0.03
-    assert max(abs(a / b - 1) for a, b in zip(p.motor.K_e_Vs_rad, k.motor.K_e_Vs_rad,
-                                               strict=True)) > 0.1
+
+    def rel(a: tuple[float, ...], b: tuple[float, ...]) -> list[float]:
+        return [abs(x / y - 1) for x, y in zip(a[:2], b[:2], strict=True)]
+
+    assert min(rel(p.thrusters.K_n, k.thrusters.K_n)) > 0.03
+    assert min(rel(p.thrusters.C_n, k.thrusters.C_n)) > 0.02
+    assert min(rel(p.motor.K_e_Vs_rad, k.motor.K_e_Vs_rad)) > 0.1
+    assert min(rel(p.motor.R_a_ohm, k.motor.R_a_ohm)) > 0.05
     assert min(abs(a - b) for a, b in zip(p.misalignment.gamma_rad, k.misalignment.gamma_rad,
-                                           strict=True)) > 0.0
+                                           strict=True)) > math.radians(0.5)
     assert "V_1" in log.frame.columns and "I_1" not in log.frame.columns
 
 
