@@ -1,4 +1,4 @@
-"""The offline loss smoother (auvlog/observers/smoother.py, docs/replay.md section 2).
+"""The offline loss smoother (auvlog/observers/smoother/, docs/replay.md section 2).
 
 Simulator logs with seeds not used while developing (development: harness seeds 0-15 at
 200 s and simulator seeds 1, 4101-4303); every accuracy bound is checked against the zero

@@ -1,0 +1,312 @@
+"""The smoother over a log: grid, noise, readings averaged by likelihood, verdict, and the
+estimates back on the log's rows (:func:`smooth`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from auvlog.errors import LogFormatError, MissingChannelError
+from auvlog.model.params import C_N, pack
+from auvlog.observers.inputs import InputIssue, check_inputs, check_time, loss_truth, missing
+from auvlog.observers.smoother.grid import _esc_inputs, _make_grid, _runs, _windows
+from auvlog.observers.smoother.kalman import _loglik_windows, _map, _smooth_windows
+from auvlog.observers.smoother.model import (
+    I_B,
+    I_C,
+    I_D,
+    I_H,
+    I_L,
+    I_N,
+    I_Q,
+    MEAS,
+    T4,
+    SmootherNoise,
+    SmootherPrior,
+    _Model,
+    allocation_prior,
+)
+from auvlog.observers.smoother.noise import (
+    FORCE_SCALE_GRID,
+    LOSS_Q_GRID,
+    SCALE_Q_GRID,
+    TORQUE_BIAS_Q_GRID,
+    TORQUE_Q_GRID,
+    estimate_noise,
+)
+from auvlog.observers.smoother.verdict import Observability, _apply_verdict, _conflict, _verdict
+from auvlog.vehicle import Vehicle
+
+UNITS = {
+    **{f"loss_smooth_{i}": "N" for i in T4},
+    **{f"loss_smooth_std_{i}": "N" for i in T4},
+    **{f"F_smooth_{i}": "N" for i in T4},
+    **{f"F_smooth_std_{i}": "N" for i in T4},
+    **{f"n_smooth_{i}": "rev/s" for i in T4},
+    "b_X_smooth": "N", "b_Z_smooth": "N", "b_M_smooth": "N*m", "b_N_smooth": "N*m",
+}
+MIN_SPAN_S = 2.0
+"""s; shorter logs have too few grid steps for the noise estimates."""
+MIN_WEIGHT = 1e-9
+"""Readings whose likelihood weight is below this are left out of the average."""
+
+
+@dataclass
+class SmootherResult:
+    """Smoothed estimates on the log's own rows (interpolated from the grid)."""
+
+    frame: pd.DataFrame
+    units: dict[str, str]
+    noise: SmootherNoise
+    observability: Observability
+    log_likelihood: dict[str, dict[float, float]]
+    input_issues: list[InputIssue] = field(default_factory=list)
+    parameters: dict[str, tuple[float, float]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def rmse_against(self, log: pd.DataFrame, vehicle: Vehicle, segment: np.ndarray,
+                     t: np.ndarray, skip_s: float) -> dict[str, float]:
+        """RMSE of loss_smooth_i against the loss truth (:func:`~auvlog.observers.inputs.
+        loss_truth`) and of F_smooth_i against F_i, on rows ``skip_s`` after each segment start."""
+        ok = segment >= 0
+        ids, first = np.unique(segment[ok], return_index=True)
+        t_ok = t[ok]
+        settled = np.zeros(t.size, dtype=bool)
+        settled[ok] = t_ok >= t_ok[first][np.searchsorted(ids, segment[ok])] + skip_s
+        out: dict[str, float] = {}
+        for i in T4:
+            truths = {f"loss_smooth_{i}": loss_truth(log, vehicle, i)[0],
+                      f"F_smooth_{i}": log[f"F_{i}"].to_numpy(dtype=float)
+                      if f"F_{i}" in log.columns else None}
+            for est, truth in truths.items():
+                if truth is not None:
+                    err = self.frame[est].to_numpy() - truth
+                    ok = settled & np.isfinite(err)
+                    if ok.any():
+                        out[est] = float(np.sqrt(np.mean(err[ok] ** 2)))
+        return out
+
+
+def required_channels(frame: pd.DataFrame) -> None:
+    """Raise :class:`MissingChannelError` when the smoother cannot run on ``frame``.
+
+    It needs t, the shaft speeds n_1..n_4 and a Q_m source (T_pd_i, or I_i / V_i: checked
+    by :func:`auvlog.observers.inputs.gain_inputs`); u, w, q, r are used when present.
+    """
+    miss = missing(frame, ["t", *(f"n_{i}" for i in T4)])
+    if miss:
+        raise MissingChannelError(
+            f"missing channels {', '.join(miss)}: the smoother (loss_smooth_i) needs the "
+            "time and the shaft speeds n_1..n_4 (eq. 41)", field=miss[0])
+
+
+def smooth(
+    frame: pd.DataFrame,
+    vehicle: Vehicle,
+    *,
+    h: float = 0.1,
+    allocation: str = "vehicle",
+    max_gap_s: float = 1.0,
+    noise: SmootherNoise | None = None,
+    prior: SmootherPrior | None = None,
+    q_loss_grid: tuple[float, ...] | None = LOSS_Q_GRID,
+    scale_grid: tuple[float, ...] | None = SCALE_Q_GRID,
+    force_grid: tuple[float, ...] | None = FORCE_SCALE_GRID,
+    torque_grid: tuple[tuple[float, ...], tuple[float, ...]] | None = (TORQUE_Q_GRID,
+                                                                      TORQUE_BIAS_Q_GRID),
+    window_s: float = 600.0,
+    overlap_s: float = 60.0,
+    use: tuple[str, ...] = MEAS,
+    wrench_bias: bool = False,
+    esc: str = "auto",
+    q_m: str = "auto",
+    skip_s: float = 10.0,
+) -> SmootherResult:
+    """Smooth the thrust loss over a whole log (forward EKF + RTS), with a verdict.
+
+    Parameters
+    ----------
+    frame : canonical log with t, n_i, T_pd_i (or I_i / V_i) and some of u, w, q, r (SI).
+    vehicle : nominal model (4), thruster constants (38)-(41), tau_i of (39), the ESC's
+        constants (``[esc]``), k_speed and torque limit.
+    h : [s] grid step (bins of the log); 0.1 s resolves the ~0.2 s shaft lag.
+    allocation : "vehicle" (H_Delta of the file's [misalignment], eqs. 7-8) or "nominal"
+        (H, eq. 6); either way dH carries the error of that choice (``prior``).
+    max_gap_s : [s] longer gaps split the log into independent segments.
+    noise : process/measurement noise; measurement variances come from the data unless
+        given (finite ``noise.r``); by likelihood: q_torque / q_torque_bias over
+        ``torque_grid``, the model error q_force over ``force_grid`` (factors on
+        ``noise.q_force``), q_loss over ``q_loss_grid`` and q_scale over ``scale_grid``
+        (a grid of None keeps ``noise``'s value).
+    prior : prior std of c_i, b_Q, and of the misalignment behind dH (0 and 0: the file's
+        allocation is exact and only one allocation reading is smoothed).
+    window_s, overlap_s : [s] long segments are smoothed in overlapping windows (memory).
+    use : measured channels the filter may use (for observability studies).
+    esc : "auto" (continuous when T_pd is logged), "continuous" (the ESC's saturated speed
+        loop on the state speed) or "digital" (Q_m per row at the logged speed, held: from
+        the motor law or, with ``q_m``, the motor constants and I / V).
+    q_m : Q_m source for the digital ESC: "auto", "motor-law", "motor-constants".
+    wrench_bias : add random-walk wrench-bias states b (currents, model error). They absorb
+        the constant part of the loss as well; off by default, as in the paper's model (4).
+    skip_s : [s] start of each segment left out of the verdict's statistics.
+    """
+    required_channels(frame)
+    if allocation not in ("vehicle", "nominal"):
+        raise ValueError(f"allocation must be 'vehicle' or 'nominal', got {allocation!r}")
+    t = frame["t"].to_numpy(dtype=float)
+    check_time(t)
+    if t[-1] - t[0] < MIN_SPAN_S:
+        raise LogFormatError(f"the log spans {t[-1] - t[0]:.3g} s; the smoother needs at least "
+                             f"{MIN_SPAN_S:g} s", field="t")
+    prior = prior or SmootherPrior()
+    arrays = pack(vehicle, misalignment=(allocation == "vehicle"), loss=False)
+    P, TH = arrays.P, arrays.TH
+    issues = check_inputs(frame, vehicle)
+    bad_n = {f"n_{i}" for iss in issues for i in iss.thrusters if iss.channel == f"n_{i}"}
+    used = [name in frame.columns and name in use and name not in bad_n for name in MEAS]
+    noise = SmootherNoise(**(noise.__dict__ if noise else {}))
+    A_rows, KS, LIM, q_m_source, esc = _esc_inputs(frame, vehicle, esc, q_m)
+    r_min = np.array([(1e-4 if c.startswith("n_") else 1e-5) ** 2 for c in MEAS])
+    grid = _make_grid(frame, t, A_rows, h, max_gap_s, used, r_min)
+    if all(math.isfinite(r) for r, u in zip(noise.r, used, strict=True) if u):
+        grid.R[:, :] = np.where(used, noise.r, np.nan)
+    noise.r = tuple(float(grid.R[0, c]) if used[c] else math.nan for c in range(8))
+    cov_dH = allocation_prior(vehicle, prior)
+    cov_dH += np.eye(16) * 1e-12 * max(1.0, float(np.max(np.diag(cov_dH))))
+    if prior.gamma_rad == 0.0 and prior.l_m == 0.0:
+        cov_dH[:] = 0.0
+    # the main pass estimates the surge and yaw rows of dH; the heave and pitch rows, where
+    # the estimate absorbed the verticals' loss dynamics on development logs, stay at the
+    # file's values (their effect is measured below)
+    cov_main = cov_dH.copy()
+    rows_zm = np.r_[4:12]
+    cov_main[rows_zm, :] = 0.0
+    cov_main[:, rows_zm] = 0.0
+    md = _Model(P, TH, np.ascontiguousarray(arrays.HD), KS, LIM, cov_main, prior, wrench_bias,
+                h, max(1, math.ceil(h / 0.025)))
+    if not wrench_bias:
+        noise.q_bias = 0.0
+    win = max(10, round(window_s / h))
+    ovl = min(win // 2, round(overlap_s / h))
+    wins = _windows(grid.seg, win, ovl)
+
+    loglik, edges = estimate_noise(grid, wins[0], noise, md, used, torque_grid, force_grid,
+                                   q_loss_grid, scale_grid)
+
+    # readings of the model, averaged by their marginal likelihoods (the forward innovations,
+    # in which the priors of c, dH, b_Q are integrated: the Occam factor): the deficit's
+    # thrust-proportional part instantaneous (a C_n or column-scale error) or through (39)'s
+    # lag (a loss), the surge and yaw rows of dH estimated or the file's allocation exact
+    readings = {"instant": md, "lagged": dataclasses.replace(md, lagged=True)}
+    if np.any(cov_dH):
+        readings["file allocation"] = dataclasses.replace(md, cov_dH=0 * cov_dH)
+    lls = dict(zip(readings, _map(lambda r: _loglik_windows(grid, wins, noise, r),
+                                  list(readings.values())), strict=True))
+    top = max(lls.values())
+    wts = {k: math.exp(v - top) for k, v in lls.items()}
+    # a reading of negligible weight changes the mean and band by < MIN_WEIGHT x its move:
+    # it is not smoothed
+    wts = {k: w for k, w in wts.items() if w >= MIN_WEIGHT}
+    wts = {k: w / sum(wts.values()) for k, w in wts.items()}
+    best = max(wts, key=wts.get)
+    models = {k: readings[k] for k in wts}
+    if np.any(cov_dH):
+        # sensitivity to the heave and pitch rows of dH, held at the file's values above (on
+        # development logs their estimate absorbed the verticals' loss dynamics): the best
+        # reading estimating them too; the move enters the band
+        models["sensitivity"] = dataclasses.replace(readings[best], cov_dH=cov_dH)
+    runs = dict(zip(models, _map(lambda r: _smooth_windows(grid, wins, noise, r),
+                                 list(models.values())), strict=True))
+    r2 = runs.pop("sensitivity", None)
+    parts = {k: _deficit(r[0], r[2], TH, readings[k].lagged) for k, r in runs.items()}
+    D = sum(w * parts[k][0] for k, w in wts.items())
+    F = sum(w * parts[k][1] for k, w in wts.items())
+    sD = np.sqrt(sum(w * (parts[k][2] ** 2 + (parts[k][0] - D) ** 2) for k, w in wts.items()))
+    sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items()))
+    Xs, Vs, _, NUa, Sa = runs[best]
+    if r2 is not None:
+        move = np.abs(parts[best][0] - _deficit(r2[0], r2[2], TH, readings[best].lagged)[0])
+        sD = np.hypot(sD, move)
+        sF = np.hypot(sF, move)
+    m = grid.t.size
+    settled = np.ones(m, dtype=bool)
+    for a, b in _runs(grid.seg):
+        settled[a:b] = grid.t[a:b] >= grid.t[a] + skip_s
+    conflict = _conflict(Xs, settled, prior, readings[best].cov_dH)
+    obs = _verdict(grid, D, sD, F, NUa, Sa, settled, noise, prior, TH, used, edges, issues,
+                   conflict)
+    _apply_verdict(obs, D, sD, F, sF, prior, noise, TH)
+
+    # back onto the log's rows: linear interpolation within each segment
+    spans = list(zip(_runs(np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])),
+                     _runs(grid.seg), strict=True))
+    cols: dict[str, np.ndarray] = {"t": t}
+
+    def rows(y: np.ndarray) -> np.ndarray:
+        out = np.empty(t.size)
+        for (a, b), (ga, gb) in spans:
+            out[a:b] = np.interp(t[a:b], grid.t[ga:gb], y[ga:gb])
+        return out
+
+    for i in range(4):
+        cols[f"loss_smooth_{i + 1}"] = rows(D[:, i])
+        cols[f"loss_smooth_std_{i + 1}"] = rows(sD[:, i])
+        cols[f"F_smooth_{i + 1}"] = rows(F[:, i])
+        cols[f"F_smooth_std_{i + 1}"] = rows(sF[:, i])
+        cols[f"n_smooth_{i + 1}"] = rows(Xs[:, I_N + i])
+    for j, name in enumerate(("b_X", "b_Z", "b_M", "b_N")):
+        cols[f"{name}_smooth"] = rows(Xs[:, I_B + j])
+    # the constant unknowns, smoothed (mean, std) at the end of the last window
+    names = {**{f"c_{i}": I_C + i - 1 for i in T4}, **{f"b_Q_{i}": I_Q + i - 1 for i in T4},
+             **{f"dH_{r}{i}": I_H + 4 * a + i - 1 for a, r in enumerate("XZMN") for i in T4}}
+    parameters = {k: (float(Xs[-1, j]), float(math.sqrt(max(Vs[-1, j], 0.0))))
+                  for k, j in names.items()}
+    warnings = [str(iss) for iss in issues]
+    warnings += [f"smoother: {n}" for n, ok in zip(obs.notes, obs.trusted, strict=True)
+                 if not ok]
+    settings = {"h_s": h, "allocation": allocation, "q_loss": list(noise.q_loss),
+                "q_torque": list(noise.q_torque), "q_torque_bias": list(noise.q_torque_bias),
+                "wrench_bias": wrench_bias, "esc": esc, "q_m_source": q_m_source,
+                "prior": dict(prior.__dict__), "windows": len(wins),
+                "readings": {k: round(w, 4) for k, w in wts.items()},
+                "channels": [c for c, u in zip(MEAS, used, strict=True) if u],
+                "estimand": "thrust deficit vs the vehicle file's C_n (eq. 38): "
+                            "C_n n|n| - F_i"}
+    return SmootherResult(frame=pd.DataFrame(cols),
+                          units={c: UNITS[c] for c in cols if c != "t"}, noise=noise,
+                          observability=obs, log_likelihood=loglik, input_issues=issues,
+                          parameters=parameters, warnings=warnings, settings=settings)
+
+
+
+def _deficit(Xs: np.ndarray, Pk: np.ndarray, TH: np.ndarray,
+             lagged: bool) -> tuple[np.ndarray, ...]:
+    """Loss (deficit) D and delivered thrust F on the grid with their std, from the block of
+    [n_i, Delta_i, c_i, l_i]: D = c b + Delta, F = C_n n|n| - D (eq. 38), b = C_n n|n| or,
+    ``lagged``, the lagged thrust l."""
+    m = Xs.shape[0]
+    Cn = TH[C_N]
+    D = np.empty((m, 4))
+    F = np.empty((m, 4))
+    sD = np.empty((m, 4))
+    sF = np.empty((m, 4))
+    one, zero = np.ones(m), np.zeros(m)
+    for i in range(4):
+        n, d, c, ell = Xs[:, I_N + i], Xs[:, I_D + i], Xs[:, I_C + i], Xs[:, I_L + i]
+        g = Cn[i] * n * np.abs(n)
+        dg = 2 * Cn[i] * np.abs(n)
+        b = ell if lagged else g
+        D[:, i] = c * b + d
+        F[:, i] = g - D[:, i]
+        # gradients with respect to [n, Delta, c, l]
+        gD = np.stack([zero if lagged else dg * c, one, b, c if lagged else zero], axis=1)
+        gF = np.stack([dg - gD[:, 0], -one, -b, -gD[:, 3]], axis=1)
+        sD[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gD, Pk[:, i], gD), 0.0))
+        sF[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gF, Pk[:, i], gF), 0.0))
+    return D, F, sD, sF
