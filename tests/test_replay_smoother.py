@@ -178,22 +178,29 @@ def test_shaft_alone_cannot_see_the_loss(ft, vehicle):
 
 def test_prior_conflict_is_untrusted(vehicle):
     """Main 1 is 25 % weaker than the file (a deficit of ~3 N): with the default 0.2 prior of
-    c_i it is resolved and trusted; under a 0.02 prior the data pull c_1 many prior std
-    from the file, a prior-data conflict: both mains (which share the channels that split
-    their thrust) are not identified and report the prior, 0, with a band that covers the
-    deficit."""
+    c_i it is resolved, trusted, and within half the deficit's rms; under a 0.02 prior the
+    data pull c_1 many prior std from the file, a prior-data conflict: the second pass
+    (instantaneous reading, own-axis entries held) keeps c_1's prior, so the conflict
+    stays, and both mains (which share the channels that split their thrust) are not
+    identified and report the prior, 0, with a band that covers the deficit."""
     cn = list(vehicle.thrusters.C_n)
     cn[0] *= 0.75
     log = simulate("scenarios/field-test-1.toml", duration_s=90.0, noise=True, seed=5601,
                    plant=vehicle.with_values(thrusters={"C_n": tuple(cn)})).frame
-    assert smooth(log, vehicle).observability.trusted[0]
+    ok = (log["t"] > 10.0).to_numpy()
+    n1 = log["n_1"].to_numpy()
+    deficit = (vehicle.thrusters.C_n[0] * n1 * np.abs(n1) - log["F_1"].to_numpy())[ok]
+    sm = smooth(log, vehicle)
+    assert sm.observability.trusted[0] and not sm.settings["second_pass"]
+    err = sm.frame["loss_smooth_1"].to_numpy()[ok] - deficit
+    assert np.sqrt(np.mean(err**2)) <= 0.5 * np.sqrt(np.mean(deficit**2))
     sm = smooth(log, vehicle, prior=SmootherPrior(thrust_scale=0.02))
     o = sm.observability
-    assert not o.trusted[0] and not o.trusted[1]
+    assert "mains" in sm.settings["second_pass"]["groups"]
+    assert not o.trusted[0] and not o.trusted[1] and o.reports_prior[0] and o.reports_prior[1]
     assert all(any("c_1 lies" in r for r in o.reasons[i]) for i in (0, 1))
     assert (sm.frame["loss_smooth_1"] == 0.0).all()
     # its band covers the deficit C_n,file n|n| - F_1 (F_smooth_1 is C_n,file n|n| here)
-    ok = (log["t"] > 10.0).to_numpy()
     deficit = (sm.frame["F_smooth_1"] - log["F_1"]).to_numpy()[ok]
     assert np.mean(np.abs(deficit) <= 2.0 * sm.frame["loss_smooth_std_1"].to_numpy()[ok]) >= 0.8
 
@@ -208,6 +215,15 @@ def test_grid_edge_is_untrusted_and_widened(ft, vehicle):
     assert all(o.ml_edge) and not any(o.trusted)
     assert all(f >= 2.0 for f in o.band_inflation)
     assert all(any("edge" in r for r in rs) for rs in o.reasons)
+    # the prior is reported only where the data do not resolve the estimate from zero;
+    # elsewhere the data's estimate, with a band that covers it and zero
+    for i in T4:
+        est = sm.frame[f"loss_smooth_{i}"].to_numpy()
+        unresolved = any("not resolved" in r for r in o.reasons[i - 1])
+        assert o.reports_prior[i - 1] == unresolved
+        assert (est == 0.0).all() == unresolved
+        assert (sm.frame[f"loss_smooth_std_{i}"].to_numpy() >= np.abs(est)).all()
+    assert not all(o.reports_prior)
 
 
 def test_replay_warning_agrees_with_the_verdict(ft, vehicle):

@@ -14,9 +14,11 @@ import pandas as pd
 from auvlog.errors import LogFormatError, MissingChannelError
 from auvlog.model.params import C_N, pack
 from auvlog.observers.inputs import InputIssue, check_inputs, check_time, loss_truth, missing
-from auvlog.observers.smoother.grid import _esc_inputs, _make_grid, _runs, _windows
+from auvlog.observers.smoother.grid import _esc_inputs, _Grid, _make_grid, _runs, _windows
 from auvlog.observers.smoother.kalman import _loglik_windows, _map, _smooth_windows
 from auvlog.observers.smoother.model import (
+    GROUP_CHANNELS,
+    GROUP_OF,
     I_B,
     I_C,
     I_D,
@@ -39,7 +41,13 @@ from auvlog.observers.smoother.noise import (
     TORQUE_Q_GRID,
     estimate_noise,
 )
-from auvlog.observers.smoother.verdict import Observability, _apply_verdict, _conflict, _verdict
+from auvlog.observers.smoother.verdict import (
+    PRIOR_CONFLICT,
+    Observability,
+    _apply_verdict,
+    _conflict,
+    _verdict,
+)
 from auvlog.vehicle import Vehicle
 
 UNITS = {
@@ -54,6 +62,11 @@ MIN_SPAN_S = 2.0
 """s; shorter logs have too few grid steps for the noise estimates."""
 MIN_WEIGHT = 1e-9
 """Readings whose likelihood weight is below this are left out of the average."""
+OWN_AXIS = [0, 1]
+"""Entries of dH (row X, thrusters 1, 2) along the mains' own axis, held in the second pass
+(:func:`smooth`): misalignment moves them by 1 - cos(gamma) (< 0.3 % at 4 deg; their prior
+std is 0.007) while c_i carries the thrust's scale. The verticals' own axis (row Z) is
+always held (:func:`_main`)."""
 
 
 @dataclass
@@ -177,68 +190,48 @@ def smooth(
     if all(math.isfinite(r) for r, u in zip(noise.r, used, strict=True) if u):
         grid.R[:, :] = np.where(used, noise.r, np.nan)
     noise.r = tuple(float(grid.R[0, c]) if used[c] else math.nan for c in range(8))
-    cov_dH = allocation_prior(vehicle, prior)
-    cov_dH += np.eye(16) * 1e-12 * max(1.0, float(np.max(np.diag(cov_dH))))
-    if prior.gamma_rad == 0.0 and prior.l_m == 0.0:
-        cov_dH[:] = 0.0
-    # the main pass estimates the surge and yaw rows of dH; the heave and pitch rows, where
-    # the estimate absorbed the verticals' loss dynamics on development logs, stay at the
-    # file's values (their effect is measured below)
-    cov_main = cov_dH.copy()
-    rows_zm = np.r_[4:12]
-    cov_main[rows_zm, :] = 0.0
-    cov_main[:, rows_zm] = 0.0
-    md = _Model(P, TH, np.ascontiguousarray(arrays.HD), KS, LIM, cov_main, prior, wrench_bias,
-                h, max(1, math.ceil(h / 0.025)))
+    md = _Model(P, TH, np.ascontiguousarray(arrays.HD), KS, LIM, _allocation_cov(vehicle, prior),
+                prior, wrench_bias, h, max(1, math.ceil(h / 0.025)))
     if not wrench_bias:
         noise.q_bias = 0.0
     win = max(10, round(window_s / h))
     ovl = min(win // 2, round(overlap_s / h))
     wins = _windows(grid.seg, win, ovl)
 
-    loglik, edges = estimate_noise(grid, wins[0], noise, md, used, torque_grid, force_grid,
-                                   q_loss_grid, scale_grid)
-
-    # readings of the model, averaged by their marginal likelihoods (the forward innovations,
-    # in which the priors of c, dH, b_Q are integrated: the Occam factor): the deficit's
-    # thrust-proportional part instantaneous (a C_n or column-scale error) or through (39)'s
-    # lag (a loss), the surge and yaw rows of dH estimated or the file's allocation exact
-    readings = {"instant": md, "lagged": dataclasses.replace(md, lagged=True)}
-    if np.any(cov_dH):
-        readings["file allocation"] = dataclasses.replace(md, cov_dH=0 * cov_dH)
-    lls = dict(zip(readings, _map(lambda r: _loglik_windows(grid, wins, noise, r),
-                                  list(readings.values())), strict=True))
-    top = max(lls.values())
-    wts = {k: math.exp(v - top) for k, v in lls.items()}
-    # a reading of negligible weight changes the mean and band by < MIN_WEIGHT x its move:
-    # it is not smoothed
-    wts = {k: w for k, w in wts.items() if w >= MIN_WEIGHT}
-    wts = {k: w / sum(wts.values()) for k, w in wts.items()}
-    best = max(wts, key=wts.get)
-    models = {k: readings[k] for k in wts}
-    if np.any(cov_dH):
-        # sensitivity to the heave and pitch rows of dH, held at the file's values above (on
-        # development logs their estimate absorbed the verticals' loss dynamics): the best
-        # reading estimating them too; the move enters the band
-        models["sensitivity"] = dataclasses.replace(readings[best], cov_dH=cov_dH)
-    runs = dict(zip(models, _map(lambda r: _smooth_windows(grid, wins, noise, r),
-                                 list(models.values())), strict=True))
-    r2 = runs.pop("sensitivity", None)
-    parts = {k: _deficit(r[0], r[2], TH, readings[k].lagged) for k, r in runs.items()}
-    D = sum(w * parts[k][0] for k, w in wts.items())
-    F = sum(w * parts[k][1] for k, w in wts.items())
-    sD = np.sqrt(sum(w * (parts[k][2] ** 2 + (parts[k][0] - D) ** 2) for k, w in wts.items()))
-    sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items()))
-    Xs, Vs, _, NUa, Sa = runs[best]
-    if r2 is not None:
-        move = np.abs(parts[best][0] - _deficit(r2[0], r2[2], TH, readings[best].lagged)[0])
-        sD = np.hypot(sD, move)
-        sF = np.hypot(sF, move)
+    loglik, edges = estimate_noise(grid, wins[0], noise, _main(md), used, torque_grid,
+                                   force_grid, q_loss_grid, scale_grid)
     m = grid.t.size
     settled = np.ones(m, dtype=bool)
     for a, b in _runs(grid.seg):
         settled[a:b] = grid.t[a:b] >= grid.t[a] + skip_s
-    conflict = _conflict(Xs, settled, prior, readings[best].cov_dH)
+    sel = settled if settled.any() else np.ones(m, dtype=bool)
+    D, F, sD, sF, Xs, Vs, NUa, Sa, wts, conflict = _readings(grid, wins, noise, md, sel)
+    second_pass: dict[str, Any] = {}
+    groups = sorted({GROUP_OF[i] for i in range(4) if conflict[i][1] > PRIOR_CONFLICT})
+    if groups:
+        # a prior-data conflict: a constant of the group's columns far out in the file's
+        # prior (on harness draws, the mains' surge-row entries dH_X1, dH_X2 at 3-10 prior
+        # std: an instantaneous thrust scale, the vehicle's C_n far from the file's, that
+        # the lagged reading cannot carry and put into the allocation). Smoothed again in
+        # the instantaneous reading, where c_i carries that scale, with the entries along
+        # each thruster's own axis (OWN_AXIS) held at the file's values; the group is then
+        # judged on that pass
+        own = md.cov_dH.copy()
+        own[OWN_AXIS, :] = 0.0
+        own[:, OWN_AXIS] = 0.0
+        second = _readings(grid, wins, noise, dataclasses.replace(md, cov_dH=own), sel,
+                           lagged=False)
+        for i in (i for i in range(4) if GROUP_OF[i] in groups):
+            for arr, new in zip((D, F, sD, sF), second[:4], strict=True):
+                arr[:, i] = new[:, i]
+            cols = [I_N + i, I_D + i, I_L + i, I_C + i, I_Q + i, *range(I_H + i, I_B, 4)]
+            Xs[:, cols], Vs[:, cols] = second[4][:, cols], second[5][:, cols]
+            conflict[i] = second[9][i]
+        for g in groups:
+            ch = [*GROUP_CHANNELS[g], *(4 + i for i in range(4) if GROUP_OF[i] == g)]
+            NUa[:, ch], Sa[:, ch] = second[6][:, ch], second[7][:, ch]
+        second_pass = {"groups": ["mains" if g == 0 else "verticals" for g in groups],
+                       "readings": {k: round(w, 4) for k, w in second[8].items()}}
     obs = _verdict(grid, D, sD, F, NUa, Sa, settled, noise, prior, TH, used, edges, issues,
                    conflict)
     _apply_verdict(obs, D, sD, F, sF, prior, noise, TH)
@@ -275,6 +268,7 @@ def smooth(
                 "wrench_bias": wrench_bias, "esc": esc, "q_m_source": q_m_source,
                 "prior": dict(prior.__dict__), "windows": len(wins),
                 "readings": {k: round(w, 4) for k, w in wts.items()},
+                "second_pass": second_pass,
                 "channels": [c for c, u in zip(MEAS, used, strict=True) if u],
                 "estimand": "thrust deficit vs the vehicle file's C_n (eq. 38): "
                             "C_n n|n| - F_i"}
@@ -283,6 +277,78 @@ def smooth(
                           observability=obs, log_likelihood=loglik, input_issues=issues,
                           parameters=parameters, warnings=warnings, settings=settings)
 
+
+
+def _allocation_cov(vehicle: Vehicle, prior: SmootherPrior) -> np.ndarray:
+    """Prior covariance (16, 16) of dH (:func:`allocation_prior`), with a 1e-12 relative
+    jitter; zero when ``prior`` takes the file's allocation as exact."""
+    cov = allocation_prior(vehicle, prior)
+    cov += np.eye(16) * 1e-12 * max(1.0, float(np.max(np.diag(cov))))
+    if prior.gamma_rad == 0.0 and prior.l_m == 0.0:
+        cov[:] = 0.0
+    return cov
+
+
+def _main(md: _Model) -> _Model:
+    """The main pass's model: the surge and yaw rows of dH estimated; the heave and pitch
+    rows, whose estimate absorbed the verticals' loss dynamics on development logs, held at
+    the file's values (their effect is measured as a sensitivity, :func:`_readings`)."""
+    cov = md.cov_dH.copy()
+    rows_zm = np.r_[4:12]
+    cov[rows_zm, :] = 0.0
+    cov[:, rows_zm] = 0.0
+    return dataclasses.replace(md, cov_dH=cov)
+
+
+def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
+              md: _Model, sel: np.ndarray, lagged: bool = True) -> tuple[Any, ...]:
+    """The readings of the model averaged by their marginal likelihoods, with the band.
+
+    The forward innovations integrate the priors of c, dH, b_Q (the Occam factor). The
+    deficit's thrust-proportional part is instantaneous (a C_n or column-scale error) or
+    through (39)'s lag (a loss); the surge and yaw rows of dH are estimated, or the file's
+    allocation is exact (``lagged`` False: the instantaneous readings only). Returns D, F,
+    sD, sF [N] (m, 4), the best reading's smoothed means Xs, variances Vs, innovations NU,
+    S, the weights, and the prior conflict per thruster
+    (:func:`~auvlog.observers.smoother.verdict._conflict` over rows ``sel``).
+    """
+    TH, cov_dH = md.TH, md.cov_dH
+    main = _main(md)
+    readings = {"instant": main}
+    if lagged:
+        readings["lagged"] = dataclasses.replace(main, lagged=True)
+    if np.any(cov_dH):
+        readings["file allocation"] = dataclasses.replace(main, cov_dH=0 * cov_dH)
+    lls = dict(zip(readings, _map(lambda r: _loglik_windows(grid, wins, noise, r),
+                                  list(readings.values())), strict=True))
+    top = max(lls.values())
+    wts = {k: math.exp(v - top) for k, v in lls.items()}
+    # a reading of negligible weight changes the mean and band by < MIN_WEIGHT x its move:
+    # it is not smoothed
+    wts = {k: w for k, w in wts.items() if w >= MIN_WEIGHT}
+    wts = {k: w / sum(wts.values()) for k, w in wts.items()}
+    best = max(wts, key=wts.get)
+    models = {k: readings[k] for k in wts}
+    if np.any(cov_dH):
+        # sensitivity to the heave and pitch rows of dH, held at the file's values above (on
+        # development logs their estimate absorbed the verticals' loss dynamics): the best
+        # reading estimating them too; the move enters the band
+        models["sensitivity"] = dataclasses.replace(readings[best], cov_dH=cov_dH)
+    runs = dict(zip(models, _map(lambda r: _smooth_windows(grid, wins, noise, r),
+                                 list(models.values())), strict=True))
+    r2 = runs.pop("sensitivity", None)
+    parts = {k: _deficit(r[0], r[2], TH, readings[k].lagged) for k, r in runs.items()}
+    D = sum(w * parts[k][0] for k, w in wts.items())
+    F = sum(w * parts[k][1] for k, w in wts.items())
+    sD = np.sqrt(sum(w * (parts[k][2] ** 2 + (parts[k][0] - D) ** 2) for k, w in wts.items()))
+    sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items()))
+    Xs, Vs, _, NUa, Sa = runs[best]
+    if r2 is not None:
+        move = np.abs(parts[best][0] - _deficit(r2[0], r2[2], TH, readings[best].lagged)[0])
+        sD = np.hypot(sD, move)
+        sF = np.hypot(sF, move)
+    conflict = _conflict(Xs, sel, md.prior, readings[best].cov_dH)
+    return D, F, sD, sF, Xs, Vs, NUa, Sa, wts, conflict
 
 
 def _deficit(Xs: np.ndarray, Pk: np.ndarray, TH: np.ndarray,

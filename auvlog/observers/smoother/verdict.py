@@ -44,7 +44,9 @@ class Observability:
     prior_std_N, posterior_std_N (rms of the band over the log), estimate_rms_N [N]; the
     loss the shaft alone would resolve in 10 s if its model were exact [N]; the worst NIS of
     the thruster's channels; its q_Delta [N^2/s]; whether a likelihood optimum lay on a grid's
-    top edge; the factor its band was widened by; trusted, the reasons when not, one note.
+    top edge; the factor its band was widened by; trusted, the reasons when not; whether it
+    reports the prior (not trusted and not resolved from zero, a prior-data conflict or an
+    input that cannot be right) rather than the data's estimate; one note.
     """
 
     prior_std_N: list[float]
@@ -57,6 +59,7 @@ class Observability:
     band_inflation: list[float]
     trusted: list[bool]
     reasons: list[list[str]]
+    reports_prior: list[bool]
     notes: list[str]
 
     def to_dict(self) -> dict[str, Any]:
@@ -83,7 +86,10 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
       0.8 x the prior std sqrt((sigma_c rms(C_n n|n|))^2 + q_Delta tau / 2) (the data made
       it narrow) and at most RESOLUTION x the rms thrust.
 
-    A thruster not trusted reports the prior's mean (no deficit) in ``smooth``.
+    A thruster not trusted reports the prior's mean (no deficit) when the data do not
+    resolve its estimate from zero, contradict the priors, or one of its inputs cannot be
+    right; otherwise (a grid edge, a failed NIS, a wide band) the data's estimate, with the
+    covering band of :func:`_apply_verdict`.
 
     A failed NIS widens the band by sqrt(NIS), a grid edge by :data:`EDGE_INFLATION`.
     """
@@ -95,7 +101,7 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
     sig_n = np.array([math.sqrt(float(np.median(grid.R[:, 4 + i]))) if used[4 + i] else math.nan
                       for i in range(4)])
     rate = 1.0 / float(np.median(np.diff(grid.t))) if grid.t.size > 1 else 1.0
-    out = Observability([], [], [], [], [], [], [], [], [], [], [])
+    out = Observability([], [], [], [], [], [], [], [], [], [], [], [])
     for i in range(4):
         g = F[settled, i] + D[settled, i]  # C_n n|n| (eq. 38)
         pr = math.sqrt((prior.thrust_scale * float(np.sqrt(np.mean(g**2)))) ** 2
@@ -110,6 +116,7 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
         resol = float(sig_n[i]) / math.sqrt(max(1.0, 10.0 * rate)) / s_n if s_n else math.inf
         reasons = [str(iss) for iss in issues if i + 1 in iss.thrusters]
         j, k = conflict[i]
+        to_prior = bool(reasons) or not (k <= PRIOR_CONFLICT and SIGNAL_TO_BAND * po <= rms)
         if not k <= PRIOR_CONFLICT:
             col = (j - I_C + 1) if j < I_H else (j - I_H) % 4 + 1
             name = f"c_{col}" if j < I_H else f"dH_{'XZMN'[(j - I_H) // 4]}{col}"
@@ -145,10 +152,13 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
         out.band_inflation.append(infl)
         out.trusted.append(trusted)
         out.reasons.append(reasons)
+        out.reports_prior.append(not trusted and to_prior)
         out.notes.append(
             f"thruster {i + 1}: loss (deficit vs the file's C_n) rms {rms:.3g} N, std {po:.3g} N"
             f" (prior {pr:.3g} N), NIS {nis:.3g}, q_Delta {noise.q_loss[i]:.3g} N^2/s -- "
-            + ("trusted" if trusted else "not identified: " + "; ".join(reasons)))
+            + ("trusted" if trusted else ("not identified (reports the prior): " if to_prior
+                                          else "not trusted (the data's estimate, wide band): ")
+               + "; ".join(reasons)))
     return out
 
 
@@ -173,18 +183,20 @@ def _conflict(Xs: np.ndarray, settled: np.ndarray, prior: SmootherPrior,
 def _apply_verdict(obs: Observability, D: np.ndarray, sD: np.ndarray, F: np.ndarray,
                    sF: np.ndarray, prior: SmootherPrior, noise: SmootherNoise,
                    TH: np.ndarray) -> None:
-    """Widen the bands by ``obs.band_inflation``; a thruster not trusted reports the prior's
-    mean (D = 0, F = C_n n|n|) with a band max(prior std, |D| + band) [N] (in place)."""
+    """Widen the bands by ``obs.band_inflation``; a thruster not trusted gets the band
+    max(prior std, |D| + band) [N], which covers both zero and the data's estimate, and one
+    that ``obs.reports_prior`` reports the prior's mean (D = 0, F = C_n n|n|) (in place)."""
     g = F + D  # C_n n|n| (eq. 38)
     for i in range(4):
         sD[:, i] *= obs.band_inflation[i]
         sF[:, i] *= obs.band_inflation[i]
         if not obs.trusted[i]:
-            # not identified: report the prior's mean (no deficit, F = C_n n|n|) with a band
-            # that covers the prior std of c_i g + Delta_i and the data's reading, |D| + band
+            # a band that covers the prior std of c_i g + Delta_i and the data's reading
             pr = np.hypot(prior.thrust_scale * g[:, i], math.sqrt(noise.q_loss[i]
                                                                    * TH[TAU, i] / 2.0))
             sD[:, i] = np.maximum(pr, np.abs(D[:, i]) + sD[:, i])
             sF[:, i] = np.maximum(pr, np.abs(D[:, i]) + sF[:, i])
+        if obs.reports_prior[i]:
+            # not identified: the prior's mean, no deficit, F = C_n n|n|
             D[:, i] = 0.0
             F[:, i] = g[:, i]
