@@ -7,8 +7,10 @@ K_2 differ +-30 % from the file, misalignment +-4 deg / 5 cm, an ESC with a torq
 replayed with the vehicle file the team has (``draw.known``): the designed gain observers
 (43) and the smoother; ``--jobs`` draws at a time in separate processes. Development used
 seeds 0-15 at 200 s and the earlier judging sets 1000-1019 and 1100-1119 (their shortfalls
-led to the signal-to-band and prior-conflict rules of the verdict), so the default set is
-1200-1219 (and 1300-1319 the second), flown only after those changes. Nothing is tuned here.
+led to the signal-to-band and prior-conflict rules of the verdict), then 1200-1219 and
+1300-1319 judged those rules; the conflict's second pass, the data's estimate reported when
+resolved, the other reading's move in the band and the window rest were developed on
+1400-1419, and judged on 1500-1519 (``--seed 1500``). Nothing is tuned here.
 
 Truth of the loss estimand (:func:`auvlog.observers.inputs.loss_truth`): the deficit
 D_i = C_n,file n_true|n_true| - F_i of delivered thrust against the vehicle file's C_n (what
@@ -27,7 +29,8 @@ the rows of every trusted thruster (nan if none)> false_trust=<number of trusted
 with rmse_s > rms> trusted=<trusted thrusters>/<all>``. Above it: one line per draw and
 thruster, then the shortfalls against the targets (rmse_s <= 0.5 rmse_g and rmse_s <= rms
 on every draw; mains at 1 m/s rmse_s <= 0.5 rms), each with its numbers and verdict (a
-thruster not identified reports the prior, 0, so it scores rmse_s = rms). For reference each
+thruster not identified reports the prior, 0, so it scores rmse_s = rms; one "not trusted"
+reports the data's estimate with a wide band). For reference each
 line also gives the RMSE against the simulator's physical loss ``loss_true_i`` (which a
 C_n error of the file makes a different quantity) and of F_smooth_i against F_i.
 """
@@ -60,6 +63,7 @@ def _row(frame, res, D: np.ndarray, i: int, ok: np.ndarray) -> dict[str, float]:
         "rms_loss_true": rms(frame[f"loss_true_{i}"].to_numpy()),
         "rmse_F": rms(res.frame[f"F_smooth_{i}"].to_numpy() - frame[f"F_{i}"].to_numpy()),
         "trusted": float(res.smoother.observability.trusted[i - 1]),
+        "prior": float(res.smoother.observability.reports_prior[i - 1]),
     }
 
 
@@ -98,7 +102,9 @@ def _fly(seed: int, duration: float) -> tuple[str, list[dict[str, float]], list[
         r = _row(frame, res, loss_truth(frame, d.known, i)[0], i, ok)
         r.update(seed=seed, thruster=i, speed=speed)
         rows.append(r)
-        lines.append(f"  T{i} {'trusted' if r['trusted'] else 'not identified':<14} "
+        verdict = ("trusted" if r["trusted"] else "not identified" if r["prior"]
+                   else "not trusted")
+        lines.append(f"  T{i} {verdict:<14} "
                      f"rms {r['rms']:.3f} smoother {r['rmse_s']:.3f} gain {r['rmse_g']:.3g} "
                      f"nrmse {r['rmse_s'] / r['rms']:.2f} cover {r['cover_n'] / r['n']:.2f} "
                      f"| vs loss_true {r['rmse_loss_true']:.3f} (rms {r['rms_loss_true']:.3f}) "
@@ -107,13 +113,11 @@ def _fly(seed: int, duration: float) -> tuple[str, list[dict[str, float]], list[
         tag = f"draw {seed} T{i}"
         if r["rmse_s"] > 0.5 * r["rmse_g"]:
             short.append(f"{tag}: smoother {r['rmse_s']:.3f} N > 0.5 x gain "
-                         f"{r['rmse_g']:.3f} N")
+                         f"{r['rmse_g']:.3f} N ({verdict}, truth rms {r['rms']:.3f} N)")
         if r["rmse_s"] > r["rms"]:
-            verdict = "trusted" if r["trusted"] else "flagged not identified"
             short.append(f"{tag}: smoother {r['rmse_s']:.3f} N > zero estimate "
                          f"{r['rms']:.3f} N ({verdict})")
         if speed >= 1.0 and i <= 2 and r["rmse_s"] > 0.5 * r["rms"]:
-            verdict = "trusted" if r["trusted"] else "flagged not identified"
             short.append(f"{tag} (main, 1 m/s): smoother {r['rmse_s']:.3f} N > 0.5 x "
                          f"truth rms {r['rms']:.3f} N ({verdict})")
     return "\n".join(lines), rows, short

@@ -135,12 +135,15 @@ def _runs(seg: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _windows(seg: np.ndarray, win: int, overlap: int) -> list[tuple[int, int, int, int]]:
-    """(start, stop, keep_from, keep_to) grid-index windows within each segment."""
+    """(start, stop, keep_from, keep_to) grid-index windows within each segment; a rest of
+    at most ``overlap`` bins joins the window before it (a separate window would start from
+    the prior again: a 600.0 s log at h = 0.1 s has 6001 bins, and its last 57 s were
+    estimated from 60 s of data)."""
     out = []
     for a, b in _runs(seg):
         start = a
         while True:
-            stop = min(b, start + win)
+            stop = b if b - start <= win + overlap else start + win
             keep_from = a if start == a else start + overlap // 2
             keep_to = b if stop == b else stop - overlap // 2
             out.append((start, stop, keep_from, keep_to))
