@@ -47,7 +47,10 @@ q_Delta and the walk of c_i by maximum likelihood of the full filter's innovatio
 mains from the u and r channels, the verticals from w and q). The readings (instantaneous,
 lagged, the file's allocation exact) are averaged by their marginal likelihoods, and each
 thruster gets a verdict (inputs, prior-data conflict, grid edges, NIS, signal to band)
-before it is trusted; one not trusted reports the prior (no deficit) with a covering band.
+before it is trusted; a conflict is re-judged on a second pass (instantaneous reading, the
+mains' own-axis allocation entries held). One not trusted gets a band covering zero and
+the data's estimate, and reports the prior (no deficit) unless its estimate is resolved
+from zero without a conflict or a bad input, when it reports the data's estimate.
 The covariance is kept for the active states only (prior variance or noise; docs/replay.md).
 
 Modules: :mod:`.model` (state layout, noise and prior, the continuous model and its
