@@ -31,9 +31,10 @@ Motor command moment Q_m of the gain observers (eq. 43):
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -42,7 +43,7 @@ from numba import njit
 
 from auvlog.errors import LogFormatError, MissingChannelError, OptionError
 from auvlog.model.dynamics import free_accel
-from auvlog.model.params import C_N, D_PROP, K_Q, K_T, MOTOR_LAW, pack
+from auvlog.model.params import C_N, D_PROP, K_Q, K_T, MOTOR_LAW, ModelArrays, pack
 from auvlog.model.thruster import motor_torque
 from auvlog.observers.gain import gain_gains, gain_observer_advance
 from auvlog.observers.inputs import (
@@ -51,11 +52,13 @@ from auvlog.observers.inputs import (
     check_inputs,
     check_time,
     gain_inputs,
+    input_columns,
     loss_truth,
     missing,
     motor_torque_rows,
 )
 from auvlog.observers.td import TD_STATE, substeps, td_gains, td_observer_advance
+from auvlog.table import iter_row_groups, read_columns, read_metadata, read_times, write_table_chunks
 from auvlog.validate import Check
 from auvlog.vehicle import Esc, Vehicle
 
@@ -92,7 +95,8 @@ class ReplayResult:
     named in ``settings["loss_truth"]``), computed over samples at least ``rmse_skip_s``
     after each segment start. ``q_m_source`` says where the gain observers' Q_m came from;
     ``input_issues`` lists channels that cannot be right (the estimates of the thrusters
-    they name are untrusted); ``warnings`` are one-line notes (library code never prints).
+    they name are untrusted); ``warnings`` are one-line notes (library code never prints);
+    ``stats`` maps each column to the (mean, std) of its non-NaN values.
     """
 
     frame: pd.DataFrame
@@ -103,15 +107,27 @@ class ReplayResult:
     settings: dict[str, Any] = field(default_factory=dict)
     smoother: Any = None
     input_issues: list[InputIssue] = field(default_factory=list)
+    stats: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def to_frame(self) -> pd.DataFrame:
         return self.frame
 
 
 # ----------------------------------------------------------------------------- kernel
+# carry between calls of replay_loop (one per observer family and chunk of rows):
+# segments so far, whether a usable row was seen, its time, its held inputs, the states
+_SEGS, _SEEN, _T_LAST, _HELD, _XO, _XG = 0, 1, 2, 3, 15, 25
+CARRY = 33
+
+
+def new_carry() -> np.ndarray:
+    """The carry of :func:`replay_loop` before the first row of a log."""
+    return np.zeros(CARRY)
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH, G, K,
-                out, rows_td, rows_g, seg, esc_on_state):
+                out, rows_td, rows_g, seg, esc_on_state, carry):
     """Compiled loop over samples; the observers are those of the simulator.
 
     t (n,) s; ``Y`` the 7 measured columns (u, v, w, q, r, theta, psi), ``Tc`` the 4
@@ -124,11 +140,15 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
     :func:`~auvlog.observers.td.td_observer_step` /
     :func:`~auvlog.observers.gain.gain_observer_step` with the held inputs copied into
     fixed buffers (no array view per sample), the nominal terms (12) once per interval.
-    Returns the number of segments.
+    ``carry`` (:data:`CARRY`,) holds the states, the last usable row's time and held
+    inputs and the segment count from the previous chunk of the same log (zeros:
+    :func:`new_carry`, at the start) and is updated in place, so that a log replayed chunk
+    by chunk gives the same numbers as in one call. Returns the number of segments so far.
     """
     n = t.shape[0]
-    xo = np.zeros(10)
-    xg = np.zeros(8)
+    xo = carry[_XO:_XO + 10].copy()
+    xg = carry[_XG:_XG + 8].copy()
+    held = carry[_HELD:_HELD + 12].copy()  # [X, Z, M, N, Tpd_1..4, n_1..4] of the last row
     y = np.zeros(10)  # [u, v, w, q, r, x, y, z, theta, psi]; x, y, z unused
     T = np.zeros(5)  # [X, 0, Z, M, N]
     f = np.zeros(5)
@@ -139,8 +159,9 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
     X, Z, M, N = Tc
     T1, T2, T3, T4 = Tpd
     N1, N2, N3, N4 = Nm
-    last = -1
-    s = -1
+    seen = carry[_SEEN] != 0.0
+    t_last = carry[_T_LAST]
+    s = int(carry[_SEGS]) - 1
     for k in range(n):
         if not ok[k]:
             seg[k] = -1
@@ -155,7 +176,7 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
             y[0], y[1], y[2], y[3], y[4], y[8], y[9] = u[k], v[k], w[k], q[k], r[k], th[k], ps[k]
         if run_g:
             n1[0], n1[1], n1[2], n1[3] = N1[k], N2[k], N3[k], N4[k]
-        if last < 0 or t[k] - t[last] > max_gap:
+        if not seen or t[k] - t_last > max_gap:
             s += 1
             if run_td:
                 for j in range(10):
@@ -167,15 +188,15 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
                     xg[i] = n1[i]
                     xg[4 + i] = 0.0
         else:
-            n_sub, h = substeps(t[k] - t[last], h_max)
+            n_sub, h = substeps(t[k] - t_last, h_max)
             if run_td:
-                T[0], T[2], T[3], T[4] = X[last], Z[last], M[last], N[last]
+                T[0], T[2], T[3], T[4] = held[0], held[1], held[2], held[3]
                 free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
                 td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp)
             if run_g:
-                tpd[0], tpd[1], tpd[2], tpd[3] = T1[last], T2[last], T3[last], T4[last]
-                n0[0], n0[1], n0[2], n0[3] = N1[last], N2[last], N3[last], N4[last]
                 for i in range(4):
+                    tpd[i] = held[4 + i]
+                    n0[i] = held[8 + i]
                     Q[i] = motor_torque(tpd[i], n0[i], Pg, TH, i)
                 gain_observer_advance(xg, Q, tpd, n0, n1, n_sub, h, Pg, TH, K, g1, g2, g3, g4,
                                       gt, esc_on_state)
@@ -186,7 +207,19 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
         for j in range(8):
             if rows_g[j] >= 0:
                 out[rows_g[j], k] = xg[j]
-        last = k
+        if run_td:
+            held[0], held[1], held[2], held[3] = X[k], Z[k], M[k], N[k]
+        if run_g:
+            held[4], held[5], held[6], held[7] = T1[k], T2[k], T3[k], T4[k]
+            held[8], held[9], held[10], held[11] = n1[0], n1[1], n1[2], n1[3]
+        seen = True
+        t_last = t[k]
+    carry[_SEGS] = s + 1
+    carry[_SEEN] = 1.0 if seen else 0.0
+    carry[_T_LAST] = t_last
+    carry[_HELD:_HELD + 12] = held
+    carry[_XO:_XO + 10] = xo
+    carry[_XG:_XG + 8] = xg
     return s + 1
 
 
@@ -202,38 +235,82 @@ def _finite_rows(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> np.
     return ok
 
 
-def settled_rows(t: np.ndarray, seg: np.ndarray, skip_s: float) -> np.ndarray:
-    """Rows of a segment (ids 0, 1, ... in order, -1 unused) at least ``skip_s`` (s) after
-    its first row: one pass, whatever the number of segments."""
+def settled_rows(t: np.ndarray, seg: np.ndarray, skip_s: float,
+                 start: tuple[int, float] | None = None) -> np.ndarray:
+    """Rows of a segment (ids increasing, -1 unused) at least ``skip_s`` (s) after its first
+    row: one pass, whatever the number of segments. ``start`` = (id, time of its first row,
+    s) of a segment that began in an earlier chunk of the same log."""
     used = np.flatnonzero(seg >= 0)
-    ids = seg[used]
-    first = used[np.r_[True, ids[1:] != ids[:-1]]] if used.size else used
     out = np.zeros(seg.shape, dtype=np.bool_)
-    out[used] = t[used] >= t[first][ids] + skip_s
+    if not used.size:
+        return out
+    ids = seg[used]
+    new = np.r_[True, ids[1:] != ids[:-1]]
+    t0 = t[used[new]]
+    if start is not None and ids[0] == start[0]:
+        t0[0] = start[1]
+    out[used] = t[used] >= t0[np.cumsum(new) - 1] + skip_s
     return out
 
 
-def _rmse(frame: pd.DataFrame, est: pd.DataFrame, vehicle: Vehicle,
-          skip_s: float) -> tuple[dict[str, float], str | None]:
-    """RMSE of each estimate against its truth over the settled rows, and which loss truth
+class _Score:
+    """RMSE of each estimate against its truth over the settled rows (:func:`settled_rows`),
+    accumulated chunk by chunk; ``label`` says which loss truth
     (:func:`~auvlog.observers.inputs.loss_truth`) scored the loss (None: no loss truth)."""
-    settled = settled_rows(est["t"].to_numpy(), est["segment"].to_numpy(), skip_s)
-    truths = {e: c for e, c in _TRUTH.items() if c in frame}
-    label = None
-    out: dict[str, float] = {}
-    for i in T4:
-        x, what = loss_truth(frame, vehicle, i)
-        if x is not None:
-            truths[f"loss_hat_{i}"] = x
-            label = label or what
-    for e, truth in truths.items():
-        if e in est.columns:
-            x = frame[truth].to_numpy(dtype=float) if isinstance(truth, str) else truth
-            err = est[e].to_numpy() - x
-            ok = settled & np.isfinite(err)
-            if ok.any():
-                out[e] = float(np.sqrt(np.mean(err[ok] ** 2)))
-    return out, label
+
+    def __init__(self, vehicle: Vehicle, skip_s: float) -> None:
+        self.vehicle, self.skip_s = vehicle, skip_s
+        self.label: str | None = None
+        self.start: tuple[int, float] | None = None
+        self.sums: dict[str, list[float]] = {}
+
+    def add(self, frame: pd.DataFrame, est: pd.DataFrame) -> None:
+        t, seg = est["t"].to_numpy(), est["segment"].to_numpy()
+        settled = settled_rows(t, seg, self.skip_s, self.start)
+        used = seg[seg >= 0]
+        if used.size and (self.start is None or self.start[0] != used[-1]):
+            self.start = (int(used[-1]), float(t[np.argmax(seg == used[-1])]))
+        truths: dict[str, str | np.ndarray] = {e: c for e, c in _TRUTH.items() if c in frame}
+        for i in T4:
+            x, what = loss_truth(frame, self.vehicle, i)
+            if x is not None:
+                truths[f"loss_hat_{i}"] = x
+                self.label = self.label or what
+        for e, truth in truths.items():
+            if e in est.columns:
+                x = frame[truth].to_numpy(dtype=float) if isinstance(truth, str) else truth
+                err = est[e].to_numpy() - x
+                ok = settled & np.isfinite(err)
+                acc = self.sums.setdefault(e, [0.0, 0.0])
+                acc[0] += float(np.sum(err[ok] ** 2))
+                acc[1] += float(ok.sum())
+
+    def rmse(self) -> dict[str, float]:
+        return {e: math.sqrt(s / k) for e, (s, k) in self.sums.items() if k > 0}
+
+
+class _Moments:
+    """Count, mean and squared deviations of each column's non-NaN values, merged chunk by
+    chunk (Chan et al.'s pairwise update); :meth:`summary` gives (mean, std) per column."""
+
+    def __init__(self) -> None:
+        self.m: dict[str, tuple[float, float, float]] = {}
+
+    def add(self, est: pd.DataFrame) -> None:
+        for c in est.columns:
+            x = est[c].to_numpy(dtype=float)
+            x = x[~np.isnan(x)]
+            if not x.size:
+                continue
+            nb, mb = float(x.size), float(x.mean())
+            sb = float(np.sum((x - mb) ** 2))
+            na, ma, sa = self.m.get(c, (0.0, 0.0, 0.0))
+            n = na + nb
+            d = mb - ma
+            self.m[c] = (n, ma + d * nb / n, sa + sb + d * d * na * nb / n)
+
+    def summary(self) -> dict[str, tuple[float, float]]:
+        return {c: (m, math.sqrt(s / n)) for c, (n, m, s) in self.m.items()}
 
 
 ESC_HELD_MAX_DT = 0.02
@@ -245,21 +322,55 @@ TRUTH_COLUMNS = (*_TRUTH.values(), *(f"loss_true_{i}" for i in T4),
 shaft speed (with F_i it gives the truth of the loss estimand, the deficit vs the file)."""
 
 
-def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
+def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame, dt: float | None = None
+                 ) -> pd.DataFrame:
     """The log with truth columns joined on the nearest time (within half a sample).
 
     ``truth`` has ``t`` (s, same clock as the log) and any of :data:`TRUTH_COLUMNS`, as the
     ``*.truth.parquet`` files beside the sample logs. Columns the log already has are kept.
-    Log rows without a truth sample that close get NaN (and so count in no RMSE).
+    Log rows without a truth sample that close get NaN (and so count in no RMSE). ``dt``
+    (s): the sample interval (default: the median of ``frame``'s; give the whole log's when
+    ``frame`` is a chunk of it).
     """
     cols = [c for c in TRUTH_COLUMNS if c in truth.columns and c not in frame.columns]
     if "t" not in truth.columns or not cols:
         raise MissingChannelError(f"the truth table has no t or none of {', '.join(TRUTH_COLUMNS)}",
                                   field="t")
-    dt = float(np.median(np.diff(frame["t"].to_numpy(dtype=float)))) if len(frame) > 1 else 1.0
+    if dt is None:
+        dt = float(np.median(np.diff(frame["t"].to_numpy(dtype=float)))) if len(frame) > 1 else 1.0
     left = frame.assign(t=frame["t"].astype(float))
     right = truth[["t", *cols]].astype(float).sort_values("t")
     return pd.merge_asof(left, right, on="t", direction="nearest", tolerance=0.5 * dt)
+
+
+SMOOTHER_BYTES_PER_ROW = 2000
+"""Peak memory of a replay with the smoother per log row (7.2 GB for 3.83 M rows, issue 12):
+the smoother holds the whole log, its grid and its passes in memory."""
+
+
+def check_smoother_memory(rows: int) -> None:
+    """Refuse (:class:`OptionError`) a smoother over ``rows`` log rows whose memory
+    (:data:`SMOOTHER_BYTES_PER_ROW`) exceeds what the machine has available now."""
+    need = rows * SMOOTHER_BYTES_PER_ROW
+    avail = _available_bytes()
+    if avail is not None and need > avail:
+        raise OptionError(
+            f"the smoother holds the whole log in memory: about {need / 1e9:.1f} GB for "
+            f"{rows} rows, more than the {avail / 1e9:.1f} GB available; run with "
+            "--no-smoother (the observers then stream the log by row group) or cut the log",
+            field="--smoother")
+
+
+def _available_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo (bytes), None where there is none."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
 
 
 MAX_SUBSTEPS = 50_000_000
@@ -293,6 +404,180 @@ def check_replay_size(t: np.ndarray, max_gap_s: float, h_max: float, smoother: b
 
 
 # ----------------------------------------------------------------------------- replay
+@dataclass
+class _Plan:
+    """What a replay reads and how, fixed from the log's columns and times before any row."""
+
+    run_td: bool
+    run_g: bool
+    arrays: ModelArrays
+    q_m: str
+    q_m_source: str | None
+    esc_own: bool  # the ESC runs [esc] constants: its torque per row, via eq. (42)
+    esc_state: bool
+    used: list[str]
+    names: list[str]
+    args: tuple[Any, ...]
+    rows_td: np.ndarray
+    rows_g: np.ndarray
+
+
+def _plan(columns: list[str], t: np.ndarray, vehicle: Vehicle, only: str | None,
+          gain_set: str, max_gap_s: float, h_max: float, q_m: str, esc: str,
+          smoother: bool, h_smoother: float) -> _Plan:
+    """Check the options, channels and times (``t``, the whole log's, s) of a replay."""
+    if only not in (None, "td", "gain"):
+        raise ValueError(f"only must be None, 'td' or 'gain', got {only!r}")
+    opts = Check(OptionError)
+    max_gap_s = opts.number(max_gap_s, "max_gap_s", positive=True, allow_inf=True)
+    h_max = opts.number(h_max, "h_max", positive=True)
+    run_td = only in (None, "td")
+    run_g = only in (None, "gain")
+    head = pd.DataFrame(columns=columns, dtype=float)
+    if "t" not in columns:
+        raise MissingChannelError("missing channel t: every estimate needs the time", field="t")
+    if run_td:
+        miss = missing(head, TD_NEEDS)
+        if miss:
+            hint = "" if only == "td" else "; use --only gain to run the gain observers alone"
+            raise MissingChannelError(
+                f"missing channels {', '.join(miss)}: the TD disturbance observers "
+                f"(eqs. 29-32, d_hat_1/3/4/5) need them{hint}", field=miss[0])
+    arrays = pack(vehicle, misalignment=False, loss=False)
+    check_time(t)
+    n = t.size
+    if n < 2:
+        raise LogFormatError(f"the log has {n} row; a replay needs at least 2", field="t")
+    check_replay_size(t, max_gap_s, h_max, smoother, h_smoother)
+    if esc not in ("auto", "held", "continuous"):
+        raise ValueError(f"esc must be auto, held or continuous, got {esc!r}")
+    dt_med = float(np.median(np.diff(t)))
+    esc_state = esc == "continuous" or (esc == "auto" and dt_med > ESC_HELD_MAX_DT)
+    Pg, q_m_source, used, esc_own = arrays.P, None, [], False
+    if run_g:
+        _, Pg, q_m_source, used = gain_inputs(head, vehicle, arrays, q_m)
+        if q_m_source == Q_M_MOTOR_LAW and vehicle.esc_constants() != _plant_constants(vehicle):
+            Pg = arrays.P.copy()
+            Pg[MOTOR_LAW] = 1.0
+            esc_state, esc_own = False, True
+    # the estimates, written in place by the kernel: one float block, rows = columns
+    names = ["t", *(["d_hat_1", "d_hat_3", "d_hat_4", "d_hat_5"] if run_td else []),
+             *([c for i in T4 for c in (f"loss_hat_{i}", f"F_hat_{i}")] if run_g else []),
+             *([c for c in TD_STATE if not c.startswith("d_hat")] if run_td else []),
+             *([f"n_hat_{i}" for i in T4] if run_g else [])]
+    row = {c: j for j, c in enumerate(names)}
+    rows_td = np.array([row.get(c, -1) for c in TD_STATE])
+    rows_g = np.array([row.get(c, -1) for c in (*(f"n_hat_{i}" for i in T4),
+                                                 *(f"loss_hat_{i}" for i in T4))])
+    # the step functions take ceil(dt / h_max) sub-steps: a relative tolerance keeps float
+    # jitter of logged times (0.01 s read back as 0.010000000000000009) from doubling them
+    h_eff = float(h_max) * (1.0 + 1e-9)
+    args = (float(max_gap_s), h_eff, arrays.P, Pg, arrays.TH, td_gains(vehicle.observers.td),
+            gain_gains(vehicle.observers.gain, gain_set))
+    return _Plan(run_td, run_g, arrays, q_m, q_m_source, esc_own, esc_state, used, names, args,
+                 rows_td, rows_g)
+
+
+@dataclass
+class _Run:
+    """The state of a replay between chunks of its log: kernel carries, counts, scores."""
+
+    plan: _Plan
+    vehicle: Vehicle
+    score: _Score
+    moments: _Moments = field(default_factory=_Moments)
+    carry_td: np.ndarray = field(default_factory=new_carry)
+    carry_g: np.ndarray = field(default_factory=new_carry)
+    bad_td: int = 0
+    bad_g: int = 0
+    segments: int = 0
+    rows: int = 0
+
+    def chunk(self, part: pd.DataFrame, pool: ThreadPoolExecutor,
+              side: Callable[[], Any] | None = None) -> tuple[pd.DataFrame, Any]:
+        """Estimates of the rows of ``part`` (the next chunk of the log), and what ``side``
+        returned (run in this thread while the kernels run in two others)."""
+        p, n = self.plan, len(part)
+        t = _column(part, "t")
+        zero = np.zeros(n)
+        Y = tuple(_column(part, c) if p.run_td else zero
+                  for c in ("u", "v", "w", "q", "r", "theta", "psi"))
+        Tc = tuple(_column(part, c) if p.run_td else zero for c in ("X", "Z", "M", "N"))
+        ok = _finite_rows(part, TD_NEEDS) if p.run_td else np.ones(n, dtype=np.bool_)
+        self.bad_td += int((~ok).sum())
+        Tpd = Nm = (zero,) * 4
+        if p.run_g:
+            if p.esc_own:
+                # the ESC runs its own constants ([esc]) while the shaft model (41) uses
+                # [thrusters]: its torque per row, held, through the eq. (42) branch
+                Q, _, _ = motor_torque_rows(part, self.vehicle, "motor-law")
+                TH = p.arrays.TH
+                T_in = Q * TH[K_T] / (TH[D_PROP] * TH[K_Q])
+            elif p.q_m_source == Q_M_MOTOR_LAW:
+                T_in = None  # the logged T_pd columns, read in place
+            else:
+                T_in = gain_inputs(part, self.vehicle, p.arrays, p.q_m)[0]
+            Tpd = tuple(_column(part, f"T_pd_{i}") for i in T4) if T_in is None else tuple(
+                np.ascontiguousarray(T_in[:, i]) for i in range(4))
+            Nm = tuple(_column(part, f"n_{i}") for i in T4)
+            ok_g = _finite_rows(part, p.used)
+            self.bad_g += int((~ok_g).sum())
+            ok &= ok_g
+        block = np.empty((len(p.names), n))
+        block[0] = t
+        seg = np.empty(n, dtype=np.int64)
+        none = np.full(10, -1)
+        common = (*p.args, block)
+        # Two threads (the kernel releases the GIL) over the same usable rows, so that
+        # segments are those of one loop: the TD observers, and the gain observers (about
+        # equal work); ``side`` (the input checks) meanwhile in this one.
+        if p.run_td and p.run_g:
+            a = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, True, False, *common,
+                            p.rows_td, none, seg, p.esc_state, self.carry_td)
+            b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, False, True, *common, none,
+                            p.rows_g, np.empty(n, dtype=np.int64), p.esc_state, self.carry_g)
+        else:
+            a = b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, p.run_td, p.run_g,
+                                *common, p.rows_td, p.rows_g, seg, p.esc_state, self.carry_td)
+        extra = side() if side else None
+        self.segments = a.result()
+        b.result()
+        if p.run_g:
+            Cn = p.arrays.TH[C_N]
+            for i in T4:
+                # eqs. (38), (9): delivered thrust F' = C_n n|n| - Delta_T
+                F = block[p.names.index(f"F_hat_{i}")]
+                np.multiply(Nm[i - 1], Cn[i - 1], out=F)
+                F *= np.abs(Nm[i - 1])
+                F -= block[p.names.index(f"loss_hat_{i}")]
+        est = pd.DataFrame(block.T, columns=p.names, copy=False)
+        est.insert(1, "segment", seg)
+        self.score.add(part, est)
+        self.rows += n
+        return est, extra
+
+    def warnings(self, max_gap_s: float) -> list[str]:
+        out = []
+        if self.bad_td:
+            out.append(f"{self.bad_td} rows lack a channel the TD observers need; they are "
+                       "skipped")
+        if self.bad_g:
+            out.append(f"{self.bad_g} rows lack a channel the gain observers need; they are "
+                       "skipped")
+        if self.segments > 1:
+            out.append(f"{self.segments - 1} gap(s) longer than {max_gap_s} s: the observers "
+                       f"restarted, {self.segments} segments")
+        return out
+
+    def settings(self, only: str | None, gain_set: str, max_gap_s: float, h_max: float,
+                 smoother: bool, rmse_skip_s: float) -> dict[str, Any]:
+        return {"only": only, "gain_set": gain_set, "max_gap_s": max_gap_s, "h_max": h_max,
+                "esc": "continuous" if self.plan.esc_state else "held",
+                "q_m_source": self.plan.q_m_source, "segments": int(self.segments),
+                "smoother": bool(smoother), "rmse_skip_s": rmse_skip_s,
+                "loss_truth": self.score.label}
+
+
 def replay(
     frame: pd.DataFrame,
     vehicle: Vehicle,
@@ -330,119 +615,18 @@ def replay(
     Returns a :class:`ReplayResult`. Raises :class:`MissingChannelError` when a channel an
     estimate needs is absent, :class:`LogFormatError` for non-increasing times or fewer than
     2 rows, :class:`OptionError` for a bad ``max_gap_s`` / ``h_max`` or a replay larger than
-    :func:`check_replay_size` allows.
+    :func:`check_replay_size` allows. :func:`replay_file` does the same (without the
+    smoother) in memory bounded by a Parquet row group.
     """
-    if only not in (None, "td", "gain"):
-        raise ValueError(f"only must be None, 'td' or 'gain', got {only!r}")
-    opts = Check(OptionError)
-    max_gap_s = opts.number(max_gap_s, "max_gap_s", positive=True, allow_inf=True)
-    h_max = opts.number(h_max, "h_max", positive=True)
-    run_td = only in (None, "td")
-    run_g = only in (None, "gain")
-    if "t" not in frame.columns:
-        raise MissingChannelError("missing channel t: every estimate needs the time", field="t")
-    if run_td:
-        miss = missing(frame, TD_NEEDS)
-        if miss:
-            hint = "" if only == "td" else "; use --only gain to run the gain observers alone"
-            raise MissingChannelError(
-                f"missing channels {', '.join(miss)}: the TD disturbance observers "
-                f"(eqs. 29-32, d_hat_1/3/4/5) need them{hint}", field=miss[0])
-    arrays = pack(vehicle, misalignment=False, loss=False)
-    t = _column(frame, "t")
-    check_time(t)
-    n = len(frame)
-    if n < 2:
-        raise LogFormatError(f"the log has {n} row; a replay needs at least 2", field="t")
-    check_replay_size(t, max_gap_s, h_max, smoother, (smoother_options or {}).get("h", 0.1))
-    warnings: list[str] = []
-
-    zero = np.zeros(n)
-    Y = tuple(_column(frame, c) if run_td else zero
-              for c in ("u", "v", "w", "q", "r", "theta", "psi"))
-    Tc = tuple(_column(frame, c) if run_td else zero for c in ("X", "Z", "M", "N"))
-    ok = _finite_rows(frame, TD_NEEDS) if run_td else np.ones(n, dtype=np.bool_)
-    if run_td and not ok.all():
-        warnings.append(f"{int((~ok).sum())} rows lack a channel the TD observers need; "
-                        "they are skipped")
-    Tpd = Nm = (zero,) * 4
-    Pg = arrays.P
-    q_m_source = None
-    if esc not in ("auto", "held", "continuous"):
-        raise ValueError(f"esc must be auto, held or continuous, got {esc!r}")
-    dt_med = float(np.median(np.diff(t))) if n > 1 else 0.0
-    esc_state = esc == "continuous" or (esc == "auto" and dt_med > ESC_HELD_MAX_DT)
-    slow = run_g and dt_med > ESC_HELD_MAX_DT
-    if run_g:
-        T_in, Pg, q_m_source, used = gain_inputs(frame, vehicle, arrays, q_m)
-        if q_m_source == Q_M_MOTOR_LAW and vehicle.esc_constants() != _plant_constants(vehicle):
-            # the ESC runs its own constants ([esc]) while the shaft model (41) uses
-            # [thrusters]: its torque per row, held, through the eq. (42) branch
-            Q, _, _ = motor_torque_rows(frame, vehicle, "motor-law")
-            TH = arrays.TH
-            T_in = Q * TH[K_T] / (TH[D_PROP] * TH[K_Q])
-            Pg = arrays.P.copy()
-            Pg[MOTOR_LAW] = 1.0
-            esc_state = False
-        elif q_m_source == Q_M_MOTOR_LAW:
-            T_in = None  # the logged T_pd columns, read in place
-        Tpd = tuple(_column(frame, f"T_pd_{i}") for i in T4) if T_in is None else tuple(
-            np.ascontiguousarray(T_in[:, i]) for i in range(4))
-        Nm = tuple(_column(frame, f"n_{i}") for i in T4)
-        ok_g = _finite_rows(frame, used)
-        if not ok_g.all():
-            warnings.append(f"{int((~ok_g).sum())} rows lack a channel the gain observers "
-                            "need; they are skipped")
-        ok &= ok_g
-    G = td_gains(vehicle.observers.td)
-    K = gain_gains(vehicle.observers.gain, gain_set)
-    # the estimates, written in place by the kernel: one float block, rows = columns
-    names = ["t", *(["d_hat_1", "d_hat_3", "d_hat_4", "d_hat_5"] if run_td else []),
-             *([c for i in T4 for c in (f"loss_hat_{i}", f"F_hat_{i}")] if run_g else []),
-             *([c for c in TD_STATE if not c.startswith("d_hat")] if run_td else []),
-             *([f"n_hat_{i}" for i in T4] if run_g else [])]
-    row = {c: j for j, c in enumerate(names)}
-    rows_td = np.array([row.get(c, -1) for c in TD_STATE])
-    rows_g = np.array([row.get(c, -1) for c in (*(f"n_hat_{i}" for i in T4),
-                                                 *(f"loss_hat_{i}" for i in T4))])
-    block = np.empty((len(names), n))
-    block[0] = t
-    seg = np.empty(n, dtype=np.int64)
+    t = _column(frame, "t") if "t" in frame.columns else np.empty(0)
+    plan = _plan(list(frame.columns), t, vehicle, only, gain_set, max_gap_s, h_max, q_m, esc,
+                 smoother, (smoother_options or {}).get("h", 0.1))
+    run = _Run(plan, vehicle, _Score(vehicle, rmse_skip_s))
     if progress:
-        progress(f"replaying observers over {n} samples")
-    # the step functions take ceil(dt / h_max) sub-steps: a relative tolerance keeps float
-    # jitter of logged times (0.01 s read back as 0.010000000000000009) from doubling them
-    h_eff = float(h_max) * (1.0 + 1e-9)
-    args = (float(max_gap_s), h_eff, arrays.P, Pg, arrays.TH, G, K, block)
-    none = np.full(10, -1)
-    # Two threads (the kernel releases the GIL) over the same usable rows, so that segments
-    # are those of one loop: the TD observers, and the gain observers with the input
-    # checks (about equal work).
+        progress(f"replaying observers over {len(frame)} samples")
     with ThreadPoolExecutor(max_workers=2) as pool:
-        if run_td and run_g:
-            a = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, True, False, *args, rows_td,
-                            none, seg, esc_state)
-            b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, False, True, *args, none,
-                            rows_g, np.empty(n, dtype=np.int64), esc_state)
-        else:
-            a = b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, run_td, run_g, *args,
-                                rows_td, rows_g, seg, esc_state)
-        issues = check_inputs(frame, vehicle)
-        n_seg = a.result()
-        b.result()
-    if n_seg > 1:
-        warnings.append(f"{n_seg - 1} gap(s) longer than {max_gap_s} s: the observers "
-                        f"restarted, {n_seg} segments")
-    if run_g:
-        Cn = arrays.TH[C_N]
-        for i in T4:
-            # eqs. (38), (9): delivered thrust F' = C_n n|n| - Delta_T
-            F = block[row[f"F_hat_{i}"]]
-            np.multiply(Nm[i - 1], Cn[i - 1], out=F)
-            F *= np.abs(Nm[i - 1])
-            F -= block[row[f"loss_hat_{i}"]]
-    est = pd.DataFrame(block.T, columns=names, copy=False)
-    est.insert(1, "segment", seg)
+        est, issues = run.chunk(frame, pool, lambda: check_inputs(frame, vehicle))
+    warnings = run.warnings(max_gap_s)
     units = {c: UNITS[c] for c in est.columns}
     sm = None
     if smoother:
@@ -459,21 +643,97 @@ def replay(
                 if c != "t":
                     est[c] = sm.frame[c].to_numpy()
                     units[c] = sm.units[c]
-    if slow:
+    dt_med = float(np.median(np.diff(t)))
+    if plan.run_g and dt_med > ESC_HELD_MAX_DT:
         warnings.append(_slow_log_warning(dt_med, vehicle, sm))
     warnings.extend(str(iss) for iss in issues)
     if sm is not None:
         warnings.extend(w for w in sm.warnings if w not in warnings)
-    rmse, truth_used = _rmse(frame, est, vehicle, rmse_skip_s)
+    rmse = run.score.rmse()
     if sm is not None:
         rmse.update(sm.rmse_against(frame, vehicle, est["segment"].to_numpy(), t, rmse_skip_s))
-    settings = {"only": only, "gain_set": gain_set, "max_gap_s": max_gap_s, "h_max": h_max,
-                "esc": "continuous" if esc_state else "held",
-                "q_m_source": q_m_source, "segments": int(n_seg), "smoother": bool(smoother),
-                "rmse_skip_s": rmse_skip_s,
-                "loss_truth": truth_used}
-    return ReplayResult(frame=est, units=units, rmse=rmse, q_m_source=q_m_source,
-                        warnings=warnings, settings=settings, smoother=sm, input_issues=issues)
+    run.moments.add(est)
+    return ReplayResult(frame=est, units=units, rmse=rmse, q_m_source=plan.q_m_source,
+                        warnings=warnings,
+                        settings=run.settings(only, gain_set, max_gap_s, h_max, smoother,
+                                              rmse_skip_s),
+                        smoother=sm, input_issues=issues, stats=run.moments.summary())
+
+
+def replay_file(
+    path: str | Path,
+    vehicle: Vehicle,
+    out: str | Path,
+    *,
+    truth: pd.DataFrame | None = None,
+    only: str | None = None,
+    gain_set: str = "designed",
+    max_gap_s: float = 1.0,
+    h_max: float = 0.01,
+    q_m: str = "auto",
+    esc: str = "auto",
+    rmse_skip_s: float = 10.0,
+    metadata: dict[str, Any] | Callable[[ReplayResult], dict[str, Any]] | None = None,
+    keep: tuple[str, ...] = (),
+    progress: Callable[[str], None] | None = None,
+) -> ReplayResult:
+    """:func:`replay` (no smoother) of a Parquet log, row group by row group, the estimates
+    written to ``out`` (:func:`auvlog.table.write_table_chunks`, atomic).
+
+    Memory is a row group's, whatever the length of the log; the numbers are those of
+    :func:`replay` of the whole table (the observers' state carries across row groups, the
+    RMSE and the column statistics are accumulated). ``truth``: a truth table joined to
+    each row group as :func:`attach_truth` joins it to the log. ``metadata``: more table
+    metadata for ``out`` (whose ``replay`` entry gets the settings, RMSE and warnings), or
+    a function of the finished result returning it, called once every row group is written
+    and before ``out`` is (warnings it appends to the result go into the file too).
+    The result's ``frame`` has only ``t``, ``segment`` and the columns named in ``keep``
+    (``stats`` has every column's mean and std). Raises as :func:`replay`, and
+    :class:`~auvlog.errors.TableError` for a file that is not a readable table.
+    """
+    pf, _ = read_metadata(path)
+    columns = pf.schema_arrow.names
+    t = read_times(pf, path) if "t" in columns else np.empty(0)
+    plan = _plan(columns, t, vehicle, only, gain_set, max_gap_s, h_max, q_m, esc, False, 0.1)
+    dt = float(np.median(np.diff(t)))
+    wanted = {"t", *TRUTH_COLUMNS, *(TD_NEEDS if plan.run_td else ()), *plan.used,
+              *(f"n_{i}" for i in T4 if plan.run_g)}
+    issues = check_inputs(read_columns(pf, path, input_columns(columns)), vehicle)
+    run = _Run(plan, vehicle, _Score(vehicle, rmse_skip_s))
+    kept: list[pd.DataFrame] = []
+    if progress:
+        progress(f"replaying observers over {t.size} samples, {pf.num_row_groups} row "
+                 "group(s) at a time")
+
+    def chunks() -> Iterator[pd.DataFrame]:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            for part in iter_row_groups(pf, path, [c for c in columns if c in wanted]):
+                if truth is not None:
+                    part = attach_truth(part, truth, dt)
+                est, _ = run.chunk(part, pool)
+                run.moments.add(est)
+                kept.append(est[["t", "segment", *(c for c in keep if c in est)]].copy())
+                yield est
+
+    def meta() -> dict[str, Any]:
+        # once every row group is written: the whole log's warnings, RMSE and settings
+        result.warnings = run.warnings(max_gap_s)
+        if plan.run_g and dt > ESC_HELD_MAX_DT:
+            result.warnings.append(_slow_log_warning(dt, vehicle, None))
+        result.warnings.extend(str(iss) for iss in issues)
+        result.rmse = run.score.rmse()
+        result.settings = run.settings(only, gain_set, max_gap_s, h_max, False, rmse_skip_s)
+        result.units = {c: UNITS[c] for c in ["t", "segment", *plan.names[1:]]}
+        result.frame = pd.concat(kept, ignore_index=True)
+        result.stats = run.moments.summary()
+        extra = metadata(result) if callable(metadata) else dict(metadata or {})
+        return {**extra, "replay": {**extra.get("replay", {}), **result.settings,
+                                    "rmse": result.rmse, "warnings": result.warnings}}
+
+    result = ReplayResult(frame=pd.DataFrame(), units={}, rmse={}, q_m_source=plan.q_m_source,
+                          input_issues=issues)
+    write_table_chunks(chunks(), out, units=UNITS, metadata=meta)
+    return result
 
 
 def _plant_constants(vehicle: Vehicle) -> Esc:

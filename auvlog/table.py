@@ -1,13 +1,17 @@
 """Canonical tables on disk: Parquet with the unit of every column in the file metadata.
 
 ``write_table`` writes atomically; ``read_table`` returns the frame and its metadata.
+``write_table_chunks`` / ``iter_row_groups`` do the same a row group at a time (logs
+longer than memory).
 The metadata key ``auvlog`` holds a JSON object with ``units`` (column -> unit) and
 whatever else the producer recorded (source SHA-256, mapping, quality report, version).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -49,14 +53,7 @@ def write_table(
     metadata: dict[str, Any] | None = None,
 ) -> Path:
     """Write ``frame`` to Parquet atomically, with units and metadata in the file."""
-    meta = {
-        "auvlog_version": __version__,
-        **(metadata or {}),
-        "units": column_units(list(frame.columns), units),
-    }
-    schema = pa.Schema.from_pandas(frame.iloc[:0], preserve_index=False)
-    schema = schema.with_metadata(
-        {**(schema.metadata or {}), META_KEY: json.dumps(meta, default=str).encode()})
+    schema = _schema(frame, units, metadata or {})
 
     def write(tmp: Path) -> None:
         # one row group at a time: memory of one group beside the frame, not a copy of it
@@ -64,6 +61,52 @@ def write_table(
             for k in range(0, max(len(frame), 1), ROW_GROUP):
                 out.write_table(pa.Table.from_pandas(frame.iloc[k:k + ROW_GROUP],
                                                      schema=schema, preserve_index=False))
+
+    return atomic_write(path, write)
+
+
+def _schema(frame: pd.DataFrame, units: dict[str, str] | None,
+            meta: dict[str, Any]) -> pa.Schema:
+    """The Arrow schema of ``frame`` with the ``auvlog`` metadata (``meta`` and the units)."""
+    meta = {"auvlog_version": __version__, **meta,
+            "units": column_units(list(frame.columns), units)}
+    schema = pa.Schema.from_pandas(frame.iloc[:0], preserve_index=False)
+    return schema.with_metadata(
+        {**(schema.metadata or {}), META_KEY: json.dumps(meta, default=str).encode()})
+
+
+def write_table_chunks(chunks: Iterable[pd.DataFrame], path: str | Path, *,
+                       units: dict[str, str] | None = None,
+                       metadata: Callable[[], dict[str, Any]] | None = None) -> Path:
+    """:func:`write_table` of the frames ``chunks`` yields (the same columns each), one row
+    group each: memory of one chunk. ``metadata()`` is called once every chunk is written,
+    so it may hold what only the whole log gives; the file (atomic) then has it as
+    :func:`write_table`'s. The rows go to a scratch file beside ``path`` first and are
+    copied once the metadata is known (Parquet keeps the schema's metadata in the header
+    of its footer, fixed when the writer opens)."""
+
+    def write(tmp: Path) -> None:
+        part = tmp.with_name(tmp.name + ".part")
+        try:
+            writer = None
+            for chunk in chunks:
+                table = pa.Table.from_pandas(chunk, preserve_index=False)
+                if writer is None:
+                    writer = pq.ParquetWriter(part, table.schema)
+                    first = chunk.iloc[:0]
+                writer.write_table(table)
+            if writer is None:
+                raise ValueError("write_table_chunks: no chunk to write")
+            writer.close()
+            src = pq.ParquetFile(part)
+            with pq.ParquetWriter(tmp, _schema(first, units, metadata() if metadata
+                                               else {})) as out:
+                for k in range(src.num_row_groups):
+                    out.write_table(src.read_row_group(k).replace_schema_metadata(
+                        out.schema.metadata))
+        finally:
+            with contextlib.suppress(OSError):
+                part.unlink()
 
     return atomic_write(path, write)
 
@@ -88,13 +131,48 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
         if not values.flags.writeable:
             frame[name] = values.copy()  # one column at a time: the peak stays the frame
     if "t" in frame:
-        t = frame["t"].to_numpy(dtype=float)
-        bad = ~np.isfinite(t)
-        if bad.any():
-            k = int(np.argmax(bad))
-            raise TableError(f"row {k}: t = {float(t[k])!r}, expected finite times (s)", path=path,
-                             field="t")
+        _check_times(frame["t"].to_numpy(dtype=float), path)
     return frame, meta
+
+
+def _check_times(t: np.ndarray, path: str | Path, row0: int = 0) -> None:
+    bad = ~np.isfinite(t)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise TableError(f"row {row0 + k}: t = {float(t[k])!r}, expected finite times (s)",
+                         path=path, field="t")
+
+
+def read_columns(pf: pq.ParquetFile, path: str | Path, columns: list[str]) -> pd.DataFrame:
+    """The ``columns`` of the open table ``pf`` (:func:`read_metadata`) as a frame."""
+    try:
+        return pf.read(columns=columns).to_pandas(split_blocks=True, self_destruct=True)
+    except (pa.ArrowException, OSError, ValueError) as err:
+        raise TableError(f"not a readable Parquet file ({_first_line(err)})", path=path) from None
+
+
+def read_times(pf: pq.ParquetFile, path: str | Path) -> np.ndarray:
+    """Column ``t`` (s) of the open table ``pf``, checked finite as :func:`read_table` does."""
+    t = np.ascontiguousarray(read_columns(pf, path, ["t"])["t"].to_numpy(dtype=float))
+    _check_times(t, path)
+    return t
+
+
+def iter_row_groups(pf: pq.ParquetFile, path: str | Path, columns: list[str]
+                    ) -> Iterator[pd.DataFrame]:
+    """The ``columns`` of the open table ``pf``, one frame per Parquet row group (their
+    times checked as :func:`read_table` checks them)."""
+    row0 = 0
+    for k in range(pf.num_row_groups):
+        try:
+            frame = pf.read_row_group(k, columns=columns).to_pandas()
+        except (pa.ArrowException, OSError, ValueError) as err:
+            raise TableError(f"not a readable Parquet file ({_first_line(err)})",
+                             path=path) from None
+        if "t" in frame:
+            _check_times(frame["t"].to_numpy(dtype=float), path, row0)
+        row0 += len(frame)
+        yield frame
 
 
 def _first_line(err: BaseException) -> str:

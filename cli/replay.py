@@ -28,19 +28,16 @@ def _fmt(x: float) -> str:
 
 
 def _summary(res: Any, fit: Any) -> str:
-    f = res.frame
-    lines = [f"{len(f)} samples, {res.settings['segments']} segment(s); "
+    lines = [f"{len(res.frame)} samples, {res.settings['segments']} segment(s); "
              f"gain observer Q_m: {res.q_m_source or 'not run'}"]
-    for c in [c for c in f.columns if c.startswith(("d_hat_", "loss_hat_", "F_hat_",
+    for c in [c for c in res.units if c.startswith(("d_hat_", "loss_hat_", "F_hat_",
                                                    "loss_smooth_", "F_smooth_"))
               and "std" not in c]:
-        x = f[c].to_numpy(dtype=float)
+        mean, std = res.stats.get(c, (math.nan, math.nan))
         unit = res.units.get(c, "")
         rm = res.rmse.get(c)
         extra = f"   RMSE vs truth {_fmt(rm)} {unit}" if rm is not None else ""
-        lines.append(f"  {c:<15} mean {_fmt(float(x[~(x != x)].mean()) if x.size else math.nan)}"
-                     f" {unit}  std {_fmt(float(x[~(x != x)].std()) if x.size else math.nan)}"
-                     f"{extra}")
+        lines.append(f"  {c:<15} mean {_fmt(mean)} {unit}  std {_fmt(std)}{extra}")
     if res.settings.get("loss_truth"):
         lines.append(f"loss RMSE against: {res.settings['loss_truth']}")
     if res.smoother is not None:
@@ -82,24 +79,25 @@ def replay_cmd(
     import numpy as np
 
     from auvlog.errors import AuvlogError, OptionError
-    from auvlog.fit.misalignment import misalignment_from_replay
+    from auvlog.fit.misalignment import D_COLS, FIT_COLUMNS, misalignment_from_replay
     from auvlog.io import check_outputs, transaction
-    from auvlog.replay import attach_truth, replay
-    from auvlog.table import read_table, write_table
+    from auvlog.replay import attach_truth, check_smoother_memory, replay, replay_file
+    from auvlog.table import read_columns, read_metadata, read_table, write_table
     from auvlog.validate import Check
     from auvlog.vehicle import load_vehicle
     from auvlog.vehicle import write_vehicle as _write_vehicle
 
     Check(OptionError).number(max_gap, "--max-gap", positive=True, allow_inf=True)
     check_outputs({"--out": out, "--write-vehicle": write_vehicle}, (log, vehicle, truth))
-    frame, log_meta = read_table(log)
+    pf, log_meta = read_metadata(log)
+    columns = pf.schema_arrow.names
     veh = load_vehicle(vehicle)
+    truth_frame = None
     if truth is not None:
         with naming(truth):
-            frame = attach_truth(frame, read_table(truth)[0])
-
-    if write_vehicle is not None and (only == Only.gain or not all(
-            c in frame.columns for c in ("X", "Z", "M", "N"))):
+            truth_frame = read_table(truth)[0]
+    commanded = all(c in columns for c in ("X", "Z", "M", "N"))
+    if write_vehicle is not None and (only == Only.gain or not commanded):
         raise OptionError("no misalignment fit without the TD observers and the commanded "
                           "forces X, Z, M, N", path=log, field="--write-vehicle")
 
@@ -107,28 +105,54 @@ def replay_cmd(
         if not as_json:
             note(msg)
 
-    run_smoother = smoother and only != Only.td
-    with naming(log):
-        res = replay(frame, veh, only=only.value if only else None, gain_set=gain_set.value,
-                     max_gap_s=max_gap, smoother=run_smoother, progress=progress)
-    fit = None
-    if only != Only.gain and all(c in frame.columns for c in ("X", "Z", "M", "N")):
+    def fit_of(frame: Any, res: Any) -> Any:
+        if only == Only.gain or not commanded:
+            return None
         try:
-            fit = misalignment_from_replay(frame, res.frame, veh)
+            return misalignment_from_replay(frame, res.frame, veh)
         except (AuvlogError, ValueError, np.linalg.LinAlgError) as err:
             res.warnings.append(f"misalignment fit skipped: {err}")
-    if write_vehicle is not None and fit is None:
-        raise OptionError("no misalignment fit (it needs the TD observers and X, Z, M, N; see "
-                          "the warnings without --write-vehicle)", path=log,
-                          field="--write-vehicle")
+        return None
+
+    meta = {"start_time_utc": log_meta.get("start_time_utc"),
+            "truth": None if truth is None else str(truth),
+            "replay": {"log": str(log), "vehicle": str(vehicle)}}
+    opts = {"only": only.value if only else None, "gain_set": gain_set.value,
+            "max_gap_s": max_gap, "progress": progress}
+    fits: list[Any] = []
     with transaction():  # the vehicle and the table, both or neither
-        if write_vehicle is not None and fit is not None:
+        if smoother and only != Only.td:
+            with naming(log):
+                check_smoother_memory(pf.metadata.num_rows)
+            frame = read_table(log)[0]
+            if truth_frame is not None:
+                with naming(truth):
+                    frame = attach_truth(frame, truth_frame)
+            with naming(log):
+                res = replay(frame, veh, smoother=True, **opts)
+            fits.append(fit_of(frame, res))
+            del frame
+            write_table(res.frame, out, units=res.units,
+                        metadata={**meta, "replay": {**meta["replay"], **res.settings,
+                                                     "rmse": res.rmse,
+                                                     "warnings": res.warnings}})
+        else:
+            def with_fit(res: Any) -> dict[str, Any]:
+                # the log's columns the fit reads, while the estimates wait on disk
+                fits.append(fit_of(read_columns(pf, log, [c for c in columns
+                                                         if c in FIT_COLUMNS]), res))
+                return meta
+
+            with naming(log):
+                res = replay_file(log, veh, out, truth=truth_frame, metadata=with_fit,
+                                  keep=D_COLS, **opts)
+        fit = fits[0]
+        if write_vehicle is not None and fit is None:
+            raise OptionError("no misalignment fit (it needs the TD observers and X, Z, M, N; "
+                              "see the warnings without --write-vehicle)", path=log,
+                              field="--write-vehicle")
+        if write_vehicle is not None:
             _write_vehicle(fit.supported_vehicle(veh, source=str(log)), write_vehicle)
-        write_table(res.frame, out, units=res.units,
-                    metadata={"start_time_utc": log_meta.get("start_time_utc"),
-                              "truth": None if truth is None else str(truth),
-                              "replay": {**res.settings, "log": str(log), "vehicle": str(vehicle),
-                                         "rmse": res.rmse, "warnings": res.warnings}})
     if as_json:
         echo_json({
             "log": str(log), "out": str(out), "samples": len(res.frame),

@@ -52,7 +52,7 @@ from scipy.optimize import least_squares
 from auvlog.errors import FitError, MissingChannelError
 from auvlog.fit.estimation import tau_int
 from auvlog.fit.priors import Priors, wrench_prior
-from auvlog.fit.propulsion import fit_groups, segments_from_frames
+from auvlog.fit.propulsion import NAV, fit_groups, segments_from_frames
 from auvlog.model.allocation import allocation_matrix, misaligned_allocation_matrix
 from auvlog.model.params import C_N, pack
 from auvlog.vehicle import Misalignment, Vehicle
@@ -60,6 +60,8 @@ from auvlog.vehicle import Misalignment, Vehicle
 ROWS = (0, 2, 3, 4)  # X, Z, M, N in T = [X, Y, Z, M, N]
 DOF = ("X", "Z", "M", "N")
 D_COLS = ("d_hat_1", "d_hat_3", "d_hat_4", "d_hat_5")
+FIT_COLUMNS = ("t", *NAV, *(f"n_{i}" for i in range(1, 5)), *DOF)
+"""The log columns :func:`misalignment_from_replay` reads (the estimates: ``D_COLS``)."""
 L_USED = (1, 2, 4, 5, 7, 8, 10, 11)  # 1-based l_i that appear in eq. (8)
 GAMMA_BOUND_RAD = math.radians(10.0)
 L_BOUND_M = 0.1

@@ -169,6 +169,16 @@ def _commanded(frame: pd.DataFrame, i: int) -> np.ndarray:
     return np.abs(frame[col].to_numpy(dtype=float)) >= 0.5
 
 
+def input_columns(columns: list[str]) -> list[str]:
+    """The columns among ``columns`` that :func:`check_inputs` reads, in their order."""
+    return [c for c in columns if c in NAV_LIMITS or _thruster_of(c)]
+
+
+def _thruster_of(c: str) -> int:
+    """1..4 for the thruster channels n_i, T_pd_i, V_i, I_i, else 0."""
+    return int(c[-1]) if c[-1:] in "1234" and c[:-1] in ("n_", "T_pd_", "V_", "I_") else 0
+
+
 def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
     """Channels that cannot be right, per thruster (no exception: the estimates say so).
 
@@ -190,15 +200,14 @@ def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
     th, mo = vehicle.thrusters, vehicle.motor
     esc = vehicle.esc_constants()
     out: list[InputIssue] = []
-    for c in frame.columns:
-        i = int(c[-1]) if c[-1:] in "1234" and c[:-1] in ("n_", "T_pd_", "V_", "I_") else 0
-        if i or c in NAV_LIMITS:
-            x = frame[c].to_numpy(dtype=float)
-            who = (i,) if i else T4
-            if x.size and not np.isfinite(x).any():
-                out.append(InputIssue(c, who, "it has no finite value"))
-            elif np.isinf(x).any():
-                out.append(InputIssue(c, who, f"{int(np.isinf(x).sum())} infinite values"))
+    for c in input_columns(list(frame.columns)):
+        i = _thruster_of(c)
+        x = frame[c].to_numpy(dtype=float)
+        who = (i,) if i else T4
+        if x.size and not np.isfinite(x).any():
+            out.append(InputIssue(c, who, "it has no finite value"))
+        elif np.isinf(x).any():
+            out.append(InputIssue(c, who, f"{int(np.isinf(x).sum())} infinite values"))
     for c, lim in NAV_LIMITS.items():
         if c in frame.columns:
             x = np.abs(frame[c].to_numpy(dtype=float))

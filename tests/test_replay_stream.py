@@ -1,0 +1,70 @@
+"""The replay streamed by Parquet row group equals the replay of the whole table."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from auvlog import table
+from auvlog.replay import TRUTH_COLUMNS, attach_truth, replay, replay_file
+from auvlog.sim import UNITS, simulate
+from auvlog.vehicle import load_vehicle
+
+VEHICLE = load_vehicle("vehicles/auv-r.toml")
+
+
+@pytest.fixture(scope="module")
+def log() -> pd.DataFrame:
+    """30 s of field test 1 with a gap, rows missing a TD channel and a shaft speed."""
+    f = simulate("scenarios/field-test-1.toml", duration_s=30.0, noise=True, seed=5150).frame
+    f = f.drop(index=range(1200, 1350)).reset_index(drop=True)  # a 1.5 s gap: 2 segments
+    f.loc[1700:1705, "u"] = np.nan
+    f.loc[2000:2002, "n_2"] = np.nan
+    return f
+
+
+def _cut(frame: pd.DataFrame, path, rows: int, monkeypatch) -> None:
+    """``frame`` (simulator columns) written in row groups of ``rows``."""
+    with monkeypatch.context() as m:
+        m.setattr(table, "ROW_GROUP", rows)
+        table.write_table(frame, path, units={c: UNITS[c] for c in frame.columns})
+
+
+@pytest.mark.parametrize("only", [None, "gain"])
+def test_streamed_equals_in_memory(log, tmp_path, monkeypatch, only):
+    src = tmp_path / "log.parquet"
+    _cut(log, src, 700, monkeypatch)  # 5 row groups; the gap and the NaN rows inside some
+    assert table.read_metadata(src)[0].num_row_groups == 5
+    want = replay(log, VEHICLE, only=only)
+    got = replay_file(src, VEHICLE, tmp_path / "est.parquet", only=only, keep=("d_hat_1",),
+                      metadata={"extra": 1})
+    est, meta = table.read_table(tmp_path / "est.parquet")
+    assert list(est.columns) == list(want.frame.columns)
+    assert est["segment"].max() == 1 and (est["segment"] == -1).any()
+    np.testing.assert_allclose(est.to_numpy(float), want.frame.to_numpy(float), rtol=1e-12,
+                               atol=1e-12)
+    assert got.settings == want.settings and got.warnings == want.warnings
+    assert got.rmse.keys() == want.rmse.keys() and got.rmse
+    for k, v in want.rmse.items():
+        assert got.rmse[k] == pytest.approx(v, rel=1e-12)
+    assert list(got.units) == list(want.units) and meta["units"] == want.units
+    assert meta["extra"] == 1 and meta["replay"]["rmse"] == got.rmse
+    for c, (m, s) in want.stats.items():
+        assert got.stats[c] == pytest.approx((m, s), rel=1e-9)
+    assert list(got.frame.columns) == ["t", "segment"] + (["d_hat_1"] if only is None else [])
+    assert len(got.frame) == len(log)
+
+
+def test_streamed_truth_joined_per_row_group(tmp_path, monkeypatch):
+    """A truth table joined to each row group scores as joined to the whole log."""
+    f = simulate("scenarios/field-test-1.toml", duration_s=25.0, noise=True, seed=77).frame
+    truth_cols = [c for c in TRUTH_COLUMNS if c in f.columns]
+    log, truth = f.drop(columns=truth_cols), f[["t", *truth_cols]]
+    _cut(log, tmp_path / "log.parquet", 600, monkeypatch)
+    want = replay(attach_truth(log, truth), VEHICLE)
+    got = replay_file(tmp_path / "log.parquet", VEHICLE, tmp_path / "est.parquet", truth=truth)
+    assert want.rmse and got.rmse.keys() == want.rmse.keys()
+    for k, v in want.rmse.items():
+        assert got.rmse[k] == pytest.approx(v, rel=1e-12)
+    assert got.settings["loss_truth"] == want.settings["loss_truth"] is not None
