@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pandas as pd
 import pytest
 
 from auvlog import table
+from auvlog.fit.misalignment import MAX_MOTION_ROWS, motion_blocks
 from auvlog.replay import TRUTH_COLUMNS, attach_truth, replay, replay_file
 from auvlog.sim import UNITS, simulate
 from auvlog.vehicle import load_vehicle
@@ -68,3 +71,24 @@ def test_streamed_truth_joined_per_row_group(tmp_path, monkeypatch):
     for k, v in want.rmse.items():
         assert got.rmse[k] == pytest.approx(v, rel=1e-12)
     assert got.settings["loss_truth"] == want.settings["loss_truth"] is not None
+
+
+def test_motion_blocks_bound_the_rows_fitted():
+    assert motion_blocks(MAX_MOTION_ROWS) == [(0, MAX_MOTION_ROWS)]
+    rows = 10 * MAX_MOTION_ROWS + 7
+    spans = motion_blocks(rows)
+    sizes = {b - a for a, b in spans}
+    assert len(spans) > 1 and len(sizes) == 1 and sum(b - a for a, b in spans) <= MAX_MOTION_ROWS
+    assert spans[0][0] == 0 and spans[-1][1] == rows
+    assert all(b1 <= a2 for (_, b1), (a2, _) in itertools.pairwise(spans))
+
+
+def test_long_log_fitted_on_blocks(log, monkeypatch):
+    """Past MAX_MOTION_ROWS the misalignment fit reads blocks of the log and says so."""
+    import auvlog.fit.misalignment as mis
+
+    est = replay(log, VEHICLE).frame
+    monkeypatch.setattr(mis, "MAX_MOTION_ROWS", 1200)
+    fit = mis.misalignment_from_replay(log, est, VEHICLE)
+    assert any(n.startswith("fitted on 6 blocks of 200 rows") for n in fit.notes)
+    assert np.isfinite(fit.gamma_rad).all() and np.isfinite(fit.gamma_std).all()

@@ -206,6 +206,8 @@ def _wrench_data(log: pd.DataFrame, estimates: pd.DataFrame, vehicle: Vehicle, r
     parts: list[list[np.ndarray]] = [[], [], []]
     for s in np.unique(seg[seg >= 0]):
         m = np.flatnonzero(seg == s)
+        if m.size <= nwin:  # shorter than the window: no settled row
+            continue
         arrs = [_moving_average(x[m], nwin) for x in (d + Tc, Treg, Tc)]
         ok = (t[m] >= t[m[0]] + skip_s) & (t[m] <= t[m[-1]] - nwin * dt)
         for a in arrs:
@@ -456,6 +458,23 @@ def motion_columns(frames: list[pd.DataFrame], vehicle: Vehicle, priors: Priors 
     return G, info, notes
 
 
+MAX_MOTION_ROWS = 120_000
+"""Most log rows :func:`misalignment_from_replay` fits (20 min at 100 Hz): a longer log is
+fitted on :data:`MOTION_BLOCKS` blocks spread over it (time and memory of the fit grow with
+its rows: `auvlog replay` of an hour at 100 Hz peaked at 1.2 GB, most of it this fit)."""
+MOTION_BLOCKS = 6
+
+
+def motion_blocks(rows: int) -> list[tuple[int, int]]:
+    """Row spans [a, b) of a log of ``rows`` rows that the misalignment fit reads: all of
+    it, or :data:`MOTION_BLOCKS` equal blocks spread evenly, :data:`MAX_MOTION_ROWS` rows."""
+    if rows <= MAX_MOTION_ROWS:
+        return [(0, rows)]
+    size = MAX_MOTION_ROWS // MOTION_BLOCKS
+    starts = np.linspace(0, rows - size, MOTION_BLOCKS).round().astype(int)
+    return [(int(a), int(a) + size) for a in starts]
+
+
 def misalignment_from_replay(log: pd.DataFrame, estimates: pd.DataFrame | None,
                              vehicle: Vehicle, **options: Any) -> MisalignmentFit:
     """The one misalignment fit of ``auvlog replay --write-vehicle`` and ``auvlog report``.
@@ -466,6 +485,8 @@ def misalignment_from_replay(log: pd.DataFrame, estimates: pd.DataFrame | None,
     surge disturbance by tens of seconds and bias a map regressed on them). The wrench map A
     (and its disturbance R^2) is still fitted from d_hat when the replay has them, for
     display. Without shaft speeds: :func:`fit_misalignment` on the commanded regressor.
+    Those two read the rows of :func:`motion_blocks` (a log longer than
+    :data:`MAX_MOTION_ROWS` is fitted on blocks of it, said in the notes).
     ``options``: the prior bounds and the map-fit settings of :func:`fit_misalignment`.
     """
     geo_keys = ("gamma_bound_rad", "l_bound_m", "thrust_scale_sd")
@@ -478,7 +499,12 @@ def misalignment_from_replay(log: pd.DataFrame, estimates: pd.DataFrame | None,
                                       "TD disturbance estimates", field="n_1")
         return fit_misalignment(log, estimates, vehicle, regressor="commanded", **options,
                                 **geo_opts)
-    G, info, notes = motion_columns([log], vehicle)
+    spans = motion_blocks(len(log))
+    G, info, notes = motion_columns([log.iloc[a:b] for a, b in spans], vehicle)
+    if len(spans) > 1:
+        notes.insert(0, f"fitted on {len(spans)} blocks of {spans[0][1] - spans[0][0]} rows "
+                        f"spread over the log ({MAX_MOTION_ROWS} of its {len(log)} rows; the "
+                        "fit's time and memory grow with the rows it reads)")
     geo = fit_geometry(G, info, vehicle, **geo_opts)
     notes += geo.pop("notes")
     A = np.full((4, 4), np.nan)
@@ -487,9 +513,12 @@ def misalignment_from_replay(log: pd.DataFrame, estimates: pd.DataFrame | None,
     r2 = [math.nan] * 4
     if estimates is not None and all(c in estimates.columns for c in D_COLS) and all(
             c in log.columns for c in DOF):
-        Y, X, Tc, more = _wrench_data(log, estimates, vehicle, "delivered",
-                                      options.get("loss_prefix", "loss_smooth_"),
-                                      options.get("smooth_s", 2.0), options.get("skip_s", 20.0))
+        parts = [_wrench_data(log.iloc[a:b], estimates.iloc[a:b], vehicle, "delivered",
+                              options.get("loss_prefix", "loss_smooth_"),
+                              options.get("smooth_s", 2.0), options.get("skip_s", 20.0))
+                 for a, b in spans]
+        Y, X, Tc = (np.vstack([p[j] for p in parts]) for j in range(3))
+        more = parts[0][3]
         if Y.shape[0] >= 50:
             A, _, b, A_std, r2, _ = _map_fit(Y, X, Tc, bool(options.get("intercept", False)))
             notes += [f"wrench map A from d_hat: {m}" for m in more]
