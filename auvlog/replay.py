@@ -322,6 +322,16 @@ TRUTH_COLUMNS = (*_TRUTH.values(), *(f"loss_true_{i}" for i in T4),
 shaft speed (with F_i it gives the truth of the loss estimand, the deficit vs the file)."""
 
 
+def truth_columns(truth: pd.DataFrame, columns: list[str]) -> list[str]:
+    """The columns :func:`attach_truth` joins from ``truth`` to a log with ``columns``;
+    :class:`MissingChannelError` if it has no ``t`` or none to join."""
+    cols = [c for c in TRUTH_COLUMNS if c in truth.columns and c not in columns]
+    if "t" not in truth.columns or not cols:
+        raise MissingChannelError(f"the truth table has no t or none of {', '.join(TRUTH_COLUMNS)}",
+                                  field="t")
+    return cols
+
+
 def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame, dt: float | None = None
                  ) -> pd.DataFrame:
     """The log with truth columns joined on the nearest time (within half a sample).
@@ -332,10 +342,7 @@ def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame, dt: float | None = No
     (s): the sample interval (default: the median of ``frame``'s; give the whole log's when
     ``frame`` is a chunk of it).
     """
-    cols = [c for c in TRUTH_COLUMNS if c in truth.columns and c not in frame.columns]
-    if "t" not in truth.columns or not cols:
-        raise MissingChannelError(f"the truth table has no t or none of {', '.join(TRUTH_COLUMNS)}",
-                                  field="t")
+    cols = truth_columns(truth, list(frame.columns))
     if dt is None:
         dt = float(np.median(np.diff(frame["t"].to_numpy(dtype=float)))) if len(frame) > 1 else 1.0
     left = frame.assign(t=frame["t"].astype(float))

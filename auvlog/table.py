@@ -158,6 +158,24 @@ def read_times(pf: pq.ParquetFile, path: str | Path) -> np.ndarray:
     return t
 
 
+def read_spans(pf: pq.ParquetFile, path: str | Path, columns: list[str],
+               spans: list[tuple[int, int]]) -> pd.DataFrame:
+    """Rows [a, b) of each span of the open table ``pf``, one span after the other (index
+    0, 1, ...): only the row groups that hold them are read."""
+    sizes = [pf.metadata.row_group(k).num_rows for k in range(pf.num_row_groups)]
+    first = np.concatenate([[0], np.cumsum(sizes)])
+    parts = []
+    for a, b in spans:
+        ks = [k for k in range(len(sizes)) if first[k] < b and first[k + 1] > a]
+        try:
+            tab = pf.read_row_groups(ks, columns=columns)
+        except (pa.ArrowException, OSError, ValueError) as err:
+            raise TableError(f"not a readable Parquet file ({_first_line(err)})",
+                             path=path) from None
+        parts.append(tab.slice(a - int(first[ks[0]]), b - a).to_pandas())
+    return pd.concat(parts, ignore_index=True)
+
+
 def iter_row_groups(pf: pq.ParquetFile, path: str | Path, columns: list[str]
                     ) -> Iterator[pd.DataFrame]:
     """The ``columns`` of the open table ``pf``, one frame per Parquet row group (their

@@ -77,12 +77,24 @@ def replay_cmd(
 ) -> None:
     """Replay the TD (29-32) and gain (43) observers, smooth the thrust loss, fit misalignment."""
     import numpy as np
+    import pandas as pd
 
     from auvlog.errors import AuvlogError, OptionError
-    from auvlog.fit.misalignment import D_COLS, FIT_COLUMNS, misalignment_from_replay
+    from auvlog.fit.misalignment import (
+        D_COLS,
+        FIT_COLUMNS,
+        misalignment_from_replay,
+        motion_blocks,
+    )
     from auvlog.io import check_outputs, transaction
-    from auvlog.replay import attach_truth, check_smoother_memory, replay, replay_file
-    from auvlog.table import read_columns, read_metadata, read_table, write_table
+    from auvlog.replay import (
+        attach_truth,
+        check_smoother_memory,
+        replay,
+        replay_file,
+        truth_columns,
+    )
+    from auvlog.table import read_metadata, read_spans, read_table, write_table
     from auvlog.validate import Check
     from auvlog.vehicle import load_vehicle
     from auvlog.vehicle import write_vehicle as _write_vehicle
@@ -96,6 +108,7 @@ def replay_cmd(
     if truth is not None:
         with naming(truth):
             truth_frame = read_table(truth)[0]
+            truth_columns(truth_frame, columns)
     commanded = all(c in columns for c in ("X", "Z", "M", "N"))
     if write_vehicle is not None and (only == Only.gain or not commanded):
         raise OptionError("no misalignment fit without the TD observers and the commanded "
@@ -105,11 +118,11 @@ def replay_cmd(
         if not as_json:
             note(msg)
 
-    def fit_of(frame: Any, res: Any) -> Any:
+    def fit_of(frame: Any, est: Any, res: Any, rows: int | None = None) -> Any:
         if only == Only.gain or not commanded:
             return None
         try:
-            return misalignment_from_replay(frame, res.frame, veh)
+            return misalignment_from_replay(frame, est, veh, rows=rows)
         except (AuvlogError, ValueError, np.linalg.LinAlgError) as err:
             res.warnings.append(f"misalignment fit skipped: {err}")
         return None
@@ -130,7 +143,7 @@ def replay_cmd(
                     frame = attach_truth(frame, truth_frame)
             with naming(log):
                 res = replay(frame, veh, smoother=True, **opts)
-            fits.append(fit_of(frame, res))
+            fits.append(fit_of(frame, res.frame, res))
             del frame
             write_table(res.frame, out, units=res.units,
                         metadata={**meta, "replay": {**meta["replay"], **res.settings,
@@ -138,9 +151,12 @@ def replay_cmd(
                                                      "warnings": res.warnings}})
         else:
             def with_fit(res: Any) -> dict[str, Any]:
-                # the log's columns the fit reads, while the estimates wait on disk
-                fits.append(fit_of(read_columns(pf, log, [c for c in columns
-                                                         if c in FIT_COLUMNS]), res))
+                # the rows and columns the fit reads, while the estimates wait on disk
+                n = len(res.frame)
+                spans = motion_blocks(n)
+                part = read_spans(pf, log, [c for c in columns if c in FIT_COLUMNS], spans)
+                est = pd.concat([res.frame.iloc[a:b] for a, b in spans], ignore_index=True)
+                fits.append(fit_of(part, est, res, n))
                 return meta
 
             with naming(log):

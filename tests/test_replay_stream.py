@@ -92,3 +92,12 @@ def test_long_log_fitted_on_blocks(log, monkeypatch):
     fit = mis.misalignment_from_replay(log, est, VEHICLE)
     assert any(n.startswith("fitted on 6 blocks of 200 rows") for n in fit.notes)
     assert np.isfinite(fit.gamma_rad).all() and np.isfinite(fit.gamma_std).all()
+
+
+def test_read_spans_reads_rows_across_row_groups(log, tmp_path, monkeypatch):
+    _cut(log, tmp_path / "log.parquet", 700, monkeypatch)
+    pf, _ = table.read_metadata(tmp_path / "log.parquet")
+    spans = [(0, 10), (650, 1500), (len(log) - 3, len(log))]
+    got = table.read_spans(pf, tmp_path / "log.parquet", ["t", "u"], spans)
+    want = pd.concat([log[["t", "u"]].iloc[a:b] for a, b in spans], ignore_index=True)
+    pd.testing.assert_frame_equal(got, want)

@@ -476,7 +476,8 @@ def motion_blocks(rows: int) -> list[tuple[int, int]]:
 
 
 def misalignment_from_replay(log: pd.DataFrame, estimates: pd.DataFrame | None,
-                             vehicle: Vehicle, **options: Any) -> MisalignmentFit:
+                             vehicle: Vehicle, *, rows: int | None = None,
+                             **options: Any) -> MisalignmentFit:
     """The one misalignment fit of ``auvlog replay --write-vehicle`` and ``auvlog report``.
 
     With the four shaft speeds and the navigation channels, gamma and l come from the
@@ -486,7 +487,9 @@ def misalignment_from_replay(log: pd.DataFrame, estimates: pd.DataFrame | None,
     (and its disturbance R^2) is still fitted from d_hat when the replay has them, for
     display. Without shaft speeds: :func:`fit_misalignment` on the commanded regressor.
     Those two read the rows of :func:`motion_blocks` (a log longer than
-    :data:`MAX_MOTION_ROWS` is fitted on blocks of it, said in the notes).
+    :data:`MAX_MOTION_ROWS` is fitted on blocks of it, said in the notes); ``rows``: the log
+    had that many rows and ``log`` and ``estimates`` hold only those of
+    ``motion_blocks(rows)``, one block after the other (:func:`auvlog.table.read_spans`).
     ``options``: the prior bounds and the map-fit settings of :func:`fit_misalignment`.
     """
     geo_keys = ("gamma_bound_rad", "l_bound_m", "thrust_scale_sd")
@@ -499,11 +502,15 @@ def misalignment_from_replay(log: pd.DataFrame, estimates: pd.DataFrame | None,
                                       "TD disturbance estimates", field="n_1")
         return fit_misalignment(log, estimates, vehicle, regressor="commanded", **options,
                                 **geo_opts)
-    spans = motion_blocks(len(log))
+    total = len(log) if rows is None else rows
+    spans = motion_blocks(total)
+    if rows is not None:  # the blocks one after the other
+        ends = np.cumsum([b - a for a, b in spans])
+        spans = [(int(e - (b - a)), int(e)) for e, (a, b) in zip(ends, spans, strict=True)]
     G, info, notes = motion_columns([log.iloc[a:b] for a, b in spans], vehicle)
     if len(spans) > 1:
         notes.insert(0, f"fitted on {len(spans)} blocks of {spans[0][1] - spans[0][0]} rows "
-                        f"spread over the log ({MAX_MOTION_ROWS} of its {len(log)} rows; the "
+                        f"spread over the log ({MAX_MOTION_ROWS} of its {total} rows; the "
                         "fit's time and memory grow with the rows it reads)")
     geo = fit_geometry(G, info, vehicle, **geo_opts)
     notes += geo.pop("notes")
@@ -524,5 +531,5 @@ def misalignment_from_replay(log: pd.DataFrame, estimates: pd.DataFrame | None,
             notes += [f"wrench map A from d_hat: {m}" for m in more]
     notes.insert(0, "gamma, l from the vehicle's motion (u, r, w, q driven by the logged "
                     "shaft speeds through H_Delta)")
-    return MisalignmentFit(A=A, A_std=A_std, intercept=b, regressor="motion", n_samples=len(log),
+    return MisalignmentFit(A=A, A_std=A_std, intercept=b, regressor="motion", n_samples=total,
                            r2=r2, notes=notes, **geo)
