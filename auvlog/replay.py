@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 from numba import njit
 
 from auvlog.errors import LogFormatError, MissingChannelError, OptionError
@@ -127,7 +128,7 @@ def new_carry() -> np.ndarray:
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH, G, K,
-                out, rows_td, rows_g, seg, esc_on_state, carry):
+                out, rows_td, rows_g, seg, esc_on_state, carry, td_mask):
     """Compiled loop over samples; the observers are those of the simulator.
 
     t (n,) s; ``Y`` the 7 measured columns (u, v, w, q, r, theta, psi), ``Tc`` the 4
@@ -143,7 +144,9 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
     ``carry`` (:data:`CARRY`,) holds the states, the last usable row's time and held
     inputs and the segment count from the previous chunk of the same log (zeros:
     :func:`new_carry`, at the start) and is updated in place, so that a log replayed chunk
-    by chunk gives the same numbers as in one call. Returns the number of segments so far.
+    by chunk gives the same numbers as in one call. ``td_mask``: the TD channels run
+    (1 surge and heave, 2 pitch and yaw, 3 all: :func:`~auvlog.observers.td._td_rhs`).
+    Returns the number of segments so far.
     """
     n = t.shape[0]
     xo = carry[_XO:_XO + 10].copy()
@@ -192,7 +195,7 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
             if run_td:
                 T[0], T[2], T[3], T[4] = held[0], held[1], held[2], held[3]
                 free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
-                td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp)
+                td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp, td_mask)
             if run_g:
                 for i in range(4):
                     tpd[i] = held[4 + i]
@@ -355,9 +358,9 @@ SMOOTHER_BYTES_PER_ROW = 2000
 the smoother holds the whole log, its grid and its passes in memory."""
 
 
-def check_smoother_memory(rows: int) -> None:
-    """Refuse (:class:`OptionError`) a smoother over ``rows`` log rows whose memory
-    (:data:`SMOOTHER_BYTES_PER_ROW`) exceeds what the machine has available now."""
+def check_smoother_memory(rows: int) -> int:
+    """The memory (bytes, :data:`SMOOTHER_BYTES_PER_ROW`) of a smoother over ``rows`` log
+    rows; :class:`OptionError` if it exceeds what the machine has available now."""
     need = rows * SMOOTHER_BYTES_PER_ROW
     avail = _available_bytes()
     if avail is not None and need > avail:
@@ -366,6 +369,7 @@ def check_smoother_memory(rows: int) -> None:
             f"{rows} rows, more than the {avail / 1e9:.1f} GB available; run with "
             "--no-smoother (the observers then stream the log by row group) or cut the log",
             field="--smoother")
+    return need
 
 
 def _available_bytes() -> int | None:
@@ -536,19 +540,22 @@ class _Run:
         none = np.full(10, -1)
         common = (*p.args, block)
         # Two threads (the kernel releases the GIL) over the same usable rows, so that
-        # segments are those of one loop: the TD observers, and the gain observers (about
-        # equal work); ``side`` (the input checks) meanwhile in this one.
-        if p.run_td and p.run_g:
-            a = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, True, False, *common,
-                            p.rows_td, none, seg, p.esc_state, self.carry_td)
-            b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, False, True, *common, none,
-                            p.rows_g, np.empty(n, dtype=np.int64), p.esc_state, self.carry_g)
+        # segments are those of one loop: the TD observers of surge and heave, and those of
+        # pitch and yaw with the gain observers (about equal work; the channels are
+        # uncoupled); ``side`` (the input checks) meanwhile in this one.
+        if p.run_td:
+            first = np.where(np.arange(10) < 4, p.rows_td, -1)
+            rest = np.where(np.arange(10) >= 4, p.rows_td, -1)
+            a = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, True, False, *common, first,
+                            none, np.empty(n, dtype=np.int64), p.esc_state, self.carry_td, 1)
+            b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, True, p.run_g, *common, rest,
+                            p.rows_g, seg, p.esc_state, self.carry_g, 2)
         else:
-            a = b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, p.run_td, p.run_g,
-                                *common, p.rows_td, p.rows_g, seg, p.esc_state, self.carry_td)
+            a = b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, False, True, *common,
+                                p.rows_td, p.rows_g, seg, p.esc_state, self.carry_g, 3)
         extra = side() if side else None
-        self.segments = a.result()
-        b.result()
+        a.result()
+        self.segments = b.result()
         if p.run_g:
             Cn = p.arrays.TH[C_N]
             for i in T4:
@@ -706,8 +713,10 @@ def replay_file(
     wanted = {"t", *TRUTH_COLUMNS, *(TD_NEEDS if plan.run_td else ()), *plan.used,
               *(f"n_{i}" for i in T4 if plan.run_g)}
     issues = check_inputs(read_columns(pf, path, input_columns(columns)), vehicle)
+    pa.default_memory_pool().release_unused()  # the checked columns, back to the system
     run = _Run(plan, vehicle, _Score(vehicle, rmse_skip_s))
-    kept: list[pd.DataFrame] = []
+    kept = {"t": t, "segment": np.empty(t.size, dtype=np.int64),
+            **{c: np.empty(t.size) for c in keep if c in plan.names}}
     if progress:
         progress(f"replaying observers over {t.size} samples, {pf.num_row_groups} row "
                  "group(s) at a time")
@@ -717,9 +726,12 @@ def replay_file(
             for part in iter_row_groups(pf, path, [c for c in columns if c in wanted]):
                 if truth is not None:
                     part = attach_truth(part, truth, dt)
+                k = run.rows
                 est, _ = run.chunk(part, pool)
                 run.moments.add(est)
-                kept.append(est[["t", "segment", *(c for c in keep if c in est)]].copy())
+                for c, x in kept.items():
+                    if c != "t":
+                        x[k:run.rows] = est[c].to_numpy()
                 yield est
 
     def meta() -> dict[str, Any]:
@@ -731,7 +743,7 @@ def replay_file(
         result.rmse = run.score.rmse()
         result.settings = run.settings(only, gain_set, max_gap_s, h_max, False, rmse_skip_s)
         result.units = {c: UNITS[c] for c in ["t", "segment", *plan.names[1:]]}
-        result.frame = pd.concat(kept, ignore_index=True)
+        result.frame = pd.DataFrame(kept, copy=False)
         result.stats = run.moments.summary()
         extra = metadata(result) if callable(metadata) else dict(metadata or {})
         return {**extra, "replay": {**extra.get("replay", {}), **result.settings,

@@ -136,7 +136,10 @@ def replay_cmd(
     with transaction():  # the vehicle and the table, both or neither
         if smoother and only != Only.td:
             with naming(log):
-                check_smoother_memory(pf.metadata.num_rows)
+                need = check_smoother_memory(pf.metadata.num_rows)
+            if need > 1.5e9:
+                progress(f"the smoother holds the whole log in memory (about {need / 1e9:.1f} "
+                         "GB); --no-smoother streams it by row group")
             frame = read_table(log)[0]
             if truth_frame is not None:
                 with naming(truth):

@@ -101,3 +101,18 @@ def test_read_spans_reads_rows_across_row_groups(log, tmp_path, monkeypatch):
     got = table.read_spans(pf, tmp_path / "log.parquet", ["t", "u"], spans)
     want = pd.concat([log[["t", "u"]].iloc[a:b] for a, b in spans], ignore_index=True)
     pd.testing.assert_frame_equal(got, want)
+
+
+def test_smoother_refused_beyond_available_memory(log, tmp_path, monkeypatch):
+    """Not silently: with the smoother's estimate above the memory available, replay exits
+    2 naming the log and --smoother, and writes nothing."""
+    from test_bad_inputs import check_one_line_error, runner
+
+    from auvlog_cli.app import app
+
+    _cut(log, tmp_path / "log.parquet", 700, monkeypatch)
+    monkeypatch.setattr("auvlog.replay._available_bytes", lambda: 1000)
+    res = runner.invoke(app, ["replay", str(tmp_path / "log.parquet"), "--vehicle",
+                              "vehicles/auv-r.toml", "--out", str(tmp_path / "est.parquet")])
+    check_one_line_error(res, "log.parquet", "--smoother")
+    assert "--no-smoother" in res.stderr and not (tmp_path / "est.parquet").exists()
