@@ -97,7 +97,8 @@ class ReplayResult:
     after each segment start. ``q_m_source`` says where the gain observers' Q_m came from;
     ``input_issues`` lists channels that cannot be right (the estimates of the thrusters
     they name are untrusted); ``warnings`` are one-line notes (library code never prints);
-    ``stats`` maps each column to the (mean, std) of its non-NaN values.
+    ``stats`` maps each column to the (mean, std) of its non-NaN values (filled by
+    :func:`replay_file`; :meth:`column_stats` computes it from ``frame`` otherwise).
     """
 
     frame: pd.DataFrame
@@ -112,6 +113,15 @@ class ReplayResult:
 
     def to_frame(self) -> pd.DataFrame:
         return self.frame
+
+    def column_stats(self) -> dict[str, tuple[float, float]]:
+        """(mean, std) of each column's non-NaN values: ``stats`` (a streamed replay's), else
+        computed from ``frame``."""
+        if not self.stats:
+            moments = _Moments()
+            moments.add(self.frame)
+            self.stats = moments.summary()
+        return self.stats
 
 
 # ----------------------------------------------------------------------------- kernel
@@ -666,12 +676,11 @@ def replay(
     rmse = run.score.rmse()
     if sm is not None:
         rmse.update(sm.rmse_against(frame, vehicle, est["segment"].to_numpy(), t, rmse_skip_s))
-    run.moments.add(est)
     return ReplayResult(frame=est, units=units, rmse=rmse, q_m_source=plan.q_m_source,
                         warnings=warnings,
                         settings=run.settings(only, gain_set, max_gap_s, h_max, smoother,
                                               rmse_skip_s),
-                        smoother=sm, input_issues=issues, stats=run.moments.summary())
+                        smoother=sm, input_issues=issues)
 
 
 def replay_file(

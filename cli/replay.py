@@ -33,7 +33,7 @@ def _summary(res: Any, fit: Any) -> str:
     for c in [c for c in res.units if c.startswith(("d_hat_", "loss_hat_", "F_hat_",
                                                    "loss_smooth_", "F_smooth_"))
               and "std" not in c]:
-        mean, std = res.stats.get(c, (math.nan, math.nan))
+        mean, std = res.column_stats().get(c, (math.nan, math.nan))
         unit = res.units.get(c, "")
         rm = res.rmse.get(c)
         extra = f"   RMSE vs truth {_fmt(rm)} {unit}" if rm is not None else ""

@@ -53,7 +53,7 @@ def test_streamed_equals_in_memory(log, tmp_path, monkeypatch, only):
         assert got.rmse[k] == pytest.approx(v, rel=1e-12)
     assert list(got.units) == list(want.units) and meta["units"] == want.units
     assert meta["extra"] == 1 and meta["replay"]["rmse"] == got.rmse
-    for c, (m, s) in want.stats.items():
+    for c, (m, s) in want.column_stats().items():
         assert got.stats[c] == pytest.approx((m, s), rel=1e-9)
     assert list(got.frame.columns) == ["t", "segment"] + (["d_hat_1"] if only is None else [])
     assert len(got.frame) == len(log)
