@@ -10,8 +10,6 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from auvlog.errors import MappingError
-from auvlog.fit.tank import load_t200, load_tank
-from auvlog.fit.thrust_curve import ThrustCurveFit, fit_thrust_curve, fits_to_json
 from auvlog.io import atomic_path, check_outputs, transaction
 from auvlog.provenance import provenance as make_provenance
 from auvlog.schema import N_THRUSTERS
@@ -202,6 +200,9 @@ def thrust_curve(
     json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Fit F = C_n n|n| (eq. 38, n in rev/s) per thruster by weighted least squares."""
+    from auvlog.fit.tank import load_t200, load_tank
+    from auvlog.fit.thrust_curve import fit_thrust_curve, fits_to_json
+
     check_outputs({"--plot": plot, "--write-vehicle": write_vehicle}, (tank, map_, vehicle))
     if preset is Preset.t200:
         if map_ or id_col or rpm_col or thrust_col or speed_unit or thrust_unit:

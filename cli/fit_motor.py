@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from auvlog.errors import FitError, MappingError
-from auvlog.fit.motor import MotorFit, fit_motor, fit_motor_tank
 from auvlog.io import check_outputs
 from auvlog.provenance import provenance as make_provenance
 from auvlog.schema import N_THRUSTERS
@@ -16,10 +15,14 @@ from auvlog_cli.common import echo, echo_json, handle_errors
 from auvlog_cli.fit import fit_app
 from auvlog_cli.helpfmt import Command
 
+if TYPE_CHECKING:
+    from auvlog.fit.motor import MotorFit
+
 
 def _fits(source: Path, mapping: Path | None, method: str, thrusters: list[int] | None
           ) -> dict[int | str, MotorFit]:
     """A canonical log (channels V_i, I_i, n_i) or a tank test (thruster, n, V, I)."""
+    from auvlog.fit.motor import fit_motor, fit_motor_tank
     from auvlog.fit.tank import load_tank
     from auvlog.table import read_table
 

@@ -8,7 +8,6 @@ from typing import Annotated, Any
 
 import typer
 
-from auvlog.ingest import info, ingest_to_parquet
 from auvlog.io import check_outputs
 from auvlog_cli.common import echo, echo_json, handle_errors, naming, sanitize
 from auvlog_cli.helpfmt import Command
@@ -54,6 +53,8 @@ def ingest_cmd(
         "--json", help="Print one JSON object: the table and its quality report.")] = False,
 ) -> None:
     """Turn a field log into the canonical, unit-checked table with a quality report."""
+    from auvlog.ingest import ingest_to_parquet
+
     check_outputs({"--out": out}, (log, map_, vehicle))
     bar, update = _progress(log)
     kwargs: dict[str, Any] = {"mapping": map_, "rate_hz": rate, "strict": strict,
@@ -147,6 +148,7 @@ def info_cmd(
     """Describe a log: MCAP topics, types, counts and rates; ArduPilot message types with
     counts, rates, fields and units, firmware; a table's channels, units, duration, start
     time, gaps and quality."""
+    from auvlog.ingest import info
 
     with naming(log):
         d = info(log)
