@@ -138,7 +138,7 @@ def new_carry() -> np.ndarray:
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH, G, K,
-                out, rows_td, rows_g, seg, esc_on_state, carry, td_mask):
+                out, rows_td, rows_g, seg, esc_on_state, carry):
     """Compiled loop over samples; the observers are those of the simulator.
 
     t (n,) s; ``Y`` the 7 measured columns (u, v, w, q, r, theta, psi), ``Tc`` the 4
@@ -154,9 +154,7 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
     ``carry`` (:data:`CARRY`,) holds the states, the last usable row's time and held
     inputs and the segment count from the previous chunk of the same log (zeros:
     :func:`new_carry`, at the start) and is updated in place, so that a log replayed chunk
-    by chunk gives the same numbers as in one call. ``td_mask``: the TD channels run
-    (1 surge and heave, 2 pitch and yaw, 3 all: :func:`~auvlog.observers.td._td_rhs`).
-    Returns the number of segments so far.
+    by chunk gives the same numbers as in one call. Returns the number of segments so far.
     """
     n = t.shape[0]
     xo = carry[_XO:_XO + 10].copy()
@@ -205,7 +203,7 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
             if run_td:
                 T[0], T[2], T[3], T[4] = held[0], held[1], held[2], held[3]
                 free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
-                td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp, td_mask)
+                td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp)
             if run_g:
                 for i in range(4):
                     tpd[i] = held[4 + i]
@@ -550,22 +548,19 @@ class _Run:
         none = np.full(10, -1)
         common = (*p.args, block)
         # Two threads (the kernel releases the GIL) over the same usable rows, so that
-        # segments are those of one loop: the TD observers of surge and heave, and those of
-        # pitch and yaw with the gain observers (about equal work; the channels are
-        # uncoupled); ``side`` (the input checks) meanwhile in this one.
-        if p.run_td:
-            first = np.where(np.arange(10) < 4, p.rows_td, -1)
-            rest = np.where(np.arange(10) >= 4, p.rows_td, -1)
-            a = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, True, False, *common, first,
-                            none, np.empty(n, dtype=np.int64), p.esc_state, self.carry_td, 1)
-            b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, True, p.run_g, *common, rest,
-                            p.rows_g, seg, p.esc_state, self.carry_g, 2)
+        # segments are those of one loop: the TD observers, and the gain observers (about
+        # equal work); ``side`` (the input checks) meanwhile in this one.
+        if p.run_td and p.run_g:
+            a = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, True, False, *common,
+                            p.rows_td, none, seg, p.esc_state, self.carry_td)
+            b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, False, True, *common, none,
+                            p.rows_g, np.empty(n, dtype=np.int64), p.esc_state, self.carry_g)
         else:
-            a = b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, False, True, *common,
-                                p.rows_td, p.rows_g, seg, p.esc_state, self.carry_g, 3)
+            a = b = pool.submit(replay_loop, t, Y, Tc, Tpd, Nm, ok, p.run_td, p.run_g,
+                                *common, p.rows_td, p.rows_g, seg, p.esc_state, self.carry_td)
         extra = side() if side else None
-        a.result()
-        self.segments = b.result()
+        self.segments = a.result()
+        b.result()
         if p.run_g:
             Cn = p.arrays.TH[C_N]
             for i in T4:

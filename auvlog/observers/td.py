@@ -50,68 +50,53 @@ def td_rhs(xo, y, T, P, G, f, out):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _td_rhs(xo, y, ct, T, P, G, f, out, mask=3):
-    """:func:`td_rhs` with ``ct`` = cos(theta) of ``y``, held with ``y`` over an interval.
-
-    ``mask``: channels computed, 1 surge and heave (entries 0-3), 2 pitch and yaw (4-9),
-    3 all; the others' derivatives are 0. The four channels are uncoupled, so a replay
-    runs the two halves in two threads with the same numbers.
-    """
+def _td_rhs(xo, y, ct, T, P, G, f, out):
+    """:func:`td_rhs` with ``ct`` = cos(theta) of ``y``, held with ``y`` over an interval."""
     u, w, q, r = y[0], y[2], y[3], y[4]
     theta, psi = y[8], y[9]
     angle = G[_INNOV] == 1.0
-    if mask & 1:
-        # eq. (29): surge
-        out[0] = f[0] + (T[0] + xo[1]) / P[M_U]
-        R1 = G[_R]
-        out[1] = R1 * R1 * (-G[_L] * _phi(xo[0] - u, G[_B])
-                            - G[_L + 1] * _phi(xo[1] / R1, G[_B]))
-        # eq. (30): heave
-        out[2] = f[2] + (T[2] + xo[3]) / P[M_W]
-        R3 = G[_R + 1]
-        out[3] = R3 * R3 * (-G[_L + 2] * _phi(xo[2] - w, G[_B + 1])
-                            - G[_L + 3] * _phi(xo[3] / R3, G[_B + 1]))
-    else:
-        out[0] = out[1] = out[2] = out[3] = 0.0
-    if mask & 2:
-        # eq. (31): pitch
-        out[4] = xo[5]
-        out[5] = f[3] + (T[3] + xo[6]) / P[M_Q]
-        e4 = xo[4] - theta if angle else xo[5] - q
-        R4 = G[_R + 2]
-        out[6] = R4 * R4 * (-G[_L + 4] * _phi(e4, G[_B + 2])
-                            - G[_L + 5] * _phi(xo[6] / R4, G[_B + 2]))
-        # eq. (32): yaw
-        out[7] = xo[8] / ct
-        out[8] = f[4] + (T[4] + xo[9]) / P[M_R]
-        e5 = wrap_angle(xo[7] - psi) if angle else xo[8] - r
-        R5 = G[_R + 3]
-        out[9] = R5 * R5 * (-G[_L + 6] * _phi(e5, G[_B + 3])
-                            - G[_L + 7] * _phi(xo[9] / R5, G[_B + 3]))
-    else:
-        out[4] = out[5] = out[6] = out[7] = out[8] = out[9] = 0.0
+    # eq. (29): surge
+    out[0] = f[0] + (T[0] + xo[1]) / P[M_U]
+    R1 = G[_R]
+    out[1] = R1 * R1 * (-G[_L] * _phi(xo[0] - u, G[_B]) - G[_L + 1] * _phi(xo[1] / R1, G[_B]))
+    # eq. (30): heave
+    out[2] = f[2] + (T[2] + xo[3]) / P[M_W]
+    R3 = G[_R + 1]
+    out[3] = R3 * R3 * (-G[_L + 2] * _phi(xo[2] - w, G[_B + 1])
+                        - G[_L + 3] * _phi(xo[3] / R3, G[_B + 1]))
+    # eq. (31): pitch
+    out[4] = xo[5]
+    out[5] = f[3] + (T[3] + xo[6]) / P[M_Q]
+    e4 = xo[4] - theta if angle else xo[5] - q
+    R4 = G[_R + 2]
+    out[6] = R4 * R4 * (-G[_L + 4] * _phi(e4, G[_B + 2]) - G[_L + 5] * _phi(xo[6] / R4, G[_B + 2]))
+    # eq. (32): yaw
+    out[7] = xo[8] / ct
+    out[8] = f[4] + (T[4] + xo[9]) / P[M_R]
+    e5 = wrap_angle(xo[7] - psi) if angle else xo[8] - r
+    R5 = G[_R + 3]
+    out[9] = R5 * R5 * (-G[_L + 6] * _phi(e5, G[_B + 3]) - G[_L + 7] * _phi(xo[9] / R5, G[_B + 3]))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp, mask=3):
+def td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp):
     """Advance ``xo`` in place by ``n_sub`` RK4 steps of ``h`` (s), ``y`` and ``T`` held.
 
     ``f`` = ``free_accel`` at ``y`` (eq. 12), computed once by the caller (the closed loop
-    shares it with the controller); ``k1``..``k4``, ``tmp`` are (10,) scratch arrays;
-    ``mask``: the channels advanced (:func:`_td_rhs`; the others are left as they are).
+    shares it with the controller); ``k1``..``k4``, ``tmp`` are (10,) scratch arrays.
     """
     ct = math.cos(y[8])
     for _ in range(n_sub):
-        _td_rhs(xo, y, ct, T, P, G, f, k1, mask)
+        _td_rhs(xo, y, ct, T, P, G, f, k1)
         for j in range(_N):
             tmp[j] = xo[j] + 0.5 * h * k1[j]
-        _td_rhs(tmp, y, ct, T, P, G, f, k2, mask)
+        _td_rhs(tmp, y, ct, T, P, G, f, k2)
         for j in range(_N):
             tmp[j] = xo[j] + 0.5 * h * k2[j]
-        _td_rhs(tmp, y, ct, T, P, G, f, k3, mask)
+        _td_rhs(tmp, y, ct, T, P, G, f, k3)
         for j in range(_N):
             tmp[j] = xo[j] + h * k3[j]
-        _td_rhs(tmp, y, ct, T, P, G, f, k4, mask)
+        _td_rhs(tmp, y, ct, T, P, G, f, k4)
         for j in range(_N):
             xo[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
