@@ -235,8 +235,17 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
 
 
 # ----------------------------------------------------------------------------- helpers
+def _readonly(a: np.ndarray) -> np.ndarray:
+    """A read-only, C-contiguous float view of ``a`` (a copy only if it is not one): the
+    kernel only reads its inputs, and one array type compiles one :func:`replay_loop`
+    (pandas hands out writable or read-only columns depending on where they came from)."""
+    v = np.ascontiguousarray(a, dtype=float).view()
+    v.flags.writeable = False
+    return v
+
+
 def _column(frame: pd.DataFrame, name: str) -> np.ndarray:
-    return np.ascontiguousarray(frame[name].to_numpy(dtype=float))
+    return _readonly(frame[name].to_numpy(dtype=float))
 
 
 def _finite_rows(frame: pd.DataFrame, names: tuple[str, ...] | list[str]) -> np.ndarray:
@@ -518,7 +527,7 @@ class _Run:
         returned (run in this thread while the kernels run in two others)."""
         p, n = self.plan, len(part)
         t = _column(part, "t")
-        zero = np.zeros(n)
+        zero = _readonly(np.zeros(n))
         Y = tuple(_column(part, c) if p.run_td else zero
                   for c in ("u", "v", "w", "q", "r", "theta", "psi"))
         Tc = tuple(_column(part, c) if p.run_td else zero for c in ("X", "Z", "M", "N"))
@@ -537,7 +546,7 @@ class _Run:
             else:
                 T_in = gain_inputs(part, self.vehicle, p.arrays, p.q_m)[0]
             Tpd = tuple(_column(part, f"T_pd_{i}") for i in T4) if T_in is None else tuple(
-                np.ascontiguousarray(T_in[:, i]) for i in range(4))
+                _readonly(T_in[:, i]) for i in range(4))
             Nm = tuple(_column(part, f"n_{i}") for i in T4)
             ok_g = _finite_rows(part, p.used)
             self.bad_g += int((~ok_g).sum())
