@@ -4,21 +4,13 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from auvlog.errors import FitError
-from auvlog.fit.priors import Priors
-from auvlog.fit.thruster import (
-    DEFAULT_FIT,
-    TORQUE_SOURCES,
-    UNITS,
-    Constant,
-    ThrusterFit,
-    fit_thruster,
-    validate,
-)
+from auvlog.fit.priors import DEFAULT_FIT, Priors
+from auvlog.fit.torque import SOURCES as TORQUE_SOURCES
 from auvlog.io import check_outputs
 from auvlog.provenance import provenance as make_provenance
 from auvlog.table import read_table
@@ -27,10 +19,15 @@ from auvlog_cli.common import echo, echo_json, handle_errors, naming
 from auvlog_cli.fit import JsonOption, ThrustersOption, fit_app, write_option
 from auvlog_cli.helpfmt import Command
 
+if TYPE_CHECKING:
+    from auvlog.fit.thruster import Constant, ThrusterFit
+
 Torque = StrEnum("Torque", {name: name for name in TORQUE_SOURCES})
 
 
 def _line(name: str, c: Constant) -> str:
+    from auvlog.fit.thruster import UNITS
+
     tag = "" if c.identified else f"  NOT IDENTIFIED ({c.note or 'prior interval'}; kept)"
     held = f", {100 * c.held_share:.0f}% of the variance from held constants" if (
         c.identified and c.held_share > 0.05) else ""
@@ -98,6 +95,8 @@ def thruster(
 ) -> None:
     """Fit C_n, tau, lam0, lam1 (eqs. 4, 9, 38, 39) and K_1, K_n (eq. 41) per thruster; a
     constant the logs cannot determine keeps the vehicle file's value and is not written."""
+    from auvlog.fit.thruster import fit_thruster, validate
+
     check_outputs({"--write-vehicle": write_vehicle}, (vehicle, *logs, *(validate_logs or ())))
     base = load_vehicle(vehicle)
     priors = _priors(prior)

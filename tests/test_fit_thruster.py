@@ -158,7 +158,7 @@ def test_bad_selection_is_an_error(draw_fit):
 def _cli(tmp_path, draw_fit, monkeypatch, worse):
     from typer.testing import CliRunner
 
-    import auvlog_cli.fit_thruster as cmd
+    import auvlog.fit.thruster as lib  # the command imports it when it runs
     from auvlog.table import write_table
     from auvlog.vehicle import write_vehicle
     from auvlog_cli.app import app
@@ -167,8 +167,8 @@ def _cli(tmp_path, draw_fit, monkeypatch, worse):
     p = write_table(log.frame, tmp_path / "log.parquet")
     q = write_table(val.frame, tmp_path / "val.parquet")
     veh = write_vehicle(log.draw.known, tmp_path / "known.toml")
-    monkeypatch.setattr(cmd, "fit_thruster", lambda *a, **k: fit)
-    monkeypatch.setattr(cmd, "validate", lambda *a, **k: {
+    monkeypatch.setattr(lib, "fit_thruster", lambda *a, **k: fit)
+    monkeypatch.setattr(lib, "validate", lambda *a, **k: {
         "fitted": {"u": 1.0}, "nominal": {"u": 0.9}, "ratio": {"u": 1.1}, "score": 1.1,
         "worse": worse})
     out = tmp_path / "fitted.toml"

@@ -21,6 +21,10 @@ from auvlog.errors import FitError
 from auvlog.model.allocation import misaligned_allocation_matrix
 from auvlog.vehicle import Misalignment, Vehicle
 
+DEFAULT_FIT = ("C_n", "tau", "lam0", "lam1", "K_1", "K_n")
+"""Constants ``auvlog fit thruster`` fits by default (the rest are held at their priors). K_n is
+fitted: its torque 2 pi K_n n is ~16x K_1 n|n| at cruise, so a 2-4 % error in a held K_n moves
+K_1 by 20-30 %."""
 
 @dataclass(frozen=True)
 class Priors:

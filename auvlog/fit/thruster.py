@@ -35,7 +35,7 @@ import numpy as np
 import pandas as pd
 
 from auvlog.errors import FitError, MissingChannelError
-from auvlog.fit.priors import Priors, wrench_prior
+from auvlog.fit.priors import DEFAULT_FIT, Priors, wrench_prior
 from auvlog.fit.propulsion import (
     GAP_SAMPLES,
     GROUP_SPECS,
@@ -56,9 +56,6 @@ from auvlog.vehicle import Vehicle
 PER_THRUSTER = ("C_n", "tau", "K_1", "K_n", "J_m", "K_2")
 SHARED = ("lam0", "lam1")
 FITTABLE = (*PER_THRUSTER, *SHARED)
-DEFAULT_FIT = ("C_n", "tau", "lam0", "lam1", "K_1", "K_n")
-"""Fitted by default. K_n is fitted: its torque 2 pi K_n n is ~16x K_1 n|n| at cruise, so a
-2-4 % error in a held K_n moves K_1 by 20-30 %."""
 UNITS = {"K_1": "N*m/(rev/s)^2", "K_2": "N*m/N", "tau": "s", "K_n": "N*m*s", "J_m": "kg*m^2",
          "C_n": "N/(rev/s)^2", "lam0": "1", "lam1": "s/m", "H_Delta": "1 or m"}
 TORQUE_SOURCES = SOURCES

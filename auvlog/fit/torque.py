@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from auvlog.errors import FitError
-from auvlog.fit.motor import fit_motor_arrays
 from auvlog.fit.priors import Priors
 from auvlog.vehicle import Vehicle
 
@@ -170,6 +169,8 @@ def torque_model(t: np.ndarray, n_log: np.ndarray, vehicle: Vehicle, i: int, *,
         Kt, sd, how = Ke_file, priors.K_e_rel * Ke_file, "the vehicle file's K_t = K_e (prior)"
         if voltage is not None:
             try:
+                from auvlog.fit.motor import fit_motor_arrays  # scipy: only when it fits
+
                 mf = fit_motor_arrays(voltage, current, n_log, i + 1)
                 Kt, sd = mf.K_e, (mf.K_e_ci95[1] - mf.K_e_ci95[0]) / (2 * 1.96)
                 how = (f"K_t = K_e = {Kt:.4g} V s/rad from this log's motor map "
