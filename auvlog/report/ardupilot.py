@@ -80,8 +80,7 @@ def _parameters(ap: ArduPilotLog, baseline: ArduPilotLog | None = None,
     p, d = ap.parameters, ap.defaults
     if not p:
         return sec.mark_missing("the log holds no parameters (PARM / PARAM_VALUE)")
-    changed = sorted(k for k in p if k in d and not np.isclose(p[k], d[k], rtol=1e-6,
-                                                                   atol=1e-9))
+    changed = [k for k, v, dv in parameter_diff(p, d) if v is not None and dv is not None]
     sec.text.append(f"{len(p):,} parameters" + (f" ({ap.firmware})" if ap.firmware else "")
                     + (f"; {len(changed)} differ from the firmware default." if d else
                        "; this log type records no defaults (a .BIN does)."))

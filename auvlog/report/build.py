@@ -253,6 +253,7 @@ def build_report(
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
     baseline = None if compare_params is None else ardupilot_events(
         check_input(compare_params, LogFormatError))
+    baseline_name = Path(str(compare_params)).name
     tick("reading the log")
     loaded = load_log(log, mapping=mapping, vehicle=veh)
     if "t" not in loaded.frame or len(loaded.frame) < 2:
@@ -314,12 +315,11 @@ def build_report(
 
         ap, why = find_ardupilot(log, loaded.metadata)
         if ap is not None:
-            sections[2:2] = ardupilot_sections(ap, ctx.warn, baseline,
-                                               Path(str(compare_params)).name)
+            sections[2:2] = ardupilot_sections(ap, ctx.warn, baseline, baseline_name)
         elif why:
             ctx.warn("missing", why, "quality")
         if ap is None and baseline is not None:
-            ctx.warn("warning", f"parameters not compared with {Path(str(compare_params)).name}: "
+            ctx.warn("warning", f"parameters not compared with {baseline_name}: "
                      "the log is not an ArduPilot log", "quality")
     tick("report ready")
     order = {"warning": 0, "missing": 1, "info": 2}
