@@ -4,8 +4,9 @@ Each draw (``auvlog.harness.draw(seed, Ranges(log_rates_hz=(10.0,)))``: a 600 s,
 log of a vehicle whose thruster constants, loss, misalignment and motor map differ from the
 nominal file) is fitted with the *nominal* vehicle file (``draw.known``):
 
-* ``auvlog.fit.thruster.fit_thruster`` (default constants) and ``validate`` on a second
-  mission of the same vehicle (``another_mission``);
+* ``auvlog.fit.thruster.fit_thruster`` (default constants, K_1 and K_n joined to the draw's
+  tank series by ``auvlog.fit.tank_shaft.tank_shaft``) and ``validate`` on a second mission of
+  the same vehicle (``another_mission``);
 * ``auvlog.fit.misalignment.misalignment_from_replay`` (the code path of ``replay
   --write-vehicle`` and the report);
 * ``auvlog.fit.thrust_curve.fit_thrust_curve`` on the draw's tank series.
@@ -24,7 +25,8 @@ fit_failures= ...``
 ``K1_within5_identified`` only the draws whose mains' K_1 are both identified (``K1_identified``
 of them); likewise ``tau_within15`` and ``tau_within15_identified`` (``tau_identified``), and
 ``tau_ni_covered``: of the draws with a main's tau not identified, those whose every main tau
-interval contains the truth.
+interval contains the truth. ``K1_tank_within5``: the tank's
+estimate alone (``K_1_tank_err``), before it is joined to the lake's.
 
 Usage: ``python benchmarks/bench_fit_draws.py [--seeds 7001-7024] [--out DIR] [--jobs N]``.
 """
@@ -44,6 +46,7 @@ import pandas as pd
 
 from auvlog.fit.misalignment import misalignment_from_replay
 from auvlog.fit.tank import load_tank
+from auvlog.fit.tank_shaft import tank_shaft
 from auvlog.fit.thrust_curve import fit_thrust_curve
 from auvlog.fit.thruster import fit_thruster, validate
 from auvlog.harness import Ranges, another_mission, draw, run_draw
@@ -62,9 +65,11 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
     row: dict[str, float | str] = {"seed": seed, "speed": float(np.nanmedian(log.frame["u"])),
                                    "current": log.draw.logger.current,
                                    "voltage": log.draw.logger.voltage}
+    tank = load_tank(log.files["tank"])
     t0 = time.perf_counter()
     try:
-        fit = fit_thruster([log.frame], log.draw.known)
+        shafts = tank_shaft(tank, log.draw.known)
+        fit = fit_thruster([log.frame], log.draw.known, tank=shafts)
         v = validate(fit, [val.frame])
     except Exception as err:  # a fit must never fail on a valid log: count it
         row["failure"] = f"fit_thruster: {type(err).__name__}: {err}"
@@ -96,6 +101,9 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
     # the data's own 95 % half-width of K_1 (relative), identified or not: 1.96 sd sqrt(ratio)
     row["K_1_half"] = max(1.959964 * fit.priors.K_1_rel
                           * math.sqrt(fit.thrusters[i].constants["K_1"].info_ratio) for i in (1, 2))
+    row["tau_half"] = max(1.959964 * fit.priors.tau_rel
+                          * math.sqrt(fit.thrusters[i].constants["tau"].info_ratio) for i in (1, 2))
+    row["K_1_tank_err"] = max(abs(shafts[i].K_1 / truth["K_1"][i - 1] - 1.0) for i in (1, 2))
     try:
         mis = misalignment_from_replay(log.frame, None, log.draw.known)
         g_true = np.asarray(truth["gamma_rad"])
@@ -110,7 +118,6 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
             mis.identifiable_l, zl, strict=True)))
     except Exception as err:
         row["failure"] = f"misalignment: {type(err).__name__}: {err}"
-    tank = load_tank(log.files["tank"])
     tf = fit_thrust_curve(tank, source=str(log.files["tank"]))
     row["tank_Cn_err"] = max(abs(f.C_n / truth["bollard_C_n"][int(k) - 1] - 1.0)
                              for k, f in tf.items())
@@ -136,8 +143,11 @@ def main() -> None:
                     continue
                 print(f"draw {s}: u {r['speed']:.2f} m/s, I {r['current']}, V {r['voltage']}: "
                       f"K_1 {100 * r['K_1_err']:.1f}%{'' if r['K_1_id'] else ' (n.i.)'} "
+                      f"{'' if r['K_1_covered'] else 'NOT covered '}(tank alone "
+                      f"{100 * r['K_1_tank_err']:.1f}%) "
                       f"(data +-{100 * r['K_1_half']:.1f}%), "
-                      f"tau {100 * r['tau_err']:.1f}%{'' if r['tau_id'] else ' (n.i.)'}, "
+                      f"tau {100 * r['tau_err']:.1f}%{'' if r['tau_id'] else ' (n.i.)'} "
+                      f"(data +-{100 * r['tau_half']:.0f}%), "
                       f"C_n {100 * r['C_n_err']:.2f}%, covered {r['inside']}/{r['total']}, "
                       f"gamma id {r.get('gamma_identified')} false {r.get('gamma_false')}, "
                       f"l id {r.get('l_identified')} false {r.get('l_false')}, "
@@ -162,10 +172,12 @@ def main() -> None:
           f"K1_within5={float((ok['K_1_err'] < 0.05).mean()):.2f} "
           f"K1_identified={int(ok['K_1_id'].sum())} "
           f"K1_within5_identified={float((idk['K_1_err'] < 0.05).mean()):.2f} "
+          f"K1_tank_within5={float((ok['K_1_tank_err'] < 0.05).mean()):.2f} "
           f"K1_halfwidth_median_slow={float(slow['K_1_half'].median()):.3f} "
           f"K1_halfwidth_median_fast={float(fast['K_1_half'].median()):.3f} "
           f"tau_within15={float((ok['tau_err'] < 0.15).mean()):.2f} "
           f"tau_identified={len(idt)} "
+          f"tau_halfwidth_median={float(ok['tau_half'].median()):.3f} "
           f"tau_within15_identified={float((idt['tau_err'] < 0.15).mean()):.2f} "
           f"tau_ni_covered={int(nit['tau_covered'].sum())}/{len(nit)} "
           f"Cn_within2={float((ok['C_n_err'] < 0.02).mean()):.2f} "

@@ -70,6 +70,11 @@ def _priors(items: list[str] | None) -> Priors:
 def thruster(
     logs: Annotated[list[Path], typer.Argument(help="Lake logs: canonical Parquet.")],
     vehicle: Annotated[Path, typer.Option(help="The vehicle file the ESC and controller ran.")],
+    tank: Annotated[
+        Path | None, typer.Option(help="A tank time series with V and I: K_1, K_n from its "
+                                       "steady holds, joined to the lake's (docs/fit.md).")
+    ] = None,
+    tank_map: Annotated[Path | None, typer.Option(help="TOML mapping of the --tank file.")] = None,
     validate_logs: Annotated[
         list[Path] | None, typer.Option("--validate", help="Other logs to score the fit on.")
     ] = None,
@@ -97,15 +102,22 @@ def thruster(
     constant the logs cannot determine keeps the vehicle file's value and is not written."""
     from auvlog.fit.thruster import fit_thruster, validate
 
-    check_outputs({"--write-vehicle": write_vehicle}, (vehicle, *logs, *(validate_logs or ())))
+    check_outputs({"--write-vehicle": write_vehicle},
+                  (vehicle, *logs, *(validate_logs or ()), *(p for p in (tank, tank_map) if p)))
     base = load_vehicle(vehicle)
     priors = _priors(prior)
+    shafts = None
+    if tank is not None:
+        from auvlog.fit.tank import load_tank
+        from auvlog.fit.tank_shaft import tank_shaft
+
+        shafts = tank_shaft(load_tank(tank, mapping=tank_map), base, priors, source=str(tank))
     frames = [read_table(p)[0] for p in logs]
     others = [read_table(p)[0] for p in validate_logs or []]
     with naming(" + ".join(map(str, logs))):
         fit = fit_thruster(frames, base, fit=tuple(param or DEFAULT_FIT),
                            thrusters=tuple(thruster_ids) if thruster_ids else None,
-                           torque=torque.value, priors=priors)
+                           torque=torque.value, priors=priors, tank=shafts)
     with naming(" + ".join(map(str, validate_logs or ()))):
         val = validate(fit, others) if others else None
     new_vehicle = None
@@ -124,6 +136,7 @@ def thruster(
             "thruster_fit": make_provenance(
                 "auvlog fit thruster", logs,
                 fitted=list(fit.fitted), written=identified,
+                tank=str(tank) if tank else "none",
                 validation=("not validated" if val is None else
                             {"logs": [str(p) for p in validate_logs or []],
                              "score": val["score"], "forced": bool(val["worse"] and force)}),

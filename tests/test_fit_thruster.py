@@ -154,6 +154,67 @@ def test_bad_selection_is_an_error(draw_fit):
         fit_thruster([log.frame.iloc[:5]], log.draw.known)
 
 
+# ----------------------------------------------------------------------------- tank + lake
+@pytest.fixture(scope="module")
+def tank_shafts(draw_fit, tmp_path_factory):
+    """The draw's tank series through its CSV (as a rig writes it), K_1, K_n per thruster."""
+    from auvlog.fit.tank import load_tank
+    from auvlog.fit.tank_shaft import tank_shaft
+    from auvlog.harness import tank_series
+    from auvlog.synth_writers import write_tank_csv
+
+    log = draw_fit[0]
+    out = tmp_path_factory.mktemp("tank")
+    csv, mapping = write_tank_csv(tank_series(log.draw), out / "tank.csv", out / "tank.map.toml")
+    return csv, mapping, tank_shaft(load_tank(csv, mapping=mapping), log.draw.known)
+
+
+def test_the_tank_separates_K_1_from_K_n(draw_fit, tank_shafts):
+    """At the lake's near-constant cruise speed K_1 n|n| and 2 pi K_n n are nearly collinear
+    (the lake alone leaves K_1 to +-20-50 %); the tank's holds span 0.7-5 rev/s, so its
+    torque balance (eq. 41, K_t from the same series' motor map) splits them."""
+    log, _, fit = draw_fit
+    _, _, shafts = tank_shafts
+    covered = 0
+    for i, e in shafts.items():
+        assert abs(e.K_1 / _truth(log, f"K_1[{i}]") - 1.0) < 0.05
+        assert abs(e.K_n / _truth(log, f"K_n[{i}]") - 1.0) < 0.01
+        for name in ("K_1", "K_n"):
+            lo, hi = e.ci95(name)
+            covered += lo <= _truth(log, f"{name}[{i}]") <= hi
+            assert hi / lo < 1.15
+    assert sorted(shafts) == [1, 2, 3, 4] and covered >= 7
+    # the lake alone: K_1's interval on the mains is far wider than the tank's
+    assert all(np.divide(*fit.thrusters[i].constants["K_1"].ci95[::-1]) > 1.3 for i in (1, 2))
+
+
+def test_the_tank_joined_to_the_lake_identifies_K_1(draw_fit, tank_shafts):
+    log, _, _ = draw_fit
+    _, _, shafts = tank_shafts
+    fit = fit_thruster([log.frame], log.draw.known, fit=("K_1", "K_n"), thrusters=(1, 2),
+                       tank=shafts)
+    for i in (1, 2):
+        for name in ("K_1", "K_n"):
+            c = fit.thrusters[i].constants[name]
+            lo, hi = c.ci95
+            assert c.identified and c.note == "tank + lake" and lo <= _truth(log, f"{name}[{i}]") <= hi
+            # the lake adds information: never wider than the tank's alone
+            t_lo, t_hi = shafts[i].ci95(name)
+            assert hi / lo <= t_hi / t_lo * (1 + 1e-9)
+        assert fit.thrusters[i].constants["K_1"].value == pytest.approx(
+            _truth(log, f"K_1[{i}]"), rel=0.05)
+
+
+def test_cli_tank_without_current_is_one_line(tmp_path, draw_fit, tank_shafts, monkeypatch):
+    runner, app, args, out = _cli(tmp_path, draw_fit, monkeypatch, worse=False)
+    bad = tmp_path / "tank-no-I.csv"
+    pd.read_csv(tank_shafts[0]).drop(columns=["current_A"]).to_csv(bad, index=False)
+    res = runner.invoke(app, [*args, "--tank", str(bad)])
+    lines = stderr_lines(res.stderr)
+    assert res.exit_code == 2 and len(lines) == 1 and "tank-no-I.csv" in lines[0], res.output
+    assert not out.exists()
+
+
 # ----------------------------------------------------------------------------- CLI gate
 def _cli(tmp_path, draw_fit, monkeypatch, worse):
     from typer.testing import CliRunner

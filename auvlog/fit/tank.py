@@ -444,13 +444,14 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
     of each hold's F across the tau interval (profile likelihood, 95 %, at least one grid
     step either side) over 2 x 1.96; both variances are scaled by chi^2 / dof and the
     residuals' autocorrelation time. ``attrs["holds"]``: per thruster (holds, unsettled
-    holds: shorter than 3 tau).
+    holds: shorter than 3 tau); ``attrs["loss"]``: per thruster (beta [N/(rev/s)^2], tau [s]).
     """
     keep = np.isfinite(pd.to_numeric(data["t"], errors="coerce").to_numpy(dtype=float))
     if "excluded" in data.columns:
         keep &= ~data["excluded"].fillna(False).to_numpy(dtype=bool)
     rows = []
     holds: dict[Any, tuple[int, int]] = {}
+    loss: dict[Any, tuple[float, float]] = {}
     for tid in pd.unique(data["thruster"]):
         d = data[(data["thruster"] == tid).to_numpy() & keep].sort_values("t")
         t, n, F = (d[c].to_numpy(dtype=float) for c in ("t", "n", "F"))
@@ -500,7 +501,9 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
                          "settled": bool(t[r][-1] - t[r][0] > 3.0 * tau)})
             unsettled += not rows[-1]["settled"]
         holds[tid] = (len(runs), unsettled)
+        loss[tid] = (beta, tau)
     out = pd.DataFrame(rows)
     out.attrs["holds"] = holds
+    out.attrs["loss"] = loss
     out.attrs["source"] = data.attrs.get("source", source)
     return out

@@ -29,12 +29,13 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from auvlog.errors import FitError, MissingChannelError
+from auvlog.fit.estimation import INFO_RATIO, REL_CI, Z95, Estimate
 from auvlog.fit.priors import DEFAULT_FIT, Priors, wrench_prior
 from auvlog.fit.propulsion import (
     GAP_SAMPLES,
@@ -52,6 +53,9 @@ from auvlog.fit.shaft import SHAFT_PARAMS, ShaftModel, ShaftSegment, fit_shaft
 from auvlog.fit.torque import SOURCES, TorqueModel, torque_model
 from auvlog.model.params import pack
 from auvlog.vehicle import Vehicle
+
+if TYPE_CHECKING:
+    from auvlog.fit.tank_shaft import TankShaft
 
 PER_THRUSTER = ("C_n", "tau", "K_1", "K_n", "J_m", "K_2")
 SHARED = ("lam0", "lam1")
@@ -316,6 +320,7 @@ def fit_thruster(
     thrusters: tuple[int, ...] | None = None,
     torque: str = "auto",
     priors: Priors | None = None,
+    tank: dict[int, TankShaft] | None = None,
 ) -> ThrusterFit:
     """Fit thruster constants from lake logs (see the module docstring and docs/fit.md).
 
@@ -341,6 +346,9 @@ def fit_thruster(
         law, else a logged Q_m; :mod:`auvlog.fit.torque`).
     priors
         Prior uncertainty of the vehicle file's constants (:class:`Priors`).
+    tank
+        K_1, K_n per thruster from a tank test (:func:`auvlog.fit.tank_shaft.tank_shaft`),
+        joined to the lake's shaft estimate as an independent measurement (:func:`_join_tank`).
 
     Raises :class:`FitError` (bad selection, too few rows, non-increasing time) or
     :class:`MissingChannelError`; a fit that cannot determine a constant holds it instead.
@@ -477,6 +485,10 @@ def fit_thruster(
                     consts[i][q.name] = Constant(q.name, float(est.values[j]), est.ci95(j),
                                                  q.prior, True, float(est.info_ratio[j]),
                                                  float(est.held_share[j]))
+        if tank and i in tank and {"K_1", "K_n"} <= set(shaft_fit):
+            lake = res_s.estimate if res_s is not None and res_s.step_ratio <= PREDICT_WARN \
+                else None
+            consts[i].update(_join_tank(tank[i], lake, prior_vals, priors))
         for p in shaft_fit:
             if p not in consts[i]:
                 consts[i][p] = _prior_constant(p, prior_vals[p], priors.rel(p), True,
@@ -490,6 +502,32 @@ def fit_thruster(
     return ThrusterFit(thrusters=estimates, shared=shared, wrench=wrench, groups=summaries,
                        warnings=tuple(warnings), evaluations=nfev, vehicle=vehicle, fitted=fit,
                        priors=priors, torque=torque)
+
+
+def _join_tank(tk: TankShaft, lake: Estimate | None, prior: dict[str, float], priors: Priors
+               ) -> dict[str, Constant]:
+    """K_1, K_n of a tank test joined to the lake's (Gaussian in z = ln: precisions add,
+    C = (C_L^-1 + C_T^-1)^-1, z = C (C_L^-1 z_L + C_T^-1 z_T)); the lake's posterior already
+    holds the vehicle file's prior, or is that prior when the lake's shaft fit is missing or
+    not trusted. Identified against the vehicle file's prior (:data:`INFO_RATIO`, :data:`REL_CI`)."""
+    names = ("K_1", "K_n")
+    sd0 = np.array([priors.rel(p) for p in names])
+    if lake is None:
+        z_l, c_l = np.log([prior[p] for p in names]), np.diag(sd0 ** 2)
+    else:
+        jj = [[q.name for q in lake.params].index(p) for p in names]
+        z_l, c_l = lake.z[jj], lake.cov_z[np.ix_(jj, jj)]
+    p_l, p_t = np.linalg.inv(c_l), np.linalg.inv(tk.cov_z)
+    cov = np.linalg.inv(p_l + p_t)
+    z = cov @ (p_l @ z_l + p_t @ np.log([tk.K_1, tk.K_n]))
+    out = {}
+    for j, p in enumerate(names):
+        sd, ratio = math.sqrt(float(cov[j, j])), float(cov[j, j]) / sd0[j] ** 2
+        half = math.exp(Z95 * sd) - 1.0
+        out[p] = Constant(p, math.exp(z[j]), (math.exp(z[j] - Z95 * sd), math.exp(z[j] + Z95 * sd)),
+                          prior[p], bool(ratio < INFO_RATIO and half < REL_CI), ratio, 0.0,
+                          "tank + lake" if lake is not None else "tank (lake shaft not used)")
+    return out
 
 
 def _prior_constant(name: str, value: float, sd: float, log: bool, note: str,
