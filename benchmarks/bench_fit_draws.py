@@ -25,8 +25,10 @@ fit_failures= ...``
 ``K1_within5_identified`` only the draws whose mains' K_1 are both identified (``K1_identified``
 of them); likewise ``tau_within15`` and ``tau_within15_identified`` (``tau_identified``), and
 ``tau_ni_covered``: of the draws with a main's tau not identified, those whose every main tau
-interval contains the truth. ``K1_tank_within5``: the tank's
-estimate alone (``K_1_tank_err``), before it is joined to the lake's.
+interval contains the truth. ``K1_tank_within5``,
+``K1_lake_within5``: the tank's and the lake's estimates alone, before they are joined;
+``tank_lake_disagree``: draws whose mains' tank and lake K_1, K_n disagree (chi^2 >
+``TANK_CHI2_WARN``, a ``tank`` warning).
 
 Usage: ``python benchmarks/bench_fit_draws.py [--seeds 7001-7024] [--out DIR] [--jobs N]``.
 """
@@ -48,7 +50,7 @@ from auvlog.fit.misalignment import misalignment_from_replay
 from auvlog.fit.tank import load_tank
 from auvlog.fit.tank_shaft import tank_shaft
 from auvlog.fit.thrust_curve import fit_thrust_curve
-from auvlog.fit.thruster import fit_thruster, validate
+from auvlog.fit.thruster import TANK_CHI2_WARN, fit_thruster, validate
 from auvlog.harness import Ranges, another_mission, draw, run_draw
 
 
@@ -104,6 +106,9 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
     row["tau_half"] = max(1.959964 * fit.priors.tau_rel
                           * math.sqrt(fit.thrusters[i].constants["tau"].info_ratio) for i in (1, 2))
     row["K_1_tank_err"] = max(abs(shafts[i].K_1 / truth["K_1"][i - 1] - 1.0) for i in (1, 2))
+    chk = [fit.thrusters[i].torque_check for i in (1, 2)]
+    row["K_1_lake_err"] = max(abs(c["lake_K_1"] / truth["K_1"][i] - 1.0) for i, c in enumerate(chk))
+    row["chi2"] = max(c["tank_lake_chi2"] for c in chk)
     try:
         mis = misalignment_from_replay(log.frame, None, log.draw.known)
         g_true = np.asarray(truth["gamma_rad"])
@@ -144,7 +149,8 @@ def main() -> None:
                 print(f"draw {s}: u {r['speed']:.2f} m/s, I {r['current']}, V {r['voltage']}: "
                       f"K_1 {100 * r['K_1_err']:.1f}%{'' if r['K_1_id'] else ' (n.i.)'} "
                       f"{'' if r['K_1_covered'] else 'NOT covered '}(tank alone "
-                      f"{100 * r['K_1_tank_err']:.1f}%) "
+                      f"{100 * r['K_1_tank_err']:.1f}%, lake alone {100 * r['K_1_lake_err']:.1f}%, "
+                      f"chi2 {r['chi2']:.1f}) "
                       f"(data +-{100 * r['K_1_half']:.1f}%), "
                       f"tau {100 * r['tau_err']:.1f}%{'' if r['tau_id'] else ' (n.i.)'} "
                       f"(data +-{100 * r['tau_half']:.0f}%), "
@@ -173,6 +179,8 @@ def main() -> None:
           f"K1_identified={int(ok['K_1_id'].sum())} "
           f"K1_within5_identified={float((idk['K_1_err'] < 0.05).mean()):.2f} "
           f"K1_tank_within5={float((ok['K_1_tank_err'] < 0.05).mean()):.2f} "
+          f"K1_lake_within5={float((ok['K_1_lake_err'] < 0.05).mean()):.2f} "
+          f"tank_lake_disagree={int((ok['chi2'] > TANK_CHI2_WARN).sum())} "
           f"K1_halfwidth_median_slow={float(slow['K_1_half'].median()):.3f} "
           f"K1_halfwidth_median_fast={float(fast['K_1_half'].median()):.3f} "
           f"tau_within15={float((ok['tau_err'] < 0.15).mean()):.2f} "

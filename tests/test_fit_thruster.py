@@ -5,6 +5,7 @@ the closed-form Gaussian posterior."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -19,7 +20,7 @@ from auvlog.fit import propulsion
 from auvlog.fit.estimation import Param, solve
 from auvlog.fit.propulsion import group_filter
 from auvlog.fit.shaft import shaft_filter
-from auvlog.fit.thruster import fit_thruster, native_rows, validate
+from auvlog.fit.thruster import TANK_CHI2_WARN, fit_thruster, native_rows, validate
 from auvlog.fit.torque import torque_model
 from auvlog.model.params import M_R, M_U, N_UR, X_RR, X_UU, X_WW, pack
 from auvlog.vehicle import load_vehicle
@@ -203,6 +204,14 @@ def test_the_tank_joined_to_the_lake_identifies_K_1(draw_fit, tank_shafts):
             assert hi / lo <= t_hi / t_lo * (1 + 1e-9)
         assert fit.thrusters[i].constants["K_1"].value == pytest.approx(
             _truth(log, f"K_1[{i}]"), rel=0.05)
+        assert fit.thrusters[i].torque_check["tank_lake_chi2"] < TANK_CHI2_WARN
+    assert not [w for w in fit.warnings if w.kind == "tank"]
+    # a tank whose torque model differs from the lake's (K_n 20 % high) is said to disagree
+    off = {i: dataclasses.replace(e, K_n=1.2 * e.K_n) for i, e in shafts.items()}
+    fit = fit_thruster([log.frame], log.draw.known, fit=("K_1", "K_n"), thrusters=(1, 2),
+                       tank=off)
+    assert {w.params for w in fit.warnings if w.kind == "tank"} == {("K_1[1]", "K_n[1]"),
+                                                                   ("K_1[2]", "K_n[2]")}
 
 
 def test_cli_tank_without_current_is_one_line(tmp_path, draw_fit, tank_shafts, monkeypatch):

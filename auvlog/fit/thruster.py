@@ -65,6 +65,8 @@ UNITS = {"K_1": "N*m/(rev/s)^2", "K_2": "N*m/N", "tau": "s", "K_n": "N*m*s", "J_
 TORQUE_SOURCES = SOURCES
 SPIN_MIN = 0.05
 """A thruster whose |n| never exceeds this (rev/s) is not spinning: its constants are held."""
+TANK_CHI2_WARN = 13.8
+"""chi^2 (2 dof, 0.1 % false alarms) above which the tank's and the lake's K_1, K_n disagree."""
 PREDICT_WARN = 0.1
 """Per-sample shaft-speed change driven by the unlogged torque (sqrt(q dt)), relative to the
 RMS speed, above which a shaft's constants are not identified (a thruster chattering about
@@ -488,7 +490,16 @@ def fit_thruster(
         if tank and i in tank and {"K_1", "K_n"} <= set(shaft_fit):
             lake = res_s.estimate if res_s is not None and res_s.step_ratio <= PREDICT_WARN \
                 else None
-            consts[i].update(_join_tank(tank[i], lake, prior_vals, priors))
+            joined, check = _join_tank(tank[i], lake, prior_vals, priors)
+            consts[i].update(joined)
+            torque_check.setdefault(i, {}).update(check)
+            if check.get("tank_lake_chi2", 0.0) > TANK_CHI2_WARN:
+                warnings.append(FitWarning(
+                    "tank", (f"K_1[{i}]", f"K_n[{i}]"), check["tank_lake_chi2"],
+                    f"shaft {i}: the tank's K_1, K_n and the lake's disagree (chi^2 = "
+                    f"{check['tank_lake_chi2']:.1f} on 2 dof; lake K_1 {check['lake_K_1']:.4g}, "
+                    f"tank {tank[i].K_1:.4g}): a torque model that differs between tank and "
+                    "lake (motor map, ESC law, loss torque)"))
         for p in shaft_fit:
             if p not in consts[i]:
                 consts[i][p] = _prior_constant(p, prior_vals[p], priors.rel(p), True,
@@ -505,11 +516,13 @@ def fit_thruster(
 
 
 def _join_tank(tk: TankShaft, lake: Estimate | None, prior: dict[str, float], priors: Priors
-               ) -> dict[str, Constant]:
+               ) -> tuple[dict[str, Constant], dict[str, float]]:
     """K_1, K_n of a tank test joined to the lake's (Gaussian in z = ln: precisions add,
     C = (C_L^-1 + C_T^-1)^-1, z = C (C_L^-1 z_L + C_T^-1 z_T)); the lake's posterior already
     holds the vehicle file's prior, or is that prior when the lake's shaft fit is missing or
-    not trusted. Identified against the vehicle file's prior (:data:`INFO_RATIO`, :data:`REL_CI`)."""
+    not trusted. Identified against the vehicle file's prior (:data:`INFO_RATIO`, :data:`REL_CI`).
+    Also returns the two estimates and their consistency, chi^2 = d^T (C_L + C_T)^-1 d with
+    d = z_L - z_T (2 dof; a lake posterior without data is the prior, also a fair test)."""
     names = ("K_1", "K_n")
     sd0 = np.array([priors.rel(p) for p in names])
     if lake is None:
@@ -527,7 +540,11 @@ def _join_tank(tk: TankShaft, lake: Estimate | None, prior: dict[str, float], pr
         out[p] = Constant(p, math.exp(z[j]), (math.exp(z[j] - Z95 * sd), math.exp(z[j] + Z95 * sd)),
                           prior[p], bool(ratio < INFO_RATIO and half < REL_CI), ratio, 0.0,
                           "tank + lake" if lake is not None else "tank (lake shaft not used)")
-    return out
+    d = z_l - np.log([tk.K_1, tk.K_n])
+    check = {"tank_K_1": tk.K_1, "tank_K_n": tk.K_n, "lake_K_1": math.exp(z_l[0]),
+             "lake_K_n": math.exp(z_l[1]),
+             "tank_lake_chi2": float(d @ np.linalg.solve(c_l + tk.cov_z, d))}
+    return out, check
 
 
 def _prior_constant(name: str, value: float, sd: float, log: bool, note: str,
