@@ -27,6 +27,7 @@ of them); likewise ``tau_within15`` and ``tau_within15_identified`` (``tau_ident
 ``tau_ni_covered``: of the draws with a main's tau not identified, those whose every main tau
 interval contains the truth. ``K1_tank_within5``,
 ``K1_lake_within5``: the tank's and the lake's estimates alone, before they are joined;
+``K1_lake_halfwidth_median_slow/fast``: the lake's own 95 % half-width at 0.5 and 1 m/s;
 ``tank_lake_disagree``: draws whose mains' tank and lake K_1, K_n disagree (chi^2 >
 ``TANK_CHI2_WARN``, a ``tank`` warning).
 
@@ -100,7 +101,8 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
         row[f"{name}_err"] = max(errs)
         row[f"{name}_id"] = all(ident)
         row[f"{name}_covered"] = all(covered)
-    # the data's own 95 % half-width of K_1 (relative), identified or not: 1.96 sd sqrt(ratio)
+    # the 95 % half-width of the reported K_1 (tank + lake) and tau (relative), identified or
+    # not: 1.96 sd sqrt(ratio)
     row["K_1_half"] = max(1.959964 * fit.priors.K_1_rel
                           * math.sqrt(fit.thrusters[i].constants["K_1"].info_ratio) for i in (1, 2))
     row["tau_half"] = max(1.959964 * fit.priors.tau_rel
@@ -109,6 +111,7 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
     chk = [fit.thrusters[i].torque_check for i in (1, 2)]
     row["K_1_lake_err"] = max(abs(c["lake_K_1"] / truth["K_1"][i] - 1.0) for i, c in enumerate(chk))
     row["chi2"] = max(c["tank_lake_chi2"] for c in chk)
+    row["K_1_lake_half"] = max(1.959964 * c["lake_K_1_sd_rel"] for c in chk)
     try:
         mis = misalignment_from_replay(log.frame, None, log.draw.known)
         g_true = np.asarray(truth["gamma_rad"])
@@ -149,7 +152,8 @@ def main() -> None:
                 print(f"draw {s}: u {r['speed']:.2f} m/s, I {r['current']}, V {r['voltage']}: "
                       f"K_1 {100 * r['K_1_err']:.1f}%{'' if r['K_1_id'] else ' (n.i.)'} "
                       f"{'' if r['K_1_covered'] else 'NOT covered '}(tank alone "
-                      f"{100 * r['K_1_tank_err']:.1f}%, lake alone {100 * r['K_1_lake_err']:.1f}%, "
+                      f"{100 * r['K_1_tank_err']:.1f}%, lake alone {100 * r['K_1_lake_err']:.1f}% "
+                      f"+-{100 * r['K_1_lake_half']:.0f}%, "
                       f"chi2 {r['chi2']:.1f}) "
                       f"(data +-{100 * r['K_1_half']:.1f}%), "
                       f"tau {100 * r['tau_err']:.1f}%{'' if r['tau_id'] else ' (n.i.)'} "
@@ -181,8 +185,9 @@ def main() -> None:
           f"K1_tank_within5={float((ok['K_1_tank_err'] < 0.05).mean()):.2f} "
           f"K1_lake_within5={float((ok['K_1_lake_err'] < 0.05).mean()):.2f} "
           f"tank_lake_disagree={int((ok['chi2'] > TANK_CHI2_WARN).sum())} "
-          f"K1_halfwidth_median_slow={float(slow['K_1_half'].median()):.3f} "
-          f"K1_halfwidth_median_fast={float(fast['K_1_half'].median()):.3f} "
+          f"K1_halfwidth_median={float(ok['K_1_half'].median()):.3f} "
+          f"K1_lake_halfwidth_median_slow={float(slow['K_1_lake_half'].median()):.3f} "
+          f"K1_lake_halfwidth_median_fast={float(fast['K_1_lake_half'].median()):.3f} "
           f"tau_within15={float((ok['tau_err'] < 0.15).mean()):.2f} "
           f"tau_identified={len(idt)} "
           f"tau_halfwidth_median={float(ok['tau_half'].median()):.3f} "

@@ -542,7 +542,7 @@ def _join_tank(tk: TankShaft, lake: Estimate | None, prior: dict[str, float], pr
                           "tank + lake" if lake is not None else "tank (lake shaft not used)")
     d = z_l - np.log([tk.K_1, tk.K_n])
     check = {"tank_K_1": tk.K_1, "tank_K_n": tk.K_n, "lake_K_1": math.exp(z_l[0]),
-             "lake_K_n": math.exp(z_l[1]),
+             "lake_K_n": math.exp(z_l[1]), "lake_K_1_sd_rel": math.sqrt(float(c_l[0, 0])),
              "tank_lake_chi2": float(d @ np.linalg.solve(c_l + tk.cov_z, d))}
     return out, check
 
