@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from auvlog.errors import FitError, MissingChannelError
 from auvlog.fit.estimation import Z95
@@ -63,7 +64,7 @@ def tank_shaft(data: pd.DataFrame, vehicle: Vehicle, priors: Priors | None = Non
     """K_1, K_n per thruster of a tank time series (:func:`auvlog.fit.tank.load_tank`:
     ``thruster`` (1..4), ``t`` [s], ``n`` [rev/s], ``F`` [N], ``V`` [V], ``I`` [A]) by least
     squares over the steady holds' means (one point per hold; covariance from their scatter,
-    chi^2 / dof). ``vehicle`` gives K_2 (held, sd ``priors.K_2_rel``). Raises
+    chi^2 / dof, widened to Student's t). ``vehicle`` gives K_2 (held, sd ``priors.K_2_rel``). Raises
     :class:`MissingChannelError` without t, V, I and :class:`FitError` with < 4 holds."""
     for col in ("t", "V", "I"):
         if col not in data.columns:
@@ -109,7 +110,11 @@ def tank_shaft(data: pd.DataFrame, vehicle: Vehicle, priors: Priors | None = Non
         G = np.linalg.solve(X.T @ X, X.T)
         theta = G @ y
         res = y - X @ theta
-        cov = (G @ G.T) * float(res @ res) / max(len(y) - 2, 1)
+        dof = max(len(y) - 2, 1)
+        # the scatter's variance has dof degrees of freedom: Student's t 95 % quantile, carried
+        # in the covariance so that +-1.96 sd is the t interval
+        t_scale = (stats.t.ppf(0.975, dof) / Z95) ** 2
+        cov = (G @ G.T) * float(res @ res) / dof * t_scale
         d_K2 = -(G @ A[:, 3]) * K2 * priors.K_2_rel  # one sd of the held K_2
         sd_Kt = (mf.K_e_ci95[1] - mf.K_e_ci95[0]) / (2.0 * Z95 * mf.K_e)
         d_Kt = (G @ A[:, 2]) * sd_Kt  # one sd of the held K_t (relative)
