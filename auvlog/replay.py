@@ -783,13 +783,13 @@ def _slow_log_warning(dt: float, vehicle: Vehicle, sm: Any) -> str:
             "loss): loss_hat is not an estimate at this rate")
     if sm is None:
         return head + "; run the smoother (--smoother) for loss_smooth_i"
-    ok = [i + 1 for i, tr in enumerate(sm.observability.trusted) if tr]
-    bad = [i + 1 for i, tr in enumerate(sm.observability.trusted) if not tr]
-    parts = []
-    if ok:
-        parts.append("the smoother's loss_smooth_i is trusted for thruster(s) "
-                     + ", ".join(map(str, ok)))
-    if bad:
-        parts.append("not identified for thruster(s) " + ", ".join(map(str, bad))
-                     + " (see the smoother's notes)")
+    o = sm.observability
+    groups = (("the smoother's loss_smooth_i is trusted for thruster(s) ", "", o.trusted),
+              ("not trusted for thruster(s) ", " (the data's estimate with a band covering zero;"
+               " see the smoother's notes)",
+               [not tr and not p for tr, p in zip(o.trusted, o.reports_prior, strict=True)]),
+              ("not identified for thruster(s) ", " (reports the prior, no deficit; see the "
+               "smoother's notes)", o.reports_prior))
+    parts = [lead + ", ".join(str(i + 1) for i, x in enumerate(sel) if x) + tail
+             for lead, tail, sel in groups if any(sel)]
     return head + "; " + "; ".join(parts)

@@ -228,17 +228,23 @@ def test_grid_edge_is_untrusted_and_widened(ft, vehicle):
 
 def test_replay_warning_agrees_with_the_verdict(ft, vehicle):
     """On a 10 Hz log the gain observer is no estimate; the warning names exactly the
-    thrusters the smoother trusts, and never says to trust an untrusted one."""
+    thrusters the smoother trusts, those reporting the data's estimate untrusted and those
+    reporting the prior, and never says to trust an untrusted one."""
     log, _ = ft["field-test-1"]
     slow = log.iloc[::10].reset_index(drop=True)
     res = replay(slow, vehicle, only="gain", smoother=True)
     w = next(x for x in res.warnings if x.startswith("gain observers on a"))
-    trusted = [i + 1 for i, ok in enumerate(res.smoother.observability.trusted) if ok]
-    untrusted = [i for i in T4 if i not in trusted]
-    if trusted:
-        assert f"trusted for thruster(s) {', '.join(map(str, trusted))}" in w
-    if untrusted:
-        assert f"not identified for thruster(s) {', '.join(map(str, untrusted))}" in w
+    o = res.smoother.observability
+    said = {}
+    for part in w.split("; "):
+        for words in ("is trusted", "not trusted", "not identified"):
+            if f"{words} for thruster(s) " in part:
+                said[words] = part.split("thruster(s) ")[1].split(" (")[0]
+    data = [not a and not b for a, b in zip(o.trusted, o.reports_prior, strict=True)]
+    for words, sel in (("is trusted", o.trusted), ("not trusted", data),
+                       ("not identified", o.reports_prior)):
+        names = ", ".join(str(i) for i, x in zip(T4, sel, strict=True) if x)
+        assert said.get(words, "") == names, (words, w)
     assert "trust the smoother" not in w
     no_sm = replay(slow, vehicle, only="gain")
     assert any("run the smoother" in x for x in no_sm.warnings)
@@ -301,7 +307,7 @@ def test_compiled_rts_matches_filterpy(short_log, vehicle):
     m, na = Xf.shape[0], act.size
     assert 20 < na < NX  # held and unused states are left out of the covariance
     Xs, Vs, keep = np.empty_like(Xf), np.empty_like(Xf), np.ones(m, dtype=np.bool_)
-    Pk = np.zeros((m, 4, 4, 4))
+    Pk = np.zeros((m, 4, 5, 5))
     rts_backward(Xf, Xp, Pf.copy(), Phis, Qd, act, nd, Xs, Vs, Pk, keep)
     # filterpy on the active states plus a constant 1 that carries the EKF's affine part
     F = np.tile(np.eye(na + 1), (m, 1, 1))

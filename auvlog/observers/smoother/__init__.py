@@ -1,24 +1,25 @@
 """Offline thrust-loss smoother: forward extended Kalman filter + RTS backward pass.
 
-State (45), on a uniform grid of step ``h`` (bins of the log, default 0.1 s)::
+State (49), on a uniform grid of step ``h`` (bins of the log, default 0.1 s)::
 
     x = [u, w, q, r, n_1..n_4, Delta_1..Delta_4, l_1..l_4, c_1..c_4, b_Q1..b_Q4,
-         dH (rows X, Z, M, N x thrusters 1..4), b_X, b_Z, b_M, b_N, 1]
+         dH (rows X, Z, M, N x thrusters 1..4), b_X, b_Z, b_M, b_N, k_1..k_4, 1]
 
-(m/s, rad/s, rev/s, N, N, -, N m, -, N / N m, -). What the smoother estimates is the
+(m/s, rad/s, rev/s, N, N, -, N m, -, N / N m, -, -). What the smoother estimates is the
 paper's thrust loss Delta_T of eqs. (38), (9) *relative to the vehicle file's C_n*: the
 deficit D_i = C_n n_i|n_i| - F_i between the thrust the file predicts and the thrust
 delivered. On a real vehicle that deficit is the loss plus any error of the file's C_n
 (and of the allocation column's scale): to the vehicle's motion and to the shaft a C_n
 error and a loss proportional to thrust are the same thing, so no lake log separates them
-(docs/replay.md, section 2). It is a thrust-proportional part plus the first-order process
-(39)::
+(docs/replay.md, section 2). It is an instantaneous and a lagged thrust-proportional part
+plus the first-order process (39)::
 
-    D_i = c_i b_i + Delta_i,    F_i = C_n n_i|n_i| - D_i
+    D_i = c_i g_i + k_i l_i + Delta_i,    F_i = g_i - D_i,    g_i = C_n n_i|n_i|
 
-with b_i the thrust C_n n_i|n_i| (instantaneous reading: a C_n error) or the thrust through
-(39)'s lag, dl_i/dt = (C_n n_i|n_i| - l_i) / tau_i (lagged reading: a loss), c_i a slow
-random walk. The continuous model couples
+with l_i the thrust through (39)'s lag, dl_i/dt = (g_i - l_i) / tau_i, c_i (a C_n error; a
+slow random walk) and k_i (a loss that follows thrust, constant) the two scales, estimated
+together (dual reading) or with k_i held at 0 (instantaneous reading). The continuous
+model couples
 
 - the vehicle dynamics (4) in surge, heave, pitch and yaw (nominal terms from
   ``free_accel``), driven by F through the allocation H_a + dH (eq. 10; H_a the file's
@@ -44,8 +45,9 @@ Noise from the data: measurement variances from the white-noise floor of each ch
 the grid; each shaft's torque noise and torque-bias walk by maximum likelihood of a
 shaft-only filter's innovations; the model error of each equation of (4), the loss noise
 q_Delta and the walk of c_i by maximum likelihood of the full filter's innovations (the
-mains from the u and r channels, the verticals from w and q). The readings (instantaneous,
-lagged, the file's allocation exact) are averaged by their marginal likelihoods, and each
+mains from the u and r channels, the verticals from w and q), under the dual reading. The
+readings (instantaneous, dual, the file's allocation exact) are averaged by their marginal
+likelihoods, and each
 thruster gets a verdict (inputs, prior-data conflict, grid edges, NIS, signal to band)
 before it is trusted; a conflict is re-judged on a second pass (instantaneous reading, the
 mains' own-axis allocation entries held). One not trusted gets a band covering zero and

@@ -15,6 +15,7 @@ from auvlog.observers.smoother.grid import _Grid
 from auvlog.observers.smoother.model import (
     I_C,
     I_D,
+    I_K,
     I_L,
     I_N,
     NA,
@@ -58,7 +59,7 @@ def _propagate(Ph, Pc, nd, G, out):
 
 
 @njit(cache=True, nogil=True)
-def ekf_forward(x0, P0, act, nd, z, R, A0, KS, LIM, lagged, exo, h, n_sub, Qd, Pm, TH, HA,
+def ekf_forward(x0, P0, act, nd, z, R, A0, KS, LIM, exo, h, n_sub, Qd, Pm, TH, HA,
                 store, Xf, Xp, Pf, Phis, NU, S):
     """Forward EKF over ``z.shape[0]`` grid steps.
 
@@ -95,7 +96,7 @@ def ekf_forward(x0, P0, act, nd, z, R, A0, KS, LIM, lagged, exo, h, n_sub, Qd, P
         if j > 0:
             v = 0.5 * (exo[j - 1, 0] + exo[j, 0])
             th = 0.5 * (exo[j - 1, 1] + exo[j, 1])
-            _transition(x, A0[j - 1], KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, act, nd, f,
+            _transition(x, A0[j - 1], KS, LIM, v, th, h, n_sub, Pm, TH, HA, act, nd, f,
                         f2, J, Ph, term, tmp2, k1, k4, tmp, xp)
             # P- = Phi P Phi^T + Q
             _propagate(Ph, Pc, nd, G, Pn)
@@ -177,8 +178,8 @@ def rts_backward(Xf, Xp, Pf, Phis, Qd, act, nd, Xs, Vs, Ps_keep, keep):
     C_k = P_k Phi_k+1^T (P-_k+1)^-1, P-_k+1 = Phi_k+1 P_k Phi_k+1^T + Q, x-_k+1 the EKF's
     predicted mean Xp. The states outside ``act`` keep their filtered means (zero
     variance). Outputs the smoothed means Xs (m, NX), variances Vs (m, NX) and, where
-    ``keep[k]``, the covariance block of the states [n_i, Delta_i, c_i, l_i] in Ps_keep
-    (m, 4, 4, 4) (zero for an inactive one).
+    ``keep[k]``, the covariance block of the states [n_i, Delta_i, c_i, l_i, k_i] in
+    Ps_keep (m, 4, 5, 5) (zero for an inactive one).
     """
     m = Xf.shape[0]
     na = act.shape[0]
@@ -244,10 +245,11 @@ def rts_backward(Xf, Xp, Pf, Phis, Qd, act, nd, Xs, Vs, Ps_keep, keep):
             Vs[k, act[a]] = Ps[a, a]
         if keep[k]:
             for i in range(4):
-                for a in range(4):
-                    pa = pos[(I_N + i, I_D + i, I_C + i, I_L + i)[a]]
-                    for b in range(4):
-                        pb = pos[(I_N + i, I_D + i, I_C + i, I_L + i)[b]]
+                blk = (I_N + i, I_D + i, I_C + i, I_L + i, I_K + i)
+                for a in range(5):
+                    pa = pos[blk[a]]
+                    for b in range(5):
+                        pb = pos[blk[b]]
                         Ps_keep[k, i, a, b] = Ps[pa, pb] if pa >= 0 and pb >= 0 else 0.0
 
 
@@ -258,9 +260,10 @@ def _forward(grid: _Grid, sl: slice, noise: SmootherNoise, md: _Model,
     z, R = np.ascontiguousarray(grid.z[sl]), np.ascontiguousarray(grid.R[sl])
     m = z.shape[0]
     first = int(np.argmax(np.isfinite(z).any(axis=1)))
-    x0, P0 = _initial(z[first], R[first], noise, md.prior, md.TH, md.cov_dH, md.wrench_bias)
+    x0, P0 = _initial(z[first], R[first], noise, md.prior, md.TH, md.cov_dH, md.wrench_bias,
+                      md.lagged)
     Qd = _qd(noise, md.P, md.TH, md.h)
-    act = _active(P0, Qd, md.lagged)
+    act = _active(P0, Qd)
     na, nd = act.size, int(np.sum(act < NA))
     k = m if store else 1
     Xf, Xp = np.empty((k, NX)), np.empty((k, NX))
@@ -270,7 +273,7 @@ def _forward(grid: _Grid, sl: slice, noise: SmootherNoise, md: _Model,
     S = np.empty((m, 8))
     Qa = np.ascontiguousarray(Qd[act])
     ekf_forward(x0, np.ascontiguousarray(P0[np.ix_(act, act)]), act, nd, z, R,
-                np.ascontiguousarray(grid.A[sl]), md.KS, md.LIM, md.lagged,
+                np.ascontiguousarray(grid.A[sl]), md.KS, md.LIM,
                 np.ascontiguousarray(grid.exo[sl]), md.h, md.n_sub, Qa, md.P, md.TH, md.HA,
                 store, Xf, Xp, Pf, Phis, NU, S)
     return Xf, Xp, Pf, Phis, NU, S, Qa, act, nd
@@ -308,18 +311,18 @@ def _loglik_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: S
 def _smooth_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
                     md: _Model) -> tuple[np.ndarray, ...]:
     """Forward EKF + RTS over each window; smoothed means Xs (m, NX), variances Vs, the
-    [n_i, Delta_i, c_i, l_i] covariance blocks Pk (m, 4, 4, 4), innovations NU and S."""
+    [n_i, Delta_i, c_i, l_i, k_i] covariance blocks Pk (m, 4, 5, 5), innovations NU and S."""
     m = grid.t.size
     Xs = np.empty((m, NX))
     Vs = np.empty((m, NX))
-    Pk = np.zeros((m, 4, 4, 4))
+    Pk = np.zeros((m, 4, 5, 5))
     NUa = np.full((m, 8), np.nan)
     Sa = np.full((m, 8), np.nan)
     for a, b, ka, kb in wins:
         Xf, Xp, Pf, Phis, NU, S, Qd, act, nd = _forward(grid, slice(a, b), noise, md, True)
         xs = np.empty_like(Xf)
         vs = np.empty_like(Xf)
-        pk = np.zeros((b - a, 4, 4, 4))
+        pk = np.zeros((b - a, 4, 5, 5))
         keep = np.zeros(b - a, dtype=np.bool_)
         keep[ka - a:kb - a] = True
         rts_backward(Xf, Xp, Pf, Phis, Qd, act, nd, xs, vs, pk, keep)

@@ -1,10 +1,10 @@
-"""The smoother's state-space model: state layout (45), noise and prior, the continuous
+"""The smoother's state-space model: state layout (49), noise and prior, the continuous
 model (4), (38), (39), (41) and its discretization, the allocation prior and the initial state.
 
-State on the grid (m/s, rad/s, rev/s, N, N, -, N m, -, N / N m, -)::
+State on the grid (m/s, rad/s, rev/s, N, N, -, N m, -, N / N m, -, -)::
 
     x = [u, w, q, r, n_1..n_4, Delta_1..Delta_4, l_1..l_4, c_1..c_4, b_Q1..b_Q4,
-         dH (rows X, Z, M, N x thrusters 1..4), b_X, b_Z, b_M, b_N, 1]
+         dH (rows X, Z, M, N x thrusters 1..4), b_X, b_Z, b_M, b_N, k_1..k_4, 1]
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ from auvlog.model.params import C_N, J_M, K_1, K_2, K_N, M_Q, M_R, M_U, M_W, TAU
 from auvlog.vehicle import Misalignment, Vehicle
 
 TWO_PI = 2.0 * math.pi
-NX = 45
+NX = 49
 NA = 16
 """States with dynamics (u, w, q, r, n_i, Delta_i, l_i); the rest are constant or walks."""
-I_N, I_D, I_L, I_C, I_Q, I_H, I_B, I_ONE = 4, 8, 12, 16, 20, 24, 40, 44
+I_N, I_D, I_L, I_C, I_Q, I_H, I_B, I_K, I_ONE = 4, 8, 12, 16, 20, 24, 40, 44, 48
 H_ROWS = (0, 2, 3, 4)
 """Rows X, Z, M, N of H (eq. 6) that the surge, heave, pitch and yaw equations use."""
 MEAS = ("u", "w", "q", "r", "n_1", "n_2", "n_3", "n_4")
@@ -58,30 +58,32 @@ class SmootherNoise:
 class SmootherPrior:
     """Prior std of the constant unknowns (what the team does not know about the file).
 
-    thrust_scale [-] of c_i (C_n error, loss proportional to thrust, column scale);
+    thrust_scale [-] of c_i (C_n error, column scale: the deficit proportional to the
+    thrust); lag_scale [-] of k_i (a loss proportional to the thrust through (39)'s lag);
     torque_bias_Nm [N m] initial b_Q; gamma_rad [rad] and l_m [m] of each misalignment
     angle and offset of eqs. (7)-(8) around the file's values (0 and 0: the file's
     H_Delta is taken as exact).
     """
 
     thrust_scale: float = 0.2
+    lag_scale: float = 0.2
     torque_bias_Nm: float = 0.1
     gamma_rad: float = 0.05
     l_m: float = 0.03
 
 
 @njit(cache=True)
-def _rhs(x, A0, KS, LIM, lagged, v, theta, P, TH, HA, f, out):
-    """Continuous model (4), (38), (41), (39) on the state; ``out`` (NX,). ``lagged``: the
-    thrust-proportional deficit follows the lagged thrust l (39's tau) instead of g."""
+def _rhs(x, A0, KS, LIM, v, theta, P, TH, HA, f, out):
+    """Continuous model (4), (38), (41), (39) on the state; ``out`` (NX,): the deficit
+    c g + k l + Delta, g the thrust, l the thrust through (39)'s lag."""
     free_accel(x[0], v, x[1], x[2], x[3], theta, P, f)
     for a in range(NX):
         out[a] = 0.0
     for i in range(4):
         n = x[I_N + i]
         g = TH[C_N, i] * n * abs(n)
-        # eqs. (38), (9): delivered thrust, file's C_n, deficit c g + Delta (or c l + Delta)
-        F = g - x[I_C + i] * (x[I_L + i] if lagged else g) - x[I_D + i]
+        # eqs. (38), (9): delivered thrust, file's C_n, deficit c g + k l + Delta
+        F = g - x[I_C + i] * g - x[I_K + i] * x[I_L + i] - x[I_D + i]
         for a in range(4):
             out[a] += (HA[H_ROWS[a], i] + x[I_H + 4 * a + i]) * F
         # the thrust through the first-order lag of (39)
@@ -103,7 +105,7 @@ def _rhs(x, A0, KS, LIM, lagged, v, theta, P, TH, HA, f, out):
 
 
 @njit(cache=True)
-def _jacobian(x, A0, KS, LIM, lagged, v, theta, P, TH, HA, f, f2, J):
+def _jacobian(x, A0, KS, LIM, v, theta, P, TH, HA, f, f2, J):
     """df/dx of :func:`_rhs`, rows 0..NA-1 (the others are zero): (NA, NX)."""
     for a in range(NA):
         for b in range(NX):
@@ -126,16 +128,16 @@ def _jacobian(x, A0, KS, LIM, lagged, v, theta, P, TH, HA, f, f2, J):
         n = x[I_N + i]
         g = TH[C_N, i] * n * abs(n)
         dg = 2.0 * TH[C_N, i] * abs(n)
-        base = x[I_L + i] if lagged else g
-        F = g - x[I_C + i] * base - x[I_D + i]
-        dF_dn = dg * (1.0 if lagged else 1.0 - x[I_C + i])
+        ell = x[I_L + i]
+        F = g - x[I_C + i] * g - x[I_K + i] * ell - x[I_D + i]
+        dF_dn = dg * (1.0 - x[I_C + i])
         for a in range(4):
             Ht = HA[H_ROWS[a], i] + x[I_H + 4 * a + i]
             J[a, I_N + i] = Ht * dF_dn / mass[a]
             J[a, I_D + i] = -Ht / mass[a]
-            J[a, I_C + i] = -Ht * base / mass[a]
-            if lagged:
-                J[a, I_L + i] = -Ht * x[I_C + i] / mass[a]
+            J[a, I_C + i] = -Ht * g / mass[a]
+            J[a, I_K + i] = -Ht * ell / mass[a]
+            J[a, I_L + i] = -Ht * x[I_K + i] / mass[a]
             J[a, I_H + 4 * a + i] = F / mass[a]
         J[I_L + i, I_N + i] = dg / TH[TAU, i]
         J[I_L + i, I_L + i] = -1.0 / TH[TAU, i]
@@ -151,12 +153,12 @@ def _jacobian(x, A0, KS, LIM, lagged, v, theta, P, TH, HA, f, f2, J):
 
 
 @njit(cache=True)
-def _transition(x, A0, KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, act, nd, f, f2, J, Ph,
+def _transition(x, A0, KS, LIM, v, th, h, n_sub, Pm, TH, HA, act, nd, f, f2, J, Ph,
                 term, tmp2, k1, k4, tmp, xp):
     """Predicted mean ``xp`` (RK4 sub-steps, inputs held) and Ph = exp(J h) on the active
     states ``act`` (series to 4th order; only its first nd rows, the active states with
     dynamics, differ from I, and those are what Ph (nd, na) holds)."""
-    _jacobian(x, A0, KS, LIM, lagged, v, th, Pm, TH, HA, f, f2, J)
+    _jacobian(x, A0, KS, LIM, v, th, Pm, TH, HA, f, f2, J)
     na = act.shape[0]
     for a in range(nd):
         for b in range(na):
@@ -184,7 +186,7 @@ def _transition(x, A0, KS, LIM, lagged, v, th, h, n_sub, Pm, TH, HA, act, nd, f,
             tmp[a] = xp[a]
             k4[a] = 0.0
         for stage in range(4):
-            _rhs(tmp, A0, KS, LIM, lagged, v, th, Pm, TH, HA, f, k1)
+            _rhs(tmp, A0, KS, LIM, v, th, Pm, TH, HA, f, k1)
             wgt = 1.0 if stage in (0, 3) else 2.0
             step = hs if stage == 2 else 0.5 * hs
             for a in range(NX):
@@ -219,10 +221,10 @@ def allocation_prior(vehicle: Vehicle, prior: SmootherPrior) -> np.ndarray:
 
 
 def _initial(z0: np.ndarray, R0: np.ndarray, noise: SmootherNoise, prior: SmootherPrior,
-             TH: np.ndarray, cov_dH: np.ndarray, wrench_bias: bool) -> tuple[np.ndarray,
-                                                                       np.ndarray]:
+             TH: np.ndarray, cov_dH: np.ndarray, wrench_bias: bool,
+             lagged: bool) -> tuple[np.ndarray, np.ndarray]:
     """Start on the first measurement; Delta at its stationary spread, c, b_Q, dH at their
-    priors; wrench bias 0 (+-1) when switched on."""
+    priors, k at its prior when ``lagged`` (else held at 0); wrench bias 0 (+-1) when on."""
     x0 = np.zeros(NX)
     x0[:8] = np.where(np.isfinite(z0), z0, 0.0)
     x0[I_ONE] = 1.0
@@ -239,6 +241,7 @@ def _initial(z0: np.ndarray, R0: np.ndarray, noise: SmootherNoise, prior: Smooth
         x0[I_L + i] = TH[C_N, i] * n0 * abs(n0)
         P0[I_L + i, I_L + i] = (2.0 * TH[C_N, i] * abs(n0)) ** 2 * P0[I_N + i, I_N + i]
         P0[I_Q + i, I_Q + i] = prior.torque_bias_Nm**2
+        P0[I_K + i, I_K + i] = prior.lag_scale**2 if lagged else 0.0
         P0[I_B + i, I_B + i] = 1.0 if wrench_bias else 0.0
     P0[I_H:I_H + 16, I_H:I_H + 16] = cov_dH
     return x0, P0
@@ -269,14 +272,14 @@ class _Model:
     h: float
     n_sub: int
     lagged: bool = False
+    """The lagged scales k_i estimated (dual reading) rather than held at 0."""
 
 
-def _active(P0: np.ndarray, Qd: np.ndarray, lagged: bool) -> np.ndarray:
+def _active(P0: np.ndarray, Qd: np.ndarray) -> np.ndarray:
     """Full indices of the states the covariance is kept for: those with a prior variance
-    or process noise, less the lagged thrusts l_i when the reading does not use them (they
+    or process noise, less the lagged thrusts l_i when their scales k_i are held at 0 (they
     then feed nothing measured or reported). Sorted: the dynamic ones (< NA) come first."""
     on = (np.diag(P0) > 0.0) | (Qd > 0.0)
     on[:8] = True
-    if not lagged:
-        on[I_L:I_L + 4] = False
+    on[I_L:I_L + 4] = on[I_K:I_K + 4]
     return np.flatnonzero(on)

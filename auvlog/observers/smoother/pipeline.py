@@ -23,6 +23,7 @@ from auvlog.observers.smoother.model import (
     I_C,
     I_D,
     I_H,
+    I_K,
     I_L,
     I_N,
     I_Q,
@@ -157,7 +158,7 @@ def smooth(
         ``torque_grid``, the model error q_force over ``force_grid`` (factors on
         ``noise.q_force``), q_loss over ``q_loss_grid`` and q_scale over ``scale_grid``
         (a grid of None keeps ``noise``'s value).
-    prior : prior std of c_i, b_Q, and of the misalignment behind dH (0 and 0: the file's
+    prior : prior std of c_i, k_i, b_Q, and of the misalignment behind dH (0 and 0: the file's
         allocation is exact and only one allocation reading is smoothed).
     window_s, overlap_s : [s] long segments are smoothed in overlapping windows (memory).
     use : measured channels the filter may use (for observability studies).
@@ -210,21 +211,21 @@ def smooth(
     groups = sorted({GROUP_OF[i] for i in range(4) if conflict[i][1] > PRIOR_CONFLICT})
     if groups:
         # a prior-data conflict: a constant of the group's columns far out in the file's
-        # prior (on harness draws, the mains' surge-row entries dH_X1, dH_X2 at 3-10 prior
-        # std: an instantaneous thrust scale, the vehicle's C_n far from the file's, that
-        # the lagged reading cannot carry and put into the allocation). Smoothed again in
-        # the instantaneous reading, where c_i carries that scale, with the entries along
-        # each thruster's own axis (OWN_AXIS) held at the file's values; the group is then
-        # judged on that pass
+        # prior (on harness draws before the dual reading, the mains' surge-row entries
+        # dH_X1, dH_X2 at 3-10 prior std: an instantaneous thrust scale, the vehicle's C_n
+        # far from the file's, that the lagged reading could not carry and put into the
+        # allocation). Smoothed again with the entries along each thruster's own axis
+        # (OWN_AXIS) held at the file's values, where c_i and k_i carry the thrust's scale;
+        # the group is then judged on that pass
         own = md.cov_dH.copy()
         own[OWN_AXIS, :] = 0.0
         own[:, OWN_AXIS] = 0.0
-        second = _readings(grid, wins, noise, dataclasses.replace(md, cov_dH=own), sel,
-                           lagged=False)
+        second = _readings(grid, wins, noise, dataclasses.replace(md, cov_dH=own), sel)
         for i in (i for i in range(4) if GROUP_OF[i] in groups):
             for arr, new in zip((D, F, sD, sF), second[:4], strict=True):
                 arr[:, i] = new[:, i]
-            cols = [I_N + i, I_D + i, I_L + i, I_C + i, I_Q + i, *range(I_H + i, I_B, 4)]
+            cols = [I_N + i, I_D + i, I_L + i, I_C + i, I_Q + i, I_K + i,
+                    *range(I_H + i, I_B, 4)]
             Xs[:, cols], Vs[:, cols] = second[4][:, cols], second[5][:, cols]
             conflict[i] = second[9][i]
         for g in groups:
@@ -256,7 +257,8 @@ def smooth(
     for j, name in enumerate(("b_X", "b_Z", "b_M", "b_N")):
         cols[f"{name}_smooth"] = rows(Xs[:, I_B + j])
     # the constant unknowns, smoothed (mean, std) at the end of the last window
-    names = {**{f"c_{i}": I_C + i - 1 for i in T4}, **{f"b_Q_{i}": I_Q + i - 1 for i in T4},
+    names = {**{f"c_{i}": I_C + i - 1 for i in T4}, **{f"k_{i}": I_K + i - 1 for i in T4},
+             **{f"b_Q_{i}": I_Q + i - 1 for i in T4},
              **{f"dH_{r}{i}": I_H + 4 * a + i - 1 for a, r in enumerate("XZMN") for i in T4}}
     parameters = {k: (float(Xs[-1, j]), float(math.sqrt(max(Vs[-1, j], 0.0))))
                   for k, j in names.items()}
@@ -301,24 +303,22 @@ def _main(md: _Model) -> _Model:
 
 
 def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
-              md: _Model, sel: np.ndarray, lagged: bool = True) -> tuple[Any, ...]:
+              md: _Model, sel: np.ndarray) -> tuple[Any, ...]:
     """The readings of the model averaged by their marginal likelihoods, with the band.
 
-    The forward innovations integrate the priors of c, dH, b_Q (the Occam factor). The
-    deficit's thrust-proportional part is instantaneous (a C_n or column-scale error) or
-    through (39)'s lag (a loss); the surge and yaw rows of dH are estimated, or the file's
-    allocation is exact (``lagged`` False: the instantaneous readings only). Returns D, F,
-    sD, sF [N] (m, 4), the best reading's smoothed means Xs, variances Vs, innovations NU,
-    S, the weights, and the prior conflict per thruster
+    The forward innovations integrate the priors of c, k, dH, b_Q (the Occam factor). The
+    deficit's thrust-proportional part is instantaneous only (c g: a C_n or column-scale
+    error; k held at 0) or also through (39)'s lag (c g + k l, the dual reading: a loss that
+    follows thrust), with the surge and yaw rows of dH estimated; and the dual one with the
+    file's allocation exact. Returns D, F, sD, sF [N] (m, 4), the best reading's smoothed
+    means Xs, variances Vs, innovations NU, S, the weights, and the prior conflict per thruster
     (:func:`~auvlog.observers.smoother.verdict._conflict` over rows ``sel``).
     """
     TH, cov_dH = md.TH, md.cov_dH
     main = _main(md)
-    readings = {"instant": main}
-    if lagged:
-        readings["lagged"] = dataclasses.replace(main, lagged=True)
+    readings = {"instant": main, "dual": dataclasses.replace(main, lagged=True)}
     if np.any(cov_dH):
-        readings["file allocation"] = dataclasses.replace(main, cov_dH=0 * cov_dH)
+        readings["file allocation"] = dataclasses.replace(readings["dual"], cov_dH=0 * cov_dH)
     lls = dict(zip(readings, _map(lambda r: _loglik_windows(grid, wins, noise, r),
                                   list(readings.values())), strict=True))
     top = max(lls.values())
@@ -332,47 +332,52 @@ def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: Smoothe
     if np.any(cov_dH):
         # sensitivity to the heave and pitch rows of dH, held at the file's values above (on
         # development logs their estimate absorbed the verticals' loss dynamics): the best
-        # reading estimating them too; the move enters the band
-        models["sensitivity"] = dataclasses.replace(readings[best], cov_dH=cov_dH)
+        # reading estimating them too (and only them when it takes the file's allocation as
+        # exact); the move enters the band
+        sens = cov_dH.copy()
+        if not np.any(readings[best].cov_dH):
+            rows_xn = np.r_[0:4, 12:16]
+            sens[rows_xn, :] = 0.0
+            sens[:, rows_xn] = 0.0
+        models["sensitivity"] = dataclasses.replace(readings[best], cov_dH=sens)
     runs = dict(zip(models, _map(lambda r: _smooth_windows(grid, wins, noise, r),
                                  list(models.values())), strict=True))
     r2 = runs.pop("sensitivity", None)
-    parts = {k: _deficit(r[0], r[2], TH, readings[k].lagged) for k, r in runs.items()}
+    parts = {k: _deficit(r[0], r[2], TH) for k, r in runs.items()}
     D = sum(w * parts[k][0] for k, w in wts.items())
     F = sum(w * parts[k][1] for k, w in wts.items())
     sD = np.sqrt(sum(w * (parts[k][2] ** 2 + (parts[k][0] - D) ** 2) for k, w in wts.items()))
     sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items()))
     Xs, Vs, _, NUa, Sa = runs[best]
     if r2 is not None:
-        move = np.abs(parts[best][0] - _deficit(r2[0], r2[2], TH, readings[best].lagged)[0])
+        move = np.abs(parts[best][0] - _deficit(r2[0], r2[2], TH)[0])
         sD = np.hypot(sD, move)
         sF = np.hypot(sF, move)
     conflict = _conflict(Xs, sel, md.prior, readings[best].cov_dH)
     return D, F, sD, sF, Xs, Vs, NUa, Sa, wts, conflict
 
 
-def _deficit(Xs: np.ndarray, Pk: np.ndarray, TH: np.ndarray,
-             lagged: bool) -> tuple[np.ndarray, ...]:
+def _deficit(Xs: np.ndarray, Pk: np.ndarray, TH: np.ndarray) -> tuple[np.ndarray, ...]:
     """Loss (deficit) D and delivered thrust F on the grid with their std, from the block of
-    [n_i, Delta_i, c_i, l_i]: D = c b + Delta, F = C_n n|n| - D (eq. 38), b = C_n n|n| or,
-    ``lagged``, the lagged thrust l."""
+    [n_i, Delta_i, c_i, l_i, k_i]: D = c g + k l + Delta, F = g - D (eq. 38), g = C_n n|n|,
+    l the thrust through (39)'s lag (k_i = 0 when a reading holds it)."""
     m = Xs.shape[0]
     Cn = TH[C_N]
     D = np.empty((m, 4))
     F = np.empty((m, 4))
     sD = np.empty((m, 4))
     sF = np.empty((m, 4))
-    one, zero = np.ones(m), np.zeros(m)
+    one = np.ones(m)
     for i in range(4):
-        n, d, c, ell = Xs[:, I_N + i], Xs[:, I_D + i], Xs[:, I_C + i], Xs[:, I_L + i]
+        n, d, c = Xs[:, I_N + i], Xs[:, I_D + i], Xs[:, I_C + i]
+        ell, k = Xs[:, I_L + i], Xs[:, I_K + i]
         g = Cn[i] * n * np.abs(n)
         dg = 2 * Cn[i] * np.abs(n)
-        b = ell if lagged else g
-        D[:, i] = c * b + d
+        D[:, i] = c * g + k * ell + d
         F[:, i] = g - D[:, i]
-        # gradients with respect to [n, Delta, c, l]
-        gD = np.stack([zero if lagged else dg * c, one, b, c if lagged else zero], axis=1)
-        gF = np.stack([dg - gD[:, 0], -one, -b, -gD[:, 3]], axis=1)
+        # gradients with respect to [n, Delta, c, l, k]
+        gD = np.stack([dg * c, one, g, k, ell], axis=1)
+        gF = np.stack([dg - gD[:, 0], -one, -g, -k, -ell], axis=1)
         sD[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gD, Pk[:, i], gD), 0.0))
         sF[:, i] = np.sqrt(np.maximum(np.einsum("ka,kab,kb->k", gF, Pk[:, i], gF), 0.0))
     return D, F, sD, sF

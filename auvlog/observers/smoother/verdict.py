@@ -17,6 +17,7 @@ from auvlog.observers.smoother.model import (
     GROUP_OF,
     I_C,
     I_H,
+    I_K,
     TWO_PI,
     SmootherNoise,
     SmootherPrior,
@@ -118,8 +119,9 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
         j, k = conflict[i]
         to_prior = bool(reasons) or not (k <= PRIOR_CONFLICT and SIGNAL_TO_BAND * po <= rms)
         if not k <= PRIOR_CONFLICT:
-            col = (j - I_C + 1) if j < I_H else (j - I_H) % 4 + 1
-            name = f"c_{col}" if j < I_H else f"dH_{'XZMN'[(j - I_H) // 4]}{col}"
+            col = (j - I_C + 1) if j < I_H else (j - I_K + 1) if j >= I_K else (j - I_H) % 4 + 1
+            name = (f"c_{col}" if j < I_H else f"k_{col}" if j >= I_K
+                    else f"dH_{'XZMN'[(j - I_H) // 4]}{col}")
             reasons.append(f"{name} lies {k:.3g} prior std from the file (> {PRIOR_CONFLICT:g}):"
                            " the data contradict the model's priors")
         if edges[i]:
@@ -165,13 +167,15 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
 def _conflict(Xs: np.ndarray, settled: np.ndarray, prior: SmootherPrior,
               cov_dH: np.ndarray) -> list[tuple[int, float]]:
     """Prior-data conflict per thruster: the worst (state index, distance in prior std) of
-    the constant unknowns of its group's columns (c_k, the estimated entries of dH) from the
-    file's values, rms of the smoothed means ``Xs`` over the ``settled`` rows."""
+    the constant unknowns of its group's columns (c_k, k_k, the estimated entries of dH)
+    from the file's values, rms of the smoothed means ``Xs`` over the ``settled`` rows (a
+    k_k held at 0 is never in conflict)."""
     sd = np.r_[np.full(4, prior.thrust_scale), np.sqrt(np.diag(cov_dH))]
     conflict = []
     sel = settled if settled.any() else np.ones(Xs.shape[0], dtype=bool)
     for i in range(4):
-        js = [(I_C + i, sd[i])] + [(I_H + 4 * a + i, sd[4 + 4 * a + i]) for a in range(4)]
+        js = [(I_C + i, sd[i]), (I_K + i, prior.lag_scale)] + [
+            (I_H + 4 * a + i, sd[4 + 4 * a + i]) for a in range(4)]
         z = {j: float(np.sqrt(np.mean(Xs[sel, j] ** 2))) / s for j, s in js if s > 0.0}
         conflict.append(max(z.items(), key=lambda kv: kv[1]) if z else (I_C + i, 0.0))
     # the thrusters of a group share the vehicle channels that split their thrust: a conflict
