@@ -26,6 +26,10 @@ from auvlog.observers.smoother.model import (
 SIGNAL_TO_BAND = 3.0
 """A trusted loss's estimate rms is at least this many times its band's rms: with error e ~
 band, the truth's rms is then >= 2 e, so the estimate beats half of it (docs/replay.md)."""
+REPORT_SIGNAL = 2.0
+"""An untrusted loss reports the data's estimate (not the prior's 0) only if its rms is at
+least this many times its band's rms: the truth's rms is then about sqrt(2^2 - 1) e = 1.7 e
+or more, so the estimate beats a zero estimate (docs/replay.md)."""
 RESOLUTION = 0.05
 """A trusted loss has a band (rms std) of at most this fraction of the thruster's thrust."""
 PRIOR_CONFLICT = 3.0
@@ -88,9 +92,10 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
       it narrow) and at most RESOLUTION x the rms thrust.
 
     A thruster not trusted reports the prior's mean (no deficit) when the data do not
-    resolve its estimate from zero, contradict the priors, or one of its inputs cannot be
-    right; otherwise (a grid edge, a failed NIS, a wide band) the data's estimate, with the
-    covering band of :func:`_apply_verdict`.
+    resolve its estimate from zero (rms below :data:`REPORT_SIGNAL` x the band's), contradict
+    the priors, or one of its inputs cannot be right; otherwise (resolved 2-3 x, a grid
+    edge, a failed NIS, a wide band) the data's estimate, with the covering band of
+    :func:`_apply_verdict`.
 
     A failed NIS widens the band by sqrt(NIS), a grid edge by :data:`EDGE_INFLATION`.
     """
@@ -117,7 +122,7 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
         resol = float(sig_n[i]) / math.sqrt(max(1.0, 10.0 * rate)) / s_n if s_n else math.inf
         reasons = [str(iss) for iss in issues if i + 1 in iss.thrusters]
         j, k = conflict[i]
-        to_prior = bool(reasons) or not (k <= PRIOR_CONFLICT and SIGNAL_TO_BAND * po <= rms)
+        to_prior = bool(reasons) or not (k <= PRIOR_CONFLICT and REPORT_SIGNAL * po <= rms)
         if not k <= PRIOR_CONFLICT:
             col = (j - I_C + 1) if j < I_H else (j - I_K + 1) if j >= I_K else (j - I_H) % 4 + 1
             name = (f"c_{col}" if j < I_H else f"k_{col}" if j >= I_K
@@ -129,9 +134,13 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
                            " the noise model does not fit")
         if not math.isfinite(nis) or nis > NIS_MAX:
             reasons.append(f"innovations inconsistent (NIS {nis:.3g} > {NIS_MAX:g})")
-        if not SIGNAL_TO_BAND * po <= rms:
+        if not REPORT_SIGNAL * po <= rms:
             reasons.append(f"not resolved from zero (std {po:.3g} N vs estimate rms {rms:.3g} N,"
-                           f" needs {SIGNAL_TO_BAND:g} x)")
+                           f" needs {REPORT_SIGNAL:g} x to be reported, {SIGNAL_TO_BAND:g} x to be"
+                           " trusted)")
+        elif not SIGNAL_TO_BAND * po <= rms:
+            reasons.append(f"resolved from zero only {rms / po:.2g} x (std {po:.3g} N vs estimate"
+                           f" rms {rms:.3g} N, needs {SIGNAL_TO_BAND:g} x to be trusted)")
         if not po < 0.8 * pr:
             reasons.append(f"the data barely narrow the prior (std {po:.3g} N, prior {pr:.3g} N)")
         thrust_rms = float(np.sqrt(np.mean(g**2))) if g.size else math.nan
