@@ -10,7 +10,9 @@ seeds 0-15 at 200 s and the earlier judging sets 1000-1019 and 1100-1119 (their 
 led to the signal-to-band and prior-conflict rules of the verdict), then 1200-1219 and
 1300-1319 judged those rules; the conflict's second pass, the data's estimate reported when
 resolved, the other reading's move in the band and the window rest were developed on
-1400-1419, and judged on 1500-1519 (``--seed 1500``). Nothing is tuned here.
+1400-1419, and judged on 1500-1519 (``--seed 1500``); the dual reading (both thrust scales)
+and the data's estimate reported from 2 x its band were developed on 1600-1619 (and
+1411, 1414), and judged on 1700-1719 (``--seed 1700``). Nothing is tuned here.
 
 Truth of the loss estimand (:func:`auvlog.observers.inputs.loss_truth`): the deficit
 D_i = C_n,file n_true|n_true| - F_i of delivered thrust against the vehicle file's C_n (what
@@ -30,7 +32,7 @@ with rmse_s > rms> trusted=<trusted thrusters>/<all>``. Above it: one line per d
 thruster, then the shortfalls against the targets (rmse_s <= 0.5 rmse_g and rmse_s <= rms
 on every draw; mains at 1 m/s rmse_s <= 0.5 rms), each with its numbers and verdict (a
 thruster not identified reports the prior, 0, so it scores rmse_s = rms; one "not trusted"
-reports the data's estimate with a wide band). For reference each
+reports the data's estimate, resolved at least 2 x from zero, with a wide band). For reference each
 line also gives the RMSE against the simulator's physical loss ``loss_true_i`` (which a
 C_n error of the file makes a different quantity) and of F_smooth_i against F_i.
 """
