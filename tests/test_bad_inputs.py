@@ -381,8 +381,7 @@ def _cases() -> list[Case]:
         lambda ws: ["ingest", _mcap(ws, "inf.mcap", payload=b'{"u": 1e999, "psi": 0.1}'),
                     "--out", str(ws / "existing.parquet"), "--strict"])
     add("ingest: an MCAP chunk inflating 2 kB to 64 MiB", "hang", "bomb.mcap", "",
-        lambda ws: ["ingest", _bomb(ws), "--out", str(ws / "existing.parquet")],
-        seconds=5.0)
+        lambda ws: ["ingest", _bomb(ws), "--out", str(ws / "existing.parquet")])
     add("itae: every tracked error NaN scores 0", "silent", "nan-itae.parquet", "u",
         lambda ws: ["itae", _frame(ws, "nan-itae.parquet", _log(ws).assign(
             u=np.nan, psi=np.nan, z=np.nan, theta=np.nan))])

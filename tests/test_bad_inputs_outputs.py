@@ -257,6 +257,7 @@ def test_sanitize() -> None:
 # ----------------------------------------------------------------------------- report
 def test_report_says_which_files_beside_the_log_it_used(ws: Path, tmp_path: Path) -> None:
     from auvlog.report import build_report, report_summary
+    from auvlog.report.loading import load_log
 
     for name, target in (("log.csv", "trial.csv"), ("log.map.toml", "trial.map.toml"),
                          ("truth.parquet", "trial.truth.parquet")):
@@ -265,11 +266,12 @@ def test_report_says_which_files_beside_the_log_it_used(ws: Path, tmp_path: Path
     notes = [w["message"] for w in report_summary(rep)["warnings"] if w["level"] == "info"]
     assert any("trial.map.toml found beside the log" in n for n in notes), notes
     assert any("trial.truth.parquet found beside the log" in n for n in notes), notes
+    # given explicitly, the mapping is not "found"; without the truth file, no truth is
+    # (the loading step the report's notes are made from)
     (tmp_path / "trial.truth.parquet").unlink()
-    rep = build_report(tmp_path / "trial.csv", mapping=tmp_path / "trial.map.toml",
-                       smoother=False, controllers=())
-    notes = [w["message"] for w in report_summary(rep)["warnings"]]
-    assert not any("found beside" in n for n in notes), notes
+    loaded = load_log(tmp_path / "trial.csv", mapping=tmp_path / "trial.map.toml")
+    assert not loaded.metadata.get("mapping_found") and not loaded.metadata.get("truth_file")
+    assert loaded.frame["t"].is_monotonic_increasing and len(loaded.frame) > 100
 
 
 # ----------------------------------------------------------------------------- vehicle

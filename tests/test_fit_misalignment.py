@@ -17,6 +17,7 @@ from auvlog.fit.misalignment import (
     _map_fit,
     fit_geometry,
     misalignment_from_replay,
+    thrust_columns,
 )
 from auvlog.model.allocation import misaligned_allocation_matrix
 from auvlog.vehicle import Misalignment, load_vehicle
@@ -27,6 +28,25 @@ ROWS = (0, 2, 3, 4)
 def _columns(vehicle, gamma_deg, l_m, k=(1.0, 1.0, 1.0, 1.0)):
     mis = Misalignment(gamma_rad=tuple(math.radians(g) for g in gamma_deg), l_m=tuple(l_m))
     return misaligned_allocation_matrix(vehicle.geometry, mis)[ROWS, :] * np.asarray(k)[None, :]
+
+
+def test_thrust_columns_and_their_jacobian_against_eq7_and_differences():
+    """The closed-form columns equal eq. (7)-(8) (``misaligned_allocation_matrix``) times k,
+    and their Jacobian matches central differences at a misaligned, mis-scaled point."""
+    v = load_vehicle()
+    rng = np.random.default_rng(4)
+    g = rng.uniform(-8.0, 8.0, 8)
+    lm = np.zeros(12)
+    lm[[i - 1 for i in L_USED]] = rng.uniform(-0.05, 0.05, 8)
+    k = np.array([1.1, 0.9, 1.2, 0.8])
+    p = np.concatenate([np.radians(g), lm[[i - 1 for i in L_USED]], k])
+    G, J = thrust_columns(p, v.geometry)
+    np.testing.assert_allclose(G, _columns(v, g, lm, k), rtol=0, atol=1e-15)
+    h = 1e-6
+    num = np.column_stack([(thrust_columns(p + h * e, v.geometry)[0]
+                            - thrust_columns(p - h * e, v.geometry)[0]).ravel() / (2 * h)
+                           for e in np.eye(20)])
+    np.testing.assert_allclose(J, num, rtol=0, atol=1e-8)
 
 
 def test_exact_columns_identify_what_eq8_separates_and_nothing_else():

@@ -188,11 +188,13 @@ def test_misalignment_vehicle_round_trip(fresh_runs, vehicle, tmp_path):
 def test_cli_replay(tmp_path, vehicle):
     from typer.testing import CliRunner
 
-    from auvlog.table import read_table
+    from auvlog.table import read_table, write_table
     from auvlog_cli.app import app
 
     log = simulate("scenarios/paper-eq53.toml", duration_s=60.0, noise=True, seed=3303)
-    p = log.write(tmp_path / "log.parquet")
+    # at 10 Hz, as field loggers record
+    p = write_table(log.frame.iloc[::10].reset_index(drop=True), tmp_path / "log.parquet",
+                    units=log.units)
     out = tmp_path / "est.parquet"
     r = CliRunner().invoke(app, ["replay", str(p), "--vehicle", "vehicles/auv-r.toml", "--out",
                                  str(out), "--json", "--write-vehicle", str(tmp_path / "v.toml")])
@@ -203,11 +205,9 @@ def test_cli_replay(tmp_path, vehicle):
     assert meta["units"]["loss_smooth_1"] == "N" and meta["units"]["d_hat_4"] == "N*m"
     assert (tmp_path / "v.toml").exists()
     r = CliRunner().invoke(app, ["replay", str(p), "--vehicle", "vehicles/auv-r.toml", "--out",
-                                 str(out)])
+                                 str(out), "--no-smoother", "--only", "gain"])
     assert r.exit_code == 0 and "RMSE vs truth" in r.stdout
     bad = tmp_path / "bad.parquet"
-    from auvlog.table import write_table
-
     f = log.frame.drop(columns=["n_2"])
     write_table(f, bad, units={c: u for c, u in log.units.items() if c in f.columns})
     r = CliRunner().invoke(app, ["replay", str(bad), "--vehicle", "vehicles/auv-r.toml",
@@ -227,8 +227,10 @@ def test_cli_reports_inputs_that_cannot_be_right(tmp_path, clean_log):
 
     bad = clean_log.assign(n_2=0.0)
     p = write_table(bad, tmp_path / "bad.parquet", units={c: u for c, u in UNITS.items() if c in bad})
+    # the gain observer's inputs (the TD observers and the misalignment fit add nothing here)
     r = CliRunner().invoke(app, ["replay", str(p), "--vehicle", "vehicles/auv-r.toml", "--out",
-                                 str(tmp_path / "est.parquet"), "--json", "--no-smoother"])
+                                 str(tmp_path / "est.parquet"), "--json", "--no-smoother",
+                                 "--only", "gain"])
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
     assert len(data["input_issues"]) == 1 and data["input_issues"][0].startswith("input n_2")

@@ -59,12 +59,43 @@ def log_path(log_frame: pd.DataFrame, tmp_path_factory: pytest.TempPathFactory) 
     return p
 
 
+TANK_C_N = 0.85
+"""The tank file's thrusters 1 and 2 [N/(rev/s)^2]: 2.3 % off the vehicle file's 0.87, so
+the report's constants say which one it used."""
+
+
 @pytest.fixture(scope="module")
-def report(log_path: Path):
-    return build_report(log_path, VEHICLE, smoother=False)
+def tank_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    n = np.repeat(np.linspace(-5, 5, 21), 3)
+    rng = np.random.default_rng(0)
+    tank = pd.DataFrame({"thruster": np.repeat([1, 2], len(n)), "rpm": np.tile(n * 60, 2),
+                         "thrust": np.tile(TANK_C_N * n * np.abs(n), 2)
+                         + rng.normal(0, 0.05, 2 * len(n))})
+    p = tmp_path_factory.mktemp("tank") / "tank.csv"
+    tank.to_csv(p, index=False)
+    return p
 
 
-def test_every_section_present_with_nonempty_figures(report) -> None:
+@pytest.fixture(scope="module")
+def progress_calls() -> list[tuple[str, int, int]]:
+    return []
+
+
+@pytest.fixture(scope="module")
+def report(log_path: Path, tank_path: Path, progress_calls: list[tuple[str, int, int]]):
+    """The short mission's report, with a tank test and a progress callback (one build
+    shared by the tests that read it)."""
+    return build_report(log_path, VEHICLE, tank=tank_path, smoother=False,
+                        progress=lambda m, i, k: progress_calls.append((m, i, k)))
+
+
+@pytest.fixture(scope="module")
+def report_html(report, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The fixture report written once as HTML (rendering is most of a report's cost)."""
+    return write_report(report, tmp_path_factory.mktemp("html") / "r.html")
+
+
+def test_every_section_present_with_nonempty_figures(report, report_html: Path) -> None:
     assert [s.key for s in report.sections] == [k for k, _ in SECTIONS]
     for s in report.sections:
         assert s.figures, s.key
@@ -73,7 +104,7 @@ def test_every_section_present_with_nonempty_figures(report) -> None:
             assert fig.axes or fig.texts, s.key
             assert any(ax.lines or ax.images or ax.collections or ax.patches or ax.texts
                        for ax in fig.axes) or fig.texts, s.key
-    html = render_html(report)
+    html = report_html.read_text(encoding="utf-8")
     for key, title in SECTIONS:
         assert f'id="{key}"' in html
         assert title.split(":")[0] in html
@@ -97,9 +128,8 @@ def test_summary_and_tracking_content(report, log_frame: pd.DataFrame) -> None:
     assert {r[1] for r in rerun_sec.tables[0].rows} == {"log", "smc", "ssc", "smc-dob"}
 
 
-def test_html_is_self_contained(report, tmp_path: Path) -> None:
-    out = write_report(report, tmp_path / "r.html")
-    html = out.read_text(encoding="utf-8")
+def test_html_is_self_contained(report_html: Path) -> None:
+    html = report_html.read_text(encoding="utf-8")
     assert html.startswith("<!DOCTYPE html>")
     # Scripts are inline (BokehJS and the plots' data); the library's source mentions URLs
     # it never loads here (tests/test_report_render.py watches the requests).
@@ -112,14 +142,14 @@ def test_html_is_self_contained(report, tmp_path: Path) -> None:
     # No absolute URL anywhere outside the scripts and the embedded images.
     text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", page)
     assert "http://" not in text and "https://" not in text
-    assert not list(tmp_path.glob(".*.tmp"))  # atomic write left nothing behind
+    assert [p.name for p in report_html.parent.iterdir()] == ["r.html"]  # atomic: no temp left
 
 
-def test_pdf(report, tmp_path: Path) -> None:
-    out = write_report(report, tmp_path / "r.pdf", format="pdf")
-    assert out.read_bytes()[:5] == b"%PDF-"
+def test_unknown_format_is_refused(report, tmp_path: Path) -> None:
+    # (the PDF itself: test_report_survives_non_finite_and_huge_values)
     with pytest.raises(ValueError):
         write_report(report, tmp_path / "r.doc", format="doc")
+    assert not list(tmp_path.iterdir())
 
 
 def test_log_without_thruster_channels_says_what_is_missing(log_frame: pd.DataFrame,
@@ -145,23 +175,13 @@ def test_log_with_only_navigation(log_frame: pd.DataFrame) -> None:
     render_html(rep)
 
 
-def test_progress_and_tank(log_path: Path, tmp_path: Path) -> None:
-    n = np.repeat(np.linspace(-5, 5, 21), 3)
-    rng = np.random.default_rng(0)
-    tank = pd.DataFrame({"thruster": np.repeat([1, 2], len(n)),
-                         "rpm": np.tile(n * 60, 2),
-                         "thrust": np.tile(0.8 * n * np.abs(n), 2) + rng.normal(0, 0.05, 2 * len(n))})
-    tp = tmp_path / "tank.csv"
-    tank.to_csv(tp, index=False)
-    calls: list[tuple[str, int, int]] = []
-    rep = build_report(log_path, VEHICLE, tank=tp, smoother=False,
-                       progress=lambda m, i, k: calls.append((m, i, k)))
-    assert calls and calls[-1][1] == calls[-1][2]
-    assert any("rerun smc" in c[0] for c in calls)
-    const = rep.section("constants")
+def test_progress_and_tank(report, progress_calls: list[tuple[str, int, int]]) -> None:
+    assert progress_calls and progress_calls[-1][1] == progress_calls[-1][2]
+    assert any("rerun smc" in c[0] for c in progress_calls)
+    const = report.section("constants")
     assert const.status == "ok"
     row = const.tables[0].rows[0]
-    assert row[0] == "1" and math.isclose(float(row[2]), 0.8, rel_tol=0.02)
+    assert row[0] == "1" and math.isclose(float(row[2]), TANK_C_N, rel_tol=0.01)
 
 
 def test_scenario_from_log_and_rerun(log_frame: pd.DataFrame) -> None:
@@ -187,11 +207,15 @@ def test_detect_steps_glitch_and_wrap() -> None:
     assert [round(s[0]) for s in detect_steps(t, y, tol=0.02)] == [0, 40]
 
 
-def test_cli_report(log_path: Path, tmp_path: Path) -> None:
+def test_cli_report(log_frame: pd.DataFrame, tmp_path: Path) -> None:
+    from auvlog.sim import UNITS
+    from auvlog.table import write_table
     from auvlog_cli.app import app
 
+    log = tmp_path / "first-30s.parquet"  # the command's path end to end, on a short log
+    write_table(log_frame.iloc[:300], log, units={c: UNITS[c] for c in log_frame.columns})
     out = tmp_path / "cli.html"
-    res = CliRunner().invoke(app, ["report", str(log_path), "--vehicle", str(VEHICLE),
+    res = CliRunner().invoke(app, ["report", str(log), "--vehicle", str(VEHICLE),
                                    "--out", str(out), "--no-smoother"])
     assert res.exit_code == 0, res.output
     assert str(out) in res.stdout

@@ -55,7 +55,7 @@ from auvlog.fit.priors import Priors, wrench_prior
 from auvlog.fit.propulsion import NAV, fit_groups, segments_from_frames
 from auvlog.model.allocation import allocation_matrix, misaligned_allocation_matrix
 from auvlog.model.params import C_N, pack
-from auvlog.vehicle import Misalignment, Vehicle
+from auvlog.vehicle import Geometry, Misalignment, Vehicle
 
 ROWS = (0, 2, 3, 4)  # X, Z, M, N in T = [X, Y, Z, M, N]
 DOF = ("X", "Z", "M", "N")
@@ -301,14 +301,43 @@ def fit_misalignment(
 
 
 # ----------------------------------------------------------------------------- gamma, l
-def _hd_model(p: np.ndarray, vehicle: Vehicle, base_l: np.ndarray) -> np.ndarray:
-    """k_i H_Delta[r, i] (rows X, Z, M, N) for p = [gamma_1..8, l (L_USED), k_1..4]."""
-    l_ = base_l.copy()
-    for k, li in enumerate(L_USED):
-        l_[li - 1] = p[8 + k]
-    HD = misaligned_allocation_matrix(vehicle.geometry,
-                                      Misalignment(gamma_rad=tuple(p[:8]), l_m=tuple(l_)))
-    return HD[ROWS, :] * p[16:20][None, :]
+COLUMN_PARAMS = ((0, 2, 8, 9), (1, 3, 10, 11), (4, 6, 12, 13), (5, 7, 14, 15))
+"""Per thruster, where in p = [gamma_1..8, l (L_USED), k_1..4] the two angles and the two
+lever arms of its column of eq. (7)-(8) are (gamma_1, gamma_3, l_1, l_2 for thruster 1)."""
+
+
+def thrust_columns(p: np.ndarray, geometry: Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """k_i H_Delta[r, i] (rows X, Z, M, N; eqs. 7-8) for p = [gamma_1..8 rad, l (L_USED) m,
+    k_1..4], and its Jacobian d vec(.)/dp (16, 20; vec row-major) in closed form."""
+    xm, ym, xf, xb = geometry.main_x_m, geometry.main_y_m, geometry.front_x_m, geometry.back_x_m
+    q = p.tolist()
+    H = np.empty((4, 4))
+    dH = np.zeros((4, 4, 4))  # [row, thruster, local parameter (ga, gb, la, lb)]
+    for i, (ia, ib, la, lb) in enumerate(COLUMN_PARAMS):
+        ca, sa, cb, sb = math.cos(q[ia]), math.sin(q[ia]), math.cos(q[ib]), math.sin(q[ib])
+        l_a, l_b = q[la], q[lb]
+        if i < 2:  # mains: yaw angle ga (gamma_1, gamma_2), pitch angle gb (gamma_3, gamma_4)
+            arm = xm - l_a
+            side = ym - l_b if i == 0 else -(ym + l_b)
+            H[:, i] = (cb * ca, sb, arm * sb, side * cb * ca - arm * cb * sa)
+            dH[:, i, 0] = (-cb * sa, 0.0, 0.0, -side * cb * sa - arm * cb * ca)
+            dH[:, i, 1] = (-sb * ca, cb, arm * cb, -side * sb * ca + arm * sb * sa)
+            dH[:, i, 2] = (0.0, 0.0, -sb, cb * sa)
+            dH[:, i, 3] = (0.0, 0.0, 0.0, -cb * ca)
+        else:  # verticals: tilt ga (gamma_5, gamma_6), its direction gb (gamma_7, gamma_8)
+            arm, sgn = (xf + l_a, -1.0) if i == 2 else (xb - l_a, 1.0)
+            H[:, i] = (sa * cb, ca, sgn * arm * ca, -l_b * sa * cb - sgn * arm * sa * sb)
+            dH[:, i, 0] = (ca * cb, -sa, -sgn * arm * sa, -l_b * ca * cb - sgn * arm * ca * sb)
+            dH[:, i, 1] = (-sa * sb, 0.0, 0.0, l_b * sa * sb - sgn * arm * sa * cb)
+            dH[:, i, 2] = (0.0, 0.0, -ca, sa * sb)
+            dH[:, i, 3] = (0.0, 0.0, 0.0, -sa * cb)
+    k = np.asarray(q[16:20])
+    J = np.zeros((16, 20))
+    for i, idx in enumerate(COLUMN_PARAMS):
+        for r in range(4):
+            J[r * 4 + i, list(idx)] = k[i] * dH[r, i]
+            J[r * 4 + i, 16 + i] = H[r, i]
+    return H * k[None, :], J
 
 
 def map_to_columns(A: np.ndarray, A_cov: np.ndarray, vehicle: Vehicle
@@ -331,6 +360,7 @@ def fit_geometry(G: np.ndarray, info: np.ndarray, vehicle: Vehicle, *,
     zero where the data say nothing). Returns the geometry fields of
     :class:`MisalignmentFit` (and ``notes``)."""
     base_l = np.array(vehicle.misalignment.l_m, dtype=float)
+    geometry = vehicle.geometry
     y = G.ravel()
     w, V = np.linalg.eigh(0.5 * (info + info.T))
     keep = w > 1e-12 * max(float(w.max()), 1e-300)
@@ -343,10 +373,15 @@ def fit_geometry(G: np.ndarray, info: np.ndarray, vehicle: Vehicle, *,
     hi = np.concatenate([np.full(8, gamma_bound_rad), np.full(8, l_bound_m), np.full(4, 5.0)])
 
     def r_data(p: np.ndarray) -> np.ndarray:
-        return U @ (_hd_model(p, vehicle, base_l).ravel() - y)
+        return U @ (thrust_columns(p, geometry)[0].ravel() - y)
 
     def resid(p: np.ndarray) -> np.ndarray:
         return np.concatenate([r_data(p), (p - mu0) / sd0])
+
+    prior_jac = np.diag(1.0 / sd0)
+
+    def resid_jac(p: np.ndarray) -> np.ndarray:
+        return np.vstack([U @ thrust_columns(p, geometry)[1], prior_jac])
 
     # starts: the vehicle file's misalignment, zero, and random sign flips of both
     file_p = np.concatenate([np.asarray(vehicle.misalignment.gamma_rad, dtype=float),
@@ -361,14 +396,12 @@ def fit_geometry(G: np.ndarray, info: np.ndarray, vehicle: Vehicle, *,
                               lo * 0.99, hi * 0.99))
     sols = []
     for s0 in starts:
-        sol = least_squares(resid, s0, bounds=(lo, hi), method="trf", x_scale=sd0,
-                            max_nfev=200)
+        sol = least_squares(resid, s0, jac=resid_jac, bounds=(lo, hi), method="trf",
+                            x_scale=sd0, max_nfev=200)
         sols.append((float(sol.fun @ sol.fun), sol.x))
     sols.sort(key=lambda c: c[0])
     best_cost, p = sols[0]
-    steps = 1e-6 * np.maximum(sd0, 1e-3)
-    J = np.column_stack([(r_data(p + e) - r_data(p - e)) / (2 * h)
-                         for e, h in zip(np.diag(steps), steps, strict=True)])
+    J = U @ thrust_columns(p, geometry)[1]
     chi2 = float(r_data(p) @ r_data(p))
     info_p = J.T @ J
     Lam0 = np.diag(1.0 / sd0 ** 2)
