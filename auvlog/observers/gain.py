@@ -54,19 +54,17 @@ def gain_observer_advance(xg, Q, T_pd, n0, n1, n_sub, h, P, TH, K, k1, k2, k3, k
     goes linearly from ``n0`` to ``n1``. ``k1``..``k4``, ``tmp`` are (8,) scratch arrays.
     """
     for s in range(n_sub):
-        a = s / n_sub
-        b = (s + 0.5) / n_sub
-        c = (s + 1.0) / n_sub
-        gain_rhs(xg, Q, T_pd, esc_on_state, n0, n1, a, P, TH, K, k1)
         for j in range(8):
-            tmp[j] = xg[j] + 0.5 * h * k1[j]
-        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, b, P, TH, K, k2)
-        for j in range(8):
-            tmp[j] = xg[j] + 0.5 * h * k2[j]
-        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, b, P, TH, K, k3)
-        for j in range(8):
-            tmp[j] = xg[j] + h * k3[j]
-        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, c, P, TH, K, k4)
+            tmp[j] = xg[j]
+        for stage in range(4):  # one copy of the right-hand side for the four RK4 stages
+            k = k1 if stage == 0 else k2 if stage == 1 else k3 if stage == 2 else k4
+            # the measured speed at the stage's time: fraction s, s + 1/2, s + 1/2, s + 1
+            frac = (s + (0.0 if stage == 0 else 1.0 if stage == 3 else 0.5)) / n_sub
+            gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, frac, P, TH, K, k)
+            if stage < 3:
+                c = 0.5 * h if stage < 2 else h
+                for j in range(8):
+                    tmp[j] = xg[j] + c * k[j]
         for j in range(8):
             xg[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 

@@ -87,16 +87,15 @@ def td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp):
     """
     ct = math.cos(y[8])
     for _ in range(n_sub):
-        _td_rhs(xo, y, ct, T, P, G, f, k1)
         for j in range(_N):
-            tmp[j] = xo[j] + 0.5 * h * k1[j]
-        _td_rhs(tmp, y, ct, T, P, G, f, k2)
-        for j in range(_N):
-            tmp[j] = xo[j] + 0.5 * h * k2[j]
-        _td_rhs(tmp, y, ct, T, P, G, f, k3)
-        for j in range(_N):
-            tmp[j] = xo[j] + h * k3[j]
-        _td_rhs(tmp, y, ct, T, P, G, f, k4)
+            tmp[j] = xo[j]
+        for stage in range(4):  # one copy of the right-hand side for the four RK4 stages
+            k = k1 if stage == 0 else k2 if stage == 1 else k3 if stage == 2 else k4
+            _td_rhs(tmp, y, ct, T, P, G, f, k)
+            if stage < 3:
+                c = 0.5 * h if stage < 2 else h
+                for j in range(_N):
+                    tmp[j] = xo[j] + c * k[j]
         for j in range(_N):
             xo[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 

@@ -96,18 +96,18 @@ def plant_rhs(s, Q_m, P, TH, HD, f, ds):
 def rk4_advance(s, Q_m, dt, P, TH, HD, f, k1, k2, k3, k4, tmp):
     """One classical RK4 step of the plant with motor torques ``Q_m`` held.
 
-    ``f`` (5,) and ``k1``..``k4``, ``tmp`` (N_STATE,) are scratch arrays.
+    ``f`` (5,) and ``k1``..``k4``, ``tmp`` (N_STATE,) are scratch arrays. The four stages
+    are one loop over one copy of :func:`plant_rhs` (a quarter of the code to compile).
     """
-    plant_rhs(s, Q_m, P, TH, HD, f, k1)
     for j in range(N_STATE):
-        tmp[j] = s[j] + 0.5 * dt * k1[j]
-    plant_rhs(tmp, Q_m, P, TH, HD, f, k2)
-    for j in range(N_STATE):
-        tmp[j] = s[j] + 0.5 * dt * k2[j]
-    plant_rhs(tmp, Q_m, P, TH, HD, f, k3)
-    for j in range(N_STATE):
-        tmp[j] = s[j] + dt * k3[j]
-    plant_rhs(tmp, Q_m, P, TH, HD, f, k4)
+        tmp[j] = s[j]
+    for stage in range(4):
+        k = k1 if stage == 0 else k2 if stage == 1 else k3 if stage == 2 else k4
+        plant_rhs(tmp, Q_m, P, TH, HD, f, k)
+        if stage < 3:
+            c = 0.5 * dt if stage < 2 else dt
+            for j in range(N_STATE):
+                tmp[j] = s[j] + c * k[j]
     for j in range(N_STATE):
         s[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
@@ -162,17 +162,19 @@ def _log_row(row, t, y, s, n_meas, T_pd, Q_m, T_cmd, xg, d_hat, sp_k, TH_plant, 
     row[c], row[c + 1], row[c + 2], row[c + 3] = T_cmd[0], T_cmd[2], T_cmd[3], T_cmd[4]
     c += 4
     c_act = c
-    for j in range(5):
-        acc = 0.0
-        for i in range(4):
-            acc += HD[j, i] * (thrust(s[10 + i], TH_plant, i) - s[14 + i])
-        row[c + j] = acc
     c += 5
     for i in range(4):
+        # delivered thrust F_i = C_n n|n| - Delta_T (eqs. 9, 38), once per thruster
         row[c + i] = thrust(s[10 + i], TH_plant, i) - s[14 + i]
         row[c + 4 + i] = s[14 + i]
         row[c + 8 + i] = xg[4 + i]
         row[c + 12 + i] = xg[i]
+    for j in range(5):
+        # eq. (9): tau_act = H_Delta F
+        acc = 0.0
+        for i in range(4):
+            acc += HD[j, i] * row[c + i]
+        row[c_act + j] = acc
     c += 16
     # true disturbance: applied minus commanded generalized force, DOFs X, Z, M, N
     row[c] = row[c_act] - T_cmd[0]
