@@ -12,10 +12,10 @@ runs in this process:
   threads (prange over draws).
 
 The baseline runs the identical kernel with NUMBA_DISABLE_JIT=1 in a subprocess, in the
-same run. ``--against REV`` also times ``simulate`` of the git revision REV (its ``auvlog/``
-exported to a temporary directory, run in a subprocess, interleaved with this tree's runs):
-``against_steps_per_s`` and ``speedup`` (CPU time). Ends with one RESULT line, with the
-1-minute load average.
+same run. ``--against REV`` also times ``simulate`` of the git revision REV (its ``auvlog/``,
+``scenarios/`` and ``vehicles/`` exported to a temporary directory, run in a subprocess,
+interleaved with this tree's runs): ``against_steps_per_s`` and ``speedup`` (CPU time).
+Ends with one RESULT line, with the 1-minute load average.
 """
 
 from __future__ import annotations
@@ -58,11 +58,14 @@ def plain_steps_per_second(duration_s: float) -> float:
 
 
 def run_steps_per_second(repeats: int) -> tuple[float, float]:
-    """Wall and CPU steps/s of ``simulate`` (600 s, smc-dob) with whatever auvlog imports."""
+    """Wall and CPU steps/s of ``simulate`` (600 s, smc-dob) with whatever auvlog imports,
+    on the scenario beside that auvlog (a scenario's vehicle must be in its tree)."""
+    import auvlog
     from auvlog.sim import simulate
 
-    simulate(SCENARIO, "smc-dob", duration_s=1.0)
-    wall, cpu = timed(lambda: simulate(SCENARIO, "smc-dob", duration_s=DURATION_S), repeats)
+    scenario = Path(auvlog.__file__).resolve().parents[1] / "scenarios" / SCENARIO.name
+    simulate(scenario, "smc-dob", duration_s=1.0)
+    wall, cpu = timed(lambda: simulate(scenario, "smc-dob", duration_s=DURATION_S), repeats)
     steps = round(DURATION_S / 0.01)
     return steps / wall, steps / cpu
 
@@ -70,8 +73,8 @@ def run_steps_per_second(repeats: int) -> tuple[float, float]:
 def against(rev: str, rounds: int = 3) -> tuple[float, float]:
     """CPU steps/s of revision ``rev`` and of this tree, in interleaved subprocesses."""
     with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "auvlog"], check=True,
-                                 capture_output=True).stdout
+        archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "auvlog", "scenarios",
+                                  "vehicles"], check=True, capture_output=True).stdout
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
             tar.extractall(tmp, filter="data")
         theirs, ours = [], []
