@@ -30,18 +30,28 @@ from scipy import optimize
 from auvlog.errors import FitError, MissingChannelError
 from auvlog.fit.estimation import Estimate, Param, solve
 from auvlog.fit.priors import Priors, wrench_prior
-from auvlog.model.dynamics import free_accel
 from auvlog.model.params import (
+    BUOYANCY,
     M_Q,
     M_QQ,
     M_R,
     M_U,
     M_UQ,
+    M_UW,
     M_W,
     MASS,
     N_UR,
+    N_UV,
+    N_VV,
+    WEIGHT,
+    X_QQ,
+    X_RR,
     X_UU,
+    X_VV,
+    X_WW,
+    Z_B,
     Z_G,
+    Z_UQ,
     Z_UW,
     Z_WW,
     pack,
@@ -49,49 +59,85 @@ from auvlog.model.params import (
 from auvlog.vehicle import Vehicle
 
 
-@njit(cache=True)
-def _rhs(x, k, b, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, dx):
-    """d/dt of x = [nu_a, nu_b, Delta_1..Delta_4] at sample k + b (b in 0..1)."""
-    k1 = min(k + 1, exo.shape[0] - 1)
-    for j in range(6):
-        nu[j] = exo[k, j] + b * (exo[k1, j] - exo[k, j])
-    # exo columns: u, v, w, q, r, theta; nu index of dof d (u, v, w, q, r) is d
-    nu[da] = x[0]
-    nu[db] = x[1]
-    free_accel(nu[0], nu[1], nu[2], nu[3], nu[4], nu[5], P, f)
-    lam = lam0 + lam1 * abs(nu[0])
+@njit(cache=True, inline="always")
+def _exo_at(exo, k, k1, b, horiz):
+    """Logged [u, v, w, q, r, sin(theta)] at sample k + b (b in 0..1), linear in between
+    (the sine only for the vertical group, the one that reads it)."""
+    u = exo[k, 0] + b * (exo[k1, 0] - exo[k, 0])
+    v = exo[k, 1] + b * (exo[k1, 1] - exo[k, 1])
+    w = exo[k, 2] + b * (exo[k1, 2] - exo[k, 2])
+    q = exo[k, 3] + b * (exo[k1, 3] - exo[k, 3])
+    r = exo[k, 4] + b * (exo[k1, 4] - exo[k, 4])
+    s = 0.0 if horiz else math.sin(exo[k, 5] + b * (exo[k1, 5] - exo[k, 5]))
+    return u, v, w, q, r, s
+
+
+@njit(cache=True, inline="always")
+def _thrust_at(n_in, k, k1, b, C):
+    """Eq. (38) C_n n|n| [N] of the four thrusters at sample k + b."""
+    n0 = n_in[k, 0] + b * (n_in[k1, 0] - n_in[k, 0])
+    n1 = n_in[k, 1] + b * (n_in[k1, 1] - n_in[k, 1])
+    n2 = n_in[k, 2] + b * (n_in[k1, 2] - n_in[k, 2])
+    n3 = n_in[k, 3] + b * (n_in[k1, 3] - n_in[k, 3])
+    return (C[0] * n0 * abs(n0), C[1] * n1 * abs(n1), C[2] * n2 * abs(n2),
+            C[3] * n3 * abs(n3))
+
+
+@njit(cache=True, inline="always")
+def _rhs(horiz, x, ex, F0, lam0, lam1, tau, hda, hdb, P):
+    """d/dt of x = (nu_a, nu_b, Delta_1..Delta_4): the group's two rows of eq. (4), i.e. the
+    terms of :func:`auvlog.model.dynamics.free_accel` for its velocities in the same order
+    (``ex`` from :func:`_exo_at`, ``F0`` from :func:`_thrust_at` at the stage's time), and
+    eq. (39); ``hda``, ``hdb``: the two rows of H_Delta (eq. 7)."""
+    m = P[MASS]
+    if horiz:
+        u, v, w, q, r = x[0], ex[1], ex[2], ex[3], x[1]
+        # (m - X_udot) du = X_uu u|u| + X_vv v^2 + X_ww w^2 + X_qq q^2 + X_rr r^2
+        fa0 = (P[X_UU] * u * abs(u) + P[X_VV] * v * v + P[X_WW] * w * w + P[X_QQ] * q * q
+               + P[X_RR] * r * r) / P[M_U]
+        # (I_z - N_rdot) dr = N_uv u v + N_v|v| v|v| + N_ur u r
+        fb0 = (P[N_UV] * u * v + P[N_VV] * v * abs(v) + P[N_UR] * u * r) / P[M_R]
+        ma, mb = P[M_U], P[M_R]
+    else:
+        u, v, w, q, r = ex[0], ex[1], x[0], x[1], ex[4]
+        # (m - Z_wdot) dw = -(m - Z_uq) u q + Z_uw u w + Z_w|w| w|w| + m z_g q^2
+        fa0 = (-(m - P[Z_UQ]) * u * q + P[Z_UW] * u * w + P[Z_WW] * w * abs(w)
+               + m * P[Z_G] * q * q) / P[M_W]
+        # (I_y - M_qdot) dq = M_q|q| q|q| - M_uq u q - M_uw u w - (z_g W - z_b B) sin(theta)
+        #                     - m z_g (w q - v r)
+        fb0 = (P[M_QQ] * q * abs(q) - P[M_UQ] * u * q - P[M_UW] * u * w
+               - (P[Z_G] * P[WEIGHT] - P[Z_B] * P[BUOYANCY]) * ex[5]
+               - m * P[Z_G] * (w * q - v * r)) / P[M_Q]
+        ma, mb = P[M_W], P[M_Q]
+    lam = lam0 + lam1 * abs(u)
     fa = 0.0
     fb = 0.0
     for i in range(4):
-        n = n_in[k, i] + b * (n_in[k1, i] - n_in[k, i])
-        F0 = C[i] * n * abs(n)
-        # eq. (39): tau dDelta/dt = lam(u) C_n n|n| - Delta
-        dx[2 + i] = (lam * F0 - x[2 + i]) / tau[i]
         # eqs. (9), (38): F = C_n n|n| - Delta, through H_Delta (eq. 7)
-        fa += HD[da, i] * (F0 - x[2 + i])
-        fb += HD[db, i] * (F0 - x[2 + i])
-    ma = P[M_U] if da == 0 else P[M_W]
-    mb = P[M_R] if db == 4 else P[M_Q]
-    dx[0] = f[da] + fa / ma
-    dx[1] = f[db] + fb / mb
+        fa += hda[i] * (F0[i] - x[2 + i])
+        fb += hdb[i] * (F0[i] - x[2 + i])
+    # eq. (39): tau dDelta/dt = lam(u) C_n n|n| - Delta
+    return (fa0 + fa / ma, fb0 + fb / mb, (lam * F0[0] - x[2]) / tau[0],
+            (lam * F0[1] - x[3]) / tau[1], (lam * F0[2] - x[4]) / tau[2],
+            (lam * F0[3] - x[5]) / tau[3])
 
 
-@njit(cache=True)
-def _decay(x, k, da, db, exo, P, out):
+@njit(cache=True, inline="always")
+def _axpy(x, a, d):
+    """x + a d for 6-tuples."""
+    return (x[0] + a * d[0], x[1] + a * d[1], x[2] + a * d[2], x[3] + a * d[3],
+            x[4] + a * d[4], x[5] + a * d[5])
+
+
+@njit(cache=True, inline="always")
+def _decay(horiz, x, exo, k, P):
     """d(nu_dot_j)/d(nu_j) [1/s] of eq. (4) for the group's two velocities at sample k."""
-    u = x[0] if da == 0 else exo[k, 0]
-    w = x[0] if da == 2 else exo[k, 2]
-    q = x[1] if db == 3 else exo[k, 3]
-    for jj in range(2):
-        d = da if jj == 0 else db
-        if d == 0:
-            out[jj] = 2.0 * P[X_UU] * abs(u) / P[M_U]
-        elif d == 4:
-            out[jj] = P[N_UR] * u / P[M_R]
-        elif d == 2:
-            out[jj] = (P[Z_UW] * u + 2.0 * P[Z_WW] * abs(w)) / P[M_W]
-        else:
-            out[jj] = (2.0 * P[M_QQ] * abs(q) - P[M_UQ] * u - P[MASS] * P[Z_G] * w) / P[M_Q]
+    if horiz:
+        u = x[0]
+        return 2.0 * P[X_UU] * abs(u) / P[M_U], P[N_UR] * u / P[M_R]
+    u, w, q = exo[k, 0], x[0], x[1]
+    return ((P[Z_UW] * u + 2.0 * P[Z_WW] * abs(w)) / P[M_W],
+            (2.0 * P[M_QQ] * abs(q) - P[M_UQ] * u - P[MASS] * P[Z_G] * w) / P[M_Q])
 
 
 @njit(cache=True)
@@ -106,25 +152,20 @@ def group_filter(da, db, t, exo, n_in, C, tau, lam0, lam1, HD, P, kf, h_max, out
     ``kf`` (2, 2) [q, R] per output [(m/s)^2/s or (rad/s)^2/s, (m/s)^2 or (rad/s)^2].
     Writes innovations ``out_e`` (N, 2), their sd ``out_s`` (N, 2; NaN where the log has no
     value) and the loss ``out_loss`` (N, 4) [N]. Returns False if the state blows up.
+    The state is integrated by RK4 sub-steps of at most ``h_max`` [s]; the inputs at a
+    sub-step's middle (stages 2 and 3) are interpolated once.
     """
     N = t.shape[0]
-    x = np.empty(6)
-    x[0] = exo[0, da]
-    x[1] = exo[0, db]
+    horiz = da == 0
+    hda = (HD[da, 0], HD[da, 1], HD[da, 2], HD[da, 3])
+    hdb = (HD[db, 0], HD[db, 1], HD[db, 2], HD[db, 3])
+    tau4 = (tau[0], tau[1], tau[2], tau[3])
     lam = lam0 + lam1 * abs(exo[0, 0])
-    for i in range(4):
-        x[2 + i] = lam * C[i] * n_in[0, i] * abs(n_in[0, i])
-    Pk = np.zeros(2)
-    Pk[0] = kf[0, 1]
-    Pk[1] = kf[1, 1]
-    r1 = np.empty(6)
-    r2 = np.empty(6)
-    r3 = np.empty(6)
-    r4 = np.empty(6)
-    tmp = np.empty(6)
-    nu = np.empty(6)
-    a_rate = np.zeros(2)
-    f = np.empty(5)
+    x = (exo[0, da], exo[0, db], lam * C[0] * n_in[0, 0] * abs(n_in[0, 0]),
+         lam * C[1] * n_in[0, 1] * abs(n_in[0, 1]), lam * C[2] * n_in[0, 2] * abs(n_in[0, 2]),
+         lam * C[3] * n_in[0, 3] * abs(n_in[0, 3]))
+    Pa, Pb = kf[0, 1], kf[1, 1]
+    qa, qb, Ra, Rb = kf[0, 0], kf[1, 0], kf[0, 1], kf[1, 1]
     for k in range(N):
         if k > 0:
             dt = t[k] - t[k - 1]
@@ -132,53 +173,72 @@ def group_filter(da, db, t, exo, n_in, C, tau, lam0, lam1, HD, P, kf, h_max, out
             h = dt / sub
             kk = k - 1
             # linearised decay of each output over the interval (for its variance)
-            _decay(x, kk, da, db, exo, P, a_rate)
+            aa, ab = _decay(horiz, x, exo, kk, P)
+            ex1 = _exo_at(exo, kk, k, 0.0, horiz)
+            F1 = _thrust_at(n_in, kk, k, 0.0, C)
             for s in range(sub):
-                b0 = s / sub
                 bh = (s + 0.5) / sub
                 b1 = (s + 1.0) / sub
-                _rhs(x, kk, b0, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, r1)
-                for j in range(6):
-                    tmp[j] = x[j] + 0.5 * h * r1[j]
-                _rhs(tmp, kk, bh, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, r2)
-                for j in range(6):
-                    tmp[j] = x[j] + 0.5 * h * r2[j]
-                _rhs(tmp, kk, bh, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, r3)
-                for j in range(6):
-                    tmp[j] = x[j] + h * r3[j]
-                _rhs(tmp, kk, b1, da, db, exo, n_in, C, tau, lam0, lam1, HD, P, f, nu, r4)
-                for j in range(6):
-                    x[j] += h / 6.0 * (r1[j] + 2.0 * r2[j] + 2.0 * r3[j] + r4[j])
-            for jj in range(2):
-                phi = math.exp(min(max(a_rate[jj] * dt, -50.0), 5.0))
-                Pk[jj] = phi * phi * Pk[jj] + kf[jj, 0] * dt
+                ex0, F0 = ex1, F1  # at b0 = s / sub: the last sub-step's end
+                exh = _exo_at(exo, kk, k, bh, horiz)
+                Fh = _thrust_at(n_in, kk, k, bh, C)
+                ex1 = _exo_at(exo, kk, k, b1, horiz)
+                F1 = _thrust_at(n_in, kk, k, b1, C)
+                r1 = _rhs(horiz, x, ex0, F0, lam0, lam1, tau4, hda, hdb, P)
+                r2 = _rhs(horiz, _axpy(x, 0.5 * h, r1), exh, Fh, lam0, lam1, tau4, hda, hdb, P)
+                r3 = _rhs(horiz, _axpy(x, 0.5 * h, r2), exh, Fh, lam0, lam1, tau4, hda, hdb, P)
+                r4 = _rhs(horiz, _axpy(x, h, r3), ex1, F1, lam0, lam1, tau4, hda, hdb, P)
+                c = h / 6.0
+                x = (x[0] + c * (r1[0] + 2.0 * r2[0] + 2.0 * r3[0] + r4[0]),
+                     x[1] + c * (r1[1] + 2.0 * r2[1] + 2.0 * r3[1] + r4[1]),
+                     x[2] + c * (r1[2] + 2.0 * r2[2] + 2.0 * r3[2] + r4[2]),
+                     x[3] + c * (r1[3] + 2.0 * r2[3] + 2.0 * r3[3] + r4[3]),
+                     x[4] + c * (r1[4] + 2.0 * r2[4] + 2.0 * r3[4] + r4[4]),
+                     x[5] + c * (r1[5] + 2.0 * r2[5] + 2.0 * r3[5] + r4[5]))
+            phi = math.exp(min(max(aa * dt, -50.0), 5.0))
+            Pa = phi * phi * Pa + qa * dt
+            phi = math.exp(min(max(ab * dt, -50.0), 5.0))
+            Pb = phi * phi * Pb + qb * dt
             bad = False
             for j in range(6):
                 if not math.isfinite(x[j]) or abs(x[j]) > 1e4:
                     bad = True
             if bad:
-                for k2 in range(k, N):
-                    for jj in range(2):
-                        out_e[k2, jj] = math.nan
-                        out_s[k2, jj] = math.nan
-                    for i in range(4):
-                        out_loss[k2, i] = math.nan
+                out_e[k:] = math.nan
+                out_s[k:] = math.nan
+                out_loss[k:] = math.nan
                 return False
-        for jj in range(2):
-            y = exo[k, da if jj == 0 else db]
-            S = max(Pk[jj] + kf[jj, 1], 1e-30)
-            if not math.isfinite(y):
-                out_e[k, jj] = math.nan
-                out_s[k, jj] = math.nan
-                continue
-            e = y - x[jj]
-            out_e[k, jj] = e
-            out_s[k, jj] = math.sqrt(S)
-            g = Pk[jj] / S
-            x[jj] += g * e
-            Pk[jj] *= 1.0 - g
-        for i in range(4):
-            out_loss[k, i] = x[2 + i]
+        # measurement update of each output (scalar Kalman filter)
+        xa, xb = x[0], x[1]
+        y = exo[k, da]
+        S = max(Pa + Ra, 1e-30)
+        if math.isfinite(y):
+            e = y - xa
+            out_e[k, 0] = e
+            out_s[k, 0] = math.sqrt(S)
+            g = Pa / S
+            xa += g * e
+            Pa *= 1.0 - g
+        else:
+            out_e[k, 0] = math.nan
+            out_s[k, 0] = math.nan
+        y = exo[k, db]
+        S = max(Pb + Rb, 1e-30)
+        if math.isfinite(y):
+            e = y - xb
+            out_e[k, 1] = e
+            out_s[k, 1] = math.sqrt(S)
+            g = Pb / S
+            xb += g * e
+            Pb *= 1.0 - g
+        else:
+            out_e[k, 1] = math.nan
+            out_s[k, 1] = math.nan
+        x = (xa, xb, x[2], x[3], x[4], x[5])
+        out_loss[k, 0] = x[2]
+        out_loss[k, 1] = x[3]
+        out_loss[k, 2] = x[4]
+        out_loss[k, 3] = x[5]
     return True
 
 
