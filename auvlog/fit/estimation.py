@@ -131,28 +131,32 @@ def _corr(cov: np.ndarray) -> np.ndarray:
     return cov / np.outer(d, d)
 
 
-def solve(
-    data: Callable[[np.ndarray], np.ndarray],
-    params: list[Param],
-    start: np.ndarray | None = None,
-    *,
-    prior_cov: np.ndarray | None = None,
-    held: list[Param] | None = None,
-    data_held: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-    held_cov: np.ndarray | None = None,
-    max_nfev: int = 60,
-    blocks: list[np.ndarray] | None = None,
-) -> Estimate:
-    """MAP fit of ``params`` (see the module docstring).
+CACHE = 24
+"""Residual vectors :func:`solve` keeps (most recent first out): a point scipy evaluates again
+(the start, the solution, a Jacobian's base and steps at a reweighting round's start) is
+not recomputed."""
 
-    ``data(theta)`` returns the normalised data residuals for physical values ``theta``
-    (non-finite entries are treated as large residuals). ``prior_cov`` (p, p) overrides the
-    diagonal prior (sd^2) in z. ``held``, ``data_held(theta, h)`` and ``held_cov`` (in the
-    held constants' z) describe constants held at their prior whose uncertainty is
-    propagated. ``blocks`` (index arrays into the data residual): each block's own
-    autocorrelation time and scale (channels of different kinds); default one block.
-    Never raises on a failed optimisation: the best point found is returned.
-    """
+
+@dataclass
+class _Map:
+    """The MAP point of :func:`solve` and what its covariance needs."""
+
+    z: np.ndarray
+    w: np.ndarray
+    r: np.ndarray
+    scale2: float
+    tau_int: float
+    nfev: int
+    P0: np.ndarray
+    phys: Callable[[np.ndarray], np.ndarray]
+    r_data: Callable[[np.ndarray], np.ndarray]
+
+
+def _map(data: Callable[[np.ndarray], np.ndarray], params: list[Param],
+         start: np.ndarray | None, prior_cov: np.ndarray | None, max_nfev: int,
+         blocks: list[np.ndarray] | None) -> _Map:
+    """Minimise the objective of the module docstring (trf, 2-point Jacobian), the data
+    weights w re-estimated from the residuals of the first solution."""
     p = len(params)
     z0 = np.array([q.to_z(q.prior) for q in params])
     zs = z0.copy() if start is None else np.array([q.to_z(v) for q, v in zip(params, start,
@@ -163,18 +167,23 @@ def solve(
                                                                           hi))
     P0 = prior_cov if prior_cov is not None else np.diag([q.sd ** 2 for q in params])
     L0 = np.linalg.cholesky(np.linalg.inv(P0) + 1e-12 * np.eye(p)) if p else np.zeros((0, 0))
+    seen: dict[bytes, np.ndarray] = {}
 
     def phys(z: np.ndarray) -> np.ndarray:
         return np.array([q.from_z(float(v)) for q, v in zip(params, z, strict=True)])
 
     def r_data(z: np.ndarray) -> np.ndarray:
-        r = np.asarray(data(phys(z)), dtype=float)
-        return np.nan_to_num(r, nan=30.0, posinf=30.0, neginf=-30.0)
+        key = np.asarray(z, dtype=float).tobytes()
+        if key not in seen:
+            r = np.asarray(data(phys(z)), dtype=float)
+            seen[key] = np.nan_to_num(r, nan=30.0, posinf=30.0, neginf=-30.0)
+            if len(seen) > CACHE:
+                del seen[next(iter(seen))]
+        return seen[key]
 
     def r_all(z: np.ndarray, w: np.ndarray) -> np.ndarray:
         return np.concatenate([r_data(z) / np.sqrt(w), L0.T @ (z - z0)])
 
-    # the per-block data weights w are re-estimated from the residuals of the first solution
     r = r_data(zs)
     w = np.ones(r.size)
     z = zs
@@ -193,6 +202,44 @@ def solve(
         w = w_new
         if converged:
             break
+    return _Map(z, w, r, scale2, ti, nfev, P0, phys, r_data)
+
+
+def map_point(data: Callable[[np.ndarray], np.ndarray], params: list[Param],
+              start: np.ndarray | None = None, *, prior_cov: np.ndarray | None = None,
+              max_nfev: int = 60, blocks: list[np.ndarray] | None = None) -> np.ndarray:
+    """The values (physical) of :func:`solve`'s estimate without its covariance (which costs
+    2 p more evaluations of ``data``): a start point for a later :func:`solve`."""
+    m = _map(data, params, start, prior_cov, max_nfev, blocks)
+    return m.phys(m.z)
+
+
+def solve(
+    data: Callable[[np.ndarray], np.ndarray],
+    params: list[Param],
+    start: np.ndarray | None = None,
+    *,
+    prior_cov: np.ndarray | None = None,
+    held: list[Param] | None = None,
+    data_held: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    held_cov: np.ndarray | None = None,
+    max_nfev: int = 60,
+    blocks: list[np.ndarray] | None = None,
+) -> Estimate:
+    """MAP fit of ``params`` (see the module docstring).
+
+    ``data(theta)`` returns the normalised data residuals for physical values ``theta``
+    (non-finite entries are treated as large residuals; a pure function of ``theta``: a
+    point evaluated again is taken from a cache of :data:`CACHE`). ``prior_cov`` (p, p)
+    overrides the diagonal prior (sd^2) in z. ``held``, ``data_held(theta, h)`` and
+    ``held_cov`` (in the held constants' z) describe constants held at their prior whose
+    uncertainty is propagated. ``blocks`` (index arrays into the data residual): each
+    block's own autocorrelation time and scale (channels of different kinds); default one
+    block. Never raises on a failed optimisation: the best point found is returned.
+    """
+    p = len(params)
+    m = _map(data, params, start, prior_cov, max_nfev, blocks)
+    z, w, r, P0, phys, r_data = m.z, m.w, m.r, m.P0, m.phys, m.r_data
     J = _jacobian(r_data, z) / np.sqrt(w)[:, None]
     Lam0 = np.linalg.inv(P0)
     info = J.T @ J + Lam0
@@ -226,7 +273,8 @@ def solve(
     cond = float(sv[0] / sv[-1]) if sv.size and sv[-1] > 0 else math.inf
     return Estimate(params=params, values=values, z=z, cov_z=cov, cov_z_data=cov_data,
                     identified=ident, info_ratio=ratio, correlation=_corr(cov), condition=cond,
-                    tau_int=ti, scale2=scale2, nfev=nfev, cost=float(r @ r), held_share=share)
+                    tau_int=m.tau_int, scale2=m.scale2, nfev=m.nfev, cost=float(r @ r),
+                    held_share=share)
 
 
 def _weights(r: np.ndarray, blocks: list[np.ndarray] | None, p: int

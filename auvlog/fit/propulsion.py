@@ -28,7 +28,7 @@ from numba import njit
 from scipy import optimize
 
 from auvlog.errors import FitError, MissingChannelError
-from auvlog.fit.estimation import Estimate, Param, solve
+from auvlog.fit.estimation import Estimate, Param, map_point, solve
 from auvlog.fit.priors import Priors, wrench_prior
 from auvlog.model.params import (
     BUOYANCY,
@@ -368,7 +368,7 @@ class GroupModel:
         z0 = np.log(np.maximum(np.concatenate([self.kf[:, 0], self.kf[:, 1]]), 1e-300))
         sol = optimize.minimize(nll, z0, method="Nelder-Mead",
                                 options={"xatol": 0.1, "fatol": 1.0, "maxfev": 50})
-        zz = sol.x if sol.fun <= nll(z0) else z0
+        zz = sol.x  # Nelder-Mead never loses its best vertex: nll(zz) <= nll(z0)
         # a measurement variance below 1 % of the robust noise estimate is a degenerate
         # optimum (the process noise takes everything): keep R at that floor
         floor = 0.01 * np.exp(z0[2:])
@@ -496,9 +496,8 @@ def fit_group(spec: GroupSpec, segs: list[Segment], P: np.ndarray, prior: Propul
 
     if tune:
         model.tune(*arrays(start))
-        est = solve(data, params, start, prior_cov=pcov, max_nfev=40, blocks=blocks)
-        model.tune(*arrays(est.values))
-        start = est.values
+        start = map_point(data, params, start, prior_cov=pcov, max_nfev=40, blocks=blocks)
+        model.tune(*arrays(start))
     est = solve(data, params, start, prior_cov=pcov, held=held, data_held=data_held,
                 held_cov=hcov, max_nfev=40, blocks=blocks)
     es, _, loss = model.inputs(*arrays(est.values))
