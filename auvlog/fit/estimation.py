@@ -174,12 +174,14 @@ def _map(data: Callable[[np.ndarray], np.ndarray], params: list[Param],
 
     def r_data(z: np.ndarray) -> np.ndarray:
         key = np.asarray(z, dtype=float).tobytes()
-        if key not in seen:
-            r = np.asarray(data(phys(z)), dtype=float)
-            seen[key] = np.nan_to_num(r, nan=30.0, posinf=30.0, neginf=-30.0)
+        r = seen.get(key)
+        if r is None:
+            r = np.nan_to_num(np.asarray(data(phys(z)), dtype=float), nan=30.0, posinf=30.0,
+                              neginf=-30.0)
+            seen[key] = r
             if len(seen) > CACHE:
                 del seen[next(iter(seen))]
-        return seen[key]
+        return r
 
     def r_all(z: np.ndarray, w: np.ndarray) -> np.ndarray:
         return np.concatenate([r_data(z) / np.sqrt(w), L0.T @ (z - z0)])
