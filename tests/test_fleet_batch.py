@@ -24,9 +24,21 @@ SAMPLES = REPO / "sample_logs"
 
 
 @pytest.fixture(scope="module")
-def cluster():
+def cluster(tmp_path_factory: pytest.TempPathFactory):
+    """Two worker processes. The kernels their tasks run are compiled here first (a short
+    log ingested and replayed with the smoother, as `auvlog.fleet.tasks` does), so that each
+    worker, and the one restarted after a kill, loads them from numba's cache instead of
+    compiling them again (on a cold machine, minutes of the suite)."""
     from distributed import LocalCluster
 
+    from auvlog.ingest import ingest_to_parquet
+    from auvlog.replay import replay
+    from auvlog.vehicle import load_vehicle
+
+    folder = tmp_path_factory.mktemp("warm")
+    ingest_to_parquet(_short_log(folder, "warm", 300), folder / "warm.parquet",
+                      mapping=folder / "warm.map.toml")
+    replay(read_table(folder / "warm.parquet")[0], load_vehicle(), smoother=True)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=":0") as c:
         yield c
