@@ -140,6 +140,18 @@ def _decay(horiz, x, exo, k, P):
             (2.0 * P[M_QQ] * abs(q) - P[M_UQ] * u - P[MASS] * P[Z_G] * w) / P[M_Q])
 
 
+@njit(cache=True, inline="always")
+def _measure(x, P, R, y):
+    """Scalar Kalman update of state ``x`` (variance ``P``) by measurement ``y`` (variance
+    ``R``): (x, P, innovation, its sd); a missing ``y`` leaves x, P and gives NaN, NaN."""
+    if not math.isfinite(y):
+        return x, P, math.nan, math.nan
+    S = max(P + R, 1e-30)
+    e = y - x
+    g = P / S
+    return x + g * e, P * (1.0 - g), e, math.sqrt(S)
+
+
 @njit(cache=True)
 def group_filter(da, db, t, exo, n_in, C, tau, lam0, lam1, HD, P, kf, h_max, out_e, out_s,
                  out_loss):
@@ -209,31 +221,8 @@ def group_filter(da, db, t, exo, n_in, C, tau, lam0, lam1, HD, P, kf, h_max, out
                 out_loss[k:] = math.nan
                 return False
         # measurement update of each output (scalar Kalman filter)
-        xa, xb = x[0], x[1]
-        y = exo[k, da]
-        S = max(Pa + Ra, 1e-30)
-        if math.isfinite(y):
-            e = y - xa
-            out_e[k, 0] = e
-            out_s[k, 0] = math.sqrt(S)
-            g = Pa / S
-            xa += g * e
-            Pa *= 1.0 - g
-        else:
-            out_e[k, 0] = math.nan
-            out_s[k, 0] = math.nan
-        y = exo[k, db]
-        S = max(Pb + Rb, 1e-30)
-        if math.isfinite(y):
-            e = y - xb
-            out_e[k, 1] = e
-            out_s[k, 1] = math.sqrt(S)
-            g = Pb / S
-            xb += g * e
-            Pb *= 1.0 - g
-        else:
-            out_e[k, 1] = math.nan
-            out_s[k, 1] = math.nan
+        xa, Pa, out_e[k, 0], out_s[k, 0] = _measure(x[0], Pa, Ra, exo[k, da])
+        xb, Pb, out_e[k, 1], out_s[k, 1] = _measure(x[1], Pb, Rb, exo[k, db])
         x = (xa, xb, x[2], x[3], x[4], x[5])
         out_loss[k, 0] = x[2]
         out_loss[k, 1] = x[3]
