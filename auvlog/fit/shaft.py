@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 from scipy import optimize
 
-from auvlog.fit.estimation import Estimate, Param, solve
+from auvlog.fit.estimation import Estimate, Param, map_point, solve
 from auvlog.fit.priors import Priors
 
 TWO_PI = 2.0 * math.pi
@@ -239,12 +239,12 @@ def fit_shaft(segs: list[ShaftSegment], lim: float, prior: dict[str, float], pri
 
     x0 = np.array([(start or prior).get(p, prior[p]) for p in names])
     model.tune(theta_of(x0)[0])
-    est = solve(data, params, x0, max_nfev=30)
-    model.tune(theta_of(est.values)[0])
+    x1 = map_point(data, params, x0, max_nfev=30)  # a start: its covariance is not needed
+    model.tune(theta_of(x1)[0])
     hcov = np.diag([q.sd ** 2 for q in held]) if held else None
     if hcov is not None and cal:
         hcov[n_shaft:, n_shaft:] = cal_cov[np.ix_(cal, cal)]
-    est = solve(data, params, est.values, held=held, data_held=data_held, held_cov=hcov,
+    est = solve(data, params, x1, held=held, data_held=data_held, held_cov=hcov,
                 max_nfev=30)
     e, _ = model.run(theta_of(est.values)[0])
     y = np.concatenate([s.y for s in segs])
