@@ -17,6 +17,7 @@ from numba import njit
 from auvlog.model.params import J_M, TAU
 from auvlog.model.thruster import TWO_PI, motor_torque, shaft_accel
 from auvlog.observers.td import substeps
+from auvlog.rk4 import combine, stage_point, stage_slope
 from auvlog.vehicle import GainObserverGains
 
 
@@ -57,16 +58,12 @@ def gain_observer_advance(xg, Q, T_pd, n0, n1, n_sub, h, P, TH, K, k1, k2, k3, k
         for j in range(8):
             tmp[j] = xg[j]
         for stage in range(4):  # one copy of the right-hand side for the four RK4 stages
-            k = k1 if stage == 0 else k2 if stage == 1 else k3 if stage == 2 else k4
+            k = stage_slope(stage, k1, k2, k3, k4)
             # the measured speed at the stage's time: fraction s, s + 1/2, s + 1/2, s + 1
             frac = (s + (0.0 if stage == 0 else 1.0 if stage == 3 else 0.5)) / n_sub
             gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, frac, P, TH, K, k)
-            if stage < 3:
-                c = 0.5 * h if stage < 2 else h
-                for j in range(8):
-                    tmp[j] = xg[j] + c * k[j]
-        for j in range(8):
-            xg[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            stage_point(stage, xg, k, h, tmp, 8)
+        combine(xg, h, k1, k2, k3, k4, 8)
 
 
 @njit(cache=True, error_model="numpy")

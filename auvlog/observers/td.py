@@ -20,6 +20,7 @@ from numba import njit
 from auvlog.angles import wrap_angle
 from auvlog.model.dynamics import free_accel
 from auvlog.model.params import M_Q, M_R, M_U, M_W
+from auvlog.rk4 import combine, stage_point, stage_slope
 from auvlog.vehicle import TdGains
 
 TD_STATE = ("u_hat", "d_hat_1", "w_hat", "d_hat_3", "theta_hat", "q_hat", "d_hat_4",
@@ -90,14 +91,10 @@ def td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp):
         for j in range(_N):
             tmp[j] = xo[j]
         for stage in range(4):  # one copy of the right-hand side for the four RK4 stages
-            k = k1 if stage == 0 else k2 if stage == 1 else k3 if stage == 2 else k4
+            k = stage_slope(stage, k1, k2, k3, k4)
             _td_rhs(tmp, y, ct, T, P, G, f, k)
-            if stage < 3:
-                c = 0.5 * h if stage < 2 else h
-                for j in range(_N):
-                    tmp[j] = xo[j] + c * k[j]
-        for j in range(_N):
-            xo[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            stage_point(stage, xo, k, h, tmp, _N)
+        combine(xo, h, k1, k2, k3, k4, _N)
 
 
 @njit(cache=True, error_model="numpy")

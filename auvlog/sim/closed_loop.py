@@ -29,6 +29,7 @@ from auvlog.model.thruster import (
 )
 from auvlog.observers.gain import gain_observer_advance
 from auvlog.observers.td import substeps, td_observer_advance
+from auvlog.rk4 import combine, stage_point, stage_slope
 
 N_STATE = 18
 MEASURED = ("u", "v", "w", "q", "r", "x", "y", "z", "theta", "psi")
@@ -102,14 +103,10 @@ def rk4_advance(s, Q_m, dt, P, TH, HD, f, k1, k2, k3, k4, tmp):
     for j in range(N_STATE):
         tmp[j] = s[j]
     for stage in range(4):
-        k = k1 if stage == 0 else k2 if stage == 1 else k3 if stage == 2 else k4
+        k = stage_slope(stage, k1, k2, k3, k4)
         plant_rhs(tmp, Q_m, P, TH, HD, f, k)
-        if stage < 3:
-            c = 0.5 * dt if stage < 2 else dt
-            for j in range(N_STATE):
-                tmp[j] = s[j] + c * k[j]
-    for j in range(N_STATE):
-        s[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        stage_point(stage, s, k, dt, tmp, N_STATE)
+    combine(s, dt, k1, k2, k3, k4, N_STATE)
 
 
 @njit(cache=True, error_model="numpy")
