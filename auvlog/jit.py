@@ -7,8 +7,9 @@ imported. :func:`configure_cache`, run when ``auvlog`` is imported, then points
 ``NUMBA_CACHE_DIR`` at ``$XDG_CACHE_HOME/auvlog/numba`` (``~/.cache/auvlog/numba``) or, if
 that cannot be written either, at a folder in the temporary directory.
 
-The first run compiles the kernels (seconds, silently); :func:`on_first_compile` lets the
-CLI say so. Library code never prints.
+The first run compiles the kernels (about a minute of CPU, once); :func:`on_first_compile`
+lets the CLI say so, :func:`compile_kernels` does it ahead of time (``make install``). Library
+code never prints.
 """
 
 from __future__ import annotations
@@ -39,15 +40,30 @@ def _usable(folder: Path) -> bool:
         return False
 
 
-def cache_candidates() -> list[Path]:
-    """Folders tried, in order, when the sources' ``__pycache__`` cannot be written."""
+def cache_roots() -> list[Path]:
+    """auvlog's cache folders, in order of preference: ``$XDG_CACHE_HOME/auvlog``
+    (``~/.cache/auvlog``), then ``$TMPDIR/auvlog-<uid>``."""
     out = []
     base = os.environ.get("XDG_CACHE_HOME")
     with contextlib.suppress(RuntimeError):  # no HOME and no passwd entry
-        out.append(Path(base or Path.home() / ".cache") / "auvlog" / "numba")
+        out.append(Path(base or Path.home() / ".cache") / "auvlog")
     uid = os.getuid() if hasattr(os, "getuid") else "user"
-    out.append(Path(tempfile.gettempdir()) / f"auvlog-numba-{uid}")
+    out.append(Path(tempfile.gettempdir()) / f"auvlog-{uid}")
     return out
+
+
+def cache_candidates() -> list[Path]:
+    """Folders tried, in order, when the sources' ``__pycache__`` cannot be written."""
+    return [root / "numba" for root in cache_roots()]
+
+
+def cache_folder(name: str) -> Path | None:
+    """A writable folder ``name`` under the first usable of :func:`cache_roots`, for caches
+    other than numba's (pint's parsed unit definitions); None if none is usable."""
+    for root in cache_roots():
+        if _usable(root / name):
+            return root / name
+    return None
 
 
 def configure_cache(package: Path = PACKAGE) -> Path | None:
@@ -86,3 +102,44 @@ def on_first_compile(notify: Callable[[], None]) -> Iterator[None]:
 
     with event.install_listener("numba:compile", FirstCompile()):
         yield
+
+
+def compile_kernels(progress: Callable[[str], None] | None = None) -> None:
+    """Compile every kernel the commands use into the cache (or load it from there), by
+    running each step on a few seconds of simulated data: ~1 min of CPU once, after which
+    the first ``simulate``, ``replay`` or ``fit`` of a new install starts in seconds.
+    ``make install`` runs it; ``progress`` gets a line per step."""
+    import tempfile
+
+    from auvlog.fit.thruster import fit_thruster
+    from auvlog.harness import draw, tank_series
+    from auvlog.ingest import ingest
+    from auvlog.replay import replay
+    from auvlog.sim import simulate
+    from auvlog.sim.runner import simulate_itae
+    from auvlog.synth_writers import write_multirate_mcap, write_vehicle_logger_csv
+    from auvlog.vehicle import REPO_ROOT, load_vehicle
+
+    say = progress or (lambda _msg: None)
+    START = "2026-01-01T00:00:00Z"
+    scenario = REPO_ROOT / "scenarios" / "field-test-1.toml"
+    vehicle = load_vehicle(None)
+    say("closed loop (simulate, compare, campaign)")
+    for controller in ("smc", "ssc"):
+        simulate(scenario, controller, duration_s=1.0)
+    simulate_itae(scenario, "smc-dob", [vehicle, vehicle], duration_s=1.0)
+    run = simulate(scenario, "smc-dob", duration_s=30.0, noise=True, log_rate_hz=10.0)
+    with tempfile.TemporaryDirectory() as d:
+        say("ingest (CSV, MCAP)")
+        csv, csv_map = write_vehicle_logger_csv(run.frame, Path(d) / "log.csv",
+                                                Path(d) / "log.map.toml", START)
+        mcap, mcap_map = write_multirate_mcap(run.frame, Path(d) / "log.mcap", START,
+                                              Path(d) / "mcap.map.toml")
+        log = ingest(csv, mapping=csv_map).frame
+        ingest(mcap, mapping=mcap_map)
+    say("replay (observers, smoother, misalignment map)")
+    replay(log, vehicle, smoother=True)
+    say("fit (thruster, tank)")
+    fit_thruster(log, vehicle)
+    tank_series(draw(0), hold_s=2.0)
+

@@ -13,8 +13,20 @@ from auvlog.errors import MappingError
 
 @lru_cache(maxsize=1)
 def registry() -> pint.UnitRegistry:
-    """The one pint registry auvlog uses (with ``rev`` for revolution, as in rev/s)."""
-    ureg = pint.UnitRegistry()
+    """The one pint registry auvlog uses (with ``rev`` for revolution, as in rev/s).
+
+    Parsing pint's definitions takes ~1 s of every command's start; pint keeps the parsed
+    result in :func:`auvlog.jit.cache_folder` ``/ "pint"`` (0.1 s). pint writes that cache
+    non-atomically, so a file another process is writing can fail to load: then the
+    definitions are parsed as without a cache.
+    """
+    from auvlog.jit import cache_folder
+
+    folder = cache_folder("pint")
+    try:
+        ureg = pint.UnitRegistry(cache_folder=folder) if folder else pint.UnitRegistry()
+    except Exception:  # a half-written cache file (EOFError, UnpicklingError, ...)
+        ureg = pint.UnitRegistry()
     ureg.define("rev = revolution")
     return ureg
 

@@ -3,12 +3,14 @@
     python benchmarks/bench_startup.py [--repeat 7]
 
 help: ``auvlog --help``; every ``auvlog CMD --help`` (the moment a command's own work
-would start: its arguments are parsed, its module imported). first simulate: ``auvlog
+would start: its arguments are parsed, its module imported). cold simulate: ``auvlog
 simulate`` of 20 s of scenarios/paper-eq53.toml with an empty ``NUMBA_CACHE_DIR`` (every
-kernel compiled), the time until the CLI's "compiling" line appears, then the same run with
-the cache warm. Each process is started as the console script does (``python -m
-auvlog_cli.app``) from an empty folder; times are medians of wall clock and of CPU
-(user + sys: what an idle machine would take).
+kernel it needs compiled), the time until the CLI's "compiling" line appears, then the same
+run with the cache warm. first simulate: the same run in another empty cache after the
+install step ``auvlog.jit.compile_kernels`` (what ``make install`` runs; its time is
+``install_compile_s``), i.e. the first simulate of a new install. Each process is started
+as the console script does (``python -m auvlog_cli.app``) from an empty folder; times are
+medians of wall clock and of CPU (user + sys: what an idle machine would take).
 
 Ends with ``RESULT help_s= first_simulate_s=`` and the other figures.
 """
@@ -81,11 +83,18 @@ def main() -> None:
         env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp / "numba-cache")}
         notice, cold, line = first_line_s(sim, tmp, env)
         _, warm, _ = first_line_s(sim, tmp, env)
-        print(f"first simulate (cold cache) {cold:6.2f} s; first stderr line after "
+        print(f"cold simulate (empty cache) {cold:6.2f} s; first stderr line after "
               f"{notice:.2f} s: {line!r}")
         print(f"second simulate (warm)      {warm:6.2f} s")
+        env["NUMBA_CACHE_DIR"] = str(tmp / "install-cache")
+        install, _ = run([sys.executable, "-c", "import auvlog.jit as j; j.compile_kernels()"],
+                         tmp, env)
+        _, first, line = first_line_s(sim, tmp, env)
+        print(f"install step compile_kernels {install:6.2f} s; then the first simulate "
+              f"{first:6.2f} s (stderr: {line!r})")
     print(f"load after: {os.getloadavg()[0]:.2f}")
-    print(f"RESULT help_s={help_wall:.3f} first_simulate_s={cold:.2f} help_cpu_s={help_cpu:.3f} "
+    print(f"RESULT help_s={help_wall:.3f} first_simulate_s={first:.2f} cold_simulate_s={cold:.2f} "
+          f"install_compile_s={install:.1f} help_cpu_s={help_cpu:.3f} "
           f"cmd_help_max_s={worst[0]:.3f} cmd_help_max_cpu_s={worst[1]:.3f} "
           f"compile_notice_s={notice:.2f} warm_simulate_s={warm:.2f} python_s={py_wall:.3f}")
 

@@ -108,7 +108,7 @@ def test_cache_falls_back_when_the_install_is_read_only(tmp_path, monkeypatch):
     monkeypatch.delenv("NUMBA_CACHE_DIR")
     real_usable = jit._usable
     monkeypatch.setattr(jit, "_usable", lambda f: "xdg" not in str(f) and real_usable(f))
-    assert jit.configure_cache().name.startswith("auvlog-numba-")  # HOME not writable either
+    assert jit.configure_cache().parent.name.startswith("auvlog-")  # HOME not writable either
     assert jit.configure_cache() is None  # already set: left alone
 
 
@@ -145,3 +145,18 @@ def test_read_only_install_and_home_still_run(tmp_path):
     cache, module, value = json.loads(res.stdout)
     assert module.startswith(str(src)) and cache.startswith(str(tmp_path.parent))
     assert value == pytest.approx(4.0 - 2 * 3.141592653589793)
+
+
+def test_unit_registry_survives_a_half_written_definitions_cache(tmp_path, monkeypatch):
+    """pint writes its parsed-definitions cache non-atomically; a truncated file (another
+    process mid-write) must not stop a command: the definitions are parsed again."""
+    from auvlog import units
+
+    monkeypatch.setattr(jit, "cache_folder", lambda name: tmp_path / name)
+    units.registry.__wrapped__()  # writes the cache
+    cached = list((tmp_path / "pint").rglob("*.pickle"))
+    assert cached
+    for f in cached:
+        f.write_bytes(f.read_bytes()[:10])
+    ureg = units.registry.__wrapped__()
+    assert ureg.Quantity(60.0, "rpm").to("rev/s").magnitude == pytest.approx(1.0)
