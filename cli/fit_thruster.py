@@ -13,7 +13,6 @@ from auvlog.fit.priors import DEFAULT_FIT, Priors
 from auvlog.fit.torque import SOURCES as TORQUE_SOURCES
 from auvlog.io import check_outputs
 from auvlog.provenance import provenance as make_provenance
-from auvlog.table import read_table
 from auvlog.vehicle import load_vehicle
 from auvlog_cli.common import echo, echo_json, handle_errors, naming
 from auvlog_cli.fit import JsonOption, ThrustersOption, fit_app, write_option
@@ -101,6 +100,7 @@ def thruster(
     """Fit C_n, tau, lam0, lam1 (eqs. 4, 9, 38, 39) and K_1, K_n (eq. 41) per thruster; a
     constant the logs cannot determine keeps the vehicle file's value and is not written."""
     from auvlog.fit.thruster import fit_thruster, validate
+    from auvlog.table import read_table
 
     check_outputs({"--write-vehicle": write_vehicle},
                   (vehicle, *logs, *(validate_logs or ()), *(p for p in (tank, tank_map) if p)))

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 
 import typer
 
-from auvlog.fleet.catalog import DEFAULT_CATALOG, Catalog
+from auvlog.fleet import DEFAULT_CATALOG
 from auvlog_cli.common import echo_json, handle_errors
 from auvlog_cli.helpfmt import Command, Group
 
@@ -33,6 +33,14 @@ WorkersOpt = Annotated[int | None, typer.Option(
 
 LIST_COLUMNS = ("mission_id", "name", "version", "vehicle", "start_utc", "duration_s",
                 "distance_m", "quality_problems", "ingest", "replay", "fit", "report")
+
+
+def _catalog(path: Path, create: bool = True) -> Any:
+    """The :class:`auvlog.fleet.catalog.Catalog` at ``path``, imported only when a command
+    runs (duckdb and pandas would add ~1 s to every ``--help``)."""
+    from auvlog.fleet.catalog import Catalog
+
+    return Catalog(path, create=create)
 
 
 def _cell(v: Any) -> str:
@@ -63,7 +71,7 @@ def catalog_add(
 ) -> None:
     """Add logs (any format ingest reads) to the catalogue, keyed by content hash: adding a
     log again does nothing, a changed file becomes a new version."""
-    with Catalog(catalog) as cat:
+    with _catalog(catalog) as cat:
         res = cat.add(list(paths), mapping=map_, vehicle=vehicle)
     if as_json:
         echo_json({"added": res.added, "unchanged": res.unchanged})
@@ -81,7 +89,7 @@ def catalog_list(
 ) -> None:
     """List missions: vehicle, start, duration [s], distance [m], quality problems and the
     status of each derived result."""
-    with Catalog(catalog, create=False) as cat:
+    with _catalog(catalog, create=False) as cat:
         frame = cat.missions(where)
     if as_json:
         echo_json([{k: _json_cell(v) for k, v in r.items()} for r in frame.to_dict("records")])
@@ -101,7 +109,7 @@ def catalog_show(
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Show one mission and every result recorded for it (files, errors, summaries)."""
-    with Catalog(catalog, create=False) as cat:
+    with _catalog(catalog, create=False) as cat:
         m = cat.mission(mission)
         root = cat.results_dir
     if as_json:
@@ -127,8 +135,7 @@ def _batch(kind: str):
         as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
     ) -> None:
         from auvlog.fleet.batch import run_batch
-
-        with Catalog(catalog, create=False) as cat:
+        with _catalog(catalog, create=False) as cat:
             state: dict[str, Any] = {"bar": None}
 
             def progress(done: int, total: int, name: str, status: str) -> None:
@@ -204,8 +211,7 @@ def campaign(
             state["bar"] = typer.progressbar(length=total, label="tasks", file=sys.stderr)
             state["bar"].__enter__()
         state["bar"].update(1)
-
-    with Catalog(catalog) as cat:
+    with _catalog(catalog) as cat:
         try:
             res = run_campaign(cat, scenario or DEFAULT_SCENARIO, draws=draws,
                                controllers=names, vary=ranges, seed=seed, draws_per_task=per_task,
@@ -243,8 +249,7 @@ def fleet_trend(
     """Per thruster: fitted C_n, K_1, tau and the smoothed loss per unit thrust across
     missions with 95 % intervals; flags a degrading thruster and the mission it started."""
     from auvlog.fleet.trend import thruster_trends, write_trend_page
-
-    with Catalog(catalog, create=False) as cat:
+    with _catalog(catalog, create=False) as cat:
         res = thruster_trends(cat, vehicle, alpha=alpha)
     write_trend_page(res, str(out))
     if as_json:

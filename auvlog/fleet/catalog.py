@@ -23,11 +23,11 @@ from typing import Any
 import duckdb
 import pandas as pd
 
+from auvlog.fleet import DEFAULT_CATALOG
 from auvlog.fleet.errors import CatalogError
 from auvlog.provenance import sha256
 from auvlog.vehicle import default_vehicle_path, load_vehicle
 
-DEFAULT_CATALOG = Path("auvlog-catalog.duckdb")
 LOG_SUFFIXES = {".csv": "csv", ".mcap": "mcap", ".bin": "dataflash", ".tlog": "tlog"}
 """File suffix -> log format, for files found in folders and globs."""
 KINDS = ("ingest", "replay", "fit", "report")
