@@ -161,14 +161,6 @@ ABSURD_FACTOR = 3.0
 """A thruster channel beyond this multiple of what the vehicle file allows is absurd."""
 
 
-def _commanded(frame: pd.DataFrame, i: int) -> np.ndarray:
-    """Rows where thruster ``i`` is commanded at least 0.5 N (none without T_pd_i)."""
-    col = f"T_pd_{i}"
-    if col not in frame.columns:
-        return np.zeros(len(frame), dtype=bool)
-    return np.abs(frame[col].to_numpy(dtype=float)) >= 0.5
-
-
 def input_columns(columns: list[str]) -> list[str]:
     """The columns among ``columns`` that :func:`check_inputs` reads, in their order."""
     return [c for c in columns if c in NAV_LIMITS or _thruster_of(c)]
@@ -177,6 +169,29 @@ def input_columns(columns: list[str]) -> list[str]:
 def _thruster_of(c: str) -> int:
     """1..4 for the thruster channels n_i, T_pd_i, V_i, I_i, else 0."""
     return int(c[-1]) if c[-1:] in "1234" and c[:-1] in ("n_", "T_pd_", "V_", "I_") else 0
+
+
+@njit(cache=True)
+def _scan(x):
+    """(finite values, infinite values, max |x| over the finite ones or 0) of ``x``, one pass."""
+    fin = inf = 0
+    top = 0.0
+    for v in x:
+        if math.isfinite(v):
+            fin += 1
+            top = max(top, abs(v))
+        elif math.isinf(v):
+            inf += 1
+    return fin, inf, top
+
+
+def _p99_above(x: np.ndarray, top: float, limit: float) -> bool:
+    """True if the 99th percentile of the finite |x| exceeds ``limit`` (never when their
+    maximum ``top`` does not: the percentile is then not computed)."""
+    if top <= limit:
+        return False
+    a = np.abs(x)
+    return float(np.percentile(a[np.isfinite(a)], 99)) > limit
 
 
 def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
@@ -200,36 +215,34 @@ def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
     th, mo = vehicle.thrusters, vehicle.motor
     esc = vehicle.esc_constants()
     out: list[InputIssue] = []
+    col: dict[str, np.ndarray] = {}
+    top: dict[str, float] = {}
     for c in input_columns(list(frame.columns)):
         i = _thruster_of(c)
-        x = frame[c].to_numpy(dtype=float)
+        x = col[c] = frame[c].to_numpy(dtype=float)
+        fin, inf, top[c] = _scan(x)
         who = (i,) if i else T4
-        if x.size and not np.isfinite(x).any():
+        if x.size and not fin:
             out.append(InputIssue(c, who, "it has no finite value"))
-        elif np.isinf(x).any():
-            out.append(InputIssue(c, who, f"{int(np.isinf(x).sum())} infinite values"))
+        elif inf:
+            out.append(InputIssue(c, who, f"{inf} infinite values"))
     for c, lim in NAV_LIMITS.items():
-        if c in frame.columns:
-            x = np.abs(frame[c].to_numpy(dtype=float))
-            x = x[np.isfinite(x)]
-            if x.size and float(np.percentile(x, 99)) > lim:
-                out.append(InputIssue(c, T4, f"|{c}| reaches {float(np.max(x)):.3g} (SI), "
-                                      f"beyond {lim:g}"))
+        if c in col and _p99_above(col[c], top[c], lim):
+            out.append(InputIssue(c, T4, f"|{c}| reaches {top[c]:.3g} (SI), beyond {lim:g}"))
     for i in T4:
         k = i - 1
         n_lim = math.sqrt(th.max_thrust_N[k] / th.C_n[k])
         n_col, v_col, i_col, t_col = f"n_{i}", f"V_{i}", f"I_{i}", f"T_pd_{i}"
-        cmd = _commanded(frame, i)
-        if n_col in frame.columns:
-            n = frame[n_col].to_numpy(dtype=float)
-            fin = np.isfinite(n)
-            if fin.any() and float(np.percentile(np.abs(n[fin]), 99)) > ABSURD_FACTOR * n_lim:
-                out.append(InputIssue(n_col, (i,), f"|n| reaches {float(np.max(np.abs(n[fin]))):.3g}"
+        cmd = np.abs(col[t_col]) >= 0.5 if t_col in col else np.zeros(len(frame), dtype=bool)
+        if n_col in col:
+            n = col[n_col]
+            if _p99_above(n, top[n_col], ABSURD_FACTOR * n_lim):
+                out.append(InputIssue(n_col, (i,), f"|n| reaches {top[n_col]:.3g}"
                                       f" rev/s, more than {ABSURD_FACTOR:g} x the "
                                       f"{n_lim:.3g} rev/s of the thrust limit (rpm read as rev/s?)"))
-            use = cmd & fin
+            use = cmd & np.isfinite(n)
             if use.sum() >= 10:
-                T = frame[t_col].to_numpy(dtype=float)[use]
+                T = col[t_col][use]
                 n_r = np.sqrt(np.abs(T) / esc.C_n[k])
                 nu = n[use]
                 if float(np.median(np.abs(nu))) < 0.1 * float(np.median(n_r)):
@@ -243,27 +256,22 @@ def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
                         if wrong > 0.5:
                             out.append(InputIssue(n_col, (i,), f"its sign is against T_pd on "
                                                   f"{100 * wrong:.0f} % of the commanded rows"))
-        if t_col in frame.columns:
-            T = np.abs(frame[t_col].to_numpy(dtype=float))
-            T = T[np.isfinite(T)]
-            if T.size and float(np.max(T)) > ABSURD_FACTOR * th.max_thrust_N[k]:
-                out.append(InputIssue(t_col, (i,), f"|T_pd| reaches {float(np.max(T)):.3g} N, "
-                                      f"more than {ABSURD_FACTOR:g} x the thrust limit "
-                                      f"{th.max_thrust_N[k]:g} N"))
-        if v_col in frame.columns and cmd.sum() >= 10:
-            V = frame[v_col].to_numpy(dtype=float)[cmd]
+        if t_col in col and top[t_col] > ABSURD_FACTOR * th.max_thrust_N[k]:
+            out.append(InputIssue(t_col, (i,), f"|T_pd| reaches {top[t_col]:.3g} N, "
+                                  f"more than {ABSURD_FACTOR:g} x the thrust limit "
+                                  f"{th.max_thrust_N[k]:g} N"))
+        if v_col in col and cmd.sum() >= 10:
+            V = col[v_col][cmd]
             V = V[np.isfinite(V)]
             if V.size >= 10 and float(np.median(np.abs(V))) < 0.1:
                 out.append(InputIssue(v_col, (i,), f"median |V| {float(np.median(np.abs(V))):.3g}"
                                       " V while thrust is commanded"))
-        if i_col in frame.columns:
+        if i_col in col:
             q_max = (th.torque_limit_Nm[k] if th.torque_limit_Nm[k] > 0 else
                      esc.K_1[k] * n_lim**2 + TWO_PI * esc.K_n[k] * n_lim + th.k_speed[k] * n_lim)
             i_max = q_max / mo.K_e_Vs_rad[k]
-            cur = np.abs(frame[i_col].to_numpy(dtype=float))
-            cur = cur[np.isfinite(cur)]
-            if cur.size and float(np.percentile(cur, 99)) > ABSURD_FACTOR * i_max:
-                out.append(InputIssue(i_col, (i,), f"|I| reaches {float(np.max(cur)):.3g} A, more "
+            if _p99_above(col[i_col], top[i_col], ABSURD_FACTOR * i_max):
+                out.append(InputIssue(i_col, (i,), f"|I| reaches {top[i_col]:.3g} A, more "
                                       f"than {ABSURD_FACTOR:g} x the {i_max:.3g} A of the largest "
                                       "motor-law torque"))
     return out
