@@ -386,21 +386,27 @@ def test_harness_tank_series_intervals_are_not_too_narrow():
     """Fresh seeds (never tuned on), drawn holds: the 95 % intervals of the bollard constant
     contain the truth for >= 10 of 12 thrusters, and the errors in units of the interval's
     sd have an RMS below 1.4 (intervals that ignore the holds' shared beta and tau, or a
-    loss fitted to the tachometer noise, gave 1.6-1.9 and 70 % coverage)."""
+    loss fitted to the tachometer noise, gave 1.6-1.9 and 70 % coverage). The loss time
+    constant's profile interval contains the plant's tau for >= 10 of 12 (the coarse grid's
+    interval, cut inside by up to a 12 % step each side, missed 7 of 40 dev thrusters)."""
+    from auvlog.fit.tank import steady_holds
     from auvlog.harness import Ranges, draw, tank_series
 
-    z = []
+    z, tau_in = [], 0
     for seed in (8213, 8214, 8215):
         d = draw(seed, Ranges(log_rates_hz=(10.0,)))
-        fits = fit_thrust_curve(tank_series(d).rename(columns={"thrust": "F"})
-                                .drop(columns=["V", "I"]))
-        truth = d.truth_dict()["plant"]["bollard_C_n"]
+        holds = steady_holds(tank_series(d).rename(columns={"thrust": "F"}))
+        fits = fit_thrust_curve(holds)
+        truth = d.truth_dict()["plant"]
         for k, f in fits.items():
             sd = (f.C_n_ci95[1] - f.C_n_ci95[0]) / (2 * 1.96)
-            z.append((f.C_n - truth[int(k) - 1]) / sd)
+            z.append((f.C_n - truth["bollard_C_n"][int(k) - 1]) / sd)
+            _, _, lo, hi = holds.attrs["loss"][k]
+            tau_in += lo <= truth["tau"][int(k) - 1] <= hi
     z = np.array(z)
     assert np.sum(np.abs(z) < 1.96) >= 10, z
     assert np.sqrt(np.mean(z**2)) < 1.4, z
+    assert tau_in >= 10
 
 
 def test_steady_holds_extrapolate_an_unsettled_transient():
@@ -426,6 +432,8 @@ def test_steady_holds_extrapolate_an_unsettled_transient():
     F = F + rng.normal(0, 0.01, t.size)
     holds = steady_holds(pd.DataFrame({"thruster": 1, "t": t, "n": n, "F": F}))
     assert len(holds) == 5 and holds.attrs["holds"][1] == (5, 5)
+    _, tau_hat, lo, hi = holds.attrs["loss"][1]
+    assert lo <= tau <= hi and tau_hat == pytest.approx(tau, rel=0.05) and hi / lo < 1.3
     truth = (1 - lam0) * C * holds.n * holds.n.abs()
     sd = np.sqrt(holds.F_sd**2 + holds.F_sys_beta**2 + holds.F_sys_tau**2)
     assert np.all(np.abs(holds.F - truth) < 3 * sd)

@@ -361,6 +361,8 @@ MIN_HOLD = 5
 """Fewest samples of a steady hold."""
 TAU_GRID = np.geomspace(0.2, 40.0, 48)
 """Loss time constants [s] profiled for the transient of each hold."""
+FINE = 41
+"""Points of the fine profile over the coarse grid's interval."""
 
 
 def _noise(x: np.ndarray) -> float:
@@ -443,8 +445,11 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
     average out over holds: ``F_sys_beta`` = sd(beta) mean(z_h), ``F_sys_tau`` = the change
     of each hold's F across the tau interval (profile likelihood, 95 %, at least one grid
     step either side) over 2 x 1.96; both variances are scaled by chi^2 / dof and the
-    residuals' autocorrelation time. ``attrs["holds"]``: per thruster (holds, unsettled
-    holds: shorter than 3 tau); ``attrs["loss"]``: per thruster (beta [N/(rev/s)^2], tau [s]).
+    residuals' autocorrelation time. tau is profiled on :data:`TAU_GRID`, then on a fine grid
+    over that interval (the coarse grid's steps would cut the interval inside).
+    ``attrs["holds"]``: per thruster (holds, unsettled holds: shorter than 3 tau);
+    ``attrs["loss"]``: per thruster (beta [N/(rev/s)^2], tau [s], tau's 95 % interval [s];
+    an end at the grid's 0.2 or 40 s: the transient does not bound tau there).
     """
     keep = np.isfinite(pd.to_numeric(data["t"], errors="coerce").to_numpy(dtype=float))
     if "excluded" in data.columns:
@@ -478,13 +483,22 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
             beta, var_beta, res, _ = _transient_fit(F, x, zs[best], runs, sig)
             sig = np.array([max(math.sqrt(float(res[a:b] @ res[a:b]) / max(b - a - 1, 1)), 1e-9)
                             for a, b in itertools.pairwise(pos)])
-        tau = float(TAU_GRID[best])
         dof = sum(r.size for r in runs) - 3
         # chi^2 / dof (>= 1) times the autocorrelation time of the weighted residuals
         owner = np.concatenate([np.full(r.size, h) for h, r in enumerate(runs)])
         scale = max(prof[best] / max(dof, 1), 1.0) * tau_int(res / sig[owner])
-        inside = [k for k, p in enumerate(prof) if p <= prof[best] + 3.84 * scale]
-        lo, hi = max(min(inside[0], best - 1), 0), min(max(inside[-1], best + 1), TAU_GRID.size - 1)
+        inside = np.flatnonzero(prof <= prof[best] + 3.84 * scale)
+        # the coarse grid's 12 % steps cut the interval inside by up to a step each side:
+        # the profile again on a fine grid over the coarse interval's neighbours
+        taus = np.geomspace(TAU_GRID[max(inside[0] - 1, 0)],
+                            TAU_GRID[min(inside[-1] + 1, TAU_GRID.size - 1)], FINE)
+        zs = [xh - _lowpass(t, xh, float(tau)) for tau in taus]
+        prof = np.array([_transient_fit(F, x, z, runs, sig)[3] for z in zs])
+        best = int(np.argmin(prof))
+        beta, var_beta, res, _ = _transient_fit(F, x, zs[best], runs, sig)
+        tau = float(taus[best])
+        inside = np.flatnonzero(prof <= prof[best] + 3.84 * scale)
+        lo, hi = max(inside[0] - 1, 0), min(inside[-1] + 1, FINE - 1)
         F_ends = [np.array([float(np.mean(F[r] - _transient_fit(F, x, zs[k], runs, sig)[0]
                                           * zs[k][r])) for r in runs]) for k in (lo, hi)]
         F_tau = (F_ends[1] - F_ends[0]) / (2.0 * 1.959964)
@@ -501,7 +515,7 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
                          "settled": bool(t[r][-1] - t[r][0] > 3.0 * tau)})
             unsettled += not rows[-1]["settled"]
         holds[tid] = (len(runs), unsettled)
-        loss[tid] = (beta, tau)
+        loss[tid] = (beta, tau, float(taus[lo]), float(taus[hi]))
     out = pd.DataFrame(rows)
     out.attrs["holds"] = holds
     out.attrs["loss"] = loss

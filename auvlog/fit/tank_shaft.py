@@ -11,7 +11,8 @@ collinear (at a lake log's near-constant cruise speed they are: the lake alone s
 torque between K_1 and K_n to +-20-50 %). K_t = K_e from the same series' motor map
 (:func:`auvlog.fit.motor.fit_motor_tank`, V = R_a I + K_e 2 pi n); the loss Delta = beta L_tau x
 (eq. 39 at u = 0) from the thrust fit of :func:`auvlog.fit.tank.steady_holds`. K_t and K_2
-(the vehicle file's, prior sd) are held and propagated. The result is an independent
+(the vehicle file's, prior sd) are held and propagated. The same fit's loss time constant tau
+(with its profile interval) is the tank's measurement of tau. The result is an independent
 measurement that :func:`auvlog.fit.thruster.fit_thruster` (``tank=``) joins to the lake data.
 """
 
@@ -28,7 +29,7 @@ from auvlog.errors import FitError, MissingChannelError
 from auvlog.fit.estimation import Z95
 from auvlog.fit.motor import fit_motor_tank
 from auvlog.fit.priors import Priors
-from auvlog.fit.tank import _hold_runs, _lowpass, steady_holds
+from auvlog.fit.tank import TAU_GRID, _hold_runs, _lowpass, steady_holds
 from auvlog.vehicle import Vehicle
 
 TWO_PI = 2.0 * math.pi
@@ -52,6 +53,11 @@ class TankShaft:
     K_t: float
     rmse: float
     """RMS torque residual over the holds [N m]."""
+    tau: float
+    """Loss time constant [s] of the holds' thrust transients (eq. 39, :func:`steady_holds`)."""
+    tau_sd_z: float
+    """sd of ln tau from its 95 % profile interval; inf when the interval reaches the profile
+    grid's end (a loss too small to bound tau: no information)."""
 
     def ci95(self, name: str) -> tuple[float, float]:
         j = ("K_1", "K_n").index(name)
@@ -91,7 +97,7 @@ def tank_shaft(data: pd.DataFrame, vehicle: Vehicle, priors: Priors | None = Non
         for r in runs:
             m = float(np.mean(n[r]))
             xh[r] = m * abs(m)
-        beta, tau = loss[tid]
+        beta, tau, tau_lo, tau_hi = loss[tid]
         delta = beta * _lowpass(t, xh, tau)  # eq. (39) at u = 0 [N]
         mf = motor[i]
         rows = []
@@ -125,5 +131,7 @@ def tank_shaft(data: pd.DataFrame, vehicle: Vehicle, priors: Priors | None = Non
                            path=source, field=f"thruster {tid}")
         inv = np.diag(1.0 / theta)
         out[i] = TankShaft(i, float(theta[0]), float(theta[1]), inv @ cov @ inv, len(rows),
-                           mf.K_e, math.sqrt(float(res @ res) / len(y)))
+                           mf.K_e, math.sqrt(float(res @ res) / len(y)), tau,
+                           math.log(tau_hi / tau_lo) / (2.0 * Z95)
+                           if TAU_GRID[0] < tau_lo and tau_hi < TAU_GRID[-1] else math.inf)
     return out
