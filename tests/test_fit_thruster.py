@@ -20,7 +20,13 @@ from auvlog.fit import propulsion
 from auvlog.fit.estimation import Param, solve
 from auvlog.fit.propulsion import group_filter
 from auvlog.fit.shaft import shaft_filter
-from auvlog.fit.thruster import TANK_CHI2_WARN, fit_thruster, native_rows, validate
+from auvlog.fit.thruster import (
+    TANK_CHI2_WARN,
+    TANK_TAU_CHI2_WARN,
+    fit_thruster,
+    native_rows,
+    validate,
+)
 from auvlog.fit.torque import torque_model
 from auvlog.model.params import M_R, M_U, N_UR, X_RR, X_UU, X_WW, pack
 from auvlog.vehicle import load_vehicle
@@ -212,6 +218,33 @@ def test_the_tank_joined_to_the_lake_identifies_K_1(draw_fit, tank_shafts):
                        tank=off)
     assert {w.params for w in fit.warnings if w.kind == "tank"} == {("K_1[1]", "K_n[1]"),
                                                                    ("K_1[2]", "K_n[2]")}
+
+
+def test_the_tanks_loss_time_constant_joins_the_lakes(draw_fit, tank_shafts):
+    """The tank's holds carry tau (eq. 39 transients at every step, whatever the mission's
+    speed): joined to the lake's in ln tau (precisions add), narrower than either, covering
+    the truth; a tank tau 2x off with a tight interval is said to disagree; a tank whose
+    loss is too small to bound tau (infinite sd) leaves the lake's tau alone."""
+    log, _, _ = draw_fit
+    _, _, shafts = tank_shafts
+    args = ([log.frame], log.draw.known)
+    kw = {"fit": ("C_n", "tau", "lam0", "lam1"), "thrusters": (1, 2)}
+    fit = fit_thruster(*args, **kw, tank=shafts)
+    for i in (1, 2):
+        c, chk = fit.thrusters[i].constants["tau"], fit.thrusters[i].torque_check
+        lo, hi = c.ci95
+        assert c.identified and c.note == "tank + lake" and lo <= _truth(log, f"tau[{i}]") <= hi
+        sd = math.log(hi / lo) / (2 * 1.959964)
+        assert sd < min(chk["lake_tau_sd_rel"], shafts[i].tau_sd_z)
+        assert chk["tank_tau_chi2"] < TANK_TAU_CHI2_WARN
+    assert not [w for w in fit.warnings if w.kind == "tank"]
+    off = {i: dataclasses.replace(e, tau=2.0 * e.tau) for i, e in shafts.items()}
+    fit = fit_thruster(*args, **kw, tank=off)
+    assert {w.params for w in fit.warnings if w.kind == "tank"} == {("tau[1]",), ("tau[2]",)}
+    none = {i: dataclasses.replace(e, tau_sd_z=math.inf) for i, e in shafts.items()}
+    fit = fit_thruster(*args, **kw, tank=none)
+    assert all(fit.thrusters[i].constants["tau"].note != "tank + lake" for i in (1, 2))
+    assert all("tank_tau" not in fit.thrusters[i].torque_check for i in (1, 2))
 
 
 def test_cli_tank_without_current_is_one_line(tmp_path, draw_fit, tank_shafts, monkeypatch):

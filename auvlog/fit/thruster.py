@@ -67,6 +67,8 @@ SPIN_MIN = 0.05
 """A thruster whose |n| never exceeds this (rev/s) is not spinning: its constants are held."""
 TANK_CHI2_WARN = 13.8
 """chi^2 (2 dof, 0.1 % false alarms) above which the tank's and the lake's K_1, K_n disagree."""
+TANK_TAU_CHI2_WARN = 10.8
+"""chi^2 (1 dof, 0.1 % false alarms) above which the tank's and the lake's tau disagree."""
 PREDICT_WARN = 0.1
 """Per-sample shaft-speed change driven by the unlogged torque (sqrt(q dt)), relative to the
 RMS speed, above which a shaft's constants are not identified (a thruster chattering about
@@ -404,6 +406,7 @@ def fit_thruster(
     loss_of = _loss_trajectories(segs, owner, len(frames), P, state)
     summaries: dict[str, GroupSummary] = {}
     consts: dict[int, dict[str, Constant]] = {i: {} for i in members}
+    torque_check: dict[int, dict[str, Any]] = {}
     shared: dict[str, Constant] = {}
     wrench: dict[str, Constant] = {}
     ratios: dict[str, float] = {}  # posterior / prior variance by label (not identified too)
@@ -436,6 +439,18 @@ def fit_thruster(
                         p, float(getattr(vehicle.thrusters, p)[i]), priors.rel(p), True,
                         f"{g} group failed" if g in failed else "not identified",
                         ratios.get(f"{p}[{i + 1}]", 1.0))
+    if tank and "tau" in fit:
+        for i in members:
+            if i in tank and math.isfinite(tank[i].tau_sd_z):
+                consts[i]["tau"], check = _join_tank_tau(tank[i], consts[i]["tau"], priors)
+                torque_check.setdefault(i, {}).update(check)
+                if check["tank_tau_chi2"] > TANK_TAU_CHI2_WARN:
+                    warnings.append(FitWarning(
+                        "tank", (f"tau[{i}]",), check["tank_tau_chi2"],
+                        f"thruster {i}: the tank's loss time constant ({tank[i].tau:.3g} s) and "
+                        f"the lake's ({check['lake_tau']:.3g} s) disagree (chi^2 = "
+                        f"{check['tank_tau_chi2']:.1f} on 1 dof): a loss model that differs "
+                        "between tank and lake"))
     for p in SHARED:
         if p in fit and p not in shared:
             shared[p] = _prior_constant(p, float(getattr(vehicle.loss_truth, p)),
@@ -444,7 +459,6 @@ def fit_thruster(
     # stage 2: shafts
     shaft_fit = tuple(p for p in SHAFT_PARAMS if p in fit)
     torque_text: dict[int, str] = {}
-    torque_check: dict[int, dict[str, Any]] = {}
     for i in members:
         prior_vals = {p: float(getattr(vehicle.thrusters, p)[i - 1]) for p in SHAFT_PARAMS}
         if not shaft_fit:
@@ -455,7 +469,7 @@ def fit_thruster(
             try:
                 ssegs, tm = _shaft_inputs(frames, i, vehicle, torque, priors, loss_of)
                 torque_text[i] = tm.text
-                torque_check[i] = dict(tm.check)
+                torque_check.setdefault(i, {}).update(tm.check)
                 for n_ in tm.notes:
                     warnings.append(FitWarning("torque", (f"Q_m_{i}",), math.nan, n_))
                 res_s = fit_shaft(ssegs, tm.lim, prior_vals, priors, shaft_fit,
@@ -545,6 +559,33 @@ def _join_tank(tk: TankShaft, lake: Estimate | None, prior: dict[str, float], pr
              "lake_K_n": math.exp(z_l[1]), "lake_K_1_sd_rel": math.sqrt(float(c_l[0, 0])),
              "tank_lake_chi2": float(d @ np.linalg.solve(c_l + tk.cov_z, d))}
     return out, check
+
+
+def _join_tank_tau(tk: TankShaft, lake: Constant, priors: Priors
+                   ) -> tuple[Constant, dict[str, float]]:
+    """tau of a tank test's loss transients joined to the lake's (Gaussian in ln tau,
+    precisions add); a lake tau not identified is the vehicle file's prior. Identified
+    against that prior (:data:`INFO_RATIO`, :data:`REL_CI`). Also returns both estimates and
+    their consistency, chi^2 = d^2 / (s_L^2 + s_T^2), d = ln tau_L - ln tau_T (1 dof)."""
+    sd0 = priors.tau_rel
+    if lake.identified:
+        z_l, s_l = math.log(lake.value), math.log(lake.ci95[1] / lake.ci95[0]) / (2.0 * Z95)
+    else:
+        z_l, s_l = math.log(lake.prior), sd0
+    z_t, s_t = math.log(tk.tau), tk.tau_sd_z
+    var = 1.0 / (s_l ** -2 + s_t ** -2)
+    z = var * (z_l / s_l ** 2 + z_t / s_t ** 2)
+    sd, ratio = math.sqrt(var), var / sd0 ** 2
+    ident = ratio < INFO_RATIO and math.exp(Z95 * sd) - 1.0 < REL_CI
+    note = "tank + lake" if lake.identified else "tank (lake tau not identified)"
+    if ident:
+        c = Constant("tau", math.exp(z), (math.exp(z - Z95 * sd), math.exp(z + Z95 * sd)),
+                     lake.prior, True, ratio, 0.0, note)
+    else:
+        c = _prior_constant("tau", lake.prior, sd0, True, "not identified (tank + lake)", ratio)
+    check = {"tank_tau": tk.tau, "tank_tau_sd_rel": s_t, "lake_tau": math.exp(z_l),
+             "lake_tau_sd_rel": s_l, "tank_tau_chi2": (z_l - z_t) ** 2 / (s_l ** 2 + s_t ** 2)}
+    return c, check
 
 
 def _prior_constant(name: str, value: float, sd: float, log: bool, note: str,
