@@ -25,7 +25,9 @@ fit_failures= ...``
 ``K1_within5_identified`` only the draws whose mains' K_1 are both identified (``K1_identified``
 of them); likewise ``tau_within15`` and ``tau_within15_identified`` (``tau_identified``), and
 ``tau_ni_covered``: of the draws with a main's tau not identified, those whose every main tau
-interval contains the truth. ``K1_tank_within5``,
+interval contains the truth; ``tau_covered``: draws whose both mains' tau intervals (joined
+with the tank's) contain the truth; ``tau_tank_covered``: the tank's own tau intervals
+(all four thrusters, where the tank bounds tau) that contain the truth. ``K1_tank_within5``,
 ``K1_lake_within5``: the tank's and the lake's estimates alone, before they are joined;
 ``K1_lake_halfwidth_median_slow/fast``: the lake's own 95 % half-width at 0.5 and 1 m/s;
 ``tank_lake_disagree``: draws whose mains' tank and lake K_1, K_n disagree (chi^2 >
@@ -108,6 +110,15 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
     row["tau_half"] = max(1.959964 * fit.priors.tau_rel
                           * math.sqrt(fit.thrusters[i].constants["tau"].info_ratio) for i in (1, 2))
     row["K_1_tank_err"] = max(abs(shafts[i].K_1 / truth["K_1"][i - 1] - 1.0) for i in (1, 2))
+    # the tank's tau alone (all four thrusters: its 95 % interval where it bounds tau) and the
+    # mains' tau signed errors (joined), for the per-draw line
+    tau_t = [(shafts[i].tau, shafts[i].tau_sd_z, truth["tau"][i - 1]) for i in sorted(shafts)]
+    row["tau_tank_bounded"] = sum(math.isfinite(sd) for _, sd, _ in tau_t)
+    row["tau_tank_covered"] = sum(abs(math.log(v / tv)) <= 1.959964 * sd
+                                  for v, sd, tv in tau_t if math.isfinite(sd))
+    row["tau_signed"] = " ".join(
+        f"{100 * (fit.thrusters[i].constants['tau'].value / truth['tau'][i - 1] - 1):+.0f}"
+        f"{'' if math.isfinite(shafts[i].tau_sd_z) else '(lake)'}" for i in (1, 2))
     chk = [fit.thrusters[i].torque_check for i in (1, 2)]
     row["K_1_lake_err"] = max(abs(c["lake_K_1"] / truth["K_1"][i] - 1.0) for i, c in enumerate(chk))
     row["chi2"] = max(c["tank_lake_chi2"] for c in chk)
@@ -157,7 +168,7 @@ def main() -> None:
                       f"chi2 {r['chi2']:.1f}) "
                       f"(data +-{100 * r['K_1_half']:.1f}%), "
                       f"tau {100 * r['tau_err']:.1f}%{'' if r['tau_id'] else ' (n.i.)'} "
-                      f"(data +-{100 * r['tau_half']:.0f}%), "
+                      f"(data +-{100 * r['tau_half']:.0f}%; mains {r['tau_signed']}%), "
                       f"C_n {100 * r['C_n_err']:.2f}%, covered {r['inside']}/{r['total']}, "
                       f"gamma id {r.get('gamma_identified')} false {r.get('gamma_false')}, "
                       f"l id {r.get('l_identified')} false {r.get('l_false')}, "
@@ -193,6 +204,9 @@ def main() -> None:
           f"tau_halfwidth_median={float(ok['tau_half'].median()):.3f} "
           f"tau_within15_identified={float((idt['tau_err'] < 0.15).mean()):.2f} "
           f"tau_ni_covered={int(nit['tau_covered'].sum())}/{len(nit)} "
+          f"tau_covered={int(ok['tau_covered'].sum())}/{len(ok)} "
+          f"tau_tank_covered={int(ok['tau_tank_covered'].sum())}/"
+          f"{int(ok['tau_tank_bounded'].sum())} "
           f"Cn_within2={float((ok['C_n_err'] < 0.02).mean()):.2f} "
           f"ci_coverage_identified={cov_id:.3f} false_identifiable_l={int(ok['l_false'].sum())} "
           f"tank_Cn_err_max={float(ok['tank_Cn_err'].max()):.4f} "
