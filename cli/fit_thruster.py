@@ -72,7 +72,8 @@ def thruster(
     vehicle: Annotated[Path, typer.Option(help="The vehicle file the ESC and controller ran.")],
     tank: Annotated[
         Path | None, typer.Option(help="A tank time series with V and I: K_1, K_n from its "
-                                       "steady holds, joined to the lake's (docs/fit.md).")
+                                       "steady holds, tau from their loss transients, joined "
+                                       "to the lake's (docs/fit.md).")
     ] = None,
     tank_map: Annotated[Path | None, typer.Option(help="TOML mapping of the --tank file.")] = None,
     validate_logs: Annotated[

@@ -351,8 +351,9 @@ def fit_thruster(
     priors
         Prior uncertainty of the vehicle file's constants (:class:`Priors`).
     tank
-        K_1, K_n per thruster from a tank test (:func:`auvlog.fit.tank_shaft.tank_shaft`),
-        joined to the lake's shaft estimate as an independent measurement (:func:`_join_tank`).
+        K_1, K_n and tau per thruster from a tank test
+        (:func:`auvlog.fit.tank_shaft.tank_shaft`), joined to the lake's estimates as an
+        independent measurement (:func:`_join_tank`, :func:`_join_tank_tau`).
 
     Raises :class:`FitError` (bad selection, too few rows, non-increasing time) or
     :class:`MissingChannelError`; a fit that cannot determine a constant holds it instead.
