@@ -690,7 +690,7 @@ def replay(
 def replay_file(
     path: str | Path,
     vehicle: Vehicle,
-    out: str | Path,
+    out: str | Path | None,
     *,
     truth: pd.DataFrame | None = None,
     only: str | None = None,
@@ -702,10 +702,11 @@ def replay_file(
     rmse_skip_s: float = 10.0,
     metadata: dict[str, Any] | Callable[[ReplayResult], dict[str, Any]] | None = None,
     keep: tuple[str, ...] = (),
+    each: Callable[[pd.DataFrame, pd.DataFrame], None] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> ReplayResult:
     """:func:`replay` (no smoother) of a Parquet log, row group by row group, the estimates
-    written to ``out`` (:func:`auvlog.table.write_table_chunks`, atomic).
+    written to ``out`` (:func:`auvlog.table.write_table_chunks`, atomic; None: not written).
 
     Memory is a row group's, whatever the length of the log; the numbers are those of
     :func:`replay` of the whole table (the observers' state carries across row groups, the
@@ -715,7 +716,9 @@ def replay_file(
     a function of the finished result returning it, called once every row group is written
     and before ``out`` is (warnings it appends to the result go into the file too).
     The result's ``frame`` has only ``t``, ``segment`` and the columns named in ``keep``
-    (``stats`` has every column's mean and std). Raises as :func:`replay`, and
+    (``stats`` has every column's mean and std). ``each(part, est)`` is called with every
+    row group as read (the columns the replay reads) and its estimates, in order (the
+    report's whole-log numbers). Raises as :func:`replay`, and
     :class:`~auvlog.errors.TableError` for a file that is not a readable table.
     """
     pf, _ = read_metadata(path)
@@ -741,6 +744,8 @@ def replay_file(
                     part = attach_truth(part, truth, dt)
                 k = run.rows
                 est, _ = run.chunk(part, pool)
+                if each is not None:
+                    each(part, est)
                 run.moments.add(est)
                 for c, x in kept.items():
                     if c != "t":
@@ -764,7 +769,12 @@ def replay_file(
 
     result = ReplayResult(frame=pd.DataFrame(), units={}, rmse={}, q_m_source=plan.q_m_source,
                           input_issues=issues)
-    write_table_chunks(chunks(), out, units=UNITS, metadata=meta)
+    if out is None:
+        for _ in chunks():
+            pass
+        meta()
+    else:
+        write_table_chunks(chunks(), out, units=UNITS, metadata=meta)
     return result
 
 

@@ -19,17 +19,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
 
 from auvlog import __version__
-from auvlog.errors import AuvlogError, LogFormatError
+from auvlog.errors import AuvlogError, LogFormatError, TableError
+from auvlog.fit.misalignment import motion_blocks
 from auvlog.ingest.mavlink_reader import ardupilot_events
 from auvlog.io import check_input
 from auvlog.plausibility import gate_fitted
 from auvlog.report import figures as figs
 from auvlog.report.ardupilot import ardupilot_sections, find_ardupilot
 from auvlog.report.document import Report
-from auvlog.report.loading import find_mapping, infer_gaps, load_log, nan_runs
+from auvlog.report.loading import LoadedLog, find_mapping, infer_gaps, load_log, nan_runs
 from auvlog.report.sections import FORCE_CHANNELS, ReportContext, has_data, mission_sections, refusal_text
+from auvlog.report.stream import LogNumbers, display_every, long_parquet, stream_log
 from auvlog.schema import N_THRUSTERS
 from auvlog.sim.rerun import (
     CONTROLLER_NAMES,
@@ -37,11 +41,16 @@ from auvlog.sim.rerun import (
     rerun,
     scenario_from_log,
 )
+from auvlog.table import read_metadata
 from auvlog.vehicle import Vehicle, load_vehicle
 
 Progress = Callable[[str, int, int], None]
 """``progress(message, step, total)``: called before each long step (step counts from 1)."""
 
+
+STREAM_MIN_ROWS = 200_000
+"""A Parquet log with more rows is read a row group at a time when the report runs without
+the smoother (:mod:`auvlog.report.stream`), so that memory stays flat."""
 
 RERUN_MAX_ROWS = 400_000
 """Rows a rerun keeps (tracked channels and set-points only): a longer mission's reruns log
@@ -53,20 +62,33 @@ FIT_CI_WARN = 0.10
 """A fitted constant whose 95 % half-interval exceeds this fraction of its value is poor."""
 
 
-def _replay(ctx: ReportContext, smoother: bool) -> None:
-    """Observer estimates: a replay (TD + gain observers, and the smoother) if the module is
-    there, else the estimates recorded in the log (on-board, or a simulator's)."""
-    frame = ctx.frame
+def _replay(ctx: ReportContext, smoother: bool,
+            streamed: tuple[pq.ParquetFile, Path] | None) -> None:
+    """Observer estimates: a replay (TD + gain observers, and the smoother in memory) if the
+    module is there, else the estimates recorded in the log (on-board, or a simulator's);
+    the whole-log numbers (``ctx.numbers``). ``streamed``: the open Parquet log and its path,
+    replayed row group by row group (:func:`auvlog.report.stream.stream_log`; ``ctx.frame`` then keeps
+    only :data:`~auvlog.report.stream.FULL_COLUMNS`, ``ctx.view`` every k-th row)."""
     try:
         from auvlog import replay as replay_mod
     except ImportError:  # pragma: no cover - replay is part of the package
         replay_mod = None  # type: ignore[assignment]
+
+    def attempt(only: str | None) -> Any:
+        if streamed is None:
+            return replay_mod.replay(ctx.frame, ctx.fitted, only=only,
+                                     smoother=smoother and only in (None, "gain"))
+        rows = streamed[0].metadata.num_rows
+        ctx.numbers = LogNumbers(display_every(rows), motion_blocks(rows))
+        return stream_log(*streamed, ctx.numbers, {"vehicle": ctx.fitted, "only": only})
+
+    res = None
     if replay_mod is not None:
-        res = None
         for only in (None, "td", "gain"):
             try:
-                res = replay_mod.replay(frame, ctx.fitted, only=only,
-                                        smoother=smoother and only in (None, "gain"))
+                res = attempt(only)
+            except TableError:
+                raise
             except AuvlogError as err:
                 if only is None:
                     ctx.warn("missing", f"observer replay: {err}", "loss")
@@ -75,13 +97,21 @@ def _replay(ctx: ReportContext, smoother: bool) -> None:
                 ctx.warn("warning", f"observer replay failed: {err}", "loss")
                 continue
             break
-        if res is not None:
-            ctx.estimates = res.frame
-            ctx.estimate_source = "replay" + (" + smoother" if res.smoother is not None else "")
-            ctx.extra["replay_rmse"] = dict(res.rmse)
-            ctx.extra["q_m_source"] = res.q_m_source
-            for w in res.warnings or []:
-                ctx.warn("warning" if _matters(w) else "info", f"replay: {w}", "loss")
+    shown_est = None
+    if streamed is not None:
+        if res is None:  # the log alone (its on-board estimates, if any)
+            ctx.numbers = LogNumbers(display_every(streamed[0].metadata.num_rows))
+            stream_log(*streamed, ctx.numbers)
+        ctx.log.frame = ctx.numbers.frame()
+        ctx.view, shown_est = ctx.numbers.shown()
+    frame = ctx.shown
+    if res is not None:
+        ctx.estimates = res.frame if streamed is None else shown_est
+        ctx.estimate_source = "replay" + (" + smoother" if res.smoother is not None else "")
+        ctx.extra["replay_rmse"] = dict(res.rmse)
+        ctx.extra["q_m_source"] = res.q_m_source
+        for w in res.warnings or []:
+            ctx.warn("warning" if _matters(w) else "info", f"replay: {w}", "loss")
     if ctx.estimates is None:
         onboard = [c for c in frame.columns if c.startswith(("d_hat_", "loss_hat_", "F_hat_"))]
         if onboard:
@@ -93,6 +123,8 @@ def _replay(ctx: ReportContext, smoother: bool) -> None:
             ctx.warn("missing", "no observer estimates: the replay could not run and the log "
                      "records none (delivered forces, thrust loss and misalignment need them)",
                      "loss")
+    if streamed is None:
+        ctx.numbers.add(ctx.frame, ctx.estimates)
     est = ctx.estimates
     if est is None:
         return
@@ -141,14 +173,18 @@ def _fit_misalignment(ctx: ReportContext) -> None:
     est = ctx.estimates
     if est is None or not all(has_data(est, f"d_hat_{k}") for k in (1, 3, 4, 5)):
         return
-    if not all(has_data(ctx.frame, c) for c in FORCE_CHANNELS):
+    if not all(ctx.has(c) for c in FORCE_CHANNELS):
         return
     try:
         from auvlog.fit.misalignment import misalignment_from_replay
     except ImportError:  # pragma: no cover - part of the package
         return
     try:
-        fit = misalignment_from_replay(ctx.frame, est, ctx.fitted)
+        if ctx.view is None:
+            fit = misalignment_from_replay(ctx.frame, est, ctx.fitted)
+        else:  # the blocks kept while the log streamed
+            log, est = ctx.numbers.fit_rows()
+            fit = misalignment_from_replay(log, est, ctx.fitted, rows=ctx.numbers.rows)
     except (AuvlogError, ValueError, np.linalg.LinAlgError) as err:
         ctx.warn("warning", f"misalignment fit failed: {err}", "misalignment")
         return
@@ -255,14 +291,21 @@ def build_report(
         check_input(compare_params, LogFormatError))
     baseline_name = Path(str(compare_params)).name
     tick("reading the log")
-    loaded = load_log(log, mapping=mapping, vehicle=veh)
-    if "t" not in loaded.frame or len(loaded.frame) < 2:
+    path = None if smoother else long_parquet(log, STREAM_MIN_ROWS)
+    streamed = None
+    if path is None:
+        loaded = load_log(log, mapping=mapping, vehicle=veh)
+        columns = list(loaded.frame.columns)
+    else:  # read a row group at a time by the replay below
+        pf, meta = read_metadata(path)
+        streamed = (pf, path)
+        loaded = LoadedLog(pd.DataFrame(), path.name, meta, meta.get("quality"),
+                           meta.get("start_time_utc"))
+        columns = pf.schema_arrow.names
+    if "t" not in columns or (path is None and len(loaded.frame) < 2):
         raise LogFormatError("the log has no time column 't' or fewer than 2 rows",
                              path=loaded.source)
-    q = loaded.quality or {}
-    gaps = [tuple(map(float, g)) for g in q.get("gaps", [])] if q else infer_gaps(loaded.frame)
-    gaps = gaps + [g for g in nan_runs(loaded.frame, ("u", "psi", "z", "theta")) if g not in gaps]
-    ctx = ReportContext(log=loaded, vehicle=veh, fitted=veh, gaps=gaps)  # type: ignore[arg-type]
+    ctx = ReportContext(log=loaded, vehicle=veh, fitted=veh, gaps=[])
     # files found beside the log are used, and said so (docs/report.md)
     if loaded.metadata.get("mapping_found"):
         ctx.warn("info", f"mapping {loaded.metadata['mapping_found']} found beside the log and "
@@ -281,11 +324,19 @@ def build_report(
     else:
         tick("no tank test given")
     tick("replaying the observers" + (" and the smoother" if smoother else ""))
-    _replay(ctx, smoother)
+    _replay(ctx, smoother, streamed)
+    q = loaded.quality or {}
+    gaps = [tuple(map(float, g)) for g in q.get("gaps", [])] if q else infer_gaps(ctx.frame)
+    ctx.gaps = gaps + [g for g in nan_runs(ctx.frame, ("u", "psi", "z", "theta"))
+                       if g not in gaps]
+    if ctx.view is not None:
+        ctx.warn("info", f"long log ({ctx.numbers.rows:,} rows): read a row group at a time; "
+                 f"the figures draw one row in {ctx.numbers.every}, the numbers read every "
+                 "row", "summary")
     _fit_misalignment(ctx)
     _gate(ctx)
     try:
-        ctx.scenario = scenario_from_log(loaded.frame)
+        ctx.scenario = scenario_from_log(ctx.frame, first=ctx.numbers.first)
     except AuvlogError as err:
         ctx.warn("missing", f"no rerun: {err}", "rerun")
     if ctx.scenario is not None:

@@ -605,10 +605,12 @@ def loss_scatter_figure(frame: pd.DataFrame, estimates: pd.DataFrame | None,
 
 
 # ----------------------------------------------------------------------------- misalignment
-def misalignment_figure(frame: pd.DataFrame, estimates: pd.DataFrame | None) -> Figure:
+def misalignment_figure(frame: pd.DataFrame, estimates: pd.DataFrame | None,
+                        slopes: Mapping[str, float | None]) -> Figure:
     """Force/moment error estimate d_hat against the commanded force (one panel per axis),
     the paper's Figs. 24 and 28: misalignment makes the error grow with the command. The line
-    is a least-squares fit through the origin; its slope is printed."""
+    is the least-squares fit through the origin over the whole log, ``slopes`` (command ->
+    slope, None: none; :meth:`auvlog.report.stream.LogNumbers.slope`); its slope is printed."""
     fig = _figure(2.9)
     axes = fig.subplots(1, 4)
     for ax, (cmd, dh, _act, label) in zip(axes, FORCE_ROWS, strict=True):
@@ -620,8 +622,8 @@ def misalignment_figure(frame: pd.DataFrame, estimates: pd.DataFrame | None) -> 
             s = thin(len(c), 3000)
             ax.plot(c[s], d[s], ".", ms=2, color="#0077BB", alpha=0.2)
             ok = np.isfinite(c) & np.isfinite(d)
-            if ok.sum() > 2 and np.sum(c[ok] ** 2) > 0:
-                k = float(np.sum(c[ok] * d[ok]) / np.sum(c[ok] ** 2))
+            k = slopes.get(cmd)
+            if k is not None and ok.any():
                 lo, hi = np.percentile(c[ok], [1, 99])
                 xx = np.linspace(lo, hi, 2)
                 ax.plot(xx, k * xx, color="#222222", lw=1.2)

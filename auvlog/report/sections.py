@@ -29,6 +29,7 @@ from auvlog.report.document import (
     fmt_duration,
 )
 from auvlog.report.loading import LoadedLog
+from auvlog.report.stream import LogNumbers
 from auvlog.schema import N_THRUSTERS
 from auvlog.sim import SimResult
 from auvlog.sim.rerun import (
@@ -66,7 +67,12 @@ GAP_WARN_FRACTION = 0.05
 @dataclass
 class ReportContext:
     """What the analysis learnt about one mission: the log, the file's and the fitted vehicle,
-    gaps, observer estimates, reruns, the gate's refusals and the notices so far."""
+    gaps, observer estimates, reruns, the gate's refusals and the notices so far.
+
+    ``numbers``: the whole-log numbers (:class:`~auvlog.report.stream.LogNumbers`); ``view``:
+    what the figures draw of a streamed log (every k-th row, all columns; None: the log in
+    memory, whose ``frame`` is every column), ``estimates`` then being its rows too.
+    """
 
     log: LoadedLog
     vehicle: Vehicle
@@ -81,10 +87,21 @@ class ReportContext:
     tank_fits: dict[Any, Any] | None = None
     warnings: list[Notice] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
+    numbers: LogNumbers = field(default_factory=LogNumbers)
+    view: pd.DataFrame | None = None
 
     @property
     def frame(self) -> pd.DataFrame:
         return self.log.frame
+
+    @property
+    def shown(self) -> pd.DataFrame:
+        """The log as the figures draw it (:attr:`view`, else :attr:`frame`)."""
+        return self.frame if self.view is None else self.view
+
+    def has(self, col: str) -> bool:
+        """The log has channel ``col`` with at least one finite value."""
+        return self.numbers.has(col)
 
     @property
     def starts(self) -> list[float]:
@@ -99,9 +116,9 @@ def has_data(frame: pd.DataFrame, col: str) -> bool:
     return col in frame and bool(np.isfinite(frame[col].to_numpy(dtype=float)).any())
 
 
-def thruster_channels(frame: pd.DataFrame) -> dict[int, list[str]]:
+def thruster_channels(ctx: ReportContext) -> dict[int, list[str]]:
     """Per thruster: the fields (n, T_pd, V, I) that have data."""
-    return {i: [f for f in THRUSTER_FIELDS if has_data(frame, f"{f}_{i}")]
+    return {i: [f for f in THRUSTER_FIELDS if ctx.has(f"{f}_{i}")]
             for i in range(1, N_THRUSTERS + 1)}
 
 
@@ -118,19 +135,6 @@ def mission_sections(ctx: ReportContext) -> list[Section]:
     """The sections of :data:`~auvlog.report.document.SECTIONS`, in page order."""
     return [_summary(ctx), _quality(ctx), _tracking(ctx), _forces(ctx), _loss(ctx),
             _misalignment(ctx), _constants(ctx), _rerun(ctx)]
-
-
-def _distance(frame: pd.DataFrame) -> tuple[float | None, str]:
-    if has_data(frame, "x") and has_data(frame, "y"):
-        xy = frame[["x", "y"]].to_numpy(dtype=float)
-        d = np.hypot(*np.diff(xy, axis=0).T)
-        return float(np.nansum(d)), "path length of x, y"
-    if has_data(frame, "u"):
-        t = frame["t"].to_numpy(dtype=float)
-        u = frame["u"].to_numpy(dtype=float)
-        ok = np.isfinite(u[:-1]) & np.isfinite(u[1:])
-        return float(np.sum(0.5 * np.abs(u[:-1] + u[1:]) * np.diff(t) * ok)), "integral of |u|"
-    return None, ""
 
 
 def _segment_table(segments: list[Segment], sources: dict[str, str]) -> Table:
@@ -154,7 +158,7 @@ def _summary(ctx: ReportContext) -> Section:
     t = f["t"].to_numpy(dtype=float)
     dur = float(t[-1] - t[0])
     rate = (len(t) - 1) / dur if dur > 0 else math.nan
-    dist, how = _distance(f)
+    dist, how = ctx.numbers.distance()
     start = ctx.log.start_time_utc or "not recorded (log times are relative)"
     rows = [
         ["log", ctx.log.source],
@@ -176,11 +180,11 @@ def _summary(ctx: ReportContext) -> Section:
     if ctx.scenario is not None:
         sec.tables.append(_segment_table(ctx.scenario.segments, ctx.scenario.sources))
     # Channels present.
-    th = thruster_channels(f)
+    th = thruster_channels(ctx)
     crow = []
     for group, chans in (("navigation", NAV_CHANNELS), ("set-points", SETPOINT_CHANNELS),
                          ("controller forces", FORCE_CHANNELS)):
-        have = [c for c in chans if has_data(f, c)]
+        have = [c for c in chans if ctx.has(c)]
         miss = [c for c in chans if c not in have]
         crow.append([group, " ".join(have) or "none", " ".join(miss) or "–"])
     for i in range(1, N_THRUSTERS + 1):
@@ -189,7 +193,7 @@ def _summary(ctx: ReportContext) -> Section:
         crow.append([f"thruster {i} ({figs.THRUSTER_NAMES[i]})", " ".join(have) or "none",
                      " ".join(miss) or "–"])
     known = set(COVERAGE_CHANNELS) | set(NAV_CHANNELS) | {"t"}
-    other = [c for c in f.columns if c not in known]
+    other = [c for c in ctx.shown.columns if c not in known]
     if other:
         crow.append(["other columns", f"{len(other)}: " + " ".join(other[:24])
                      + (" …" if len(other) > 24 else ""), "–"])
@@ -200,7 +204,7 @@ def _summary(ctx: ReportContext) -> Section:
                  + ", ".join(map(str, missing_th)) + ": thrust loss cannot be estimated for "
                  "them (the gain observer needs n and T_pd, or V and the motor constants)",
                  "loss")
-    sec.figures.append(ReportFigure(figs.track_figure(f, ctx.starts),
+    sec.figures.append(ReportFigure(figs.track_figure(ctx.shown, ctx.starts),
                                     "Plan view, coloured per set-point segment."))
     return sec
 
@@ -267,7 +271,7 @@ def _quality(ctx: ReportContext) -> Section:
         meaning.append("The ingest found no problems.")
     sec.text += meaning
     sec.figures.append(ReportFigure(
-        figs.coverage_figure(f, COVERAGE_GROUPS, ctx.gaps),
+        figs.coverage_figure(ctx.shown, COVERAGE_GROUPS, ctx.gaps),
         "Where each channel has data. A red band in a thruster channel is a time when its "
         "loss cannot be estimated."))
     return sec
@@ -307,9 +311,9 @@ def _itae_table(table: pd.DataFrame, caption: str) -> Table:
 
 
 def _forces(ctx: ReportContext) -> Section:
-    f, est = ctx.frame, ctx.estimates
+    f, est = ctx.shown, ctx.estimates
     sec = Section("forces", dict(SECTIONS)["forces"])
-    if not any(has_data(f, c) for c in FORCE_CHANNELS):
+    if not any(ctx.has(c) for c in FORCE_CHANNELS):
         sec.mark_missing("the log has no controller forces X, Z, M, N")
     if est is None or not any(has_data(est, f"d_hat_{k}") for k in (1, 3, 4, 5)):
         sec.status = "partial" if sec.status == "ok" else sec.status
@@ -324,8 +328,8 @@ def _forces(ctx: ReportContext) -> Section:
                                     "Generalized forces (paper Figs. 13-16, 27).",
                                     ix.forces(f, est, ctx.starts, ctx.gaps,
                                               estimate_label=label)))
-    if any(thruster_channels(f)[i] for i in range(1, 5)) or any(
-            has_data(f, f"F_{i}") for i in range(1, 5)):
+    if any(thruster_channels(ctx)[i] for i in range(1, 5)) or any(
+            ctx.has(f"F_{i}") for i in range(1, 5)):
         note = ctx.extra.get("F_hat_note", "")
         sec.figures.append(ReportFigure(
             figs.thruster_thrust_figure(f, est, ctx.gaps, estimate_label=label,
@@ -336,7 +340,7 @@ def _forces(ctx: ReportContext) -> Section:
 
 
 def _loss(ctx: ReportContext) -> Section:
-    f, est = ctx.frame, ctx.estimates
+    f, est = ctx.shown, ctx.estimates
     sec = Section("loss", dict(SECTIONS)["loss"])
     if not ctx.loss_columns:
         sec.status = "missing"
@@ -360,20 +364,15 @@ def _loss(ctx: ReportContext) -> Section:
         "Loss against |u| (top) and against commanded thrust (bottom): paper Figs. 23 and 29."))
     rows = []
     for i in range(1, N_THRUSTERS + 1):
-        y = est[col.format(i=i)].to_numpy(dtype=float) if col.format(i=i) in est else None
-        cmd = f[f"T_pd_{i}"].to_numpy(dtype=float) if has_data(f, f"T_pd_{i}") else None
+        y = ctx.numbers.column(col.format(i=i))  # every row, not the figures' (streamed log)
         if y is None or not np.isfinite(y).any():
             rows.append([f"thruster {i}", "–", "–", "–", "–"])
             continue
         sd = "–"
         if band and band.format(i=i) in est:
             sd = fmt(2 * np.nanmedian(est[band.format(i=i)].to_numpy(dtype=float)))
-        slope = "–"
-        if cmd is not None:
-            ok = np.isfinite(y) & np.isfinite(cmd)
-            den = float(np.sum(cmd[ok] ** 2))
-            if ok.sum() > 10 and den > 0:
-                slope = f"{100 * float(np.sum(y[ok] * np.abs(cmd[ok]))) / den:.1f} %"
+        k = ctx.numbers.slope(col.format(i=i), f"T_pd_{i}", 10)
+        slope = "–" if k is None else f"{100 * k:.1f} %"
         rows.append([f"thruster {i}", fmt(np.nanmedian(y)), fmt(np.nanpercentile(y, 95)), sd,
                      slope])
     sec.tables.append(Table(["thruster", "median ΔT [N]", "95th pct ΔT [N]", "typical ±2σ [N]",
@@ -384,7 +383,7 @@ def _loss(ctx: ReportContext) -> Section:
 
 
 def _misalignment(ctx: ReportContext) -> Section:
-    f, est = ctx.frame, ctx.estimates
+    f, est = ctx.shown, ctx.estimates
     sec = Section("misalignment", dict(SECTIONS)["misalignment"])
     fit = ctx.extra.get("misalignment_fit")
     base = ctx.vehicle.misalignment
@@ -417,7 +416,8 @@ def _misalignment(ctx: ReportContext) -> Section:
                                  "vehicle file [deg]"], rows, "Mounting angles."))
         r2 = " · ".join(f"{d} {r:.2f}" for d, r in zip(FORCE_CHANNELS, fit.r2, strict=False))
         sec.text.append(f"R² of the wrench map per axis: {r2}.")
-    sec.figures.append(ReportFigure(figs.misalignment_figure(f, est),
+    slopes = {cmd: ctx.numbers.slope(dh, cmd, 2) for cmd, dh, _, _ in figs.FORCE_ROWS}
+    sec.figures.append(ReportFigure(figs.misalignment_figure(f, est, slopes),
                                     "Force/moment error estimate against the command."))
     sec.tables.append(Table(
         ["", "values"],

@@ -19,7 +19,7 @@ lost control has no ITAE for the segments it did not finish, nor overall.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -112,8 +112,6 @@ def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = Fals
 
 
 def _first_finite(frame: pd.DataFrame, col: str) -> float | None:
-    if col not in frame:
-        return None
     x = frame[col].to_numpy(dtype=float)
     ok = np.flatnonzero(np.isfinite(x))
     return float(x[ok[0]]) if len(ok) else None
@@ -127,6 +125,7 @@ def scenario_from_log(
     dt_s: float = 0.01,
     control_rate_hz: float = 100.0,
     saturation: bool = True,
+    first: Mapping[str, float | None] | None = None,
 ) -> LogScenario:
     """Rebuild the mission's scenario from a canonical log frame.
 
@@ -169,11 +168,10 @@ def scenario_from_log(
             sources[sp] = f"assumed: median of measured {meas} (not in the log)"
         notes.append(f"set-point {sp} is not in the log: {sources[sp]}")
         setpoints[sp] = Setpoint(value=value)
-    initial = {}
-    for s in INITIAL:
-        v = _first_finite(frame, s)
-        initial[s] = 0.0 if v is None else v
-    missing_init = [s for s in INITIAL if s not in frame]
+    if first is None:
+        first = {s: _first_finite(frame, s) for s in INITIAL if s in frame}
+    initial = {s: 0.0 if (v := first.get(s)) is None else v for s in INITIAL}
+    missing_init = [s for s in INITIAL if s not in first]
     if missing_init:
         notes.append("initial state not in the log, started at 0: " + ", ".join(missing_init))
     sc = Scenario(
