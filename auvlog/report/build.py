@@ -79,7 +79,7 @@ def _replay(ctx: ReportContext, smoother: bool,
             return replay_mod.replay(ctx.frame, ctx.fitted, only=only,
                                      smoother=smoother and only in (None, "gain"))
         rows = streamed[0].metadata.num_rows
-        ctx.numbers = LogNumbers(display_every(rows), motion_blocks(rows))
+        ctx.numbers = LogNumbers(display_every(rows), motion_blocks(rows), full=True)
         return stream_log(*streamed, ctx.numbers, {"vehicle": ctx.fitted, "only": only})
 
     res = None
@@ -100,7 +100,7 @@ def _replay(ctx: ReportContext, smoother: bool,
     shown_est = None
     if streamed is not None:
         if res is None:  # the log alone (its on-board estimates, if any)
-            ctx.numbers = LogNumbers(display_every(streamed[0].metadata.num_rows))
+            ctx.numbers = LogNumbers(display_every(streamed[0].metadata.num_rows), full=True)
             stream_log(*streamed, ctx.numbers)
         ctx.log.frame = ctx.numbers.frame()
         ctx.view, shown_est = ctx.numbers.shown()
@@ -125,6 +125,7 @@ def _replay(ctx: ReportContext, smoother: bool,
                      "loss")
     if streamed is None:
         ctx.numbers.add(ctx.frame, ctx.estimates)
+        ctx.numbers.finish()
     est = ctx.estimates
     if est is None:
         return

@@ -364,8 +364,8 @@ def _loss(ctx: ReportContext) -> Section:
         "Loss against |u| (top) and against commanded thrust (bottom): paper Figs. 23 and 29."))
     rows = []
     for i in range(1, N_THRUSTERS + 1):
-        y = ctx.numbers.column(col.format(i=i))  # every row, not the figures' (streamed log)
-        if y is None or not np.isfinite(y).any():
+        q = ctx.numbers.loss.get(col.format(i=i))  # every row, not the figures' rows
+        if q is None:
             rows.append([f"thruster {i}", "–", "–", "–", "–"])
             continue
         sd = "–"
@@ -373,8 +373,7 @@ def _loss(ctx: ReportContext) -> Section:
             sd = fmt(2 * np.nanmedian(est[band.format(i=i)].to_numpy(dtype=float)))
         k = ctx.numbers.slope(col.format(i=i), f"T_pd_{i}", 10)
         slope = "–" if k is None else f"{100 * k:.1f} %"
-        rows.append([f"thruster {i}", fmt(np.nanmedian(y)), fmt(np.nanpercentile(y, 95)), sd,
-                     slope])
+        rows.append([f"thruster {i}", fmt(q[0]), fmt(q[1]), sd, slope])
     sec.tables.append(Table(["thruster", "median ΔT [N]", "95th pct ΔT [N]", "typical ±2σ [N]",
                              "ΔT per |T_pd| (LS slope)"], rows,
                             f"Loss summary ({label}). The slope is the fraction of the "

@@ -33,7 +33,7 @@ FULL_COLUMNS = TRACKING_COLUMNS
 """Log columns a streamed report keeps whole: t and the tracked channels with their
 set-points (ITAE per segment, gaps, depth range, mean speed, the rerun figure)."""
 
-DISPLAY_ROWS = 100_000
+DISPLAY_ROWS = 50_000
 """Rows of a streamed log's display frames (the figures thin them further)."""
 
 FORCE_PAIRS = tuple((cmd, dh) for cmd, dh, _, _ in FORCE_ROWS)
@@ -43,15 +43,19 @@ FORCE_PAIRS = tuple((cmd, dh) for cmd, dh, _, _ in FORCE_ROWS)
 class LogNumbers:
     """Whole-log numbers of the report, merged chunk by chunk (:meth:`add`).
 
-    Every row of the estimates' loss columns (:data:`LOSS`) is kept (loss table medians,
-    percentiles) and their least-squares slopes against |T_pd_i| summed. ``spans``: row
+    Every row of the estimates' loss columns (:data:`LOSS`) is kept until :meth:`finish`
+    turns it into ``loss`` (the loss table's median and 95th percentile) and their
+    least-squares slopes against |T_pd_i| are summed. ``spans``: row
     spans [a, b) of the log (:func:`~auvlog.fit.misalignment.motion_blocks`) whose
     :data:`~auvlog.fit.misalignment.FIT_COLUMNS` and d_hat are kept for the misalignment
-    fit. ``every``: the stride of the display frames.
+    fit. ``every``: the stride of the display frames. ``full``: keep every row of
+    :data:`FULL_COLUMNS` too (:meth:`frame`; a streamed log's).
     """
 
-    def __init__(self, every: int = 1, spans: list[tuple[int, int]] | None = None) -> None:
+    def __init__(self, every: int = 1, spans: list[tuple[int, int]] | None = None,
+                 full: bool = False) -> None:
         self.every, self.spans = every, spans or []
+        self.full = full
         self.rows = 0
         self.present: set[str] = set()
         self.first: dict[str, float | None] = {}
@@ -60,6 +64,8 @@ class LogNumbers:
         self.abs_u = 0.0
         self.last: pd.DataFrame | None = None  # the previous chunk's last row
         self._full: dict[str, list[np.ndarray]] = {}
+        self._loss: dict[str, list[np.ndarray]] = {}
+        self.loss: dict[str, tuple[float, float] | None] = {}
         self._shown: list[pd.DataFrame] = []
         self._shown_est: list[pd.DataFrame] = []
         self._fit: list[tuple[pd.DataFrame, pd.DataFrame | None]] = []
@@ -75,13 +81,13 @@ class LogNumbers:
                 ok = np.flatnonzero(np.isfinite(x))
                 self.first[c] = float(x[ok[0]]) if len(ok) else None
         self._distance(part)  # sets self.last
-        for c in FULL_COLUMNS:
+        for c in FULL_COLUMNS if self.full else ():
             if c in part:
                 self._full.setdefault(c, []).append(np.array(part[c], dtype=float))
         if est is not None:
             for c in est.columns:
                 if (m := LOSS.fullmatch(c)) and m.group(1) != "true":
-                    self._full.setdefault(c, []).append(np.array(est[c], dtype=float))
+                    self._loss.setdefault(c, []).append(np.array(est[c], dtype=float))
                     self._sum(est, c, part, f"T_pd_{m.group(2)}", loss=True)
             for cmd, d in FORCE_PAIRS:
                 self._sum(est, d, part, cmd, loss=False)
@@ -125,6 +131,15 @@ class LogNumbers:
             self.abs_u += float(np.sum(0.5 * np.abs(u[:-1] + u[1:]) * np.diff(t) * ok))
         self.last = part.iloc[-1:]
 
+    def finish(self) -> None:
+        """After the last chunk: the median and 95th percentile of each loss column (None:
+        no finite value); its rows are dropped."""
+        for c, parts in self._loss.items():
+            y = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            self.loss[c] = ((float(np.nanmedian(y)), float(np.nanpercentile(y, 95)))
+                            if np.isfinite(y).any() else None)
+        self._loss.clear()
+
     # ------------------------------------------------------------------ results
     def has(self, col: str) -> bool:
         """``col`` is in the log with at least one finite value."""
@@ -144,17 +159,12 @@ class LogNumbers:
         sxy, sxx, k = self.sums.get((y_col, x_col), (0.0, 0.0, 0.0))
         return sxy / sxx if k > min_rows and sxx > 0 else None
 
-    def column(self, col: str) -> np.ndarray | None:
-        """Every row of a kept column (None: not kept)."""
-        parts = self._full.get(col)
-        if not parts:
-            return None
-        return parts[0] if len(parts) == 1 else np.concatenate(parts)
-
     def frame(self) -> pd.DataFrame:
         """The kept log columns (:data:`FULL_COLUMNS`), every row."""
-        return pd.DataFrame({c: self.column(c) for c in FULL_COLUMNS if c in self._full},
-                            copy=False)
+        cols = {c: parts[0] if len(parts) == 1 else np.concatenate(parts)
+                for c, parts in self._full.items()}
+        self._full.clear()
+        return pd.DataFrame(cols, copy=False)
 
     def shown(self) -> tuple[pd.DataFrame, pd.DataFrame | None]:
         """The display frames of the log and of the estimates (every ``every``-th row)."""
@@ -197,6 +207,7 @@ def stream_log(pf: pq.ParquetFile, path: Path, numbers: LogNumbers,
     if replay is None:
         for part in iter_row_groups(pf, path, columns):
             numbers.add(part, part)
+        numbers.finish()
         return None
     k = 0
 
@@ -210,7 +221,11 @@ def stream_log(pf: pq.ParquetFile, path: Path, numbers: LogNumbers,
         k += 1
         numbers.add(pd.concat([part, more], axis=1)[columns], est)
 
-    return replay_file(path, out=None, each=each, **replay)
+    res = replay_file(path, out=None, each=each, **replay)
+    numbers.finish()
+    res.frame = res.frame.iloc[:0]  # t and segment of every row: the report keeps its own t
+    pa.default_memory_pool().release_unused()
+    return res
 
 
 def display_every(rows: int) -> int:
