@@ -33,7 +33,14 @@ from auvlog.report.ardupilot import ardupilot_sections, find_ardupilot
 from auvlog.report.document import Report
 from auvlog.report.loading import LoadedLog, find_mapping, infer_gaps, load_log, nan_runs
 from auvlog.report.sections import FORCE_CHANNELS, ReportContext, has_data, mission_sections, refusal_text
-from auvlog.report.stream import LogNumbers, display_every, long_parquet, stream_log
+from auvlog.report.stream import (
+    LogNumbers,
+    display_every,
+    long_parquet,
+    read_full,
+    release_memory,
+    stream_log,
+)
 from auvlog.schema import N_THRUSTERS
 from auvlog.sim.rerun import (
     CONTROLLER_NAMES,
@@ -67,8 +74,8 @@ def _replay(ctx: ReportContext, smoother: bool,
     """Observer estimates: a replay (TD + gain observers, and the smoother in memory) if the
     module is there, else the estimates recorded in the log (on-board, or a simulator's);
     the whole-log numbers (``ctx.numbers``). ``streamed``: the open Parquet log and its path,
-    replayed row group by row group (:func:`auvlog.report.stream.stream_log`; ``ctx.frame`` then keeps
-    only :data:`~auvlog.report.stream.FULL_COLUMNS`, ``ctx.view`` every k-th row)."""
+    replayed row group by row group (:func:`auvlog.report.stream.stream_log`; ``ctx.view``
+    then holds every k-th row, ``ctx.frame`` is read after the misalignment fit)."""
     try:
         from auvlog import replay as replay_mod
     except ImportError:  # pragma: no cover - replay is part of the package
@@ -79,7 +86,7 @@ def _replay(ctx: ReportContext, smoother: bool,
             return replay_mod.replay(ctx.frame, ctx.fitted, only=only,
                                      smoother=smoother and only in (None, "gain"))
         rows = streamed[0].metadata.num_rows
-        ctx.numbers = LogNumbers(display_every(rows), motion_blocks(rows), full=True)
+        ctx.numbers = LogNumbers(display_every(rows), motion_blocks(rows))
         return stream_log(*streamed, ctx.numbers, {"vehicle": ctx.fitted, "only": only})
 
     res = None
@@ -100,9 +107,8 @@ def _replay(ctx: ReportContext, smoother: bool,
     shown_est = None
     if streamed is not None:
         if res is None:  # the log alone (its on-board estimates, if any)
-            ctx.numbers = LogNumbers(display_every(streamed[0].metadata.num_rows), full=True)
+            ctx.numbers = LogNumbers(display_every(streamed[0].metadata.num_rows))
             stream_log(*streamed, ctx.numbers)
-        ctx.log.frame = ctx.numbers.frame()
         ctx.view, shown_est = ctx.numbers.shown()
     frame = ctx.shown
     if res is not None:
@@ -326,6 +332,10 @@ def build_report(
         tick("no tank test given")
     tick("replaying the observers" + (" and the smoother" if smoother else ""))
     _replay(ctx, smoother, streamed)
+    _fit_misalignment(ctx)
+    if streamed is not None:  # after the fit: its peak and these columns' do not stack
+        release_memory()
+        loaded.frame = read_full(*streamed)
     q = loaded.quality or {}
     gaps = [tuple(map(float, g)) for g in q.get("gaps", [])] if q else infer_gaps(ctx.frame)
     ctx.gaps = gaps + [g for g in nan_runs(ctx.frame, ("u", "psi", "z", "theta"))
@@ -334,7 +344,6 @@ def build_report(
         ctx.warn("info", f"long log ({ctx.numbers.rows:,} rows): read a row group at a time; "
                  f"the figures draw one row in {ctx.numbers.every}, the numbers read every "
                  "row", "summary")
-    _fit_misalignment(ctx)
     _gate(ctx)
     try:
         ctx.scenario = scenario_from_log(ctx.frame, first=ctx.numbers.first)

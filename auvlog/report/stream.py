@@ -1,15 +1,18 @@
 """The report's whole-log numbers, accumulated a chunk of rows at a time.
 
 A log in memory is one chunk; a long Parquet log is streamed row group by row group
-(:func:`stream_replay`: the observer replay of :func:`auvlog.replay.replay_file`, nothing
+(:func:`stream_log`: the observer replay of :func:`auvlog.replay.replay_file`, nothing
 written). Either way the report's numbers read every row (ITAE, loss medians, slopes,
-distance); only its figures read the display frames, every ``every``-th row ("figures
-decimated for display, never the numerics"). Memory: the few columns kept whole
-(:data:`FULL_COLUMNS`, the loss estimates) and the display frames.
+distance, the misalignment fit's blocks); only its figures read the display frames, every
+``every``-th row ("figures decimated for display, never the numerics"). Memory: the loss estimates
+until reduced, the fit's blocks and the display frames while the log streams; the few
+columns read whole afterwards (:data:`FULL_COLUMNS`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import math
 import re
 from pathlib import Path
@@ -25,13 +28,13 @@ from auvlog.replay import ReplayResult, replay_file
 from auvlog.report.figures import FORCE_ROWS, plottable
 from auvlog.sim.rerun import TRACKING_COLUMNS
 from auvlog.sim.scenario import INITIAL
-from auvlog.table import TableError, iter_row_groups
+from auvlog.table import TableError, iter_row_groups, read_columns
 
 LOSS = re.compile(r"loss_([A-Za-z]+)_([1-9])")
 """A thrust-loss estimate column (loss_hat_i, loss_smooth_i, ...; not the truth loss_true_i)."""
 FULL_COLUMNS = TRACKING_COLUMNS
-"""Log columns a streamed report keeps whole: t and the tracked channels with their
-set-points (ITAE per segment, gaps, depth range, mean speed, the rerun figure)."""
+"""Log columns a streamed report reads whole (:func:`read_full`): t and the tracked channels
+with their set-points (ITAE per segment, gaps, depth range, mean speed, the scenario)."""
 
 DISPLAY_ROWS = 50_000
 """Rows of a streamed log's display frames (the figures thin them further)."""
@@ -45,17 +48,14 @@ class LogNumbers:
 
     Every row of the estimates' loss columns (:data:`LOSS`) is kept until :meth:`finish`
     turns it into ``loss`` (the loss table's median and 95th percentile) and their
-    least-squares slopes against |T_pd_i| are summed. ``spans``: row
-    spans [a, b) of the log (:func:`~auvlog.fit.misalignment.motion_blocks`) whose
+    least-squares slopes against |T_pd_i| are summed. ``spans``: row spans [a, b) of the
+    log (:func:`~auvlog.fit.misalignment.motion_blocks`) whose
     :data:`~auvlog.fit.misalignment.FIT_COLUMNS` and d_hat are kept for the misalignment
-    fit. ``every``: the stride of the display frames. ``full``: keep every row of
-    :data:`FULL_COLUMNS` too (:meth:`frame`; a streamed log's).
+    fit. ``every``: the stride of the display frames.
     """
 
-    def __init__(self, every: int = 1, spans: list[tuple[int, int]] | None = None,
-                 full: bool = False) -> None:
+    def __init__(self, every: int = 1, spans: list[tuple[int, int]] | None = None) -> None:
         self.every, self.spans = every, spans or []
-        self.full = full
         self.rows = 0
         self.present: set[str] = set()
         self.first: dict[str, float | None] = {}
@@ -63,7 +63,6 @@ class LogNumbers:
         self.path_xy = 0.0
         self.abs_u = 0.0
         self.last: pd.DataFrame | None = None  # the previous chunk's last row
-        self._full: dict[str, list[np.ndarray]] = {}
         self._loss: dict[str, list[np.ndarray]] = {}
         self.loss: dict[str, tuple[float, float] | None] = {}
         self._shown: list[pd.DataFrame] = []
@@ -81,9 +80,6 @@ class LogNumbers:
                 ok = np.flatnonzero(np.isfinite(x))
                 self.first[c] = float(x[ok[0]]) if len(ok) else None
         self._distance(part)  # sets self.last
-        for c in FULL_COLUMNS if self.full else ():
-            if c in part:
-                self._full.setdefault(c, []).append(np.array(part[c], dtype=float))
         if est is not None:
             for c in est.columns:
                 if (m := LOSS.fullmatch(c)) and m.group(1) != "true":
@@ -159,13 +155,6 @@ class LogNumbers:
         sxy, sxx, k = self.sums.get((y_col, x_col), (0.0, 0.0, 0.0))
         return sxy / sxx if k > min_rows and sxx > 0 else None
 
-    def frame(self) -> pd.DataFrame:
-        """The kept log columns (:data:`FULL_COLUMNS`), every row."""
-        cols = {c: parts[0] if len(parts) == 1 else np.concatenate(parts)
-                for c, parts in self._full.items()}
-        self._full.clear()
-        return pd.DataFrame(cols, copy=False)
-
     def shown(self) -> tuple[pd.DataFrame, pd.DataFrame | None]:
         """The display frames of the log and of the estimates (every ``every``-th row)."""
         log = self._shown[0] if len(self._shown) == 1 else pd.concat(self._shown,
@@ -202,7 +191,8 @@ def stream_log(pf: pq.ParquetFile, path: Path, numbers: LogNumbers,
                replay: dict[str, Any] | None = None) -> ReplayResult | None:
     """Feed every row group of ``pf`` and its estimates to ``numbers``: those of the observer
     replay :func:`~auvlog.replay.replay_file` with the arguments ``replay`` (nothing
-    written), or none (``replay`` None)."""
+    written; the result's ``frame`` is empty), else the log's own columns (its on-board
+    estimates, if any)."""
     columns = pf.schema_arrow.names
     if replay is None:
         for part in iter_row_groups(pf, path, columns):
@@ -223,9 +213,23 @@ def stream_log(pf: pq.ParquetFile, path: Path, numbers: LogNumbers,
 
     res = replay_file(path, out=None, each=each, **replay)
     numbers.finish()
-    res.frame = res.frame.iloc[:0]  # t and segment of every row: the report keeps its own t
-    pa.default_memory_pool().release_unused()
+    res.frame = res.frame.iloc[:0]  # t and segment of every row: not used
+    release_memory()
     return res
+
+
+def read_full(pf: pq.ParquetFile, path: Path) -> pd.DataFrame:
+    """Every row of the log's :data:`FULL_COLUMNS` (its times were checked as they
+    streamed)."""
+    return read_columns(pf, path, [c for c in FULL_COLUMNS if c in pf.schema_arrow.names])
+
+
+def release_memory() -> None:
+    """Hand the memory freed by Arrow and by the C heap back to the system (glibc keeps
+    freed blocks of the heap for reuse: the next phase's peak would stack on them)."""
+    pa.default_memory_pool().release_unused()
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
 def display_every(rows: int) -> int:
