@@ -285,9 +285,9 @@ def _tracking(ctx: ReportContext) -> Section:
         sec.status = "partial"
         sec.notes.append(Notice("missing", "no ITAE for " + ", ".join(missing)
                                 + " (channel or set-point not in the log)", "tracking"))
-    sec.figures.append(ReportFigure(figs.tracking_figure(f, ctx.starts, ctx.gaps),
+    sec.figures.append(ReportFigure(figs.tracking_figure(ctx.shown, ctx.starts, ctx.gaps),
                                     "Measured (black) against the set-point (dashed).",
-                                    ix.tracking(f, ctx.starts, ctx.gaps)))
+                                    ix.tracking(ctx.shown, ctx.starts, ctx.gaps)))
     if ctx.scenario is not None:
         table = segment_itae(f, ctx.scenario.segments)
         sec.tables.append(_itae_table(table, "ITAE (eq. 54) of the mission per set-point "
@@ -539,7 +539,7 @@ def _rerun(ctx: ReportContext) -> Section:
                      f"({r.metadata.get('lost_control')}): it stops there and has no overall "
                      "ITAE", "rerun")
     sec.figures.append(ReportFigure(
-        figs.rerun_figure(f, {k: r.frame for k, r in ctx.reruns.items()}, ctx.starts, cut=cut),
+        figs.rerun_figure(ctx.shown, {k: r.frame for k, r in ctx.reruns.items()}, ctx.starts, cut=cut),
         "Reruns overlaid on the log (grey); set-points dashed. A rerun that loses control is "
         "drawn up to that moment (×)."))
     comp = itae_comparison(f, ctx.reruns, ctx.scenario.segments)

@@ -271,22 +271,26 @@ def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
     """
     t = frame["t"].to_numpy(dtype=float)
     t = t - t[0]
-    errs = tracking_errors(frame)
-    scale = {x: (math.degrees(1.0) if degrees and x in ANGLES else 1.0) for x in errs}
     step = gap_threshold_s(t)
     spans: list[tuple[object, float, float]] = [("all", 0.0, float(t[-1]))]
     spans += [(seg.index, seg.start_s, seg.end_s) for seg in segments]
-    rows = []
+    rows: list[dict[str, object]] = []
+    cuts = []
     for label, start, stop in spans:
+        rows.append({"segment": label, "start_s": start, "end_s": stop})
         m = slice(np.searchsorted(t, start, "left"), np.searchsorted(t, stop, "right"))
         done = lost_control_at_s is None or (label != "all" and stop < lost_control_at_s)
-        row: dict[str, object] = {"segment": label, "start_s": start, "end_s": stop}
-        for x, e in errs.items():
-            p = (itae_over_finite(t[m], e[m] * scale[x], max_step_s=step)
-                 if done and m.stop - m.start > 1 else None)
+        cuts.append((m, done and m.stop - m.start > 1))
+    for x, xd in TRACKED.items():
+        if x not in frame or xd not in frame:
+            continue
+        e = tracking_errors(frame[[x, xd]])[x]  # one channel at a time (a long log's memory)
+        if degrees and x in ANGLES:
+            e *= math.degrees(1.0)
+        for row, (m, go) in zip(rows, cuts, strict=True):
+            p = itae_over_finite(t[m], e[m], max_step_s=step) if go else None
             row[x] = math.nan if p is None else p.value
             row[COVERAGE_PREFIX + x] = 0.0 if p is None else p.coverage
-        rows.append(row)
     return pd.DataFrame(rows)
 
 
