@@ -19,7 +19,7 @@ lost control has no ITAE for the segments it did not finish, nor overall.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -112,8 +112,6 @@ def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = Fals
 
 
 def _first_finite(frame: pd.DataFrame, col: str) -> float | None:
-    if col not in frame:
-        return None
     x = frame[col].to_numpy(dtype=float)
     ok = np.flatnonzero(np.isfinite(x))
     return float(x[ok[0]]) if len(ok) else None
@@ -127,6 +125,7 @@ def scenario_from_log(
     dt_s: float = 0.01,
     control_rate_hz: float = 100.0,
     saturation: bool = True,
+    first: Mapping[str, float | None] | None = None,
 ) -> LogScenario:
     """Rebuild the mission's scenario from a canonical log frame.
 
@@ -169,11 +168,10 @@ def scenario_from_log(
             sources[sp] = f"assumed: median of measured {meas} (not in the log)"
         notes.append(f"set-point {sp} is not in the log: {sources[sp]}")
         setpoints[sp] = Setpoint(value=value)
-    initial = {}
-    for s in INITIAL:
-        v = _first_finite(frame, s)
-        initial[s] = 0.0 if v is None else v
-    missing_init = [s for s in INITIAL if s not in frame]
+    if first is None:
+        first = {s: _first_finite(frame, s) for s in INITIAL if s in frame}
+    initial = {s: 0.0 if (v := first.get(s)) is None else v for s in INITIAL}
+    missing_init = [s for s in INITIAL if s not in first]
     if missing_init:
         notes.append("initial state not in the log, started at 0: " + ", ".join(missing_init))
     sc = Scenario(
@@ -273,22 +271,26 @@ def segment_itae(frame: pd.DataFrame, segments: Sequence[Segment], *,
     """
     t = frame["t"].to_numpy(dtype=float)
     t = t - t[0]
-    errs = tracking_errors(frame)
-    scale = {x: (math.degrees(1.0) if degrees and x in ANGLES else 1.0) for x in errs}
     step = gap_threshold_s(t)
     spans: list[tuple[object, float, float]] = [("all", 0.0, float(t[-1]))]
     spans += [(seg.index, seg.start_s, seg.end_s) for seg in segments]
-    rows = []
+    rows: list[dict[str, object]] = []
+    cuts = []
     for label, start, stop in spans:
+        rows.append({"segment": label, "start_s": start, "end_s": stop})
         m = slice(np.searchsorted(t, start, "left"), np.searchsorted(t, stop, "right"))
         done = lost_control_at_s is None or (label != "all" and stop < lost_control_at_s)
-        row: dict[str, object] = {"segment": label, "start_s": start, "end_s": stop}
-        for x, e in errs.items():
-            p = (itae_over_finite(t[m], e[m] * scale[x], max_step_s=step)
-                 if done and m.stop - m.start > 1 else None)
+        cuts.append((m, done and m.stop - m.start > 1))
+    for x, xd in TRACKED.items():
+        if x not in frame or xd not in frame:
+            continue
+        e = tracking_errors(frame[[x, xd]])[x]  # one channel at a time (a long log's memory)
+        if degrees and x in ANGLES:
+            e *= math.degrees(1.0)
+        for row, (m, go) in zip(rows, cuts, strict=True):
+            p = itae_over_finite(t[m], e[m], max_step_s=step) if go else None
             row[x] = math.nan if p is None else p.value
             row[COVERAGE_PREFIX + x] = 0.0 if p is None else p.coverage
-        rows.append(row)
     return pd.DataFrame(rows)
 
 
