@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
+from numba import njit
 
-from auvlog.angles import wrap_angles
+from auvlog.angles import wrap_angle, wrap_angles
 from auvlog.errors import MissingChannelError
 from auvlog.metrics import ANGLES, TRACKED, gap_threshold_s, itae_over_finite, tracking_errors
 from auvlog.sim.runner import SimResult, simulate
@@ -68,6 +69,19 @@ class LogScenario:
     sources: dict[str, str] = field(default_factory=dict)  # set-point -> "log" | assumption
 
 
+@njit(cache=True)
+def _changes(x, tol, angle):
+    """Indices where ``x`` moves more than ``tol`` from the value held since the last one
+    (wrapped when ``angle``); the first sample starts the first step."""
+    out = np.empty(x.size, np.int64)
+    out[0], m, held = 0, 1, x[0]
+    for k in range(1, x.size):
+        d = wrap_angle(x[k] - held) if angle else x[k] - held
+        if abs(d) > tol:
+            out[m], m, held = k, m + 1, x[k]
+    return out[:m]
+
+
 def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = False,
                  min_hold_s: float = MIN_HOLD_S) -> list[tuple[float, float]]:
     """Held steps ``[(t_start, value), ...]`` of a set-point series (times as in ``t``, s).
@@ -83,13 +97,7 @@ def detect_steps(t: np.ndarray, x: np.ndarray, *, tol: float, angle: bool = Fals
     if not ok.any():
         raise ValueError("no finite samples")
     tt, xx = t[ok], x[ok]
-    starts = [0]
-    held = xx[0]
-    for k in range(1, len(xx)):
-        d = wrap_angles(xx[k] - held) if angle else xx[k] - held
-        if abs(float(d)) > tol:
-            starts.append(k)
-            held = xx[k]
+    starts = _changes(xx, tol, angle).tolist()
     # A change held shorter than min_hold_s is a glitch: it joins the step before it.
     kept: list[int] = []
     for j, s in enumerate(starts):
