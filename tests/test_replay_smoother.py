@@ -388,3 +388,48 @@ def test_esc_section_loads_defaults_and_round_trips(tmp_path, vehicle):
         with pytest.raises(VehicleFileError, match=field.replace("[", r"\[")) as err:
             vehicle_from_dict({**data, "esc": bad}, "v.toml")
         assert "\n" not in str(err.value) and "v.toml" in str(err.value)
+
+
+def test_held_allocation_rows_band(vehicle):
+    """The verticals' thrust error from the heave and pitch rows of dH held at the file's
+    values (w and q pin the verticals' wrench) matches Monte Carlo: misalignments drawn from
+    the prior, the verticals solved from the true wrench with the file's rows."""
+    from auvlog.model.allocation import misaligned_allocation_matrix
+    from auvlog.model.params import pack
+    from auvlog.observers.smoother.pipeline import _held_rows_std
+    from auvlog.vehicle import Misalignment
+
+    prior = SmootherPrior()
+    H0 = pack(vehicle).HD
+    F = np.array([[12.0, 9.0, -6.0, 4.0], [3.0, 3.0, 8.0, -10.0]])
+    rng = np.random.default_rng(7)
+    mis = vehicle.misalignment
+    err = []
+    for _ in range(3000):
+        H = misaligned_allocation_matrix(vehicle.geometry, Misalignment(
+            tuple(np.add(mis.gamma_rad, rng.normal(0, prior.gamma_rad, 8))),
+            tuple(np.add(mis.l_m, rng.normal(0, prior.l_m, 12)))))
+        W = F @ H[[2, 3]].T
+        Fv = np.linalg.solve(H0[[2, 3]][:, [2, 3]], (W - F[:, :2] @ H0[[2, 3]][:, :2].T).T).T
+        err.append(Fv - F[:, 2:])
+    sd = _held_rows_std(F, H0, allocation_prior(vehicle, prior))
+    assert (sd[:, :2] == 0.0).all()
+    np.testing.assert_allclose(sd[:, 2:], np.std(err, axis=0), rtol=0.1)
+
+
+def test_prior_std_is_the_dual_readings_prior(vehicle):
+    """The verdict's prior std of D = c g + k l + Delta is that of c, k and Delta drawn from
+    their priors (c, k independent, Delta at the stationary spread of eq. 39)."""
+    from auvlog.model.params import TAU, pack
+    from auvlog.observers.smoother.verdict import prior_std
+
+    TH = pack(vehicle).TH
+    prior, noise = SmootherPrior(), SmootherNoise(q_loss=(0.01, 0.02, 0.1, 0.001))
+    g, lag = np.array([[10.0, -5.0, 2.0, 0.0]]), np.array([[6.0, -8.0, 2.0, 3.0]])
+    rng = np.random.default_rng(3)
+    n = 200_000
+    c = rng.normal(0, prior.thrust_scale, (n, 4))
+    k = rng.normal(0, prior.lag_scale, (n, 4))
+    dl = rng.normal(0, 1, (n, 4)) * np.sqrt(np.asarray(noise.q_loss) * TH[TAU] / 2.0)
+    np.testing.assert_allclose(prior_std(g, lag, prior, noise, TH)[0],
+                               np.std(c * g + k * lag + dl, axis=0), rtol=0.01)

@@ -19,6 +19,7 @@ from auvlog.observers.smoother.kalman import _loglik_windows, _map, _smooth_wind
 from auvlog.observers.smoother.model import (
     GROUP_CHANNELS,
     GROUP_OF,
+    H_ROWS,
     I_B,
     I_C,
     I_D,
@@ -233,9 +234,10 @@ def smooth(
             NUa[:, ch], Sa[:, ch] = second[6][:, ch], second[7][:, ch]
         second_pass = {"groups": ["mains" if g == 0 else "verticals" for g in groups],
                        "readings": {k: round(w, 4) for k, w in second[8].items()}}
-    obs = _verdict(grid, D, sD, F, NUa, Sa, settled, noise, prior, TH, used, edges, issues,
-                   conflict)
-    _apply_verdict(obs, D, sD, F, sF, prior, noise, TH)
+    lag = Xs[:, I_L:I_L + 4]
+    obs = _verdict(grid, D, sD, F, lag, NUa, Sa, settled, noise, prior, TH, used, edges,
+                   issues, conflict)
+    _apply_verdict(obs, D, sD, F, sF, lag, prior, noise, TH)
 
     # back onto the log's rows: linear interpolation within each segment
     spans = list(zip(_runs(np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])),
@@ -294,7 +296,7 @@ def _allocation_cov(vehicle: Vehicle, prior: SmootherPrior) -> np.ndarray:
 def _main(md: _Model) -> _Model:
     """The main pass's model: the surge and yaw rows of dH estimated; the heave and pitch
     rows, whose estimate absorbed the verticals' loss dynamics on development logs, held at
-    the file's values (their effect is measured as a sensitivity, :func:`_readings`)."""
+    the file's values (their prior enters the band, :func:`_held_rows_std`)."""
     cov = md.cov_dH.copy()
     rows_zm = np.r_[4:12]
     cov[rows_zm, :] = 0.0
@@ -328,33 +330,39 @@ def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: Smoothe
     wts = {k: w for k, w in wts.items() if w >= MIN_WEIGHT}
     wts = {k: w / sum(wts.values()) for k, w in wts.items()}
     best = max(wts, key=wts.get)
-    models = {k: readings[k] for k in wts}
-    if np.any(cov_dH):
-        # sensitivity to the heave and pitch rows of dH, held at the file's values above (on
-        # development logs their estimate absorbed the verticals' loss dynamics): the best
-        # reading estimating them too (and only them when it takes the file's allocation as
-        # exact); the move enters the band
-        sens = cov_dH.copy()
-        if not np.any(readings[best].cov_dH):
-            rows_xn = np.r_[0:4, 12:16]
-            sens[rows_xn, :] = 0.0
-            sens[:, rows_xn] = 0.0
-        models["sensitivity"] = dataclasses.replace(readings[best], cov_dH=sens)
-    runs = dict(zip(models, _map(lambda r: _smooth_windows(grid, wins, noise, r),
-                                 list(models.values())), strict=True))
-    r2 = runs.pop("sensitivity", None)
+    runs = dict(zip(wts, _map(lambda k: _smooth_windows(grid, wins, noise, readings[k]),
+                              list(wts)), strict=True))
     parts = {k: _deficit(r[0], r[2], TH) for k, r in runs.items()}
     D = sum(w * parts[k][0] for k, w in wts.items())
     F = sum(w * parts[k][1] for k, w in wts.items())
-    sD = np.sqrt(sum(w * (parts[k][2] ** 2 + (parts[k][0] - D) ** 2) for k, w in wts.items()))
-    sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items()))
+    # the heave and pitch rows of dH, held at the file's values, carried as uncertainty by
+    # the readings that take the allocation as uncertain (under "file allocation" it is exact)
+    w_dH = sum(w for k, w in wts.items() if np.any(readings[k].cov_dH))
+    s_zm = math.sqrt(w_dH) * _held_rows_std(F, md.HA, cov_dH)
+    sD = np.sqrt(sum(w * (parts[k][2] ** 2 + (parts[k][0] - D) ** 2) for k, w in wts.items())
+                 + s_zm**2)
+    sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items())
+                 + s_zm**2)
     Xs, Vs, _, NUa, Sa = runs[best]
-    if r2 is not None:
-        move = np.abs(parts[best][0] - _deficit(r2[0], r2[2], TH)[0])
-        sD = np.hypot(sD, move)
-        sF = np.hypot(sF, move)
     conflict = _conflict(Xs, sel, md.prior, readings[best].cov_dH)
     return D, F, sD, sF, Xs, Vs, NUa, Sa, wts, conflict
+
+
+def _held_rows_std(F: np.ndarray, HA: np.ndarray, cov_dH: np.ndarray) -> np.ndarray:
+    """Std [N] (m, 4) of the verticals' thrust from the heave and pitch rows of dH held at
+    the file's values (:func:`_main`): w and q pin the verticals' wrench, so with A, B the
+    file's Z, M rows (eqs. 6-8) over the verticals and the mains, the error of their thrust
+    is A^-1 (dA F_v + dB F_m), linear in those 8 entries of dH with prior ``cov_dH``
+    (:func:`allocation_prior`); F [N] (m, 4) the delivered thrusts. The mains' columns are 0.
+    """
+    zm = [H_ROWS[1], H_ROWS[2]]
+    A_inv = np.linalg.inv(HA[zm][:, [2, 3]])
+    # J[t, k, 4 r + j] = A^-1[k, r] F_j(t): d(thrust error of vertical k) / d(dH row r, col j)
+    J = np.einsum("kr,tj->tkrj", A_inv, F).reshape(F.shape[0], 2, 8)
+    C = cov_dH[4:12, 4:12]
+    out = np.zeros_like(F)
+    out[:, 2:] = np.sqrt(np.maximum(np.einsum("tkc,cd,tkd->tk", J, C, J), 0.0))
+    return out
 
 
 def _deficit(Xs: np.ndarray, Pk: np.ndarray, TH: np.ndarray) -> tuple[np.ndarray, ...]:

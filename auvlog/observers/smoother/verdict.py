@@ -71,9 +71,18 @@ class Observability:
         return dict(self.__dict__)
 
 
-def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.ndarray,
-             S: np.ndarray, settled: np.ndarray, noise: SmootherNoise, prior: SmootherPrior,
-             TH: np.ndarray, used: list[bool], edges: list[bool],
+def prior_std(g: np.ndarray, lag: np.ndarray, prior: SmootherPrior, noise: SmootherNoise,
+              TH: np.ndarray) -> np.ndarray:
+    """Prior std [N] (m, 4) of the deficit D = c g + k l + Delta under the dual reading:
+    sqrt(sigma_c^2 g^2 + sigma_k^2 l^2 + q_Delta tau / 2), g = C_n n|n| (eq. 38) and l its
+    lag through (39) [N] (m, 4), c and k independent, Delta at the stationary spread of (39)."""
+    return np.sqrt((prior.thrust_scale * g) ** 2 + (prior.lag_scale * lag) ** 2
+                   + np.asarray(noise.q_loss) * TH[TAU] / 2.0)
+
+
+def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, lag: np.ndarray,
+             NU: np.ndarray, S: np.ndarray, settled: np.ndarray, noise: SmootherNoise,
+             prior: SmootherPrior, TH: np.ndarray, used: list[bool], edges: list[bool],
              issues: list[InputIssue], conflict: list[tuple[int, float]]) -> Observability:
     """Per-thruster verdict: trusted only when every test passes (docs/replay.md).
 
@@ -88,8 +97,8 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
       mean normalized innovation squared NIS = mean(nu^2 / s) is at most :data:`NIS_MAX`;
     - resolution: the estimate's rms is at least :data:`SIGNAL_TO_BAND` x the band's rms
       (resolved from zero, so its error is well below the truth's size), the band below
-      0.8 x the prior std sqrt((sigma_c rms(C_n n|n|))^2 + q_Delta tau / 2) (the data made
-      it narrow) and at most RESOLUTION x the rms thrust.
+      0.8 x the rms of :func:`prior_std` (the data made it narrow; ``lag`` the thrust through
+      (39)'s lag [N] (m, 4)) and at most RESOLUTION x the rms thrust.
 
     A thruster not trusted reports the prior's mean (no deficit) when the data do not
     resolve its estimate from zero (rms below :data:`REPORT_SIGNAL` x the band's), contradict
@@ -108,10 +117,10 @@ def _verdict(grid: _Grid, D: np.ndarray, sD: np.ndarray, F: np.ndarray, NU: np.n
                       for i in range(4)])
     rate = 1.0 / float(np.median(np.diff(grid.t))) if grid.t.size > 1 else 1.0
     out = Observability([], [], [], [], [], [], [], [], [], [], [], [])
+    sd_prior = prior_std(F + D, lag, prior, noise, TH)[settled]
     for i in range(4):
         g = F[settled, i] + D[settled, i]  # C_n n|n| (eq. 38)
-        pr = math.sqrt((prior.thrust_scale * float(np.sqrt(np.mean(g**2)))) ** 2
-                       + noise.q_loss[i] * TH[TAU, i] / 2.0) if g.size else math.nan
+        pr = float(np.sqrt(np.mean(sd_prior[:, i] ** 2))) if g.size else math.nan
         po = float(np.sqrt(np.mean(sD[settled, i] ** 2))) if settled.any() else math.nan
         rms = float(np.sqrt(np.mean(D[settled, i] ** 2))) if settled.any() else math.nan
         chans = [c for c in (*GROUP_CHANNELS[GROUP_OF[i]], 4 + i) if math.isfinite(nis_c[c])]
@@ -194,19 +203,21 @@ def _conflict(Xs: np.ndarray, settled: np.ndarray, prior: SmootherPrior,
 
 
 def _apply_verdict(obs: Observability, D: np.ndarray, sD: np.ndarray, F: np.ndarray,
-                   sF: np.ndarray, prior: SmootherPrior, noise: SmootherNoise,
+                   sF: np.ndarray, lag: np.ndarray, prior: SmootherPrior, noise: SmootherNoise,
                    TH: np.ndarray) -> None:
     """Widen the bands by ``obs.band_inflation``; a thruster not trusted gets the band
-    max(prior std, |D| + band) [N], which covers both zero and the data's estimate, and one
-    that ``obs.reports_prior`` reports the prior's mean (D = 0, F = C_n n|n|) (in place)."""
+    max(prior std, |D| + band) [N] (:func:`prior_std`, ``lag`` the lagged thrust [N]),
+    which covers both zero and the data's estimate, and one that ``obs.reports_prior``
+    reports the prior's mean (D = 0, F = C_n n|n|) (in place)."""
     g = F + D  # C_n n|n| (eq. 38)
+    sd_prior = prior_std(g, lag, prior, noise, TH)
     for i in range(4):
         sD[:, i] *= obs.band_inflation[i]
         sF[:, i] *= obs.band_inflation[i]
         if not obs.trusted[i]:
-            # a band that covers the prior std of c_i g + Delta_i and the data's reading
-            pr = np.hypot(prior.thrust_scale * g[:, i], math.sqrt(noise.q_loss[i]
-                                                                   * TH[TAU, i] / 2.0))
+            # a band that covers the prior std of c_i g + k_i l + Delta_i and the data's
+            # reading
+            pr = sd_prior[:, i]
             sD[:, i] = np.maximum(pr, np.abs(D[:, i]) + sD[:, i])
             sF[:, i] = np.maximum(pr, np.abs(D[:, i]) + sF[:, i])
         if obs.reports_prior[i]:
