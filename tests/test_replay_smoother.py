@@ -353,8 +353,16 @@ def test_noise_from_data(ft):
     r = res.smoother.noise.r
     assert np.sqrt(r[0] * 10) == pytest.approx(0.01, rel=0.15)
     assert np.sqrt(noise_floor(log["n_1"].to_numpy())) == pytest.approx(0.02, rel=0.15)
-    ll = res.smoother.log_likelihood["q_loss_mains"]
-    assert res.smoother.noise.q_loss[0] == max(ll, key=ll.get)
+    # q_Delta per thruster: its own maximum when that beats the group's by MEMBER_EVIDENCE
+    from auvlog.observers.smoother.noise import MEMBER_EVIDENCE
+
+    ll = res.smoother.log_likelihood
+    for i, group in enumerate(("mains", "mains", "verticals", "verticals")):
+        grp = max(ll[f"q_loss_{group}"], key=ll[f"q_loss_{group}"].get)
+        own = ll[f"q_loss_{i + 1}"]
+        best = max(own, key=own.get)
+        assert res.smoother.noise.q_loss[i] == (best if own[best] - own[grp] >= MEMBER_EVIDENCE
+                                                else grp), i
 
 
 def test_gaps_and_windows(ft, vehicle):
@@ -390,17 +398,20 @@ def test_esc_section_loads_defaults_and_round_trips(tmp_path, vehicle):
         assert "\n" not in str(err.value) and "v.toml" in str(err.value)
 
 
-def test_held_allocation_rows_band(vehicle):
-    """The verticals' thrust error from the heave and pitch rows of dH held at the file's
-    values (w and q pin the verticals' wrench) matches Monte Carlo: misalignments drawn from
-    the prior, the verticals solved from the true wrench with the file's rows."""
+def test_held_allocation_entries_band(vehicle):
+    """The thrusts' error from entries of dH held at the file's values (the heave and pitch
+    rows, and the mains' own axis X1, X2, as on a second pass) matches Monte Carlo:
+    misalignments drawn from the prior, each group's thrusts solved from the true wrench of
+    its two channels (mains X, N; verticals Z, M) with the held entries at the file's."""
     from auvlog.model.allocation import misaligned_allocation_matrix
     from auvlog.model.params import pack
-    from auvlog.observers.smoother.pipeline import _held_rows_std
+    from auvlog.observers.smoother.pipeline import _held_std
     from auvlog.vehicle import Misalignment
 
     prior = SmootherPrior()
     H0 = pack(vehicle).HD
+    held = np.zeros(16, dtype=bool)
+    held[[0, 1, *range(4, 12)]] = True
     F = np.array([[12.0, 9.0, -6.0, 4.0], [3.0, 3.0, 8.0, -10.0]])
     rng = np.random.default_rng(7)
     mis = vehicle.misalignment
@@ -409,12 +420,19 @@ def test_held_allocation_rows_band(vehicle):
         H = misaligned_allocation_matrix(vehicle.geometry, Misalignment(
             tuple(np.add(mis.gamma_rad, rng.normal(0, prior.gamma_rad, 8))),
             tuple(np.add(mis.l_m, rng.normal(0, prior.l_m, 12)))))
-        W = F @ H[[2, 3]].T
-        Fv = np.linalg.solve(H0[[2, 3]][:, [2, 3]], (W - F[:, :2] @ H0[[2, 3]][:, :2].T).T).T
-        err.append(Fv - F[:, 2:])
-    sd = _held_rows_std(F, H0, allocation_prior(vehicle, prior))
-    assert (sd[:, :2] == 0.0).all()
-    np.testing.assert_allclose(sd[:, 2:], np.std(err, axis=0), rtol=0.1)
+        He = H[[0, 2, 3, 4]].copy()  # rows X, Z, M, N as the smoother indexes dH
+        He.reshape(-1)[held] = H0[[0, 2, 3, 4]].reshape(-1)[held]
+        e = np.empty_like(F)
+        for rows, cols, other in (([0, 3], [0, 1], [2, 3]), ([1, 2], [2, 3], [0, 1])):
+            W = F @ H[[0, 2, 3, 4]][rows].T
+            rhs = (W - F[:, other] @ He[rows][:, other].T).T
+            e[:, cols] = np.linalg.solve(He[rows][:, cols], rhs).T - F[:, cols]
+        err.append(e)
+    sd, mc = _held_std(F, H0, allocation_prior(vehicle, prior), held), np.std(err, axis=0)
+    np.testing.assert_allclose(sd[:, 2:], mc[:, 2:], rtol=0.1)
+    # the mains' own-axis entries move by 1 - cos(gamma), half second order: the linear
+    # prior (allocation_prior) holds 85 % of their spread
+    np.testing.assert_allclose(sd[:, :2], mc[:, :2], rtol=0.2)
 
 
 def test_prior_std_is_the_dual_readings_prior(vehicle):

@@ -20,6 +20,10 @@ SCALE_Q_GRID = (1e-8, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
 """Candidate random-walk densities (1/s) of the thrust-proportional fraction c_i."""
 LOSS_Q_GRID = (1e-7, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)
 """Candidate loss process-noise densities q_Delta (N^2/s) for the likelihood search."""
+MEMBER_EVIDENCE = 3.0
+"""Log-likelihood gain (nats; a likelihood ratio of 20) for a thruster's own q_Delta over
+its group's: on field test 2 main 1 gained 1.05 by 1e-5 -> 1e-7 N^2/s, and its band then
+covered 73 % (0.005 N off); dev draw 1810's main 1 gained 120 by 0.1 -> 0.01 N^2/s."""
 TORQUE_Q_GRID = (1e-8, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
 """Candidate white shaft-torque noise densities (N^2 m^2 s)."""
 TORQUE_BIAS_Q_GRID = (1e-8, 1e-6, 1e-4, 1e-2)
@@ -119,6 +123,37 @@ def _group_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherNo
     return tuple(best), edges, lls
 
 
+def _member_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherNoise,
+                   md: _Model, name: str, values: tuple[float, ...],
+                   used: list[bool]) -> tuple[tuple[float, ...], list[bool],
+                                              dict[str, dict[float, float]]]:
+    """Maximum likelihood of the noise field ``name`` per thruster, from ``noise``'s values
+    (the group optimum of :func:`_group_search`, one of ``values``): the first thruster of
+    each group over ``values``, the others held, then the second (coordinate ascent; one
+    forward pass per value moves the j-th main and the j-th vertical together, each judged
+    on its group's channels). A thruster leaves the group's value only when its own raises
+    the log-likelihood by :data:`MEMBER_EVIDENCE`."""
+    q = list(getattr(noise, name))
+    edges = [False] * 4
+    lls: dict[str, dict[float, float]] = {}
+    for j in (0, 1):
+        def trial(v: float, j: int = j) -> np.ndarray:
+            t = list(q)
+            t[j] = t[2 + j] = float(v)
+            return _trial_loglik(grid, win, noise, md, name, tuple(t))
+
+        per = dict(zip(map(float, values), _map(trial, list(values)), strict=True))
+        for g, chans in enumerate(GROUP_CHANNELS):
+            if any(used[c] for c in chans):
+                i = 2 * g + j
+                ll = {v: float(sum(p[c] for c in chans)) for v, p in per.items()}
+                lls[f"{name}_{i + 1}"] = ll
+                best, edge = _pick(ll)
+                if ll[best] - ll[q[i]] >= MEMBER_EVIDENCE:
+                    q[i], edges[i] = best, edge
+    return tuple(q), edges, lls
+
+
 def _pick(ll: dict[float, float]) -> tuple[float, bool]:
     """Maximum-likelihood grid value and whether it lies on the grid's upper edge.
 
@@ -198,4 +233,10 @@ def estimate_noise(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherN
                 setattr(noise, name, best)
                 loglik.update(lls)
                 edges = [e or x for e, x in zip(edges, edge, strict=True)]
+                if name == "q_loss":
+                    # then per thruster: a group's two losses need not vary alike
+                    best, edge, lls = _member_search(grid, win, noise, md, name, values, used)
+                    setattr(noise, name, best)
+                    loglik.update(lls)
+                    edges = [e or x for e, x in zip(edges, edge, strict=True)]
     return loglik, edges

@@ -207,7 +207,7 @@ def smooth(
     for a, b in _runs(grid.seg):
         settled[a:b] = grid.t[a:b] >= grid.t[a] + skip_s
     sel = settled if settled.any() else np.ones(m, dtype=bool)
-    D, F, sD, sF, Xs, Vs, NUa, Sa, wts, conflict = _readings(grid, wins, noise, md, sel)
+    D, F, sD, sF, Xs, Vs, NUa, Sa, wts, conflict = _readings(grid, wins, noise, md, sel, md.cov_dH)
     second_pass: dict[str, Any] = {}
     groups = sorted({GROUP_OF[i] for i in range(4) if conflict[i][1] > PRIOR_CONFLICT})
     if groups:
@@ -221,7 +221,8 @@ def smooth(
         own = md.cov_dH.copy()
         own[OWN_AXIS, :] = 0.0
         own[:, OWN_AXIS] = 0.0
-        second = _readings(grid, wins, noise, dataclasses.replace(md, cov_dH=own), sel)
+        second = _readings(grid, wins, noise, dataclasses.replace(md, cov_dH=own), sel,
+                           md.cov_dH)
         for i in (i for i in range(4) if GROUP_OF[i] in groups):
             for arr, new in zip((D, F, sD, sF), second[:4], strict=True):
                 arr[:, i] = new[:, i]
@@ -296,7 +297,7 @@ def _allocation_cov(vehicle: Vehicle, prior: SmootherPrior) -> np.ndarray:
 def _main(md: _Model) -> _Model:
     """The main pass's model: the surge and yaw rows of dH estimated; the heave and pitch
     rows, whose estimate absorbed the verticals' loss dynamics on development logs, held at
-    the file's values (their prior enters the band, :func:`_held_rows_std`)."""
+    the file's values (their prior enters the band, :func:`_held_std`)."""
     cov = md.cov_dH.copy()
     rows_zm = np.r_[4:12]
     cov[rows_zm, :] = 0.0
@@ -305,14 +306,16 @@ def _main(md: _Model) -> _Model:
 
 
 def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
-              md: _Model, sel: np.ndarray) -> tuple[Any, ...]:
+              md: _Model, sel: np.ndarray, cov_prior: np.ndarray) -> tuple[Any, ...]:
     """The readings of the model averaged by their marginal likelihoods, with the band.
 
     The forward innovations integrate the priors of c, k, dH, b_Q (the Occam factor). The
     deficit's thrust-proportional part is instantaneous only (c g: a C_n or column-scale
     error; k held at 0) or also through (39)'s lag (c g + k l, the dual reading: a loss that
     follows thrust), with the surge and yaw rows of dH estimated; and the dual one with the
-    file's allocation exact. Returns D, F, sD, sF [N] (m, 4), the best reading's smoothed
+    file's allocation exact; the entries of dH a reading holds that ``cov_prior`` (the
+    allocation's prior) does not carry their prior into the band (:func:`_held_std`).
+    Returns D, F, sD, sF [N] (m, 4), the best reading's smoothed
     means Xs, variances Vs, innovations NU, S, the weights, and the prior conflict per thruster
     (:func:`~auvlog.observers.smoother.verdict._conflict` over rows ``sel``).
     """
@@ -335,10 +338,12 @@ def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: Smoothe
     parts = {k: _deficit(r[0], r[2], TH) for k, r in runs.items()}
     D = sum(w * parts[k][0] for k, w in wts.items())
     F = sum(w * parts[k][1] for k, w in wts.items())
-    # the heave and pitch rows of dH, held at the file's values, carried as uncertainty by
-    # the readings that take the allocation as uncertain (under "file allocation" it is exact)
+    # the entries of dH held at the file's values (the heave and pitch rows; on a second
+    # pass the mains' own axis too) carried as uncertainty by the readings that take the
+    # allocation as uncertain (under "file allocation" it is exact)
     w_dH = sum(w for k, w in wts.items() if np.any(readings[k].cov_dH))
-    s_zm = math.sqrt(w_dH) * _held_rows_std(F, md.HA, cov_dH)
+    held = (np.diag(cov_prior) > 0.0) & (np.diag(main.cov_dH) == 0.0)
+    s_zm = math.sqrt(w_dH) * _held_std(F, md.HA, cov_prior, held)
     sD = np.sqrt(sum(w * (parts[k][2] ** 2 + (parts[k][0] - D) ** 2) for k, w in wts.items())
                  + s_zm**2)
     sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items())
@@ -348,20 +353,24 @@ def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: Smoothe
     return D, F, sD, sF, Xs, Vs, NUa, Sa, wts, conflict
 
 
-def _held_rows_std(F: np.ndarray, HA: np.ndarray, cov_dH: np.ndarray) -> np.ndarray:
-    """Std [N] (m, 4) of the verticals' thrust from the heave and pitch rows of dH held at
-    the file's values (:func:`_main`): w and q pin the verticals' wrench, so with A, B the
-    file's Z, M rows (eqs. 6-8) over the verticals and the mains, the error of their thrust
-    is A^-1 (dA F_v + dB F_m), linear in those 8 entries of dH with prior ``cov_dH``
-    (:func:`allocation_prior`); F [N] (m, 4) the delivered thrusts. The mains' columns are 0.
-    """
-    zm = [H_ROWS[1], H_ROWS[2]]
-    A_inv = np.linalg.inv(HA[zm][:, [2, 3]])
-    # J[t, k, 4 r + j] = A^-1[k, r] F_j(t): d(thrust error of vertical k) / d(dH row r, col j)
-    J = np.einsum("kr,tj->tkrj", A_inv, F).reshape(F.shape[0], 2, 8)
-    C = cov_dH[4:12, 4:12]
+def _held_std(F: np.ndarray, HA: np.ndarray, cov_dH: np.ndarray,
+              held: np.ndarray) -> np.ndarray:
+    """Std [N] (m, 4) of the thrusts from the entries of dH held at the file's values
+    (``held`` (16,) bool, index 4 row + i, rows X, Z, M, N). Each group's two channels (mains
+    u, r: rows X, N; verticals w, q: rows Z, M) pin its wrench there, so with A those rows of
+    the file's H_Delta (eqs. 6-8) over the group's columns, the error of the group's thrusts
+    is A^-1 sum_(r, j) held dH_rj e_r F_j: linear in the held entries, of prior ``cov_dH``
+    (:func:`allocation_prior`); F [N] (m, 4) the delivered thrusts."""
     out = np.zeros_like(F)
-    out[:, 2:] = np.sqrt(np.maximum(np.einsum("tkc,cd,tkd->tk", J, C, J), 0.0))
+    for g, rows in enumerate(GROUP_CHANNELS):
+        idx = [4 * a + j for a in rows for j in range(4) if held[4 * a + j]]
+        if idx:
+            cols = [2 * g, 2 * g + 1]
+            A_inv = np.linalg.inv(HA[[H_ROWS[a] for a in rows]][:, cols])
+            # J[t, k, e] = A^-1[k, r(e)] F_j(e)(t): d(thrust error k) / d(held entry e)
+            J = np.stack([A_inv[:, rows.index(e // 4)] * F[:, [e % 4]] for e in idx], axis=2)
+            C = cov_dH[np.ix_(idx, idx)]
+            out[:, cols] = np.sqrt(np.maximum(np.einsum("tkc,cd,tkd->tk", J, C, J), 0.0))
     return out
 
 
