@@ -12,7 +12,10 @@ led to the signal-to-band and prior-conflict rules of the verdict), then 1200-12
 resolved, the other reading's move in the band and the window rest were developed on
 1400-1419, and judged on 1500-1519 (``--seed 1500``); the dual reading (both thrust scales)
 and the data's estimate reported from 2 x its band were developed on 1600-1619 (and
-1411, 1414), and judged on 1700-1719 (``--seed 1700``). Nothing is tuned here.
+1411, 1414), and judged on 1700-1719 (``--seed 1700``); the dual reading's prior in the
+verdict, the held allocation entries carried as uncertainty and q_Delta per thruster were
+developed on 1801-1828 (a few of them), 1411 and 1700, and judged on 1900-1919
+(``--seed 1900``). Nothing is tuned here.
 
 Truth of the loss estimand (:func:`auvlog.observers.inputs.loss_truth`): the deficit
 D_i = C_n,file n_true|n_true| - F_i of delivered thrust against the vehicle file's C_n (what

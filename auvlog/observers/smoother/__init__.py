@@ -44,13 +44,14 @@ means exactly (its row/column of P stay zero).
 Noise from the data: measurement variances from the white-noise floor of each channel on
 the grid; each shaft's torque noise and torque-bias walk by maximum likelihood of a
 shaft-only filter's innovations; the model error of each equation of (4), the loss noise
-q_Delta and the walk of c_i by maximum likelihood of the full filter's innovations (the
-mains from the u and r channels, the verticals from w and q), under the dual reading. The
-readings (instantaneous, dual, the file's allocation exact) are averaged by their marginal
-likelihoods, and each
-thruster gets a verdict (inputs, prior-data conflict, grid edges, NIS, signal to band)
-before it is trusted; a conflict is re-judged on a second pass (instantaneous reading, the
-mains' own-axis allocation entries held). One not trusted gets a band covering zero and
+q_Delta (per group, then per thruster) and the walk of c_i by maximum likelihood of the
+full filter's innovations (the mains from the u and r channels, the verticals from w and
+q). The readings (instantaneous, dual, the file's allocation exact) are averaged by their
+marginal likelihoods; the allocation entries a reading holds at the file's values (the
+heave and pitch rows) carry their prior into the band; each thruster gets a verdict
+(inputs, prior-data conflict, grid edges, NIS, signal to band) before it is trusted; a
+conflict is re-judged on a second pass (the mains' own-axis allocation entries held,
+their prior in the band). One not trusted gets a band covering zero and
 the data's estimate, and reports the prior (no deficit) unless its estimate is resolved
 from zero without a conflict or a bad input, when it reports the data's estimate.
 The covariance is kept for the active states only (prior variance or noise; docs/replay.md).
