@@ -9,7 +9,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e ".[dev]"
-	$(BIN)/python -c "import auvlog.jit as jit; jit.compile_kernels(lambda step: print('compiling numba kernels:', step))"
+	$(BIN)/python -c "from auvlog.precompile import compile_kernels; compile_kernels(lambda step: print('compiling numba kernels:', step))"
 	touch $(STAMP)
 
 .PHONY: install demo test lint bench

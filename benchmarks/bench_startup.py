@@ -7,7 +7,7 @@ would start: its arguments are parsed, its module imported). cold simulate: ``au
 simulate`` of 20 s of scenarios/paper-eq53.toml with an empty ``NUMBA_CACHE_DIR`` (every
 kernel it needs compiled), the time until the CLI's "compiling" line appears, then the same
 run with the cache warm. first simulate: the same run in another empty cache after the
-install step ``auvlog.jit.compile_kernels`` (what ``make install`` runs; its time is
+install step ``auvlog.precompile.compile_kernels`` (what ``make install`` runs; its time is
 ``install_compile_s``), i.e. the first simulate of a new install. Each process is started
 as the console script does (``python -m auvlog_cli.app``) from an empty folder; times are
 medians of wall clock and of CPU (user + sys: what an idle machine would take).
@@ -87,8 +87,8 @@ def main() -> None:
               f"{notice:.2f} s: {line!r}")
         print(f"second simulate (warm)      {warm:6.2f} s")
         env["NUMBA_CACHE_DIR"] = str(tmp / "install-cache")
-        install, _ = run([sys.executable, "-c", "import auvlog.jit as j; j.compile_kernels()"],
-                         tmp, env)
+        code = "from auvlog.precompile import compile_kernels; compile_kernels()"
+        install, _ = run([sys.executable, "-c", code], tmp, env)
         _, first, line = first_line_s(sim, tmp, env)
         print(f"install step compile_kernels {install:6.2f} s; then the first simulate "
               f"{first:6.2f} s (stderr: {line!r})")
