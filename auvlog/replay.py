@@ -164,7 +164,6 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
     T = np.zeros(5)  # [X, 0, Z, M, N]
     f = np.zeros(5)
     k1, k2, k3, k4, tmp = np.empty(10), np.empty(10), np.empty(10), np.empty(10), np.empty(10)
-    lanes = np.empty(16)
     g1, g2, g3, g4, gt = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
     tpd, n0, n1, Q = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
     u, v, w, q, r, th, ps = Y
@@ -204,7 +203,7 @@ def replay_loop(t, Y, Tc, Tpd, Nm, ok, run_td, run_g, max_gap, h_max, P, Pg, TH,
             if run_td:
                 T[0], T[2], T[3], T[4] = held[0], held[1], held[2], held[3]
                 free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
-                td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp, lanes)
+                td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp)
             if run_g:
                 for i in range(4):
                     tpd[i] = held[4 + i]

@@ -59,7 +59,7 @@ def _plain_loop(t, Y, Tc, Tpd, Nm, h_max, P, TH, G, K, xo_out, xg_out):
     """The observers' step functions once per sample, nothing else (one segment)."""
     xo = np.zeros(10)
     xg = np.zeros(8)
-    work_td = np.empty((7, 16))
+    work_td = np.empty((6, 10))
     work_g = np.empty((6, 8))
     for k in range(1, t.shape[0]):
         td_observer_step(xo, Y[k], Tc[k - 1], t[k] - t[k - 1], h_max, P, G, work_td)

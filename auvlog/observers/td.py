@@ -18,7 +18,6 @@ import numpy as np
 from numba import njit
 
 from auvlog.angles import wrap_angle
-from auvlog.fastmath import phi_lanes
 from auvlog.model.dynamics import free_accel
 from auvlog.model.params import M_Q, M_R, M_U, M_W
 from auvlog.rk4 import combine, stage_point, stage_slope
@@ -37,69 +36,63 @@ def td_gains(g: TdGains, innovation: str | None = None) -> np.ndarray:
     return np.array([*g.b, *g.R, *g.L, 1.0 if mode == "angle" else 0.0])
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _phi(x, b):
+    """|x|^b arctan(x), the TD nonlinearity of eq. (23)."""
+    return abs(x) ** b * math.atan(x) if x != 0.0 else 0.0
+
+
 @njit(cache=True, error_model="numpy")
 def td_rhs(xo, y, T, P, G, f, out):
     """Observer ODE right-hand side; ``y`` = measured [u, v, w, q, r, x, y, z, theta, psi],
     ``T`` = commanded [X, Y, Z, M, N]; ``f`` = the nominal terms ``free_accel`` at ``y``
     (eq. 12), which the caller computes once per interval since ``y`` is held."""
-    lanes = np.empty(16)
-    lane_exponents(G, lanes)
-    _td_rhs(xo, y, math.cos(y[8]), T, P, G, f, out, lanes)
+    _td_rhs(xo, y, math.cos(y[8]), T, P, G, f, out)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def lane_exponents(G, lanes):
-    """``lanes[8:16]``: the exponent b of eq. (23) of each phi lane of :func:`_td_rhs`."""
-    for i in range(8):
-        lanes[8 + i] = G[_B + i // 2]
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _td_rhs(xo, y, ct, T, P, G, f, out, lanes):
-    """:func:`td_rhs` with ``ct`` = cos(theta) of ``y``, held with ``y`` over an interval;
-    ``lanes`` (16,): scratch, exponents set by :func:`lane_exponents`."""
+def _td_rhs(xo, y, ct, T, P, G, f, out):
+    """:func:`td_rhs` with ``ct`` = cos(theta) of ``y``, held with ``y`` over an interval."""
     u, w, q, r = y[0], y[2], y[3], y[4]
     theta, psi = y[8], y[9]
     angle = G[_INNOV] == 1.0
-    R1, R3, R4, R5 = G[_R], G[_R + 1], G[_R + 2], G[_R + 3]
-    # the eight arguments of phi (eq. 23), two a channel, evaluated in one vectorised loop
-    lanes[0], lanes[1] = xo[0] - u, xo[1] / R1
-    lanes[2], lanes[3] = xo[2] - w, xo[3] / R3
-    lanes[4], lanes[5] = xo[4] - theta if angle else xo[5] - q, xo[6] / R4
-    lanes[6], lanes[7] = wrap_angle(xo[7] - psi) if angle else xo[8] - r, xo[9] / R5
-    phi_lanes(lanes)
     # eq. (29): surge
     out[0] = f[0] + (T[0] + xo[1]) / P[M_U]
-    out[1] = R1 * R1 * (-G[_L] * lanes[0] - G[_L + 1] * lanes[1])
+    R1 = G[_R]
+    out[1] = R1 * R1 * (-G[_L] * _phi(xo[0] - u, G[_B]) - G[_L + 1] * _phi(xo[1] / R1, G[_B]))
     # eq. (30): heave
     out[2] = f[2] + (T[2] + xo[3]) / P[M_W]
-    out[3] = R3 * R3 * (-G[_L + 2] * lanes[2] - G[_L + 3] * lanes[3])
+    R3 = G[_R + 1]
+    out[3] = R3 * R3 * (-G[_L + 2] * _phi(xo[2] - w, G[_B + 1])
+                        - G[_L + 3] * _phi(xo[3] / R3, G[_B + 1]))
     # eq. (31): pitch
     out[4] = xo[5]
     out[5] = f[3] + (T[3] + xo[6]) / P[M_Q]
-    out[6] = R4 * R4 * (-G[_L + 4] * lanes[4] - G[_L + 5] * lanes[5])
+    e4 = xo[4] - theta if angle else xo[5] - q
+    R4 = G[_R + 2]
+    out[6] = R4 * R4 * (-G[_L + 4] * _phi(e4, G[_B + 2]) - G[_L + 5] * _phi(xo[6] / R4, G[_B + 2]))
     # eq. (32): yaw
     out[7] = xo[8] / ct
     out[8] = f[4] + (T[4] + xo[9]) / P[M_R]
-    out[9] = R5 * R5 * (-G[_L + 6] * lanes[6] - G[_L + 7] * lanes[7])
+    e5 = wrap_angle(xo[7] - psi) if angle else xo[8] - r
+    R5 = G[_R + 3]
+    out[9] = R5 * R5 * (-G[_L + 6] * _phi(e5, G[_B + 3]) - G[_L + 7] * _phi(xo[9] / R5, G[_B + 3]))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp, lanes):
+def td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp):
     """Advance ``xo`` in place by ``n_sub`` RK4 steps of ``h`` (s), ``y`` and ``T`` held.
 
     ``f`` = ``free_accel`` at ``y`` (eq. 12), computed once by the caller (the closed loop
-    shares it with the controller); ``k1``..``k4``, ``tmp`` are (10,) scratch arrays,
-    ``lanes`` (16,) the phi lanes'.
+    shares it with the controller); ``k1``..``k4``, ``tmp`` are (10,) scratch arrays.
     """
     ct = math.cos(y[8])
-    lane_exponents(G, lanes)
     for _ in range(n_sub):
         for j in range(_N):
             tmp[j] = xo[j]
         for stage in range(4):  # one copy of the right-hand side for the four RK4 stages
             k = stage_slope(stage, k1, k2, k3, k4)
-            _td_rhs(tmp, y, ct, T, P, G, f, k, lanes)
+            _td_rhs(tmp, y, ct, T, P, G, f, k)
             stage_point(stage, xo, k, h, tmp, _N)
         combine(xo, h, k1, k2, k3, k4, _N)
 
@@ -115,13 +108,12 @@ def substeps(dt, h_max):
 def td_observer_step(xo, y, T, dt, h_max, P, G, work):
     """Advance ``xo`` in place over ``dt`` (s) with ``y`` and ``T`` held, by RK4 sub-steps.
 
-    ``work`` is a (7, 16) scratch array.
+    ``work`` is a (6, 10) scratch array.
     """
     n_sub, h = substeps(dt, h_max)
-    f = work[5, :5]
+    f = work[5]
     free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
-    td_observer_advance(xo, y, T, f, n_sub, h, P, G, work[0, :10], work[1, :10], work[2, :10],
-                        work[3, :10], work[4, :10], work[6])
+    td_observer_advance(xo, y, T, f, n_sub, h, P, G, work[0], work[1], work[2], work[3], work[4])
 
 
 def td_initial_state(y: np.ndarray) -> np.ndarray:

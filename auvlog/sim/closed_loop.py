@@ -231,7 +231,6 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     fp = np.empty(5)
     k1, k2, k3, k4, tmp = (np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE),
                            np.empty(N_STATE), np.empty(N_STATE))
-    lanes = np.empty(16)
     dob = controller == 2
     n_sub, h = substeps(dtc, h_max)
     do_itae = itae.shape[0] == 4
@@ -249,7 +248,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
         free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
         # observers over the last interval: inputs held, measurement at its end
         if observers and k > 0:
-            td_observer_advance(xo, y, T_prev, f, n_sub, h, P, G_td, k1, k2, k3, k4, tmp, lanes)
+            td_observer_advance(xo, y, T_prev, f, n_sub, h, P, G_td, k1, k2, k3, k4, tmp)
             for i in range(4):
                 # the ESC's torque of the last tick, unless it read its own speed sensor
                 Q_obs[i] = Q_m[i] if n_esc_prev[i] == n_prev[i] else motor_torque(
