@@ -478,9 +478,10 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
         sig = np.array([max(float(np.std(F[r])), 1e-9) for r in runs])
         pos = np.cumsum([0, *(r.size for r in runs)])
         for _ in range(2):
-            prof = np.array([_transient_fit(F, x, z, runs, sig)[3] for z in zs])
+            fits = [_transient_fit(F, x, z, runs, sig) for z in zs]
+            prof = np.array([f[3] for f in fits])
             best = int(np.argmin(prof))
-            beta, var_beta, res, _ = _transient_fit(F, x, zs[best], runs, sig)
+            beta, var_beta, res, _ = fits[best]
             sig = np.array([max(math.sqrt(float(res[a:b] @ res[a:b]) / max(b - a - 1, 1)), 1e-9)
                             for a, b in itertools.pairwise(pos)])
         dof = sum(r.size for r in runs) - 3
@@ -493,14 +494,15 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
         taus = np.geomspace(TAU_GRID[max(inside[0] - 1, 0)],
                             TAU_GRID[min(inside[-1] + 1, TAU_GRID.size - 1)], FINE)
         zs = [xh - _lowpass(t, xh, float(tau)) for tau in taus]
-        prof = np.array([_transient_fit(F, x, z, runs, sig)[3] for z in zs])
+        fits = [_transient_fit(F, x, z, runs, sig) for z in zs]
+        prof = np.array([f[3] for f in fits])
         best = int(np.argmin(prof))
-        beta, var_beta, res, _ = _transient_fit(F, x, zs[best], runs, sig)
+        beta, var_beta, res, _ = fits[best]
         tau = float(taus[best])
         inside = np.flatnonzero(prof <= prof[best] + 3.84 * scale)
         lo, hi = max(inside[0] - 1, 0), min(inside[-1] + 1, FINE - 1)
-        F_ends = [np.array([float(np.mean(F[r] - _transient_fit(F, x, zs[k], runs, sig)[0]
-                                          * zs[k][r])) for r in runs]) for k in (lo, hi)]
+        F_ends = [np.array([float(np.mean(F[r] - fits[k][0] * zs[k][r])) for r in runs])
+                  for k in (lo, hi)]
         F_tau = (F_ends[1] - F_ends[0]) / (2.0 * 1.959964)
         sd_beta = math.sqrt(var_beta * scale)
         z = zs[best]
