@@ -16,7 +16,7 @@ def registry() -> pint.UnitRegistry:
     """The one pint registry auvlog uses (with ``rev`` for revolution, as in rev/s).
 
     Parsing pint's definitions takes ~1 s of every command's start; pint keeps the parsed
-    result in :func:`auvlog.jit.cache_folder` ``/ "pint"`` (0.1 s). pint writes that cache
+    result in ``auvlog.jit.cache_folder("pint")`` (0.1 s). pint writes that cache
     non-atomically, so a file another process is writing can fail to load: then the
     definitions are parsed as without a cache.
     """
