@@ -28,6 +28,7 @@ from auvlog.observers.smoother import (
     rts_backward,
     smooth,
 )
+from auvlog.observers.smoother.noise import EDGE_STEPS
 from auvlog.replay import replay
 from auvlog.sim import simulate
 from auvlog.vehicle import load_vehicle
@@ -205,12 +206,28 @@ def test_prior_conflict_is_untrusted(vehicle):
     assert np.mean(np.abs(deficit) <= 2.0 * sm.frame["loss_smooth_std_1"].to_numpy()[ok]) >= 0.8
 
 
-def test_grid_edge_is_untrusted_and_widened(ft, vehicle):
-    """A likelihood optimum on the top edge of its grid (here a loss-noise grid that stops at
-    1e-6 N^2/s) means the noise model does not fit: untrusted, band x 2."""
+def test_grid_edge_is_extended(ft, vehicle):
+    """An optimum on a grid's top extends the grid (at its last ratio, up to EDGE_STEPS
+    values): a loss-noise grid that stops at 1e-6 N^2/s finds field test 1's 1e-2 and
+    1e-4 N^2/s inside, no edge; one of ratio 2 from 1e-8 still ends on its edge."""
     log, _ = ft["field-test-1"]
     short = log[log["t"] < 100.0]
     sm = smooth(short, vehicle, q_loss_grid=(1e-8, 1e-6), scale_grid=None)
+    ll = sm.log_likelihood["q_loss_mains"]
+    assert len(ll) == 2 + EDGE_STEPS and max(ll, key=ll.get) == pytest.approx(1e-2)
+    assert not any(sm.observability.ml_edge)
+    assert all(1e-6 < q < 1.0 for q in sm.noise.q_loss)
+    sm = smooth(short, vehicle, q_loss_grid=(1e-8, 2e-8), scale_grid=None)
+    assert max(sm.log_likelihood["q_loss_mains"]) == pytest.approx(2e-8 * 2**EDGE_STEPS)
+    assert all(sm.observability.ml_edge)
+
+
+def test_grid_edge_is_untrusted_and_widened(ft, vehicle):
+    """A likelihood optimum on the top edge of its grid extended (here a loss-noise grid of
+    ratio 2 from 1e-8 N^2/s) means the noise model does not fit: untrusted, band x 2."""
+    log, _ = ft["field-test-1"]
+    short = log[log["t"] < 100.0]
+    sm = smooth(short, vehicle, q_loss_grid=(1e-8, 2e-8), scale_grid=None)
     o = sm.observability
     assert all(o.ml_edge) and not any(o.trusted)
     assert all(f >= 2.0 for f in o.band_inflation)

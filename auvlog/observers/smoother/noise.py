@@ -5,6 +5,8 @@ likelihood of the filters' innovations."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -28,6 +30,11 @@ TORQUE_Q_GRID = (1e-8, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
 """Candidate white shaft-torque noise densities (N^2 m^2 s)."""
 TORQUE_BIAS_Q_GRID = (1e-8, 1e-6, 1e-4, 1e-2)
 """Candidate torque-bias random-walk densities (N^2 m^2 / s)."""
+EDGE_STEPS = 3
+"""Values a search adds beyond its grid's top, each the top times the grid's last ratio, while
+an optimum lies on the top (:func:`_beyond`): an optimum still there wants 10^3 x the given
+top of a decade grid, not a longer grid (5 Hz draw 1907: the surge and heave model errors at
+10 x the default, FORCE_SCALE_GRID's top, flagged all four thrusters; the optimum was 100 x)."""
 
 
 @njit(cache=True)
@@ -101,15 +108,19 @@ def _group_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherNo
                   md: _Model, name: str, values: tuple[float, ...],
                   used: list[bool]) -> tuple[tuple[float, ...], list[bool],
                                              dict[str, dict[float, float]]]:
-    """Maximum likelihood of the noise field ``name`` over ``values``, per thruster group.
+    """Maximum likelihood of the noise field ``name`` over ``values`` (extended by
+    :func:`_beyond`), per thruster group.
 
     One forward pass per value (the same value for all four thrusters); the mains take
     the value that maximizes the innovation likelihood of the u and r channels, the
     verticals that of w and q (:data:`GROUP_CHANNELS`).
     """
-    per = dict(zip(map(float, values),
-                   _map(lambda q: _trial_loglik(grid, win, noise, md, name, (float(q),) * 4),
-                        list(values)), strict=True))
+    def trial(q: float) -> np.ndarray:
+        return _trial_loglik(grid, win, noise, md, name, (float(q),) * 4)
+
+    per = _beyond(dict(zip(map(float, values), _map(trial, list(values)), strict=True)), trial,
+                  [_judge(chans) for chans in GROUP_CHANNELS if any(used[c] for c in chans)],
+                  values)
     best: list[float] = []
     edges: list[bool] = []
     lls: dict[str, dict[float, float]] = {}
@@ -131,8 +142,8 @@ def _member_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherN
     (the group optimum of :func:`_group_search`, one of ``values``): the first thruster of
     each group over ``values``, the others held, then the second (coordinate ascent; one
     forward pass per value moves the j-th main and the j-th vertical together, each judged
-    on its group's channels). A thruster leaves the group's value only when its own raises
-    the log-likelihood by :data:`MEMBER_EVIDENCE`."""
+    on its group's channels; extended by :func:`_beyond`). A thruster leaves the group's
+    value only when its own raises the log-likelihood by :data:`MEMBER_EVIDENCE`."""
     q = list(getattr(noise, name))
     edges = [False] * 4
     lls: dict[str, dict[float, float]] = {}
@@ -142,7 +153,11 @@ def _member_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherN
             t[j] = t[2 + j] = float(v)
             return _trial_loglik(grid, win, noise, md, name, tuple(t))
 
-        per = dict(zip(map(float, values), _map(trial, list(values)), strict=True))
+        # the group's grid, as far as the group's value extended it
+        grid_j = sorted({*map(float, values),
+                         *(v for v in _steps(values) if v <= max(q[j], q[2 + j]))})
+        per = _beyond(dict(zip(grid_j, _map(trial, grid_j), strict=True)), trial,
+                      [_judge(ch) for ch in GROUP_CHANNELS if any(used[c] for c in ch)], values)
         for g, chans in enumerate(GROUP_CHANNELS):
             if any(used[c] for c in chans):
                 i = 2 * g + j
@@ -154,12 +169,40 @@ def _member_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherN
     return tuple(q), edges, lls
 
 
+def _judge(chans: tuple[int, ...]) -> Callable[[np.ndarray], float]:
+    """The log-likelihood of channels ``chans`` from a trial's per-channel array (8,)."""
+    return lambda v: float(sum(v[c] for c in chans))
+
+
+def _beyond(per: dict[float, Any], trial: Callable[[float], Any],
+            judges: list[Callable[[Any], float]], grid: tuple[float, ...]) -> dict[float, Any]:
+    """``per`` (value -> ``trial(value)`` over ``grid``, perhaps over some of
+    :func:`_steps` too) extended in place by the next of :func:`_steps` while any of
+    ``judges`` (trial -> log-likelihood) has its optimum on the top."""
+    for v in _steps(grid):
+        if v in per:
+            continue
+        keys = sorted(per)
+        if not any(max(keys, key=lambda q, j=j: j(per[q])) == keys[-1] for j in judges):
+            break
+        per[v] = trial(v)
+    return per
+
+
+def _steps(grid: tuple[float, ...]) -> tuple[float, ...]:
+    """The :data:`EDGE_STEPS` values beyond ``grid``'s top at the ratio of its top two."""
+    if len(grid) < 2:
+        return ()
+    return tuple(grid[-1] * (grid[-1] / grid[-2]) ** k for k in range(1, EDGE_STEPS + 1))
+
+
 def _pick(ll: dict[float, float]) -> tuple[float, bool]:
     """Maximum-likelihood grid value and whether it lies on the grid's upper edge.
 
     The lowest value of each grid is a process negligible over any log (no variation), a
-    model the family contains, so an optimum there is no misfit; an optimum at the top
-    means the data ask for more variation than the grid allows.
+    model the family contains, so an optimum there is no misfit; an optimum at the top (of
+    the grid :func:`_beyond` extended) means the data ask for more variation than any
+    plausible value.
     """
     keys = sorted(ll)
     best = max(keys, key=lambda q: ll[q])
@@ -184,8 +227,9 @@ def estimate_noise(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherN
     q_torque [N^2 m^2 s] and q_torque_bias [N^2 m^2/s] (shaft-only filter over the whole
     log), the model error q_force of each equation of (4) from its own channel (factors on
     ``noise.q_force``), then q_Delta [N^2/s] and the walk q_scale [1/s] of c_i per group
-    (forward passes over window ``win``); a grid of None keeps ``noise``'s value. Returns
-    the log-likelihoods per grid and, per thruster, whether an optimum lay on a top edge."""
+    (forward passes over window ``win``); a grid of None keeps ``noise``'s value, an
+    optimum on a grid's top extends it (:func:`_beyond`). Returns the log-likelihoods per
+    grid and, per thruster, whether an optimum lay on the top edge of its extended grid."""
     TH, KS, LIM = md.TH, md.KS, md.LIM
     loglik: dict[str, dict[float, float]] = {}
     edges = [False] * 4
@@ -196,23 +240,30 @@ def estimate_noise(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherN
             c = 4 + i
             if not used[c]:
                 continue
-            lls = {(a, b): shaft_loglik(grid.z[:, c], grid.R[:, c], grid.A[:, i], KS[i],
+
+            def trial(a: float, i: int = i, c: int = c) -> dict[float, float]:
+                return {b: shaft_loglik(grid.z[:, c], grid.R[:, c], grid.A[:, i], KS[i],
                                         LIM[i], TH[C_N, i], TH[K_1, i], TH[K_N, i],
                                         TH[J_M, i], grid.seg, md.h, md.n_sub, a, b,
-                                        md.prior.torque_bias_Nm**2)
-                   for a in torque_grid[0] for b in torque_grid[1]}
-            qt[i], qb[i] = max(lls, key=lambda k: lls[k])
-            ll_t = {a: max(lls[(a, b)] for b in torque_grid[1]) for a in torque_grid[0]}
+                                        md.prior.torque_bias_Nm**2) for b in torque_grid[1]}
+
+            per = _beyond({float(a): trial(a) for a in torque_grid[0]}, trial,
+                          [lambda v: max(v.values())], torque_grid[0])
+            ll_t = {a: max(v.values()) for a, v in per.items()}
+            qt[i], edges[i] = _pick(ll_t)
+            qb[i] = max(per[qt[i]], key=per[qt[i]].get)
             loglik[f"q_torque_{i + 1}"] = ll_t
-            edges[i] = _pick(ll_t)[1]
         noise.q_torque, noise.q_torque_bias = tuple(qt), tuple(qb)
     if force_grid:
         # the model-error density of each of (4)'s equations from its own channel
         base = noise.q_force
-        per = dict(zip(map(float, force_grid),
-                       _map(lambda k: _trial_loglik(grid, win, noise, md, "q_force",
-                                                    tuple(float(k) * q for q in base)),
-                            list(force_grid)), strict=True))
+
+        def trial(k: float) -> np.ndarray:
+            return _trial_loglik(grid, win, noise, md, "q_force", tuple(k * q for q in base))
+
+        per = _beyond(dict(zip(map(float, force_grid), _map(trial, list(force_grid)),
+                               strict=True)), trial, [_judge((c,)) for c in range(4) if used[c]],
+                     force_grid)
         qf = list(base)
         for c, name in enumerate(("X", "Z", "M", "N")):
             if used[c]:
