@@ -15,7 +15,8 @@ and the data's estimate reported from 2 x its band were developed on 1600-1619 (
 1411, 1414), and judged on 1700-1719 (``--seed 1700``); the dual reading's prior in the
 verdict, the held allocation entries carried as uncertainty and q_Delta per thruster were
 developed on 1801-1828 (a few of them), 1411 and 1700, and judged on 1900-1919
-(``--seed 1900``). Nothing is tuned here.
+(``--seed 1900``); the grids extended past a top-edge optimum were developed on 1907 and
+checked on 2001-2016, and judged on 2100-2119 (``--seed 2100``). Nothing is tuned here.
 
 Truth of the loss estimand (:func:`auvlog.observers.inputs.loss_truth`): the deficit
 D_i = C_n,file n_true|n_true| - F_i of delivered thrust against the vehicle file's C_n (what
