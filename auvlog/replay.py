@@ -50,16 +50,16 @@ from auvlog.observers.gain import gain_gains, gain_observer_advance
 from auvlog.observers.inputs import (
     Q_M_MOTOR_LAW,
     InputIssue,
+    LogSource,
     check_inputs,
     check_time,
     gain_inputs,
-    input_columns,
     loss_truth,
     missing,
     motor_torque_rows,
 )
 from auvlog.observers.td import TD_STATE, substeps, td_gains, td_observer_advance
-from auvlog.table import iter_row_groups, read_columns, read_metadata, read_times, write_table_chunks
+from auvlog.table import iter_row_groups, read_metadata, read_times, write_table_chunks
 from auvlog.validate import Check
 from auvlog.vehicle import Esc, Vehicle
 
@@ -84,6 +84,7 @@ UNITS: dict[str, str] = {
 _TRUTH = {
     **{f"d_hat_{k}": f"d_true_{k}" for k in (1, 3, 4, 5)},
     **{f"F_hat_{i}": f"F_{i}" for i in T4},
+    **{f"F_smooth_{i}": f"F_{i}" for i in T4},
 }
 
 
@@ -274,7 +275,8 @@ def settled_rows(t: np.ndarray, seg: np.ndarray, skip_s: float,
 
 
 class _Score:
-    """RMSE of each estimate against its truth over the settled rows (:func:`settled_rows`),
+    """RMSE of each estimate (the observers', the smoother's loss_smooth_i and F_smooth_i)
+    against its truth over the settled rows (:func:`settled_rows`),
     accumulated chunk by chunk; ``label`` says which loss truth
     (:func:`~auvlog.observers.inputs.loss_truth`) scored the loss (None: no loss truth)."""
 
@@ -294,7 +296,7 @@ class _Score:
         for i in T4:
             x, what = loss_truth(frame, self.vehicle, i)
             if x is not None:
-                truths[f"loss_hat_{i}"] = x
+                truths[f"loss_hat_{i}"] = truths[f"loss_smooth_{i}"] = x
                 self.label = self.label or what
         for e, truth in truths.items():
             if e in est.columns:
@@ -336,7 +338,7 @@ class _Moments:
 ESC_HELD_MAX_DT = 0.02
 """s; logs sampled faster than this replay the motor torque held per sample (as on board)."""
 
-TRUTH_COLUMNS = (*_TRUTH.values(), *(f"loss_true_{i}" for i in T4),
+TRUTH_COLUMNS = (*dict.fromkeys(_TRUTH.values()), *(f"loss_true_{i}" for i in T4),
                  *(f"n_true_{i}" for i in T4))
 """Columns a truth table may carry: force/moment errors, delivered thrust, true loss, true
 shaft speed (with F_i it gives the truth of the loss estimand, the deficit vs the file)."""
@@ -368,37 +370,6 @@ def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame, dt: float | None = No
     left = frame.assign(t=frame["t"].astype(float))
     right = truth[["t", *cols]].astype(float).sort_values("t")
     return pd.merge_asof(left, right, on="t", direction="nearest", tolerance=0.5 * dt)
-
-
-SMOOTHER_BYTES_PER_ROW = 2000
-"""Peak memory of a replay with the smoother per log row (7.2 GB for 3.83 M rows, issue 12):
-the smoother holds the whole log, its grid and its passes in memory."""
-
-
-def check_smoother_memory(rows: int) -> int:
-    """The memory (bytes, :data:`SMOOTHER_BYTES_PER_ROW`) of a smoother over ``rows`` log
-    rows; :class:`OptionError` if it exceeds what the machine has available now."""
-    need = rows * SMOOTHER_BYTES_PER_ROW
-    avail = _available_bytes()
-    if avail is not None and need > avail:
-        raise OptionError(
-            f"the smoother holds the whole log in memory: about {need / 1e9:.1f} GB for "
-            f"{rows} rows, more than the {avail / 1e9:.1f} GB available; run with "
-            "--no-smoother (the observers then stream the log by row group) or cut the log",
-            field="--smoother")
-    return need
-
-
-def _available_bytes() -> int | None:
-    """MemAvailable of /proc/meminfo (bytes), None where there is none."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
 
 
 MAX_SUBSTEPS = 50_000_000
@@ -520,6 +491,7 @@ class _Run:
     bad_g: int = 0
     segments: int = 0
     rows: int = 0
+    smoother: Any = None  # its estimates joined to each chunk's (SmootherResult.rows)
 
     def chunk(self, part: pd.DataFrame, pool: ThreadPoolExecutor,
               side: Callable[[], Any] | None = None) -> tuple[pd.DataFrame, Any]:
@@ -580,6 +552,9 @@ class _Run:
                 F -= block[p.names.index(f"loss_hat_{i}")]
         est = pd.DataFrame(block.T, columns=p.names, copy=False)
         est.insert(1, "segment", seg)
+        if self.smoother is not None:
+            sm = self.smoother.rows(self.rows, self.rows + n)
+            est = pd.concat([est, sm.drop(columns="t")], axis=1)
         self.score.add(part, est)
         self.rows += n
         return est, extra
@@ -649,42 +624,51 @@ def replay(
     t = _column(frame, "t") if "t" in frame.columns else np.empty(0)
     plan = _plan(list(frame.columns), t, vehicle, only, gain_set, max_gap_s, h_max, q_m, esc,
                  smoother, (smoother_options or {}).get("h", 0.1))
-    run = _Run(plan, vehicle, _Score(vehicle, rmse_skip_s))
+    skipped: list[str] = []
+    sm = _smooth(frame, vehicle, max_gap_s, smoother_options, skipped,
+                 progress) if smoother else None
+    run = _Run(plan, vehicle, _Score(vehicle, rmse_skip_s), smoother=sm)
     if progress:
         progress(f"replaying observers over {len(frame)} samples")
     with ThreadPoolExecutor(max_workers=2) as pool:
         est, issues = run.chunk(frame, pool, lambda: check_inputs(frame, vehicle))
-    warnings = run.warnings(max_gap_s)
-    units = {c: UNITS[c] for c in est.columns}
-    sm = None
-    if smoother:
-        from auvlog.observers.smoother import smooth
-
-        if progress:
-            progress("running the offline smoother (forward EKF + RTS)")
-        try:
-            sm = smooth(frame, vehicle, max_gap_s=max_gap_s, **(smoother_options or {}))
-        except LogFormatError as err:
-            warnings.append(f"smoother skipped: {err}")
-        else:
-            for c in sm.frame.columns:
-                if c != "t":
-                    est[c] = sm.frame[c].to_numpy()
-                    units[c] = sm.units[c]
-    dt_med = float(np.median(np.diff(t)))
-    if plan.run_g and dt_med > ESC_HELD_MAX_DT:
-        warnings.append(_slow_log_warning(dt_med, vehicle, sm))
-    warnings.extend(str(iss) for iss in issues)
-    if sm is not None:
-        warnings.extend(w for w in sm.warnings if w not in warnings)
-    rmse = run.score.rmse()
-    if sm is not None:
-        rmse.update(sm.rmse_against(frame, vehicle, est["segment"].to_numpy(), t, rmse_skip_s))
-    return ReplayResult(frame=est, units=units, rmse=rmse, q_m_source=plan.q_m_source,
-                        warnings=warnings,
+    units = {**UNITS, **(sm.units if sm else {})}
+    return ReplayResult(frame=est, units={c: units[c] for c in est.columns},
+                        rmse=run.score.rmse(), q_m_source=plan.q_m_source,
+                        warnings=_warnings(run, skipped, issues, max_gap_s, t),
                         settings=run.settings(only, gain_set, max_gap_s, h_max, smoother,
                                               rmse_skip_s),
                         smoother=sm, input_issues=issues)
+
+
+def _smooth(log: pd.DataFrame | LogSource, vehicle: Vehicle, max_gap_s: float,
+            options: dict[str, Any] | None, skipped: list[str],
+            progress: Callable[[str], None] | None) -> Any:
+    """The offline smoother over ``log`` (:func:`auvlog.observers.smoother.smooth`); None,
+    its reason appended to ``skipped``, on a log it cannot smooth."""
+    from auvlog.observers.smoother import smooth
+
+    if progress:
+        progress("running the offline smoother (forward EKF + RTS)")
+    try:
+        return smooth(log, vehicle, max_gap_s=max_gap_s, **(options or {}))
+    except LogFormatError as err:
+        skipped.append(f"smoother skipped: {err}")
+    return None
+
+
+def _warnings(run: _Run, skipped: list[str], issues: list[InputIssue], max_gap_s: float,
+              t: np.ndarray) -> list[str]:
+    """A finished replay's warnings: the observers', the smoother's (``skipped``: why it did
+    not run), the slow log's and the input issues."""
+    out = run.warnings(max_gap_s) + skipped
+    dt = float(np.median(np.diff(t)))
+    if run.plan.run_g and dt > ESC_HELD_MAX_DT:
+        out.append(_slow_log_warning(dt, run.vehicle, run.smoother))
+    out.extend(str(iss) for iss in issues)
+    if run.smoother is not None:
+        out.extend(w for w in run.smoother.warnings if w not in out)
+    return out
 
 
 def replay_file(
@@ -699,16 +683,20 @@ def replay_file(
     h_max: float = 0.01,
     q_m: str = "auto",
     esc: str = "auto",
+    smoother: bool = False,
+    smoother_options: dict[str, Any] | None = None,
     rmse_skip_s: float = 10.0,
     metadata: dict[str, Any] | Callable[[ReplayResult], dict[str, Any]] | None = None,
     keep: tuple[str, ...] = (),
     each: Callable[[pd.DataFrame, pd.DataFrame], None] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> ReplayResult:
-    """:func:`replay` (no smoother) of a Parquet log, row group by row group, the estimates
-    written to ``out`` (:func:`auvlog.table.write_table_chunks`, atomic; None: not written).
+    """:func:`replay` of a Parquet log, row group by row group, the estimates written to
+    ``out`` (:func:`auvlog.table.write_table_chunks`, atomic; None: not written).
 
-    Memory is a row group's, whatever the length of the log; the numbers are those of
+    Memory is a row group's, whatever the length of the log (with the smoother, also its
+    grid: a pass over the row groups bins the log, a second replays the observers and
+    interpolates the smoother's estimates onto each row group); the numbers are those of
     :func:`replay` of the whole table (the observers' state carries across row groups, the
     RMSE and the column statistics are accumulated). ``truth``: a truth table joined to
     each row group as :func:`attach_truth` joins it to the log. ``metadata``: more table
@@ -724,13 +712,18 @@ def replay_file(
     pf, _ = read_metadata(path)
     columns = pf.schema_arrow.names
     t = read_times(pf, path) if "t" in columns else np.empty(0)
-    plan = _plan(columns, t, vehicle, only, gain_set, max_gap_s, h_max, q_m, esc, False, 0.1)
+    plan = _plan(columns, t, vehicle, only, gain_set, max_gap_s, h_max, q_m, esc, smoother,
+                 (smoother_options or {}).get("h", 0.1))
     dt = float(np.median(np.diff(t)))
     wanted = {"t", *TRUTH_COLUMNS, *(TD_NEEDS if plan.run_td else ()), *plan.used,
               *(f"n_{i}" for i in T4 if plan.run_g)}
-    issues = check_inputs(read_columns(pf, path, input_columns(columns)), vehicle)
-    pa.default_memory_pool().release_unused()  # the checked columns, back to the system
-    run = _Run(plan, vehicle, _Score(vehicle, rmse_skip_s))
+    source = LogSource(parquet=(pf, str(path)), t=t)
+    issues = check_inputs(source, vehicle)
+    skipped: list[str] = []
+    sm = _smooth(source, vehicle, max_gap_s, smoother_options, skipped,
+                 progress) if smoother else None
+    pa.default_memory_pool().release_unused()  # the columns read, back to the system
+    run = _Run(plan, vehicle, _Score(vehicle, rmse_skip_s), smoother=sm)
     kept = {"t": t, "segment": np.empty(t.size, dtype=np.int64),
             **{c: np.empty(t.size) for c in keep if c in plan.names}}
     if progress:
@@ -754,27 +747,26 @@ def replay_file(
 
     def meta() -> dict[str, Any]:
         # once every row group is written: the whole log's warnings, RMSE and settings
-        result.warnings = run.warnings(max_gap_s)
-        if plan.run_g and dt > ESC_HELD_MAX_DT:
-            result.warnings.append(_slow_log_warning(dt, vehicle, None))
-        result.warnings.extend(str(iss) for iss in issues)
+        result.warnings = _warnings(run, skipped, issues, max_gap_s, t)
         result.rmse = run.score.rmse()
-        result.settings = run.settings(only, gain_set, max_gap_s, h_max, False, rmse_skip_s)
-        result.units = {c: UNITS[c] for c in ["t", "segment", *plan.names[1:]]}
+        result.settings = run.settings(only, gain_set, max_gap_s, h_max, smoother, rmse_skip_s)
+        result.units = {c: units[c] for c in ["t", "segment", *plan.names[1:], *sm_units]}
         result.frame = pd.DataFrame(kept, copy=False)
         result.stats = run.moments.summary()
         extra = metadata(result) if callable(metadata) else dict(metadata or {})
         return {**extra, "replay": {**extra.get("replay", {}), **result.settings,
                                     "rmse": result.rmse, "warnings": result.warnings}}
 
+    sm_units = sm.units if sm is not None else {}
+    units = {**UNITS, **sm_units}
     result = ReplayResult(frame=pd.DataFrame(), units={}, rmse={}, q_m_source=plan.q_m_source,
-                          input_issues=issues)
+                          smoother=sm, input_issues=issues)
     if out is None:
         for _ in chunks():
             pass
         meta()
     else:
-        write_table_chunks(chunks(), out, units=UNITS, metadata=meta)
+        write_table_chunks(chunks(), out, units=units, metadata=meta)
     return result
 
 

@@ -87,14 +87,8 @@ def replay_cmd(
         motion_blocks,
     )
     from auvlog.io import check_outputs, transaction
-    from auvlog.replay import (
-        attach_truth,
-        check_smoother_memory,
-        replay,
-        replay_file,
-        truth_columns,
-    )
-    from auvlog.table import read_metadata, read_spans, read_table, write_table
+    from auvlog.replay import replay_file, truth_columns
+    from auvlog.table import read_metadata, read_spans, read_table
     from auvlog.validate import Check
     from auvlog.vehicle import load_vehicle
     from auvlog.vehicle import write_vehicle as _write_vehicle
@@ -134,37 +128,18 @@ def replay_cmd(
             "max_gap_s": max_gap, "progress": progress}
     fits: list[Any] = []
     with transaction():  # the vehicle and the table, both or neither
-        if smoother and only != Only.td:
-            with naming(log):
-                need = check_smoother_memory(pf.metadata.num_rows)
-            if need > 1.5e9:
-                progress(f"the smoother holds the whole log in memory (about {need / 1e9:.1f} "
-                         "GB); --no-smoother streams it by row group")
-            frame = read_table(log)[0]
-            if truth_frame is not None:
-                with naming(truth):
-                    frame = attach_truth(frame, truth_frame)
-            with naming(log):
-                res = replay(frame, veh, smoother=True, **opts)
-            fits.append(fit_of(frame, res.frame, res))
-            del frame
-            write_table(res.frame, out, units=res.units,
-                        metadata={**meta, "replay": {**meta["replay"], **res.settings,
-                                                     "rmse": res.rmse,
-                                                     "warnings": res.warnings}})
-        else:
-            def with_fit(res: Any) -> dict[str, Any]:
-                # the rows and columns the fit reads, while the estimates wait on disk
-                n = len(res.frame)
-                spans = motion_blocks(n)
-                part = read_spans(pf, log, [c for c in columns if c in FIT_COLUMNS], spans)
-                est = pd.concat([res.frame.iloc[a:b] for a, b in spans], ignore_index=True)
-                fits.append(fit_of(part, est, res, n))
-                return meta
+        def with_fit(res: Any) -> dict[str, Any]:
+            # the rows and columns the fit reads, while the estimates wait on disk
+            n = len(res.frame)
+            spans = motion_blocks(n)
+            part = read_spans(pf, log, [c for c in columns if c in FIT_COLUMNS], spans)
+            est = pd.concat([res.frame.iloc[a:b] for a, b in spans], ignore_index=True)
+            fits.append(fit_of(part, est, res, n))
+            return meta
 
-            with naming(log):
-                res = replay_file(log, veh, out, truth=truth_frame, metadata=with_fit,
-                                  keep=D_COLS, **opts)
+        with naming(log):
+            res = replay_file(log, veh, out, truth=truth_frame, metadata=with_fit,
+                              keep=D_COLS, smoother=smoother and only != Only.td, **opts)
         fit = fits[0]
         if write_vehicle is not None and fit is None:
             raise OptionError("no misalignment fit (it needs the TD observers and X, Z, M, N; "

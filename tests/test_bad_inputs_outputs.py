@@ -309,7 +309,7 @@ def test_library_warnings_never_reach_the_terminal(ws: Path, monkeypatch) -> Non
         np.float64(1.0) / np.float64(0.0)
         raise MissingChannelError("missing channel X", field="X")
 
-    monkeypatch.setattr("auvlog.replay.replay", noisy)
+    monkeypatch.setattr("auvlog.replay.replay_file", noisy)
     res = runner.invoke(app, ["replay", str(ws / "log.parquet"), "--vehicle",
                               str(ws / "vehicle.toml"), "--out", str(ws / "w.parquet")])
     check_one_line_error(res, "log.parquet", "X")

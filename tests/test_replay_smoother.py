@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from auvlog.harness import Ranges, draw, run_draw
-from auvlog.observers.inputs import check_inputs, loss_truth
+from auvlog.observers.inputs import LogSource, check_inputs, loss_truth
 from auvlog.observers.smoother import (
     NX,
     SmootherNoise,
@@ -296,9 +296,10 @@ def test_compiled_rts_matches_filterpy(short_log, vehicle):
 
     log = short_log[short_log["t"] < 20.0]
     arrays = pack(vehicle)
-    A, KS, LIM, _, _ = _esc_inputs(log, vehicle, "continuous", "auto")
+    _, KS, LIM, _, _ = _esc_inputs(log, vehicle, "continuous", "auto")
     used = [True] * 8
-    grid = _make_grid(log, log["t"].to_numpy(), A, 0.1, 1.0, used, np.full(8, 1e-10))
+    grid = _make_grid(LogSource(log), lambda p: _esc_inputs(p, vehicle, "continuous", "auto")[0],
+                      0.1, 1.0, used, np.full(8, 1e-10))
     prior = SmootherPrior()
     md = _Model(arrays.P, arrays.TH, arrays.HD, KS, LIM, allocation_prior(vehicle, prior),
                 prior, False, 0.1, 4)

@@ -103,16 +103,40 @@ def test_read_spans_reads_rows_across_row_groups(log, tmp_path, monkeypatch):
     pd.testing.assert_frame_equal(got, want)
 
 
-def test_smoother_refused_beyond_available_memory(log, tmp_path, monkeypatch):
-    """Not silently: with the smoother's estimate above the memory available, replay exits
-    2 naming the log and --smoother, and writes nothing."""
-    from test_bad_inputs import check_one_line_error, runner
+def test_streamed_smoother_equals_in_memory(log, tmp_path, monkeypatch):
+    """With the smoother, the replay of a log cut into row groups whose boundaries fall inside
+    the smoother's 0.1 s bins writes the estimates, RMSE and verdict of the whole table's."""
+    src = tmp_path / "log.parquet"
+    _cut(log, src, 333, monkeypatch)
+    want = replay(log, VEHICLE, smoother=True)
+    got = replay_file(src, VEHICLE, tmp_path / "est.parquet", smoother=True)
+    est, meta = table.read_table(tmp_path / "est.parquet")
+    assert list(est.columns) == list(want.frame.columns) and "loss_smooth_4" in est
+    np.testing.assert_array_equal(est.to_numpy(float), want.frame.to_numpy(float))
+    assert got.rmse.keys() == want.rmse.keys() and "loss_smooth_1" in got.rmse
+    for k, v in want.rmse.items():
+        assert got.rmse[k] == pytest.approx(v, rel=1e-12)
+    assert got.settings == want.settings and got.warnings == want.warnings
+    assert meta["units"] == want.units and got.smoother.settings == want.smoother.settings
+    assert got.smoother.observability.notes == want.smoother.observability.notes
 
-    from auvlog_cli.app import app
 
-    _cut(log, tmp_path / "log.parquet", 700, monkeypatch)
-    monkeypatch.setattr("auvlog.replay._available_bytes", lambda: 1000)
-    res = runner.invoke(app, ["replay", str(tmp_path / "log.parquet"), "--vehicle",
-                              "vehicles/auv-r.toml", "--out", str(tmp_path / "est.parquet")])
-    check_one_line_error(res, "log.parquet", "--smoother")
-    assert "--no-smoother" in res.stderr and not (tmp_path / "est.parquet").exists()
+def test_smoother_grid_binned_by_row_groups(log, tmp_path, monkeypatch):
+    """The grid binned a row group at a time (groups of 7 rows: shorter than a bin) is the
+    grid of the whole log, bit for bit."""
+    from auvlog.observers.inputs import LogSource
+    from auvlog.observers.smoother import _esc_inputs, _make_grid
+
+    log = log.iloc[:1600]  # both segments
+    _cut(log, tmp_path / "log.parquet", 7, monkeypatch)
+    pf, _ = table.read_metadata(tmp_path / "log.parquet")
+
+    def grid(src: LogSource):
+        return _make_grid(src, lambda p: _esc_inputs(p, VEHICLE, "continuous", "auto")[0], 0.1,
+                          1.0, [True] * 8, np.full(8, 1e-10))
+
+    want = grid(LogSource(log))
+    got = grid(LogSource(parquet=(pf, str(tmp_path / "log.parquet"))))
+    assert want.seg.max() == 1
+    for name in ("t", "z", "R", "A", "exo", "seg"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name))

@@ -29,8 +29,10 @@ def _content(rep) -> list:
     return out
 
 
+@pytest.mark.parametrize("smoother", [False, True])
 def test_streamed_report_has_the_in_memory_numbers(tmp_path: Path,
-                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   smoother: bool) -> None:
     run = simulate(REPO / "scenarios" / "field-test-1.toml", "smc-dob", vehicle=VEHICLE,
                    noise=True, seed=5, duration_s=60.0)
     frame = run.frame.iloc[::10].reset_index(drop=True)  # 10 Hz
@@ -46,7 +48,7 @@ def test_streamed_report_has_the_in_memory_numbers(tmp_path: Path,
     monkeypatch.setattr(stream, "DISPLAY_ROWS", 150)
     for plot in ("tracking", "forces", "loss"):  # figures are not compared: no Bokeh plots
         monkeypatch.setattr(sections.ix, plot, lambda *a, **k: None)
-    kw = {"smoother": False, "controllers": ("smc",)}
+    kw = {"smoother": smoother, "controllers": ("smc",)}
     memory = build_report(cut, VEHICLE, **kw)
     monkeypatch.setattr(build, "STREAM_MIN_ROWS", 100)
     streamed = build_report(cut, VEHICLE, **kw)
@@ -55,3 +57,4 @@ def test_streamed_report_has_the_in_memory_numbers(tmp_path: Path,
                for m in notes)
     assert not any(n.message.startswith("long log") for n in memory.warnings)
     assert _content(streamed) == _content(memory)
+    assert ("replay + smoother" if smoother else "replay") == memory.metadata["estimates"]

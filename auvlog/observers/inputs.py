@@ -10,6 +10,8 @@ imports them from here (one-way layering).
   current / voltage through the DC-motor constants (Q_m = K_t I, K_t = K_e;
   I = (V - K_e 2 pi n) / R_a). The motor law runs the ESC's constants (``[esc]`` of the
   vehicle file, :meth:`auvlog.vehicle.Vehicle.esc_vehicle`), not the plant's.
+- :class:`LogSource`: a log in memory or a Parquet file, read a column or a row group at a
+  time (the streamed replay and smoother of long logs).
 - :func:`check_inputs`: channels that cannot be right (a shaft speed stuck at zero while
   thrust is commanded, a speed whose sign fights the command, a dead supply voltage,
   magnitudes no thruster of this vehicle can reach). Each finding names the channel and the
@@ -19,21 +21,61 @@ imports them from here (one-way layering).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 from numba import njit
 
 from auvlog.errors import LogFormatError, MissingChannelError
 from auvlog.model.params import D_PROP, K_E, K_Q, K_T, MOTOR_LAW, R_A, ModelArrays, pack
 from auvlog.model.thruster import motor_torque
+from auvlog.table import iter_row_groups, read_columns
 from auvlog.vehicle import Vehicle
 
 TWO_PI = 2.0 * math.pi
 T4 = (1, 2, 3, 4)
 Q_M_MOTOR_LAW = "motor law from T_pd"
 Q_M_MOTOR_CONSTANTS = "voltage/current via motor constants"
+
+
+class LogSource:
+    """A log read a column or a chunk of rows at a time: a frame in memory (one chunk) or a
+    Parquet file (one chunk per row group, :func:`auvlog.table.iter_row_groups`), so that a
+    long log is never whole in memory. ``t`` (s): the whole log's times."""
+
+    def __init__(self, frame: pd.DataFrame | None = None, *,
+                 parquet: tuple[pq.ParquetFile, str] | None = None,
+                 t: np.ndarray | None = None) -> None:
+        self.frame, self.parquet = frame, parquet
+        if frame is not None:
+            self.columns = list(frame.columns)
+        else:
+            assert parquet is not None
+            self.columns = parquet[0].schema_arrow.names
+        self.t = (t if t is not None else frame["t"].to_numpy(dtype=float)
+                  if frame is not None else self["t"].to_numpy(dtype=float))
+
+    @property
+    def head(self) -> pd.DataFrame:
+        """An empty frame with the log's columns (for the checks that read names only)."""
+        return pd.DataFrame(columns=self.columns, dtype=float)
+
+    def __getitem__(self, name: str) -> pd.Series:
+        """The whole column ``name``."""
+        if self.frame is not None:
+            return self.frame[name]
+        return read_columns(*self.parquet, [name])[name]
+
+    def chunks(self, columns: list[str]) -> Iterator[pd.DataFrame]:
+        """Those of ``columns`` the log has, a chunk of rows at a time, in order."""
+        cols = [c for c in self.columns if c in set(columns)]
+        if self.frame is not None:
+            yield self.frame[cols]
+            return
+        yield from iter_row_groups(*self.parquet, cols)
 
 
 def check_time(t: np.ndarray) -> None:
@@ -194,8 +236,10 @@ def _p99_above(x: np.ndarray, top: float, limit: float) -> bool:
     return float(np.percentile(a[np.isfinite(a)], 99)) > limit
 
 
-def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
+def check_inputs(frame: pd.DataFrame | LogSource, vehicle: Vehicle) -> list[InputIssue]:
     """Channels that cannot be right, per thruster (no exception: the estimates say so).
+
+    ``frame`` is read a few columns at a time (a :class:`LogSource`: from disk).
 
     Over the rows where thruster i is commanded |T_pd_i| >= 0.5 N (the speed loop's
     reference is then |n_r| = sqrt(|T_pd| / C_n) >= 0.76 rev/s for the AUV-R):
@@ -214,34 +258,43 @@ def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
     """
     th, mo = vehicle.thrusters, vehicle.motor
     esc = vehicle.esc_constants()
+    checked = input_columns(list(frame.columns))
+    basic: dict[str, InputIssue] = {}
     out: list[InputIssue] = []
-    col: dict[str, np.ndarray] = {}
     top: dict[str, float] = {}
-    for c in input_columns(list(frame.columns)):
-        i = _thruster_of(c)
-        x = col[c] = frame[c].to_numpy(dtype=float)
-        fin, inf, top[c] = _scan(x)
-        who = (i,) if i else T4
-        if x.size and not fin:
-            out.append(InputIssue(c, who, "it has no finite value"))
-        elif inf:
-            out.append(InputIssue(c, who, f"{inf} infinite values"))
+
+    def read(names: list[str]) -> dict[str, np.ndarray]:
+        # a few columns at a time (a long log's 20 input columns are never whole at once)
+        col = {}
+        for c in (c for c in names if c in checked):
+            i = _thruster_of(c)
+            x = col[c] = frame[c].to_numpy(dtype=float)
+            fin, inf, top[c] = _scan(x)
+            who = (i,) if i else T4
+            if x.size and not fin:
+                basic[c] = InputIssue(c, who, "it has no finite value")
+            elif inf:
+                basic[c] = InputIssue(c, who, f"{inf} infinite values")
+        return col
+
     for c, lim in NAV_LIMITS.items():
+        col = read([c])
         if c in col and _p99_above(col[c], top[c], lim):
             out.append(InputIssue(c, T4, f"|{c}| reaches {top[c]:.3g} (SI), beyond {lim:g}"))
     for i in T4:
         k = i - 1
         n_lim = math.sqrt(th.max_thrust_N[k] / th.C_n[k])
         n_col, v_col, i_col, t_col = f"n_{i}", f"V_{i}", f"I_{i}", f"T_pd_{i}"
-        cmd = np.abs(col[t_col]) >= 0.5 if t_col in col else np.zeros(len(frame), dtype=bool)
+        col = read([n_col, t_col, v_col, i_col])
+        cmd = np.abs(col[t_col]) >= 0.5 if t_col in col else None
         if n_col in col:
             n = col[n_col]
             if _p99_above(n, top[n_col], ABSURD_FACTOR * n_lim):
                 out.append(InputIssue(n_col, (i,), f"|n| reaches {top[n_col]:.3g}"
                                       f" rev/s, more than {ABSURD_FACTOR:g} x the "
                                       f"{n_lim:.3g} rev/s of the thrust limit (rpm read as rev/s?)"))
-            use = cmd & np.isfinite(n)
-            if use.sum() >= 10:
+            use = None if cmd is None else cmd & np.isfinite(n)
+            if use is not None and use.sum() >= 10:
                 T = col[t_col][use]
                 n_r = np.sqrt(np.abs(T) / esc.C_n[k])
                 nu = n[use]
@@ -260,7 +313,7 @@ def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
             out.append(InputIssue(t_col, (i,), f"|T_pd| reaches {top[t_col]:.3g} N, "
                                   f"more than {ABSURD_FACTOR:g} x the thrust limit "
                                   f"{th.max_thrust_N[k]:g} N"))
-        if v_col in col and cmd.sum() >= 10:
+        if v_col in col and cmd is not None and cmd.sum() >= 10:
             V = col[v_col][cmd]
             V = V[np.isfinite(V)]
             if V.size >= 10 and float(np.median(np.abs(V))) < 0.1:
@@ -274,7 +327,8 @@ def check_inputs(frame: pd.DataFrame, vehicle: Vehicle) -> list[InputIssue]:
                 out.append(InputIssue(i_col, (i,), f"|I| reaches {top[i_col]:.3g} A, more "
                                       f"than {ABSURD_FACTOR:g} x the {i_max:.3g} A of the largest "
                                       "motor-law torque"))
-    return out
+        del col
+    return [basic[c] for c in checked if c in basic] + out
 
 
 # ----------------------------------------------------------------------------- truth

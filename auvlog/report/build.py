@@ -28,6 +28,7 @@ from auvlog.fit.misalignment import motion_blocks
 from auvlog.ingest.mavlink_reader import ardupilot_events
 from auvlog.io import check_input
 from auvlog.plausibility import gate_fitted
+from auvlog.replay import ReplayResult, replay
 from auvlog.report import figures as figs
 from auvlog.report.ardupilot import ardupilot_sections, find_ardupilot
 from auvlog.report.document import Report
@@ -56,8 +57,8 @@ Progress = Callable[[str, int, int], None]
 
 
 STREAM_MIN_ROWS = 200_000
-"""A Parquet log with more rows is read a row group at a time when the report runs without
-the smoother (:mod:`auvlog.report.stream`), so that memory stays flat."""
+"""A Parquet log with more rows is read a row group at a time (:mod:`auvlog.report.stream`),
+so that memory stays flat."""
 
 RERUN_MAX_ROWS = 400_000
 """Rows a rerun keeps (tracked channels and set-points only): a longer mission's reruns log
@@ -71,70 +72,84 @@ FIT_CI_WARN = 0.10
 
 def _replay(ctx: ReportContext, smoother: bool,
             streamed: tuple[pq.ParquetFile, Path] | None) -> None:
-    """Observer estimates: a replay (TD + gain observers, and the smoother in memory) if the
-    module is there, else the estimates recorded in the log (on-board, or a simulator's);
-    the whole-log numbers (``ctx.numbers``). ``streamed``: the open Parquet log and its path,
-    replayed row group by row group (:func:`auvlog.report.stream.stream_log`; ``ctx.view``
-    then holds every k-th row, ``ctx.frame`` is read after the misalignment fit)."""
-    try:
-        from auvlog import replay as replay_mod
-    except ImportError:  # pragma: no cover - replay is part of the package
-        replay_mod = None  # type: ignore[assignment]
+    """Observer estimates (``ctx.estimates``) and the whole-log numbers (``ctx.numbers``):
+    a replay (TD + gain observers and, with ``smoother``, the offline smoother), else the
+    estimates recorded in the log (on-board, or a simulator's). ``streamed``: the open
+    Parquet log and its path, replayed row group by row group
+    (:func:`auvlog.report.stream.stream_log`; ``ctx.view`` then holds every k-th row and
+    ``ctx.estimates`` those rows' estimates, ``ctx.frame`` is read after the misalignment
+    fit); else the log in memory (``ctx.frame``), one chunk."""
+    if streamed is None:
+        res = _first_replay(ctx, lambda only: replay(
+            ctx.frame, ctx.fitted, only=only, smoother=smoother and only in (None, "gain")))
+        _use_estimates(ctx, res, None if res is None else res.frame)
+        ctx.numbers.add(ctx.frame, ctx.estimates)
+        ctx.numbers.finish()
+    else:
+        pf, path = streamed
+        rows = pf.metadata.num_rows
 
-    def attempt(only: str | None) -> Any:
-        if streamed is None:
-            return replay_mod.replay(ctx.frame, ctx.fitted, only=only,
-                                     smoother=smoother and only in (None, "gain"))
-        rows = streamed[0].metadata.num_rows
-        ctx.numbers = LogNumbers(display_every(rows), motion_blocks(rows))
-        return stream_log(*streamed, ctx.numbers, {"vehicle": ctx.fitted, "only": only})
+        def attempt(only: str | None) -> ReplayResult | None:
+            ctx.numbers = LogNumbers(display_every(rows), motion_blocks(rows))
+            return stream_log(pf, path, ctx.numbers, {
+                "vehicle": ctx.fitted, "only": only,
+                "smoother": smoother and only in (None, "gain")})
 
-    res = None
-    if replay_mod is not None:
-        for only in (None, "td", "gain"):
-            try:
-                res = attempt(only)
-            except TableError:
-                raise
-            except AuvlogError as err:
-                if only is None:
-                    ctx.warn("missing", f"observer replay: {err}", "loss")
-                continue
-            except (ValueError, np.linalg.LinAlgError) as err:
-                ctx.warn("warning", f"observer replay failed: {err}", "loss")
-                continue
-            break
-    shown_est = None
-    if streamed is not None:
+        res = _first_replay(ctx, attempt)
         if res is None:  # the log alone (its on-board estimates, if any)
-            ctx.numbers = LogNumbers(display_every(streamed[0].metadata.num_rows))
-            stream_log(*streamed, ctx.numbers)
+            ctx.numbers = LogNumbers(display_every(rows))
+            stream_log(pf, path, ctx.numbers)
         ctx.view, shown_est = ctx.numbers.shown()
-    frame = ctx.shown
+        _use_estimates(ctx, res, shown_est)
+    if ctx.estimates is not None:
+        _loss_columns(ctx)
+
+
+def _first_replay(ctx: ReportContext, attempt: Callable[[str | None], ReplayResult | None]
+                  ) -> ReplayResult | None:
+    """``attempt(only)`` for both observer families, else the TD, else the gain observers
+    alone: the first that runs (None: none; each failure said in ``ctx``)."""
+    for only in (None, "td", "gain"):
+        try:
+            return attempt(only)
+        except TableError:
+            raise
+        except AuvlogError as err:
+            if only is None:
+                ctx.warn("missing", f"observer replay: {err}", "loss")
+        except (ValueError, np.linalg.LinAlgError) as err:
+            ctx.warn("warning", f"observer replay failed: {err}", "loss")
+    return None
+
+
+def _use_estimates(ctx: ReportContext, res: ReplayResult | None,
+                   est: pd.DataFrame | None) -> None:
+    """The replay's estimates ``est`` (rows of ``ctx.shown``), its RMSE and warnings, into
+    ``ctx``; without a replay the log's own estimates, if it records any."""
     if res is not None:
-        ctx.estimates = res.frame if streamed is None else shown_est
+        ctx.estimates = est
         ctx.estimate_source = "replay" + (" + smoother" if res.smoother is not None else "")
         ctx.extra["replay_rmse"] = dict(res.rmse)
         ctx.extra["q_m_source"] = res.q_m_source
         for w in res.warnings or []:
             ctx.warn("warning" if _matters(w) else "info", f"replay: {w}", "loss")
-    if ctx.estimates is None:
-        onboard = [c for c in frame.columns if c.startswith(("d_hat_", "loss_hat_", "F_hat_"))]
-        if onboard:
-            ctx.estimates = frame
-            ctx.estimate_source = "on-board (logged)"
-            ctx.warn("info", "the report shows the observer estimates recorded in the log "
-                     "(no replay)", "loss")
-        else:
-            ctx.warn("missing", "no observer estimates: the replay could not run and the log "
-                     "records none (delivered forces, thrust loss and misalignment need them)",
-                     "loss")
-    if streamed is None:
-        ctx.numbers.add(ctx.frame, ctx.estimates)
-        ctx.numbers.finish()
-    est = ctx.estimates
-    if est is None:
         return
+    frame = ctx.shown
+    if any(c.startswith(("d_hat_", "loss_hat_", "F_hat_")) for c in frame.columns):
+        ctx.estimates = frame
+        ctx.estimate_source = "on-board (logged)"
+        ctx.warn("info", "the report shows the observer estimates recorded in the log "
+                 "(no replay)", "loss")
+    else:
+        ctx.warn("missing", "no observer estimates: the replay could not run and the log "
+                 "records none (delivered forces, thrust loss and misalignment need them)",
+                 "loss")
+
+
+def _loss_columns(ctx: ReportContext) -> None:
+    """The loss estimates the report shows (``ctx.loss_columns``) and the delivered thrust's
+    column (``ctx.extra["F_column"]``)."""
+    est, frame = ctx.estimates, ctx.shown
     cols: dict[str, str] = {}
     if any(has_data(est, f"loss_hat_{i}") for i in range(1, 5)):
         cols["gain observer"] = "loss_hat_{i}"
@@ -298,7 +313,7 @@ def build_report(
         check_input(compare_params, LogFormatError))
     baseline_name = Path(str(compare_params)).name
     tick("reading the log")
-    path = None if smoother else long_parquet(log, STREAM_MIN_ROWS)
+    path = long_parquet(log, STREAM_MIN_ROWS)
     streamed = None
     if path is None:
         loaded = load_log(log, mapping=mapping, vehicle=veh)

@@ -369,8 +369,8 @@ def _loss(ctx: ReportContext) -> Section:
             rows.append([f"thruster {i}", "–", "–", "–", "–"])
             continue
         sd = "–"
-        if band and band.format(i=i) in est:
-            sd = fmt(2 * np.nanmedian(est[band.format(i=i)].to_numpy(dtype=float)))
+        if band and (b := ctx.numbers.loss.get(band.format(i=i))) is not None:
+            sd = fmt(2 * b[0])
         k = ctx.numbers.slope(col.format(i=i), f"T_pd_{i}", 10)
         slope = "–" if k is None else f"{100 * k:.1f} %"
         rows.append([f"thruster {i}", fmt(q[0]), fmt(q[1]), sd, slope])

@@ -1,11 +1,12 @@
 """The report's whole-log numbers, accumulated a chunk of rows at a time.
 
 A log in memory is one chunk; a long Parquet log is streamed row group by row group
-(:func:`stream_log`: the observer replay of :func:`auvlog.replay.replay_file`, nothing
-written). Either way the report's numbers read every row (ITAE, loss medians, slopes,
-distance, the misalignment fit's blocks); only its figures read the display frames, every
-``every``-th row ("figures decimated for display, never the numerics"). Memory: the loss estimates
-until reduced, the fit's blocks and the display frames while the log streams; the few
+(:func:`stream_log`: the observer replay and the smoother of
+:func:`auvlog.replay.replay_file`, nothing written). Either way the report's numbers read
+every row (ITAE, loss medians, slopes, distance, the misalignment fit's blocks); only its
+figures read the display frames, every ``every``-th row ("figures decimated for display,
+never the numerics"). Memory: the loss estimates until reduced, the fit's blocks and the
+display frames while the log streams; the few
 columns read whole afterwards (:data:`FULL_COLUMNS`).
 """
 
@@ -32,6 +33,8 @@ from auvlog.table import TableError, iter_row_groups, read_columns
 
 LOSS = re.compile(r"loss_([A-Za-z]+)_([1-9])")
 """A thrust-loss estimate column (loss_hat_i, loss_smooth_i, ...; not the truth loss_true_i)."""
+BAND = re.compile(r"loss_smooth_std_[1-9]")
+"""The smoother's loss std column (the loss table's typical band)."""
 FULL_COLUMNS = TRACKING_COLUMNS
 """Log columns a streamed report reads whole (:func:`read_full`): t and the tracked channels
 with their set-points (ITAE per segment, gaps, depth range, mean speed, the scenario)."""
@@ -46,9 +49,10 @@ FORCE_PAIRS = tuple((cmd, dh) for cmd, dh, _, _ in FORCE_ROWS)
 class LogNumbers:
     """Whole-log numbers of the report, merged chunk by chunk (:meth:`add`).
 
-    Every row of the estimates' loss columns (:data:`LOSS`) is kept until :meth:`finish`
-    turns it into ``loss`` (the loss table's median and 95th percentile) and their
-    least-squares slopes against |T_pd_i| are summed. ``spans``: row spans [a, b) of the
+    Every row of the estimates' loss columns (:data:`LOSS`) and the smoother's band
+    (:data:`BAND`) is kept until :meth:`finish` turns it into ``loss`` (the loss table's
+    median and 95th percentile), and the losses' least-squares slopes against |T_pd_i| are
+    summed. ``spans``: row spans [a, b) of the
     log (:func:`~auvlog.fit.misalignment.motion_blocks`) whose
     :data:`~auvlog.fit.misalignment.FIT_COLUMNS` and d_hat are kept for the misalignment
     fit. ``every``: the stride of the display frames.
@@ -82,8 +86,9 @@ class LogNumbers:
         self._distance(part)  # sets self.last
         if est is not None:
             for c in est.columns:
-                if (m := LOSS.fullmatch(c)) and m.group(1) != "true":
+                if ((m := LOSS.fullmatch(c)) and m.group(1) != "true") or BAND.fullmatch(c):
                     self._loss.setdefault(c, []).append(np.array(est[c], dtype=float))
+                if m and m.group(1) != "true":
                     self._sum(est, c, part, f"T_pd_{m.group(2)}", loss=True)
             for cmd, d in FORCE_PAIRS:
                 self._sum(est, d, part, cmd, loss=False)
@@ -128,8 +133,8 @@ class LogNumbers:
         self.last = part.iloc[-1:]
 
     def finish(self) -> None:
-        """After the last chunk: the median and 95th percentile of each loss column (None:
-        no finite value); its rows are dropped."""
+        """After the last chunk: the median and 95th percentile of each loss and band column
+        (None: no finite value); its rows are dropped."""
         for c, parts in self._loss.items():
             y = parts[0] if len(parts) == 1 else np.concatenate(parts)
             self.loss[c] = ((float(np.nanmedian(y)), float(np.nanpercentile(y, 95)))
@@ -177,6 +182,8 @@ def long_parquet(log: Any, min_rows: int) -> Path | None:
     if not isinstance(log, str | Path):
         return None
     path = Path(log)
+    if not path.is_file():  # a FIFO would block the read below: the in-memory path says so
+        return None
     try:
         with path.open("rb") as fh:
             if fh.read(4) != b"PAR1":

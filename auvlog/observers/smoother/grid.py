@@ -3,7 +3,9 @@ each channel's noise floor, the ESC's torque input per row, and the windows of a
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,7 +13,7 @@ import pandas as pd
 
 from auvlog.errors import MissingChannelError
 from auvlog.model.params import C_N, K_1, K_N, K_SPEED, TORQUE_LIMIT
-from auvlog.observers.inputs import esc_arrays, missing, motor_torque_rows
+from auvlog.observers.inputs import LogSource, esc_arrays, missing, motor_torque_rows
 from auvlog.observers.smoother.model import MEAS, T4, TWO_PI
 from auvlog.vehicle import Vehicle
 
@@ -29,15 +31,6 @@ def noise_floor(y: np.ndarray) -> float:
     d2 = y[2:] - 2.0 * y[1:-1] + y[:-2]
     mad = 1.4826 * np.median(np.abs(d2 - np.median(d2)))
     return float(mad * mad / 6.0)
-
-
-def _bin_means(idx: np.ndarray, y: np.ndarray, nb: int) -> tuple[np.ndarray, np.ndarray]:
-    ok = np.isfinite(y)
-    cnt = np.bincount(idx[ok], minlength=nb).astype(float)
-    s = np.bincount(idx[ok], weights=y[ok], minlength=nb)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(cnt > 0, s / np.maximum(cnt, 1), np.nan)
-    return mean, cnt
 
 
 def _ffill(a: np.ndarray, default: float = 0.0) -> np.ndarray:
@@ -85,47 +78,88 @@ def _esc_inputs(frame: pd.DataFrame, vehicle: Vehicle, esc: str,
             "motor law from T_pd (the ESC's speed loop on the state speed, saturated)", esc)
 
 
-def _make_grid(frame: pd.DataFrame, t: np.ndarray, A_rows: np.ndarray, h: float,
+ROW_COLUMNS = (*MEAS, "v", "theta", *(f"{c}_{i}" for c in ("T_pd", "I", "V") for i in T4))
+"""Log columns the grid reads (measurements, exogenous inputs, the ESC's torque inputs)."""
+
+
+def _make_grid(log: LogSource, esc_rows: Callable[[pd.DataFrame], np.ndarray], h: float,
                max_gap_s: float, used: list[bool], r_min: np.ndarray) -> _Grid:
-    """Bin the log onto the grid; measurement variances are the white-noise floor of each
-    channel's bin means (at least ``r_min``); channels not ``used`` stay NaN."""
+    """Bin the log onto the grid a chunk of rows at a time (a bin's rows are summed in one
+    chunk: the sums are those of the whole log, whatever its chunks); ``esc_rows(part)``
+    the torque input A0 (N m) of each row of a chunk (:func:`_esc_inputs`). Measurement
+    variances are the white-noise floor of each channel's bin means (at least ``r_min``);
+    channels not ``used`` stay NaN. Memory: the grid and a chunk."""
+    t = log.t
     seg_rows = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
-    ts, zs, As, es, ss = [], [], [], [], []
-    data = {name: frame[name].to_numpy(dtype=float) for name in (*MEAS, "v", "theta")
-            if name in frame.columns}
-    for s, (a, b) in enumerate(_runs(seg_rows)):
-        m = slice(a, b)
-        tt = t[m]
-        nb = math.floor((tt[-1] - tt[0]) / h) + 1
-        idx = np.minimum(((tt - tt[0]) / h).astype(np.int64), nb - 1)
-        z = np.full((nb, 8), np.nan)
-        for c, name in enumerate(MEAS):
-            if used[c]:
-                z[:, c] = _bin_means(idx, data[name][m], nb)[0]
-        # torque inputs: row k's Q_m acts over (t_k, t_k+1]; the transition from bin centre
-        # j to j+1 integrates the rows in [c_j, c_j+1), i.e. bins shifted by h/2, so that
-        # their mean is the zero-order-hold average
-        idx_in = np.clip(np.floor((tt - tt[0]) / h - 0.5).astype(np.int64), 0, nb - 1)
-        A = np.empty((nb, 4))
-        for i in range(4):
-            A[:, i] = _ffill(_bin_means(idx_in, A_rows[m, i], nb)[0])
-        exo = np.empty((nb, 2))
+    starts = np.array([a for a, _ in _runs(seg_rows)])
+    ends = np.array([b for _, b in _runs(seg_rows)])
+    nb = np.floor((t[ends - 1] - t[starts]) / h).astype(np.int64) + 1
+    off = np.concatenate([[0], np.cumsum(nb)])
+    names = [n for c, n in enumerate(MEAS) if used[c]]
+    exo_names = [n for n in ("v", "theta") if n in log.columns]
+    # the measurements' bins, and the torque inputs' (row k's Q_m acts over (t_k, t_k+1];
+    # the transition from bin centre j to j+1 integrates the rows in [c_j, c_j+1), i.e.
+    # bins shifted by h/2, so that their mean is the zero-order-hold average)
+    groups = {False: [*names, *exo_names], True: [f"A_{i}" for i in T4]}
+    total = {c: np.zeros(off[-1]) for g in groups.values() for c in g}
+    count = {c: np.zeros(off[-1]) for c in total}
+    pending: dict[bool, dict[str, np.ndarray]] = {False: {}, True: {}}
+    r0 = {False: 0, True: 0}
+
+    def add(shifted: bool, rows: dict[str, np.ndarray], last: bool) -> None:
+        # sums per bin of the rows so far (global bin numbers over the segments); the rows
+        # of the last bin wait for the next chunk, so that a bin is summed in one go
+        if pending[shifted]:
+            rows = {c: np.concatenate([pending[shifted][c], y]) for c, y in rows.items()}
+        n = rows["t"].size
+        s = seg_rows[r0[shifted]:r0[shifted] + n]
+        x = (rows["t"] - t[starts[s]]) / h
+        if shifted:
+            i = np.clip(np.floor(x - 0.5).astype(np.int64), 0, nb[s] - 1) + off[s]
+        else:
+            i = np.minimum(x.astype(np.int64), nb[s] - 1) + off[s]
+        cut = n if last else int(np.searchsorted(i, i[-1]))
+        if cut:
+            lo, hi = int(i[0]), int(i[cut - 1]) + 1
+            for c in groups[shifted]:
+                y = rows[c][:cut]
+                ok = np.isfinite(y)
+                count[c][lo:hi] += np.bincount(i[:cut][ok] - lo, minlength=hi - lo)
+                total[c][lo:hi] += np.bincount(i[:cut][ok] - lo, weights=y[ok],
+                                               minlength=hi - lo)
+        r0[shifted] += cut
+        pending[shifted] = {c: y[cut:] for c, y in rows.items()}
+
+    for part in log.chunks(["t", *ROW_COLUMNS]):
+        A = esc_rows(part)
+        tp = part["t"].to_numpy(dtype=float)
+        add(False, {"t": tp, **{c: part[c].to_numpy(dtype=float) for c in groups[False]}},
+            False)
+        add(True, {"t": tp, **{f"A_{i}": A[:, i - 1] for i in T4}}, False)
+    for shifted in groups:  # the last rows
+        add(shifted, {c: y[:0] for c, y in pending[shifted].items()}, True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        means = {c: np.where(count[c] > 0, total[c] / np.maximum(count[c], 1), np.nan)
+                 for c in total}
+    m = int(off[-1])
+    Z = np.full((m, 8), np.nan)
+    for c, name in enumerate(MEAS):
+        if used[c]:
+            Z[:, c] = means[name]
+    A = np.empty((m, 4))
+    exo = np.zeros((m, 2))
+    for a, b in itertools.pairwise(off):
+        for i in T4:
+            A[a:b, i - 1] = _ffill(means[f"A_{i}"][a:b])
         for c, name in enumerate(("v", "theta")):
-            if name in data:
-                exo[:, c] = _ffill(_bin_means(idx, data[name][m], nb)[0])
-            else:
-                exo[:, c] = 0.0
-        ts.append(tt[0] + (np.arange(nb) + 0.5) * h)
-        zs.append(z)
-        As.append(A)
-        es.append(exo)
-        ss.append(np.full(nb, s))
-    Z = np.vstack(zs)
+            if name in means:
+                exo[a:b, c] = _ffill(means[name][a:b])
     Rm = np.full_like(Z, np.nan)
     for c in range(8):
         if used[c]:
             Rm[:, c] = max(noise_floor(Z[:, c]), r_min[c])
-    return _Grid(np.concatenate(ts), Z, Rm, np.vstack(As), np.vstack(es), np.concatenate(ss))
+    tg = np.concatenate([t[a] + (np.arange(k) + 0.5) * h for a, k in zip(starts, nb, strict=True)])
+    return _Grid(tg, Z, Rm, A, exo, np.repeat(np.arange(nb.size), nb))
 
 
 def _runs(seg: np.ndarray) -> list[tuple[int, int]]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -309,15 +310,19 @@ def _loglik_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: S
 
 
 def _smooth_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: SmootherNoise,
-                    md: _Model) -> tuple[np.ndarray, ...]:
-    """Forward EKF + RTS over each window; smoothed means Xs (m, NX), variances Vs, the
-    [n_i, Delta_i, c_i, l_i, k_i] covariance blocks Pk (m, 4, 5, 5), innovations NU and S."""
+                    md: _Model, reduce: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, ...]],
+                    full: bool) -> tuple[Any, ...]:
+    """Forward EKF + RTS over each window; ``reduce(Xs, Pk)`` of each window's kept rows
+    (smoothed means (k, NX), [n_i, Delta_i, c_i, l_i, k_i] covariance blocks (k, 4, 5, 5)),
+    arrays of k rows, joined over the grid; with ``full`` also the smoothed means Xs (m, NX),
+    variances Vs, innovations NU and S (m, 8) (else None). Memory: a window's passes, the
+    grid's reductions (the covariance blocks of the whole grid are never held)."""
     m = grid.t.size
-    Xs = np.empty((m, NX))
-    Vs = np.empty((m, NX))
-    Pk = np.zeros((m, 4, 5, 5))
-    NUa = np.full((m, 8), np.nan)
-    Sa = np.full((m, 8), np.nan)
+    out: list[np.ndarray] = []
+    Xs = Vs = NUa = Sa = None
+    if full:
+        Xs, Vs = np.empty((m, NX)), np.empty((m, NX))
+        NUa, Sa = np.full((m, 8), np.nan), np.full((m, 8), np.nan)
     for a, b, ka, kb in wins:
         Xf, Xp, Pf, Phis, NU, S, Qd, act, nd = _forward(grid, slice(a, b), noise, md, True)
         xs = np.empty_like(Xf)
@@ -326,6 +331,13 @@ def _smooth_windows(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: S
         keep = np.zeros(b - a, dtype=np.bool_)
         keep[ka - a:kb - a] = True
         rts_backward(Xf, Xp, Pf, Phis, Qd, act, nd, xs, vs, pk, keep)
-        Xs[ka:kb], Vs[ka:kb], Pk[ka:kb] = xs[ka - a:kb - a], vs[ka - a:kb - a], pk[ka - a:kb - a]
-        NUa[ka:kb], Sa[ka:kb] = NU[ka - a:kb - a], S[ka - a:kb - a]
-    return Xs, Vs, Pk, NUa, Sa
+        del Xf, Xp, Pf, Phis
+        part = reduce(xs[ka - a:kb - a], pk[ka - a:kb - a])
+        if not out:
+            out = [np.empty((m, *y.shape[1:])) for y in part]
+        for y, x in zip(out, part, strict=True):
+            y[ka:kb] = x
+        if full:
+            Xs[ka:kb], Vs[ka:kb] = xs[ka - a:kb - a], vs[ka - a:kb - a]
+            NUa[ka:kb], Sa[ka:kb] = NU[ka - a:kb - a], S[ka - a:kb - a]
+    return tuple(out), Xs, Vs, NUa, Sa

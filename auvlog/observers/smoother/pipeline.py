@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -13,7 +14,7 @@ import pandas as pd
 
 from auvlog.errors import LogFormatError, MissingChannelError
 from auvlog.model.params import C_N, pack
-from auvlog.observers.inputs import InputIssue, check_inputs, check_time, loss_truth, missing
+from auvlog.observers.inputs import InputIssue, LogSource, check_inputs, check_time, missing
 from auvlog.observers.smoother.grid import _esc_inputs, _Grid, _make_grid, _runs, _windows
 from auvlog.observers.smoother.kalman import _loglik_windows, _map, _smooth_windows
 from auvlog.observers.smoother.model import (
@@ -73,9 +74,14 @@ always held (:func:`_main`)."""
 
 @dataclass
 class SmootherResult:
-    """Smoothed estimates on the log's own rows (interpolated from the grid)."""
+    """Smoothed estimates on the grid (``on_grid``: bin centres t (s), segment and the
+    :data:`UNITS` columns) and, interpolated linearly within each segment, on the log's rows
+    (``frame``, or :meth:`rows` a span at a time); ``t`` (s) the log's times, ``row_segment``
+    their segments (gaps longer than the smoother's ``max_gap_s``)."""
 
-    frame: pd.DataFrame
+    on_grid: pd.DataFrame
+    t: np.ndarray
+    row_segment: np.ndarray
     units: dict[str, str]
     noise: SmootherNoise
     observability: Observability
@@ -85,27 +91,27 @@ class SmootherResult:
     warnings: list[str] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
 
-    def rmse_against(self, log: pd.DataFrame, vehicle: Vehicle, segment: np.ndarray,
-                     t: np.ndarray, skip_s: float) -> dict[str, float]:
-        """RMSE of loss_smooth_i against the loss truth (:func:`~auvlog.observers.inputs.
-        loss_truth`) and of F_smooth_i against F_i, on rows ``skip_s`` after each segment start."""
-        ok = segment >= 0
-        ids, first = np.unique(segment[ok], return_index=True)
-        t_ok = t[ok]
-        settled = np.zeros(t.size, dtype=bool)
-        settled[ok] = t_ok >= t_ok[first][np.searchsorted(ids, segment[ok])] + skip_s
-        out: dict[str, float] = {}
-        for i in T4:
-            truths = {f"loss_smooth_{i}": loss_truth(log, vehicle, i)[0],
-                      f"F_smooth_{i}": log[f"F_{i}"].to_numpy(dtype=float)
-                      if f"F_{i}" in log.columns else None}
-            for est, truth in truths.items():
-                if truth is not None:
-                    err = self.frame[est].to_numpy() - truth
-                    ok = settled & np.isfinite(err)
-                    if ok.any():
-                        out[est] = float(np.sqrt(np.mean(err[ok] ** 2)))
-        return out
+    def rows(self, a: int, b: int) -> pd.DataFrame:
+        """The estimates on log rows [a, b), with their t (s): within each segment the
+        grid's linear interpolation, as on the whole log."""
+        t, seg = self.t[a:b], self.row_segment[a:b]
+        gs = self.on_grid["segment"].to_numpy()
+        cols: dict[str, np.ndarray] = {"t": t}
+        names = [c for c in self.on_grid.columns if c not in ("t", "segment")]
+        for c in names:
+            cols[c] = np.empty(t.size)
+        tg = self.on_grid["t"].to_numpy()
+        for ra, rb in _runs(seg):
+            ga, gb = np.searchsorted(gs, [seg[ra], seg[ra] + 1])
+            for c in names:
+                cols[c][ra:rb] = np.interp(t[ra:rb], tg[ga:gb],
+                                           self.on_grid[c].to_numpy()[ga:gb])
+        return pd.DataFrame(cols, copy=False)
+
+    @cached_property
+    def frame(self) -> pd.DataFrame:
+        """The estimates on every row of the log."""
+        return self.rows(0, self.t.size)
 
 
 def required_channels(frame: pd.DataFrame) -> None:
@@ -122,7 +128,7 @@ def required_channels(frame: pd.DataFrame) -> None:
 
 
 def smooth(
-    frame: pd.DataFrame,
+    frame: pd.DataFrame | LogSource,
     vehicle: Vehicle,
     *,
     h: float = 0.1,
@@ -147,7 +153,9 @@ def smooth(
 
     Parameters
     ----------
-    frame : canonical log with t, n_i, T_pd_i (or I_i / V_i) and some of u, w, q, r (SI).
+    frame : canonical log with t, n_i, T_pd_i (or I_i / V_i) and some of u, w, q, r (SI),
+        or a :class:`~auvlog.observers.inputs.LogSource` (a long Parquet log, read a row
+        group at a time: the same numbers, in memory bounded by the grid).
     vehicle : nominal model (4), thruster constants (38)-(41), tau_i of (39), the ESC's
         constants (``[esc]``), k_speed and torque limit.
     h : [s] grid step (bins of the log); 0.1 s resolves the ~0.2 s shaft lag.
@@ -171,10 +179,11 @@ def smooth(
         the constant part of the loss as well; off by default, as in the paper's model (4).
     skip_s : [s] start of each segment left out of the verdict's statistics.
     """
-    required_channels(frame)
+    log = frame if isinstance(frame, LogSource) else LogSource(frame)
+    required_channels(log.head)
     if allocation not in ("vehicle", "nominal"):
         raise ValueError(f"allocation must be 'vehicle' or 'nominal', got {allocation!r}")
-    t = frame["t"].to_numpy(dtype=float)
+    t = log.t
     check_time(t)
     if t[-1] - t[0] < MIN_SPAN_S:
         raise LogFormatError(f"the log spans {t[-1] - t[0]:.3g} s; the smoother needs at least "
@@ -182,13 +191,14 @@ def smooth(
     prior = prior or SmootherPrior()
     arrays = pack(vehicle, misalignment=(allocation == "vehicle"), loss=False)
     P, TH = arrays.P, arrays.TH
-    issues = check_inputs(frame, vehicle)
+    issues = check_inputs(log, vehicle)
     bad_n = {f"n_{i}" for iss in issues for i in iss.thrusters if iss.channel == f"n_{i}"}
-    used = [name in frame.columns and name in use and name not in bad_n for name in MEAS]
+    used = [name in log.columns and name in use and name not in bad_n for name in MEAS]
     noise = SmootherNoise(**(noise.__dict__ if noise else {}))
-    A_rows, KS, LIM, q_m_source, esc = _esc_inputs(frame, vehicle, esc, q_m)
+    _, KS, LIM, q_m_source, esc = _esc_inputs(log.head, vehicle, esc, q_m)
     r_min = np.array([(1e-4 if c.startswith("n_") else 1e-5) ** 2 for c in MEAS])
-    grid = _make_grid(frame, t, A_rows, h, max_gap_s, used, r_min)
+    grid = _make_grid(log, lambda part: _esc_inputs(part, vehicle, esc, q_m)[0], h, max_gap_s,
+                      used, r_min)
     if all(math.isfinite(r) for r, u in zip(noise.r, used, strict=True) if u):
         grid.R[:, :] = np.where(used, noise.r, np.nan)
     noise.r = tuple(float(grid.R[0, c]) if used[c] else math.nan for c in range(8))
@@ -240,25 +250,15 @@ def smooth(
                    issues, conflict)
     _apply_verdict(obs, D, sD, F, sF, lag, prior, noise, TH)
 
-    # back onto the log's rows: linear interpolation within each segment
-    spans = list(zip(_runs(np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])),
-                     _runs(grid.seg), strict=True))
-    cols: dict[str, np.ndarray] = {"t": t}
-
-    def rows(y: np.ndarray) -> np.ndarray:
-        out = np.empty(t.size)
-        for (a, b), (ga, gb) in spans:
-            out[a:b] = np.interp(t[a:b], grid.t[ga:gb], y[ga:gb])
-        return out
-
+    cols: dict[str, np.ndarray] = {"t": grid.t, "segment": grid.seg}
     for i in range(4):
-        cols[f"loss_smooth_{i + 1}"] = rows(D[:, i])
-        cols[f"loss_smooth_std_{i + 1}"] = rows(sD[:, i])
-        cols[f"F_smooth_{i + 1}"] = rows(F[:, i])
-        cols[f"F_smooth_std_{i + 1}"] = rows(sF[:, i])
-        cols[f"n_smooth_{i + 1}"] = rows(Xs[:, I_N + i])
+        cols[f"loss_smooth_{i + 1}"] = D[:, i]
+        cols[f"loss_smooth_std_{i + 1}"] = sD[:, i]
+        cols[f"F_smooth_{i + 1}"] = F[:, i]
+        cols[f"F_smooth_std_{i + 1}"] = sF[:, i]
+        cols[f"n_smooth_{i + 1}"] = Xs[:, I_N + i]
     for j, name in enumerate(("b_X", "b_Z", "b_M", "b_N")):
-        cols[f"{name}_smooth"] = rows(Xs[:, I_B + j])
+        cols[f"{name}_smooth"] = Xs[:, I_B + j]
     # the constant unknowns, smoothed (mean, std) at the end of the last window
     names = {**{f"c_{i}": I_C + i - 1 for i in T4}, **{f"k_{i}": I_K + i - 1 for i in T4},
              **{f"b_Q_{i}": I_Q + i - 1 for i in T4},
@@ -277,8 +277,11 @@ def smooth(
                 "channels": [c for c, u in zip(MEAS, used, strict=True) if u],
                 "estimand": "thrust deficit vs the vehicle file's C_n (eq. 38): "
                             "C_n n|n| - F_i"}
-    return SmootherResult(frame=pd.DataFrame(cols),
-                          units={c: UNITS[c] for c in cols if c != "t"}, noise=noise,
+    on_grid = pd.DataFrame(cols)
+    return SmootherResult(on_grid=on_grid, t=t,
+                          row_segment=np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)]),
+                          units={c: UNITS[c] for c in cols if c not in ("t", "segment")},
+                          noise=noise,
                           observability=obs, log_likelihood=loglik, input_issues=issues,
                           parameters=parameters, warnings=warnings, settings=settings)
 
@@ -333,9 +336,10 @@ def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: Smoothe
     wts = {k: w for k, w in wts.items() if w >= MIN_WEIGHT}
     wts = {k: w / sum(wts.values()) for k, w in wts.items()}
     best = max(wts, key=wts.get)
-    runs = dict(zip(wts, _map(lambda k: _smooth_windows(grid, wins, noise, readings[k]),
-                              list(wts)), strict=True))
-    parts = {k: _deficit(r[0], r[2], TH) for k, r in runs.items()}
+    runs = dict(zip(wts, _map(lambda k: _smooth_windows(
+        grid, wins, noise, readings[k], lambda X, P: _deficit(X, P, TH), k == best),
+        list(wts)), strict=True))
+    parts = {k: r[0] for k, r in runs.items()}
     D = sum(w * parts[k][0] for k, w in wts.items())
     F = sum(w * parts[k][1] for k, w in wts.items())
     # the entries of dH held at the file's values (the heave and pitch rows; on a second
@@ -348,7 +352,7 @@ def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: Smoothe
                  + s_zm**2)
     sF = np.sqrt(sum(w * (parts[k][3] ** 2 + (parts[k][1] - F) ** 2) for k, w in wts.items())
                  + s_zm**2)
-    Xs, Vs, _, NUa, Sa = runs[best]
+    _, Xs, Vs, NUa, Sa = runs[best]
     conflict = _conflict(Xs, sel, md.prior, readings[best].cov_dH)
     return D, F, sD, sF, Xs, Vs, NUa, Sa, wts, conflict
 
