@@ -618,8 +618,8 @@ def replay(
     Returns a :class:`ReplayResult`. Raises :class:`MissingChannelError` when a channel an
     estimate needs is absent, :class:`LogFormatError` for non-increasing times or fewer than
     2 rows, :class:`OptionError` for a bad ``max_gap_s`` / ``h_max`` or a replay larger than
-    :func:`check_replay_size` allows. :func:`replay_file` does the same (without the
-    smoother) in memory bounded by a Parquet row group.
+    :func:`check_replay_size` allows. :func:`replay_file` does the same over a Parquet
+    log in memory bounded by a row group (and the smoother's grid).
     """
     t = _column(frame, "t") if "t" in frame.columns else np.empty(0)
     plan = _plan(list(frame.columns), t, vehicle, only, gain_set, max_gap_s, h_max, q_m, esc,
@@ -698,7 +698,8 @@ def replay_file(
     grid: a pass over the row groups bins the log, a second replays the observers and
     interpolates the smoother's estimates onto each row group); the numbers are those of
     :func:`replay` of the whole table (the observers' state carries across row groups, the
-    RMSE and the column statistics are accumulated). ``truth``: a truth table joined to
+    RMSE and the column statistics are accumulated). ``smoother``, ``smoother_options``:
+    as :func:`replay`'s. ``truth``: a truth table joined to
     each row group as :func:`attach_truth` joins it to the log. ``metadata``: more table
     metadata for ``out`` (whose ``replay`` entry gets the settings, RMSE and warnings), or
     a function of the finished result returning it, called once every row group is written

@@ -100,9 +100,10 @@ class LogNumbers:
         for a, b in self.spans:
             a, b = max(a - r0, 0), min(b - r0, n)
             if a < b:
-                self._fit.append((part.iloc[a:b][[c for c in FIT_COLUMNS if c in part]],
+                # copies: a view would hold the row group's whole block
+                self._fit.append((part.iloc[a:b][[c for c in FIT_COLUMNS if c in part]].copy(),
                                   None if est is None else est.iloc[a:b][
-                                      [c for c in D_COLS if c in est]]))
+                                      [c for c in D_COLS if c in est]].copy()))
         self.rows += n
 
     def _sum(self, est: pd.DataFrame, y_col: str, part: pd.DataFrame, x_col: str, *,
