@@ -7,8 +7,8 @@ vehicle-logger CSV of the sample logs (34 channels in knots, degrees, rpm, mV; a
 duplicated stamps, empty cells: :func:`auvlog.synth_writers.write_vehicle_logger_csv`),
 then tiled end to end with a 2 s gap between copies to ``--hours`` (3.6 M rows for 10 h).
 Each command runs as a subprocess of the installed CLI; its peak RSS is the ``ru_maxrss``
-of that child (``os.wait4``). ``--no-smoother`` passes ``--no-smoother`` to replay and
-report (the smoother's speed is not measured here).
+of that child (``os.wait4``). Replay and report run the smoother (the default, streamed by
+row group as the observers are); ``--no-smoother`` passes ``--no-smoother`` to both.
 
 Last line: ``RESULT rows= ingest_s= ingest_peak_mb= replay_s= replay_peak_mb= report_s=
 report_peak_mb=``.
