@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from auvlog.observers.inputs import check_inputs
+from auvlog.observers.inputs import LogSource, check_inputs
 from auvlog.sim import simulate
 from auvlog.vehicle import load_vehicle
 
@@ -42,3 +42,19 @@ def test_a_few_outliers_are_not_an_impossible_channel(log):
     n = log["n_1"].to_numpy().copy()
     n[:: 200] *= 60.0
     assert check_inputs(log.assign(n_1=n), load_vehicle()) == []
+
+
+def test_read_from_parquet_a_few_columns_at_a_time(log, tmp_path):
+    """From a Parquet file (:class:`LogSource`, a few columns read at a time) the issues, and
+    their order, are those of the log in memory: several kinds over several thrusters."""
+    from auvlog import table
+    from auvlog.sim import UNITS
+
+    bad = log.assign(u=60.0 * log["u"], n_2=0.0 * log["n_2"], n_3=-log["n_3"],
+                     V_4=0.0 * log["V_4"], T_pd_1=_one_inf(log["T_pd_1"]), q=_one_inf(log["q"]))
+    table.write_table(bad, tmp_path / "bad.parquet", units={c: UNITS[c] for c in bad.columns})
+    pf, _ = table.read_metadata(tmp_path / "bad.parquet")
+    want = check_inputs(bad, load_vehicle())
+    assert {x.channel for x in want} == {"u", "n_2", "n_3", "V_4", "T_pd_1", "q"}
+    assert check_inputs(LogSource(parquet=(pf, str(tmp_path / "bad.parquet"))),
+                        load_vehicle()) == want
