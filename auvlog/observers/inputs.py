@@ -50,13 +50,9 @@ class LogSource:
                  parquet: tuple[pq.ParquetFile, str] | None = None,
                  t: np.ndarray | None = None) -> None:
         self.frame, self.parquet = frame, parquet
-        if frame is not None:
-            self.columns = list(frame.columns)
-        else:
-            assert parquet is not None
-            self.columns = parquet[0].schema_arrow.names
-        self.t = (t if t is not None else frame["t"].to_numpy(dtype=float)
-                  if frame is not None else self["t"].to_numpy(dtype=float))
+        self.columns = (list(frame.columns) if frame is not None
+                        else parquet[0].schema_arrow.names)  # type: ignore[index]
+        self.t = self["t"].to_numpy(dtype=float) if t is None else t
 
     @property
     def head(self) -> pd.DataFrame:
