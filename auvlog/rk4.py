@@ -1,10 +1,10 @@
 """The classical fourth-order Runge-Kutta step, in place, for the compiled kernels.
 
 The plant (``auvlog.sim.closed_loop``) and both observers (``auvlog.observers.td``,
-``auvlog.observers.gain``) each evaluate their own right-hand side once per stage in a loop
-over the four stages (one copy of it to compile, not four); these helpers are the rest of
-the step, shared: for stage in 0..3, ``k = stage_slope(...)``, the right-hand side at ``tmp``
-into ``k``, ``stage_point(...)``; then ``combine(...)``. ``tmp`` starts as a copy of ``x``.
+``auvlog.observers.gain``) write their four stages out (the right-hand side at ``tmp`` into
+``k1``..``k4``, each followed by ``stage_point``) and end with ``combine``; ``tmp`` starts as
+a copy of ``x``. Written out, each stage's slope array is fixed at compile time: a loop over
+stages selecting an array per stage costs reference-count calls and half the speed.
 """
 
 from __future__ import annotations
@@ -13,19 +13,11 @@ from numba import njit
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def stage_slope(stage, k1, k2, k3, k4):
-    """The array that receives the slope of RK4 stage ``stage`` (0..3)."""
-    return k1 if stage == 0 else k2 if stage == 1 else k3 if stage == 2 else k4
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def stage_point(stage, x, k, h, tmp, n):
-    """``tmp[:n]``: where the next stage is evaluated, x + h/2 k after stages 0 and 1,
-    x + h k after stage 2 (nothing after stage 3)."""
-    if stage < 3:
-        c = 0.5 * h if stage < 2 else h
-        for j in range(n):
-            tmp[j] = x[j] + c * k[j]
+def stage_point(x, k, c, tmp, n):
+    """``tmp[:n]`` = x + c k, where the next stage is evaluated: c = h/2 after stages 1 and
+    2, c = h after stage 3."""
+    for j in range(n):
+        tmp[j] = x[j] + c * k[j]
 
 
 @njit(cache=True, error_model="numpy", inline="always")

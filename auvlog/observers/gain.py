@@ -17,7 +17,7 @@ from numba import njit
 from auvlog.model.params import J_M, TAU
 from auvlog.model.thruster import TWO_PI, motor_torque, shaft_accel
 from auvlog.observers.td import substeps
-from auvlog.rk4 import combine, stage_point, stage_slope
+from auvlog.rk4 import combine, stage_point
 from auvlog.vehicle import GainObserverGains
 
 
@@ -57,12 +57,14 @@ def gain_observer_advance(xg, Q, T_pd, n0, n1, n_sub, h, P, TH, K, k1, k2, k3, k
     for s in range(n_sub):
         for j in range(8):
             tmp[j] = xg[j]
-        for stage in range(4):  # one copy of the right-hand side for the four RK4 stages
-            k = stage_slope(stage, k1, k2, k3, k4)
-            # the measured speed at the stage's time: fraction s, s + 1/2, s + 1/2, s + 1
-            frac = (s + (0.0 if stage == 0 else 1.0 if stage == 3 else 0.5)) / n_sub
-            gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, frac, P, TH, K, k)
-            stage_point(stage, xg, k, h, tmp, 8)
+        # the measured speed at the stages' times: fraction s, s + 1/2, s + 1/2, s + 1
+        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, (s + 0.0) / n_sub, P, TH, K, k1)
+        stage_point(xg, k1, 0.5 * h, tmp, 8)
+        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, (s + 0.5) / n_sub, P, TH, K, k2)
+        stage_point(xg, k2, 0.5 * h, tmp, 8)
+        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, (s + 0.5) / n_sub, P, TH, K, k3)
+        stage_point(xg, k3, h, tmp, 8)
+        gain_rhs(tmp, Q, T_pd, esc_on_state, n0, n1, (s + 1.0) / n_sub, P, TH, K, k4)
         combine(xg, h, k1, k2, k3, k4, 8)
 
 

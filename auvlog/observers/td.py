@@ -20,7 +20,7 @@ from numba import njit
 from auvlog.angles import wrap_angle
 from auvlog.model.dynamics import free_accel
 from auvlog.model.params import M_Q, M_R, M_U, M_W
-from auvlog.rk4 import combine, stage_point, stage_slope
+from auvlog.rk4 import combine, stage_point
 from auvlog.vehicle import TdGains
 
 TD_STATE = ("u_hat", "d_hat_1", "w_hat", "d_hat_3", "theta_hat", "q_hat", "d_hat_4",
@@ -90,10 +90,13 @@ def td_observer_advance(xo, y, T, f, n_sub, h, P, G, k1, k2, k3, k4, tmp):
     for _ in range(n_sub):
         for j in range(_N):
             tmp[j] = xo[j]
-        for stage in range(4):  # one copy of the right-hand side for the four RK4 stages
-            k = stage_slope(stage, k1, k2, k3, k4)
-            _td_rhs(tmp, y, ct, T, P, G, f, k)
-            stage_point(stage, xo, k, h, tmp, _N)
+        _td_rhs(tmp, y, ct, T, P, G, f, k1)
+        stage_point(xo, k1, 0.5 * h, tmp, _N)
+        _td_rhs(tmp, y, ct, T, P, G, f, k2)
+        stage_point(xo, k2, 0.5 * h, tmp, _N)
+        _td_rhs(tmp, y, ct, T, P, G, f, k3)
+        stage_point(xo, k3, h, tmp, _N)
+        _td_rhs(tmp, y, ct, T, P, G, f, k4)
         combine(xo, h, k1, k2, k3, k4, _N)
 
 

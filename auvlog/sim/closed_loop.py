@@ -29,7 +29,7 @@ from auvlog.model.thruster import (
 )
 from auvlog.observers.gain import gain_observer_advance
 from auvlog.observers.td import substeps, td_observer_advance
-from auvlog.rk4 import combine, stage_point, stage_slope
+from auvlog.rk4 import combine, stage_point
 
 N_STATE = 18
 MEASURED = ("u", "v", "w", "q", "r", "x", "y", "z", "theta", "psi")
@@ -97,15 +97,17 @@ def plant_rhs(s, Q_m, P, TH, HD, f, ds):
 def rk4_advance(s, Q_m, dt, P, TH, HD, f, k1, k2, k3, k4, tmp):
     """One classical RK4 step of the plant with motor torques ``Q_m`` held.
 
-    ``f`` (5,) and ``k1``..``k4``, ``tmp`` (N_STATE,) are scratch arrays. The four stages
-    are one loop over one copy of :func:`plant_rhs` (a quarter of the code to compile).
+    ``f`` (5,) and ``k1``..``k4``, ``tmp`` (N_STATE,) are scratch arrays.
     """
     for j in range(N_STATE):
         tmp[j] = s[j]
-    for stage in range(4):
-        k = stage_slope(stage, k1, k2, k3, k4)
-        plant_rhs(tmp, Q_m, P, TH, HD, f, k)
-        stage_point(stage, s, k, dt, tmp, N_STATE)
+    plant_rhs(tmp, Q_m, P, TH, HD, f, k1)
+    stage_point(s, k1, 0.5 * dt, tmp, N_STATE)
+    plant_rhs(tmp, Q_m, P, TH, HD, f, k2)
+    stage_point(s, k2, 0.5 * dt, tmp, N_STATE)
+    plant_rhs(tmp, Q_m, P, TH, HD, f, k3)
+    stage_point(s, k3, dt, tmp, N_STATE)
+    plant_rhs(tmp, Q_m, P, TH, HD, f, k4)
     combine(s, dt, k1, k2, k3, k4, N_STATE)
 
 
