@@ -127,18 +127,20 @@ class _Setup:
         return pack(plant_vehicle(plant, self.sc), misalignment=self.uncertainty,
                     loss=self.uncertainty)
 
-    def noise(self, seed: int, esc_speed_noise_std: float | None = None) -> np.ndarray:
-        """(ticks, 18) seeded measurement noise, columns as ``run_closed_loop`` reads them."""
+    def noise(self, seed: int, esc_speed_noise_std: float | None = None,
+              out: np.ndarray | None = None) -> np.ndarray:
+        """(ticks, 18) seeded measurement noise, columns as ``run_closed_loop`` reads them,
+        written into ``out`` when given (a campaign reuses one buffer per chunk of draws)."""
         n_ticks = len(self.t)
-        arr = np.zeros((n_ticks, 18))
+        arr = np.empty((n_ticks, 18)) if out is None else out
         rng = np.random.default_rng(seed)
         std = np.array([self.sc.noise_std.get(c, 0.0) for c in MEASURED]
                        + [self.sc.noise_std.get("n", 0.0)] * 4)
-        arr[:, :14] = rng.standard_normal((n_ticks, 14)) * std
+        np.multiply(rng.standard_normal((n_ticks, 14)), std, out=arr[:, :14])
         if esc_speed_noise_std is None:
             arr[:, 14:] = arr[:, 10:14]
         else:
-            arr[:, 14:] = rng.standard_normal((n_ticks, 4)) * esc_speed_noise_std
+            np.multiply(rng.standard_normal((n_ticks, 4)), esc_speed_noise_std, out=arr[:, 14:])
         return arr
 
     def metadata(self) -> dict[str, Any]:
@@ -318,11 +320,16 @@ def simulate_itae(
     itae = np.full((n, 4), np.nan)
     ticks = np.zeros(n, dtype=np.int64)
     n_ticks = len(st.t)
-    zero = np.zeros((1, n_ticks, 18))
     step = NOISE_CHUNK if noise else max(n, 1)
+    buf = np.empty((min(step, n) if noise else 1, n_ticks, 18))  # one buffer for every chunk
+    if not noise:
+        buf[:] = 0.0
     for a in range(0, n, step):
         b = min(n, a + step)
-        nz = np.stack([st.noise(x) for x in used_seeds[a:b]]) if noise else zero
+        if noise:
+            for d, x in enumerate(used_seeds[a:b]):
+                st.noise(x, out=buf[d])
+        nz = buf[:b - a] if noise else buf
         run_itae_batch(
             st.s0, td_initial_state(st.s0[:10]), st.sp, nz, st.sc.dt_s, st.sub,
             CONTROLLERS[controller], st.feedforward, st.sc.saturation, P_pl[a:b], TH_pl[a:b],
