@@ -41,6 +41,20 @@ def test_batched_itae_equals_itae_of_the_frame(controller, vehicle):
                                        rtol=1e-9)
 
 
+def test_noise_chunks_reuse_one_buffer_without_mixing_draws(vehicle, monkeypatch):
+    """Draws run in chunks through one noise buffer (the last chunk shorter): each draw's ITAE
+    is the one it gets alone, bit for bit."""
+    import auvlog.sim.runner as runner
+
+    monkeypatch.setattr(runner, "NOISE_CHUNK", 2)
+    seeds = [3, 4, 5]
+    batch = simulate_itae(EQ53, "smc-dob", [vehicle] * 3, seeds=seeds, noise=True, duration_s=5.0)
+    alone = [simulate_itae(EQ53, "smc-dob", [vehicle], seeds=[s], noise=True,
+                           duration_s=5.0).itae[0] for s in seeds]
+    np.testing.assert_array_equal(batch.itae, alone)
+    assert len({tuple(r) for r in batch.itae}) == 3
+
+
 def test_batched_itae_of_a_lost_run_is_nan(vehicle):
     """Table 2's l = 0.2 m pitches the vehicle past the bounds in seconds: NaN, and when."""
     stress = SCENARIOS / "table2-stress.toml"
