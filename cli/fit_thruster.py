@@ -100,8 +100,7 @@ def thruster(
 ) -> None:
     """Fit C_n, tau, lam0, lam1 (eqs. 4, 9, 38, 39) and K_1, K_n (eq. 41) per thruster; a
     constant the logs cannot determine keeps the vehicle file's value and is not written."""
-    from auvlog.fit.thruster import fit_thruster, validate
-    from auvlog.table import read_table
+    from auvlog.fit.thruster import FIT_RATE_HZ, fit_thruster, read_log, validate
 
     check_outputs({"--write-vehicle": write_vehicle},
                   (vehicle, *logs, *(validate_logs or ()), *(p for p in (tank, tank_map) if p)))
@@ -113,8 +112,10 @@ def thruster(
         from auvlog.fit.tank_shaft import tank_shaft
 
         shafts = tank_shaft(load_tank(tank, mapping=tank_map), base, priors, source=str(tank))
-    frames = [read_table(p)[0] for p in logs]
-    others = [read_table(p)[0] for p in validate_logs or []]
+    read = [read_log(p) for p in logs]
+    frames = [fr for fr, _ in read]
+    others = [read_log(p)[0] for p in validate_logs or []]
+    decimated = {str(p): m for p, (_, m) in zip(logs, read, strict=True) if m > 1}
     with naming(" + ".join(map(str, logs))):
         fit = fit_thruster(frames, base, fit=tuple(param or DEFAULT_FIT),
                            thrusters=tuple(thruster_ids) if thruster_ids else None,
@@ -148,8 +149,10 @@ def thruster(
         }
         new_vehicle = fit.fitted_vehicle(prov)
     if json:
-        echo_json({**fit.to_dict(), "validation": val or {}})
+        echo_json({**fit.to_dict(), "validation": val or {}, "decimation": decimated})
     else:
+        for p, m in decimated.items():
+            echo(f"note: {p}: every {m}th row read (the fit works at <= {FIT_RATE_HZ:g} Hz)")
         echo(_report(fit, val))
     if new_vehicle is not None and write_vehicle is not None:
         from auvlog.vehicle import write_vehicle as _write

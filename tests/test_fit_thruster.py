@@ -25,6 +25,7 @@ from auvlog.fit.thruster import (
     TANK_TAU_CHI2_WARN,
     fit_thruster,
     native_rows,
+    read_log,
     validate,
 )
 from auvlog.fit.torque import torque_model
@@ -298,6 +299,34 @@ def test_cli_bad_prior_is_one_line(tmp_path, draw_fit, monkeypatch):
     res = runner.invoke(app, [*args, "--prior", "K_9_rel=0.2"])
     assert res.exit_code == 2 and "unknown prior 'K_9_rel'" in res.stderr
     assert not out.exists()
+
+
+def test_read_log_streams_the_fit_channels_decimated_to_10_hz(tmp_path, monkeypatch):
+    """A 100 Hz log in several row groups: every 10th row of the fit's channels only (an
+    extra channel is not read), the same values as the whole table's; a 10 Hz log and a
+    multi-rate one (thruster rows every 5th, phase 2) keep their own rows."""
+    import auvlog.table as table
+
+    monkeypatch.setattr(table, "ROW_GROUP", 700)
+    N = 5000
+    t = np.arange(N) * 0.01
+    rng = np.random.default_rng(3)
+    fr = pd.DataFrame({"t": t, "u": rng.normal(size=N), "n_1": rng.normal(size=N),
+                       "psi": rng.normal(size=N)})
+    got, m = read_log(table.write_table(fr, tmp_path / "a.parquet"))
+    assert m == 10 and list(got.columns) == ["t", "u", "n_1"]
+    assert np.array_equal(got["u"].to_numpy(), fr["u"].to_numpy()[::10])
+    slow = fr.iloc[::10].reset_index(drop=True)
+    got, m = read_log(table.write_table(slow, tmp_path / "b.parquet"))
+    assert m == 1 and np.array_equal(got["t"].to_numpy(), slow["t"].to_numpy())
+    # thruster topic at 20 Hz on a 100 Hz grid: T_pd_1 held 5 rows, n_1 interpolated between
+    nat = np.arange(2, N, 5)
+    mr = fr.assign(T_pd_1=np.repeat(rng.normal(size=N // 5 + 1), 5)[3:N + 3],
+                   n_1=np.interp(np.arange(N), nat, rng.normal(size=nat.size)))
+    rows, _ = native_rows(mr, 1)
+    assert rows[0] == 2
+    got, m = read_log(table.write_table(mr, tmp_path / "c.parquet"))
+    assert m == 10 and np.array_equal(got["t"].to_numpy(), t[rows[::2]])
 
 
 # ----------------------------------------------------------------------------- independent checks

@@ -29,6 +29,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -313,6 +314,42 @@ def _loss_trajectories(segs: list[Segment], owner: list[int], n_frames: int, P: 
         else:
             res.append((np.zeros(0), np.zeros((0, 4))))
     return res
+
+
+FIT_RATE_HZ = 10.0
+"""Rate a log is decimated to on reading (:func:`read_log`): the loss (tau >= 2 s) and the
+motion are resolved at 10 Hz, and the fit's cost is linear in the rows it sees."""
+FIT_CHANNELS = ("t", "u", "v", "w", "q", "r", "theta",
+                *(f"{c}_{i}" for c in ("n", "T_pd", "I", "V", "Q_m") for i in range(1, 5)))
+"""The channels :func:`fit_thruster` and :func:`validate` read."""
+
+
+def read_log(path: str | Path, max_rate_hz: float = FIT_RATE_HZ) -> tuple[pd.DataFrame, int]:
+    """A canonical Parquet log as :func:`fit_thruster` reads it, in one streamed pass over its
+    row groups: only :data:`FIT_CHANNELS`, and every m-th row, m the largest whole number
+    with rate / m >= ``max_rate_hz`` (rate from the first row group's median step; m a
+    multiple of a multi-rate log's thruster decimation, on its own rows: :func:`native_rows`).
+    Returns the frame and m. A 10 h 100 Hz log holds 360,000 rows of 27 columns (78 MB)."""
+    from auvlog.table import iter_row_groups, read_metadata
+
+    pf, _ = read_metadata(path)
+    cols = [c for c in FIT_CHANNELS if c in pf.schema_arrow.names]
+    m, phase = 1, 0
+    parts: dict[str, list[np.ndarray]] = {c: [] for c in cols}
+    row0 = 0
+    for fr in iter_row_groups(pf, path, cols):
+        if row0 == 0 and len(fr) > 1 and "t" in fr:
+            k = next((i for i in range(1, 5) if f"T_pd_{i}" in fr and f"n_{i}" in fr), 0)
+            rows, _ = native_rows(fr, k) if k else (np.arange(len(fr)), 0)
+            step = int(rows[1] - rows[0]) if rows.size > 1 else 1
+            phase = int(rows[0]) if rows.size else 0
+            rate = 1.0 / (step * float(np.median(np.diff(fr["t"].to_numpy(dtype=float)))))
+            m = step * max(1, math.floor(rate / max_rate_hz + 1e-9))
+        keep = np.flatnonzero((np.arange(row0, row0 + len(fr)) - phase) % m == 0)
+        for c in cols:
+            parts[c].append(fr[c].to_numpy(dtype=float)[keep])
+        row0 += len(fr)
+    return pd.DataFrame({c: np.concatenate(v) for c, v in parts.items()}), m
 
 
 # ----------------------------------------------------------------------------- main
