@@ -10,8 +10,8 @@ parameters, with the fit's own noise model:
   fits (C_n, tau of both mains, lam0, lam1, the six nuisance H_Delta entries);
   CRB = [(J^T J / w)^-1]_tau,tau (nuisances profiled out, no prior), and with the prior
   [(J^T J / w + Lambda_0)^-1]_tau,tau (what the posterior can reach);
-* tank: the holds' thrust model of ``auvlog.fit.tank.steady_holds``, F = c_+- x + beta
-  (x_h - L_tau x_h) over the holds, per-hold noise sd from the residuals at the truth and
+* tank: the thrust model of ``auvlog.fit.tank.steady_holds``, F = c_+- x + beta
+  (x_h - L_tau x_h) over every row, per-hold noise sd from the residuals at the truth and
   the autocorrelation time of the normalised residuals, parameters c_+, c_-, beta, ln tau;
 * joined: precisions add (as ``auvlog.fit.thruster._join_tank_tau`` joins them).
 
@@ -46,7 +46,7 @@ from auvlog.fit.propulsion import (
     initial_state,
     segments_from_frames,
 )
-from auvlog.fit.tank import _hold_runs, _lowpass, load_tank
+from auvlog.fit.tank import _hold_runs, _lowpass, _owners, load_tank
 from auvlog.fit.tank_shaft import tank_shaft
 from auvlog.fit.thruster import fit_thruster
 from auvlog.harness import Ranges, draw, run_draw
@@ -92,7 +92,8 @@ def lake_crb(frame, known, plant, noise: dict[str, float], priors: Priors
 
 
 def tank_crb(tank, tid: int, plant) -> float:
-    """sd of ln tau from the holds of thruster ``tid`` at the truth (c_+-, beta profiled)."""
+    """sd of ln tau from every row of thruster ``tid``'s series at the truth (c_+-, beta
+    profiled; each row weighted by its hold's residual sd, as ``steady_holds`` weights it)."""
     d = tank[tank["thruster"] == tid].sort_values("t")
     t, n, F = (d[c].to_numpy(dtype=float) for c in ("t", "n", "F"))
     runs = _hold_runs(t, n)
@@ -103,17 +104,16 @@ def tank_crb(tank, tid: int, plant) -> float:
         xh[r] = m * abs(m)
     i = tid - 1
     C, lam0, tau0 = plant.thrusters.C_n[i], plant.loss_truth.lam0, plant.thrusters.tau[i]
-    idx = np.concatenate(runs)
-    owner = np.concatenate([np.full(r.size, h) for h, r in enumerate(runs)])
-    fwd = x[idx] > 0
+    owner = _owners(t, runs)
+    fwd = x > 0
 
     def model(p: np.ndarray) -> np.ndarray:
         z = xh - _lowpass(t, xh, math.exp(p[3]))
-        return np.where(fwd, p[0], p[1]) * x[idx] + p[2] * z[idx]
+        return np.where(fwd, p[0], p[1]) * x + p[2] * z
 
     p0 = np.array([(1 - lam0) * C, (1 - lam0) * C, lam0 * C, math.log(tau0)])
-    res = F[idx] - model(p0)
-    sig = np.array([max(float(np.std(res[owner == h])), 1e-9) for h in range(len(runs))])
+    res = F - model(p0)
+    sig = np.array([max(float(np.std(res[r])), 1e-9) for r in runs])
     scale = tau_int(res / sig[owner])
     J = _jacobian(model, p0, 1e-4) / (sig[owner] * math.sqrt(scale))[:, None]
     info = J.T @ J

@@ -409,6 +409,25 @@ def test_harness_tank_series_intervals_are_not_too_narrow():
     assert tau_in >= 10
 
 
+def test_the_steps_between_holds_bound_tau():
+    """The loss transient is fitted over every row, the steps between holds too: their
+    first second, where the rig's speed loop settles, carries most of what the series knows
+    about tau. On dev seeds 8806, 8807 (tau 2.0-5.2 s, lam0 0.016-0.034) every thruster's
+    95 % interval is narrower than +-25 % and >= 7 of 8 contain the plant's tau (the holds
+    alone gave +-83-192 % on the short-tau thrusters)."""
+    from auvlog.fit.tank import steady_holds
+    from auvlog.harness import Ranges, draw, tank_series
+
+    inside, ratios = 0, []
+    for seed in (8806, 8807):
+        d = draw(seed, Ranges(log_rates_hz=(10.0,)))
+        holds = steady_holds(tank_series(d).rename(columns={"thrust": "F"}))
+        for k, (_, _, lo, hi) in holds.attrs["loss"].items():
+            inside += lo <= d.plant.thrusters.tau[int(k) - 1] <= hi
+            ratios.append(hi / lo)
+    assert inside >= 7 and max(ratios) < 1.25 ** 2, ratios
+
+
 def test_steady_holds_extrapolate_an_unsettled_transient():
     """4 s holds, the loss of eq. (39) at u = 0 with tau = 3 s and lam0 = 0.1 (integrated
     finely, logged at 10 Hz, from rest): each hold's steady thrust (1 - lam0) C_n n|n| is

@@ -408,21 +408,26 @@ def _lowpass(t: np.ndarray, x: np.ndarray, tau: float) -> np.ndarray:
     return out
 
 
-def _transient_fit(F: np.ndarray, x: np.ndarray, z: np.ndarray, runs: list[np.ndarray],
+def _transient_fit(F: np.ndarray, x: np.ndarray, z: np.ndarray, owner: np.ndarray,
                    sig: np.ndarray) -> tuple[float, float, np.ndarray, float]:
-    """The loss transient's amplitude beta [N per (rev/s)^2] in F = c_+- x + beta z over the
-    holds (runs; c_+- per direction, weighted by 1 / sig_h): beta, its (unscaled) variance,
-    the residuals and the weighted residual sum of squares."""
-    idx = np.concatenate(runs)
-    owner = np.concatenate([np.full(r.size, h) for h, r in enumerate(runs)])
-    fwd = x[idx] > 0
-    X = np.column_stack([x[idx] * fwd, x[idx] * ~fwd, z[idx]])
+    """The loss transient's amplitude beta [N per (rev/s)^2] in F = c_+- x + beta z over
+    every row (c_+- per direction; a row weighted by 1 / sig of its hold, ``owner``): beta,
+    its (unscaled) variance, the residuals and the weighted residual sum of squares."""
+    fwd = x > 0
+    X = np.column_stack([x * fwd, x * ~fwd, z])
     X = X[:, np.any(X != 0, axis=0)]
     w = 1.0 / sig[owner]
-    coef, *_ = np.linalg.lstsq(X * w[:, None], F[idx] * w, rcond=None)
-    res = F[idx] - X @ coef
+    coef, *_ = np.linalg.lstsq(X * w[:, None], F * w, rcond=None)
+    res = F - X @ coef
     var = float(np.linalg.pinv((X * w[:, None]).T @ (X * w[:, None]))[-1, -1])
     return float(coef[-1]), var, res, float(np.sum((res * w) ** 2))
+
+
+def _owners(t: np.ndarray, runs: list[np.ndarray]) -> np.ndarray:
+    """Per row, the hold it belongs to or leads into (a row between holds: the next one;
+    after the last: the last)."""
+    ends = np.array([t[r[-1]] for r in runs])
+    return np.minimum(np.searchsorted(ends, t, side="left"), len(runs) - 1)
 
 
 def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFrame:
@@ -437,8 +442,11 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
     one's loss; the series, and each stretch after a time gap, starts settled), eqs.
     (38), (39) give F = C_n x - lam0 C_n L_tau x = c x + beta (x - L_tau x)
     with c = (1 - lam0) C_n the bollard constant and beta = lam0 C_n. beta and tau (profiled
-    on a grid) come from that fit over the thruster's holds (c per direction, each hold
-    weighted by its own noise); each hold's steady thrust is then its mean of
+    on a grid) come from that fit over every row of the thruster, the steps between holds
+    too (c per direction; a row weighted by the noise of its hold or the hold it leads into:
+    the first second of a transient, where the speed loop settles, holds most of what the
+    series knows about tau, 2-3.5x smaller sd of ln tau than the holds alone); each hold's
+    steady thrust is then its mean of
     F - beta (x - L_tau x), which assumes no curve shape. ``F_sd`` is the statistical error
     of that mean (inflated by the autocorrelation time: an effective sample size). beta and
     tau are shared by the holds, so their errors move every hold at once and do not
@@ -475,18 +483,17 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
             m = float(np.mean(n[r]))
             xh[r] = m * abs(m)
         zs = [xh - _lowpass(t, xh, float(tau)) for tau in TAU_GRID]
+        owner = _owners(t, runs)
         sig = np.array([max(float(np.std(F[r])), 1e-9) for r in runs])
-        pos = np.cumsum([0, *(r.size for r in runs)])
         for _ in range(2):
-            fits = [_transient_fit(F, x, z, runs, sig) for z in zs]
+            fits = [_transient_fit(F, x, z, owner, sig) for z in zs]
             prof = np.array([f[3] for f in fits])
             best = int(np.argmin(prof))
             beta, var_beta, res, _ = fits[best]
-            sig = np.array([max(math.sqrt(float(res[a:b] @ res[a:b]) / max(b - a - 1, 1)), 1e-9)
-                            for a, b in itertools.pairwise(pos)])
-        dof = sum(r.size for r in runs) - 3
+            sig = np.array([max(math.sqrt(float(res[r] @ res[r]) / max(r.size - 1, 1)), 1e-9)
+                            for r in runs])
+        dof = t.size - 3
         # chi^2 / dof (>= 1) times the autocorrelation time of the weighted residuals
-        owner = np.concatenate([np.full(r.size, h) for h, r in enumerate(runs)])
         scale = max(prof[best] / max(dof, 1), 1.0) * tau_int(res / sig[owner])
         inside = np.flatnonzero(prof <= prof[best] + 3.84 * scale)
         # the coarse grid's 12 % steps cut the interval inside by up to a step each side:
@@ -494,7 +501,7 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
         taus = np.geomspace(TAU_GRID[max(inside[0] - 1, 0)],
                             TAU_GRID[min(inside[-1] + 1, TAU_GRID.size - 1)], FINE)
         zs = [xh - _lowpass(t, xh, float(tau)) for tau in taus]
-        fits = [_transient_fit(F, x, z, runs, sig) for z in zs]
+        fits = [_transient_fit(F, x, z, owner, sig) for z in zs]
         prof = np.array([f[3] for f in fits])
         best = int(np.argmin(prof))
         beta, var_beta, res, _ = fits[best]
