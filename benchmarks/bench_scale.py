@@ -1,6 +1,6 @@
 """Time and peak memory of ``auvlog ingest``, ``replay`` and ``report`` on a 10 h 100 Hz log.
 
-Script, not a test: ``python benchmarks/bench_scale.py [--hours 10] [--no-smoother]``.
+Script, not a test: ``python benchmarks/bench_scale.py [--hours 10] [--no-smoother] [--fit]``.
 
 The log: field test 1 (600 s, smc-dob, seeded noise) simulated at 100 Hz, written as the
 vehicle-logger CSV of the sample logs (34 channels in knots, degrees, rpm, mV; a 2 s gap,
@@ -11,7 +11,8 @@ of that child (``os.wait4``). ``--no-smoother`` passes ``--no-smoother`` to repl
 report (the smoother's speed is not measured here).
 
 Last line: ``RESULT rows= ingest_s= ingest_peak_mb= replay_s= replay_peak_mb= report_s=
-report_peak_mb=``.
+report_peak_mb=`` (and ``fit_s= fit_peak_mb=`` with ``--fit``: ``auvlog fit thruster`` of
+the ingested log with the file's vehicle, read decimated to 10 Hz).
 """
 
 from __future__ import annotations
@@ -82,6 +83,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=8117, help="noise seed of the tile")
     ap.add_argument("--no-smoother", action="store_true", help="replay/report without it")
     ap.add_argument("--keep", type=Path, help="folder to keep the files in")
+    ap.add_argument("--fit", action="store_true",
+                    help="also `fit thruster` on the log (adds fit_s= fit_peak_mb=)")
     a = ap.parse_args()
     print(f"load before: {Path('/proc/loadavg').read_text().strip()}")
     with tempfile.TemporaryDirectory() as d:
@@ -101,10 +104,15 @@ def main() -> None:
         rpt = run(["report", str(tmp / "log.parquet"), "--out", str(tmp / "report.html"),
                    "--quiet", *sm])
         print(f"report  {rpt[0]:7.1f} s  peak {rpt[1]:6.0f} MB", flush=True)
+        fit = run(["fit", "thruster", str(tmp / "log.parquet"), "--vehicle",
+                   str(ROOT / "vehicles" / "auv-r.toml"), "--json"]) if a.fit else None
+        if fit:
+            print(f"fit     {fit[0]:7.1f} s  peak {fit[1]:6.0f} MB", flush=True)
     print(f"load after: {Path('/proc/loadavg').read_text().strip()}")
     print(f"RESULT rows={rows} ingest_s={ing[0]:.1f} ingest_peak_mb={ing[1]:.0f} "
           f"replay_s={rep[0]:.1f} replay_peak_mb={rep[1]:.0f} report_s={rpt[0]:.1f} "
-          f"report_peak_mb={rpt[1]:.0f}" + (" smoother=off" if a.no_smoother else ""))
+          f"report_peak_mb={rpt[1]:.0f}" + (" smoother=off" if a.no_smoother else "")
+          + (f" fit_s={fit[0]:.1f} fit_peak_mb={fit[1]:.0f}" if fit else ""))
 
 
 if __name__ == "__main__":
