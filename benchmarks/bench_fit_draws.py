@@ -27,7 +27,9 @@ of them); likewise ``tau_within15`` and ``tau_within15_identified`` (``tau_ident
 ``tau_ni_covered``: of the draws with a main's tau not identified, those whose every main tau
 interval contains the truth; ``tau_covered``: draws whose both mains' tau intervals (joined
 with the tank's) contain the truth; ``tau_tank_covered``: the tank's own tau intervals
-(all four thrusters, where the tank bounds tau) that contain the truth. ``K1_tank_within5``,
+(all four thrusters, where the tank bounds tau) that contain the truth;
+``tau_tank_halfwidth_median``: the tank's own 95 % half-width (the worse main per draw);
+``tau_lake_within15``: the lake's tau alone (before the join) within 15 %. ``K1_tank_within5``,
 ``K1_lake_within5``: the tank's and the lake's estimates alone, before they are joined;
 ``K1_lake_halfwidth_median_slow/fast``: the lake's own 95 % half-width at 0.5 and 1 m/s;
 ``tank_lake_disagree``: draws whose mains' tank and lake K_1, K_n disagree (chi^2 >
@@ -116,6 +118,10 @@ def score_draw(seed: int, out: Path) -> dict[str, float | str]:
     row["tau_tank_bounded"] = sum(math.isfinite(sd) for _, sd, _ in tau_t)
     row["tau_tank_covered"] = sum(abs(math.log(v / tv)) <= 1.959964 * sd
                                   for v, sd, tv in tau_t if math.isfinite(sd))
+    row["tau_tank_half"] = max(math.exp(1.959964 * shafts[i].tau_sd_z) - 1.0 for i in (1, 2))
+    row["tau_lake_err"] = max(abs(fit.thrusters[i].torque_check.get(
+        "lake_tau", fit.thrusters[i].constants["tau"].value) / truth["tau"][i - 1] - 1.0)
+        for i in (1, 2))
     row["tau_signed"] = " ".join(
         f"{100 * (fit.thrusters[i].constants['tau'].value / truth['tau'][i - 1] - 1):+.0f}"
         f"{'' if math.isfinite(shafts[i].tau_sd_z) else '(lake)'}" for i in (1, 2))
@@ -168,7 +174,8 @@ def main() -> None:
                       f"chi2 {r['chi2']:.1f}) "
                       f"(data +-{100 * r['K_1_half']:.1f}%), "
                       f"tau {100 * r['tau_err']:.1f}%{'' if r['tau_id'] else ' (n.i.)'} "
-                      f"(data +-{100 * r['tau_half']:.0f}%; mains {r['tau_signed']}%), "
+                      f"(data +-{100 * r['tau_half']:.0f}%, tank +-{100 * r['tau_tank_half']:.0f}%, "
+                      f"lake alone {100 * r['tau_lake_err']:.0f}%; mains {r['tau_signed']}%), "
                       f"C_n {100 * r['C_n_err']:.2f}%, covered {r['inside']}/{r['total']}, "
                       f"gamma id {r.get('gamma_identified')} false {r.get('gamma_false')}, "
                       f"l id {r.get('l_identified')} false {r.get('l_false')}, "
@@ -207,6 +214,8 @@ def main() -> None:
           f"tau_covered={int(ok['tau_covered'].sum())}/{len(ok)} "
           f"tau_tank_covered={int(ok['tau_tank_covered'].sum())}/"
           f"{int(ok['tau_tank_bounded'].sum())} "
+          f"tau_tank_halfwidth_median={float(ok['tau_tank_half'].median()):.3f} "
+          f"tau_lake_within15={float((ok['tau_lake_err'] < 0.15).mean()):.2f} "
           f"Cn_within2={float((ok['C_n_err'] < 0.02).mean()):.2f} "
           f"ci_coverage_identified={cov_id:.3f} false_identifiable_l={int(ok['l_false'].sum())} "
           f"tank_Cn_err_max={float(ok['tank_Cn_err'].max()):.4f} "

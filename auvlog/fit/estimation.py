@@ -117,13 +117,16 @@ def tau_int(r: np.ndarray, max_lag: int = 200) -> float:
 
 def _jacobian(fun: Callable[[np.ndarray], np.ndarray], z: np.ndarray, step: float = 1e-3
               ) -> np.ndarray:
-    cols = []
+    J = np.zeros((0, 0))
     for j in range(z.size):
         zp, zm = z.copy(), z.copy()
         zp[j] += step
         zm[j] -= step
-        cols.append((fun(zp) - fun(zm)) / (2.0 * step))
-    return np.column_stack(cols) if cols else np.zeros((fun(z).size, 0))
+        col = (fun(zp) - fun(zm)) / (2.0 * step)
+        if j == 0:  # filled in place: one (rows, p) array, not p columns and their stack
+            J = np.empty((col.size, z.size))
+        J[:, j] = col
+    return J if z.size else np.zeros((fun(z).size, 0))
 
 
 def _corr(cov: np.ndarray) -> np.ndarray:
@@ -242,7 +245,8 @@ def solve(
     p = len(params)
     m = _map(data, params, start, prior_cov, max_nfev, blocks)
     z, w, r, P0, phys, r_data = m.z, m.w, m.r, m.P0, m.phys, m.r_data
-    J = _jacobian(r_data, z) / np.sqrt(w)[:, None]
+    J = _jacobian(r_data, z)
+    J /= np.sqrt(w)[:, None]
     Lam0 = np.linalg.inv(P0)
     info = J.T @ J + Lam0
     cov = np.linalg.inv(info)
@@ -257,7 +261,8 @@ def solve(
             rr = np.asarray(data_held(phys(z), hv), dtype=float)
             return np.nan_to_num(rr, nan=30.0, posinf=30.0, neginf=-30.0)
 
-        Jh = _jacobian(r_h, h0) / np.sqrt(w)[:, None]
+        Jh = _jacobian(r_h, h0)
+        Jh /= np.sqrt(w)[:, None]
         S = -cov @ (J.T @ Jh)
         add = S @ held_cov @ S.T
         cov = cov + 0.5 * (add + add.T)

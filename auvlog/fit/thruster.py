@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from auvlog.errors import FitError, MissingChannelError
+from auvlog.errors import FitError, MissingChannelError, TableError
 from auvlog.fit.estimation import INFO_RATIO, REL_CI, Z95, Estimate
 from auvlog.fit.priors import DEFAULT_FIT, Priors, wrench_prior
 from auvlog.fit.propulsion import (
@@ -325,31 +325,49 @@ FIT_CHANNELS = ("t", "u", "v", "w", "q", "r", "theta",
 
 
 def read_log(path: str | Path, max_rate_hz: float = FIT_RATE_HZ) -> tuple[pd.DataFrame, int]:
-    """A canonical Parquet log as :func:`fit_thruster` reads it, in one streamed pass over its
-    row groups: only :data:`FIT_CHANNELS`, and every m-th row, m the largest whole number
-    with rate / m >= ``max_rate_hz`` (rate from the first row group's median step; m a
-    multiple of a multi-rate log's thruster decimation, on its own rows: :func:`native_rows`).
-    Returns the frame and m. A 10 h 100 Hz log holds 360,000 rows of 27 columns (78 MB)."""
-    from auvlog.table import iter_row_groups, read_metadata
+    """A canonical Parquet log as :func:`fit_thruster` reads it, in one streamed pass, a
+    row group and a column at a time: only :data:`FIT_CHANNELS`, and every m-th row, m the
+    largest whole number with rate / m >= ``max_rate_hz`` (rate from the first row group's
+    median step; m a multiple of a multi-rate log's thruster decimation, on its own rows:
+    :func:`native_rows`). Returns the frame and m. A 10 h 100 Hz log holds 360,000 rows of
+    27 columns (78 MB); Arrow holds one column of one row group (2 MB) at a time."""
+    import pyarrow as pa
+
+    from auvlog.table import _check_times, _first_line, read_metadata
 
     pf, _ = read_metadata(path)
     cols = [c for c in FIT_CHANNELS if c in pf.schema_arrow.names]
     m, phase = 1, 0
     parts: dict[str, list[np.ndarray]] = {c: [] for c in cols}
     row0 = 0
-    for fr in iter_row_groups(pf, path, cols):
-        if row0 == 0 and len(fr) > 1 and "t" in fr:
-            k = next((i for i in range(1, 5) if f"T_pd_{i}" in fr and f"n_{i}" in fr), 0)
-            rows, _ = native_rows(fr, k) if k else (np.arange(len(fr)), 0)
+
+    def column(k: int, c: str) -> np.ndarray:
+        try:
+            arr = pf.read_row_group(k, columns=[c]).column(0)
+        except (pa.ArrowException, OSError, ValueError) as err:
+            raise TableError(f"not a readable Parquet file ({_first_line(err)})",
+                             path=path) from None
+        return np.asarray(arr.to_numpy(), dtype=float)
+
+    for k in range(pf.num_row_groups):
+        rows_k = pf.metadata.row_group(k).num_rows
+        if "t" in cols:
+            _check_times(column(k, "t"), path, row0)
+        if row0 == 0 and rows_k > 1 and "t" in cols:
+            i = next((i for i in range(1, 5) if f"T_pd_{i}" in cols and f"n_{i}" in cols), 0)
+            head = pd.DataFrame({c: column(k, c) for c in ("t", f"T_pd_{i}", f"n_{i}")
+                                 if i or c == "t"})
+            rows, _ = native_rows(head, i) if i else (np.arange(rows_k), 0)
             step = int(rows[1] - rows[0]) if rows.size > 1 else 1
             phase = int(rows[0]) if rows.size else 0
-            rate = 1.0 / (step * float(np.median(np.diff(fr["t"].to_numpy(dtype=float)))))
+            rate = 1.0 / (step * float(np.median(np.diff(head["t"].to_numpy(dtype=float)))))
             m = step * max(1, math.floor(rate / max_rate_hz + 1e-9))
-        keep = np.flatnonzero((np.arange(row0, row0 + len(fr)) - phase) % m == 0)
+            del head
+        keep = np.flatnonzero((np.arange(row0, row0 + rows_k) - phase) % m == 0)
         for c in cols:
-            parts[c].append(fr[c].to_numpy(dtype=float)[keep])
-        row0 += len(fr)
-    return pd.DataFrame({c: np.concatenate(v) for c, v in parts.items()}), m
+            parts[c].append(column(k, c)[keep])
+        row0 += rows_k
+    return pd.DataFrame({c: np.concatenate(v) if v else np.zeros(0) for c, v in parts.items()}), m
 
 
 # ----------------------------------------------------------------------------- main
