@@ -29,12 +29,13 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
-from auvlog.errors import FitError, MissingChannelError
+from auvlog.errors import FitError, MissingChannelError, TableError
 from auvlog.fit.estimation import INFO_RATIO, REL_CI, Z95, Estimate
 from auvlog.fit.priors import DEFAULT_FIT, Priors, wrench_prior
 from auvlog.fit.propulsion import (
@@ -313,6 +314,60 @@ def _loss_trajectories(segs: list[Segment], owner: list[int], n_frames: int, P: 
         else:
             res.append((np.zeros(0), np.zeros((0, 4))))
     return res
+
+
+FIT_RATE_HZ = 10.0
+"""Rate a log is decimated to on reading (:func:`read_log`): the loss (tau >= 2 s) and the
+motion are resolved at 10 Hz, and the fit's cost is linear in the rows it sees."""
+FIT_CHANNELS = ("t", "u", "v", "w", "q", "r", "theta",
+                *(f"{c}_{i}" for c in ("n", "T_pd", "I", "V", "Q_m") for i in range(1, 5)))
+"""The channels :func:`fit_thruster` and :func:`validate` read."""
+
+
+def read_log(path: str | Path, max_rate_hz: float = FIT_RATE_HZ) -> tuple[pd.DataFrame, int]:
+    """A canonical Parquet log as :func:`fit_thruster` reads it, in one streamed pass, a
+    row group and a column at a time: only :data:`FIT_CHANNELS`, and every m-th row, m the
+    largest whole number with rate / m >= ``max_rate_hz`` (rate from the first row group's
+    median step; m a multiple of a multi-rate log's thruster decimation, on its own rows:
+    :func:`native_rows`). Returns the frame and m. A 10 h 100 Hz log holds 360,000 rows of
+    27 columns (78 MB); Arrow holds one column of one row group (2 MB) at a time."""
+    import pyarrow as pa
+
+    from auvlog.table import _check_times, _first_line, read_metadata
+
+    pf, _ = read_metadata(path)
+    cols = [c for c in FIT_CHANNELS if c in pf.schema_arrow.names]
+    m, phase = 1, 0
+    parts: dict[str, list[np.ndarray]] = {c: [] for c in cols}
+    row0 = 0
+
+    def column(k: int, c: str) -> np.ndarray:
+        try:
+            arr = pf.read_row_group(k, columns=[c]).column(0)
+        except (pa.ArrowException, OSError, ValueError) as err:
+            raise TableError(f"not a readable Parquet file ({_first_line(err)})",
+                             path=path) from None
+        return np.asarray(arr.to_numpy(), dtype=float)
+
+    for k in range(pf.num_row_groups):
+        rows_k = pf.metadata.row_group(k).num_rows
+        if "t" in cols:
+            _check_times(column(k, "t"), path, row0)
+        if row0 == 0 and rows_k > 1 and "t" in cols:
+            i = next((i for i in range(1, 5) if f"T_pd_{i}" in cols and f"n_{i}" in cols), 0)
+            head = pd.DataFrame({c: column(k, c) for c in ("t", f"T_pd_{i}", f"n_{i}")
+                                 if i or c == "t"})
+            rows, _ = native_rows(head, i) if i else (np.arange(rows_k), 0)
+            step = int(rows[1] - rows[0]) if rows.size > 1 else 1
+            phase = int(rows[0]) if rows.size else 0
+            rate = 1.0 / (step * float(np.median(np.diff(head["t"].to_numpy(dtype=float)))))
+            m = step * max(1, math.floor(rate / max_rate_hz + 1e-9))
+            del head
+        keep = np.flatnonzero((np.arange(row0, row0 + rows_k) - phase) % m == 0)
+        for c in cols:
+            parts[c].append(column(k, c)[keep])
+        row0 += rows_k
+    return pd.DataFrame({c: np.concatenate(v) if v else np.zeros(0) for c, v in parts.items()}), m
 
 
 # ----------------------------------------------------------------------------- main
