@@ -130,7 +130,7 @@ class LogNumbers:
         if "u" in both:
             t, u = both["t"].to_numpy(dtype=float), both["u"].to_numpy(dtype=float)
             ok = np.isfinite(u[:-1]) & np.isfinite(u[1:])
-            self.abs_u += float(np.sum(0.5 * np.abs(u[:-1] + u[1:]) * np.diff(t) * ok))
+            self.abs_u += float(np.sum(0.5 * np.abs(u[:-1][ok] + u[1:][ok]) * np.diff(t)[ok]))
         self.last = part.iloc[-1:]
 
     def finish(self) -> None:
