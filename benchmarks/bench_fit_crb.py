@@ -46,7 +46,7 @@ from auvlog.fit.propulsion import (
     initial_state,
     segments_from_frames,
 )
-from auvlog.fit.tank import _hold_runs, _lowpass, _owners, load_tank
+from auvlog.fit.tank import _hold_drive, _hold_runs, _lowpass, _owners, load_tank
 from auvlog.fit.tank_shaft import tank_shaft
 from auvlog.fit.thruster import fit_thruster
 from auvlog.harness import Ranges, draw, run_draw
@@ -97,11 +97,7 @@ def tank_crb(tank, tid: int, plant) -> float:
     d = tank[tank["thruster"] == tid].sort_values("t")
     t, n, F = (d[c].to_numpy(dtype=float) for c in ("t", "n", "F"))
     runs = _hold_runs(t, n)
-    x = n * np.abs(n)
-    xh = x.copy()
-    for r in runs:
-        m = float(np.mean(n[r]))
-        xh[r] = m * abs(m)
+    x, xh = _hold_drive(n, runs)
     i = tid - 1
     C, lam0, tau0 = plant.thrusters.C_n[i], plant.loss_truth.lam0, plant.thrusters.tau[i]
     owner = _owners(t, runs)

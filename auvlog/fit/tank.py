@@ -391,6 +391,19 @@ def _hold_runs(t: np.ndarray, n: np.ndarray) -> list[np.ndarray]:
     return runs
 
 
+def _hold_drive(n: np.ndarray, runs: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """x = n|n| [rev^2/s^2] (eq. 38's drive) and the same with each hold's mean speed in the
+    hold (``runs`` from :func:`_hold_runs`): the loss lag is driven by the latter, since the
+    tachometer noise would enter x - L_tau x whole at small tau (errors in variables) and fit
+    as a fast "loss"."""
+    x = n * np.abs(n)
+    xh = x.copy()
+    for r in runs:
+        m = float(np.mean(n[r]))
+        xh[r] = m * abs(m)
+    return x, xh
+
+
 def _lowpass(t: np.ndarray, x: np.ndarray, tau: float) -> np.ndarray:
     """First-order lag of ``x`` with time constant ``tau`` [s] (eq. 39: the loss follows
     lam0 C_n n|n| so), exact for ``x`` linear between samples at each stretch's median
@@ -475,13 +488,7 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
             raise FitError(f"{len(runs)} steady holds found in the time series; need >= 3 "
                            "(holds of >= 5 samples at a constant speed)", path=source,
                            field=f"thruster {tid}")
-        # z from x with each hold's mean in the hold: the tachometer noise would enter
-        # x - L_tau x whole at small tau (errors in variables) and fit as a fast "loss"
-        x = n * np.abs(n)
-        xh = x.copy()
-        for r in runs:
-            m = float(np.mean(n[r]))
-            xh[r] = m * abs(m)
+        x, xh = _hold_drive(n, runs)
         zs = [xh - _lowpass(t, xh, float(tau)) for tau in TAU_GRID]
         owner = _owners(t, runs)
         sig = np.array([max(float(np.std(F[r])), 1e-9) for r in runs])

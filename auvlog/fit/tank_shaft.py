@@ -29,7 +29,7 @@ from auvlog.errors import FitError, MissingChannelError
 from auvlog.fit.estimation import Z95
 from auvlog.fit.motor import fit_motor_tank
 from auvlog.fit.priors import Priors
-from auvlog.fit.tank import TAU_GRID, _hold_runs, _lowpass, steady_holds
+from auvlog.fit.tank import TAU_GRID, _hold_drive, _hold_runs, _lowpass, steady_holds
 from auvlog.vehicle import Vehicle
 
 TWO_PI = 2.0 * math.pi
@@ -92,11 +92,7 @@ def tank_shaft(data: pd.DataFrame, vehicle: Vehicle, priors: Priors | None = Non
         ok = np.isfinite(t) & np.isfinite(n) & np.isfinite(cur)
         t, n, cur = t[ok], n[ok], cur[ok]
         runs = _hold_runs(t, n)
-        x = n * np.abs(n)
-        xh = x.copy()
-        for r in runs:
-            m = float(np.mean(n[r]))
-            xh[r] = m * abs(m)
+        x, xh = _hold_drive(n, runs)
         beta, tau, tau_lo, tau_hi = loss[tid]
         delta = beta * _lowpass(t, xh, tau)  # eq. (39) at u = 0 [N]
         mf = motor[i]
