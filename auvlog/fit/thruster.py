@@ -351,12 +351,13 @@ def read_log(path: str | Path, max_rate_hz: float = FIT_RATE_HZ) -> tuple[pd.Dat
 
     for k in range(pf.num_row_groups):
         rows_k = pf.metadata.row_group(k).num_rows
-        if "t" in cols:
-            _check_times(column(k, "t"), path, row0)
-        if row0 == 0 and rows_k > 1 and "t" in cols:
+        t_k = column(k, "t") if "t" in cols else None
+        if t_k is not None:
+            _check_times(t_k, path, row0)
+        if row0 == 0 and rows_k > 1 and t_k is not None:
             i = next((i for i in range(1, 5) if f"T_pd_{i}" in cols and f"n_{i}" in cols), 0)
-            head = pd.DataFrame({c: column(k, c) for c in ("t", f"T_pd_{i}", f"n_{i}")
-                                 if i or c == "t"})
+            head = pd.DataFrame({"t": t_k, **({c: column(k, c) for c in (f"T_pd_{i}", f"n_{i}")}
+                                              if i else {})})
             rows, _ = native_rows(head, i) if i else (np.arange(rows_k), 0)
             step = int(rows[1] - rows[0]) if rows.size > 1 else 1
             phase = int(rows[0]) if rows.size else 0
@@ -365,7 +366,7 @@ def read_log(path: str | Path, max_rate_hz: float = FIT_RATE_HZ) -> tuple[pd.Dat
             del head
         keep = np.flatnonzero((np.arange(row0, row0 + rows_k) - phase) % m == 0)
         for c in cols:
-            parts[c].append(column(k, c)[keep])
+            parts[c].append((t_k if c == "t" else column(k, c))[keep])
         row0 += rows_k
     return pd.DataFrame({c: np.concatenate(v) if v else np.zeros(0) for c, v in parts.items()}), m
 
