@@ -9,6 +9,13 @@ from __future__ import annotations
 from pathlib import Path
 
 
+def first_line(err: BaseException) -> str:
+    """The first line of a library's error message (or the error's type when it has none),
+    to quote inside a one-line :class:`AuvlogError`."""
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
+
+
 class AuvlogError(Exception):
     """Base class of every error auvlog raises on bad input."""
 

@@ -21,7 +21,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from auvlog import __version__
-from auvlog.errors import MappingError, TableError
+from auvlog.errors import MappingError, TableError, first_line
 from auvlog.io import atomic_write, check_input, load_json
 from auvlog.schema import CHANNELS
 from auvlog.utc import parse_utc
@@ -123,7 +123,7 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     try:
         table = pf.read()
     except (pa.ArrowException, OSError, ValueError) as err:
-        raise TableError(f"not a readable Parquet file ({_first_line(err)})", path=path) from None
+        raise TableError(f"not a readable Parquet file ({first_line(err)})", path=path) from None
     # one column at a time, each freed from Arrow once in pandas: the peak is the frame
     frame = table.to_pandas(split_blocks=True, self_destruct=True)
     del table
@@ -132,11 +132,12 @@ def read_table(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
         if not values.flags.writeable:
             frame[name] = values.copy()  # one column at a time: the peak stays the frame
     if "t" in frame:
-        _check_times(frame["t"].to_numpy(dtype=float), path)
+        check_times(frame["t"].to_numpy(dtype=float), path)
     return frame, meta
 
 
-def _check_times(t: np.ndarray, path: str | Path, row0: int = 0) -> None:
+def check_times(t: np.ndarray, path: str | Path, row0: int = 0) -> None:
+    """Every time ``t`` (s) finite, else :class:`TableError` naming the row (``row0`` + k)."""
     bad = ~np.isfinite(t)
     if bad.any():
         k = int(np.argmax(bad))
@@ -149,13 +150,13 @@ def read_columns(pf: pq.ParquetFile, path: str | Path, columns: list[str]) -> pd
     try:
         return pf.read(columns=columns).to_pandas(split_blocks=True, self_destruct=True)
     except (pa.ArrowException, OSError, ValueError) as err:
-        raise TableError(f"not a readable Parquet file ({_first_line(err)})", path=path) from None
+        raise TableError(f"not a readable Parquet file ({first_line(err)})", path=path) from None
 
 
 def read_times(pf: pq.ParquetFile, path: str | Path) -> np.ndarray:
     """Column ``t`` (s) of the open table ``pf``, checked finite as :func:`read_table` does."""
     t = np.ascontiguousarray(read_columns(pf, path, ["t"])["t"].to_numpy(dtype=float))
-    _check_times(t, path)
+    check_times(t, path)
     return t
 
 
@@ -171,10 +172,20 @@ def read_spans(pf: pq.ParquetFile, path: str | Path, columns: list[str],
         try:
             tab = pf.read_row_groups(ks, columns=columns)
         except (pa.ArrowException, OSError, ValueError) as err:
-            raise TableError(f"not a readable Parquet file ({_first_line(err)})",
+            raise TableError(f"not a readable Parquet file ({first_line(err)})",
                              path=path) from None
         parts.append(tab.slice(a - int(first[ks[0]]), b - a).to_pandas())
     return pd.concat(parts, ignore_index=True)
+
+
+def read_group_column(pf: pq.ParquetFile, path: str | Path, k: int, name: str) -> np.ndarray:
+    """Column ``name`` of row group ``k`` of the open table ``pf`` as float64 (unchecked:
+    :func:`check_times` for ``t``)."""
+    try:
+        arr = pf.read_row_group(k, columns=[name]).column(0)
+    except (pa.ArrowException, OSError, ValueError) as err:
+        raise TableError(f"not a readable Parquet file ({first_line(err)})", path=path) from None
+    return np.asarray(arr.to_numpy(), dtype=float)
 
 
 def iter_row_groups(pf: pq.ParquetFile, path: str | Path, columns: list[str]
@@ -186,16 +197,12 @@ def iter_row_groups(pf: pq.ParquetFile, path: str | Path, columns: list[str]
         try:
             frame = pf.read_row_group(k, columns=columns).to_pandas()
         except (pa.ArrowException, OSError, ValueError) as err:
-            raise TableError(f"not a readable Parquet file ({_first_line(err)})",
+            raise TableError(f"not a readable Parquet file ({first_line(err)})",
                              path=path) from None
         if "t" in frame:
-            _check_times(frame["t"].to_numpy(dtype=float), path, row0)
+            check_times(frame["t"].to_numpy(dtype=float), path, row0)
         row0 += len(frame)
         yield frame
-
-
-def _first_line(err: BaseException) -> str:
-    return str(err).splitlines()[0] if str(err) else type(err).__name__
 
 
 def check_schema(schema: pa.Schema, path: str | Path) -> None:
@@ -218,7 +225,7 @@ def read_metadata(path: str | Path) -> tuple[pq.ParquetFile, dict[str, Any]]:
     try:
         pf = pq.ParquetFile(path)
     except (pa.ArrowException, OSError, ValueError) as err:
-        raise TableError(f"not a readable Parquet file ({_first_line(err)})", path=path) from None
+        raise TableError(f"not a readable Parquet file ({first_line(err)})", path=path) from None
     check_schema(pf.schema_arrow, path)
     raw = (pf.schema_arrow.metadata or {}).get(META_KEY)
     return pf, check_metadata(load_json(raw, TableError, path, "metadata") if raw else {}, path)

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from auvlog.errors import FitError, MissingChannelError, TableError
+from auvlog.errors import FitError, MissingChannelError
 from auvlog.fit.estimation import INFO_RATIO, REL_CI, Z95, Estimate
 from auvlog.fit.priors import DEFAULT_FIT, Priors, wrench_prior
 from auvlog.fit.propulsion import (
@@ -331,9 +331,7 @@ def read_log(path: str | Path, max_rate_hz: float = FIT_RATE_HZ) -> tuple[pd.Dat
     median step; m a multiple of a multi-rate log's thruster decimation, on its own rows:
     :func:`native_rows`). Returns the frame and m. A 10 h 100 Hz log holds 360,000 rows of
     27 columns (78 MB); Arrow holds one column of one row group (2 MB) at a time."""
-    import pyarrow as pa
-
-    from auvlog.table import _check_times, _first_line, read_metadata
+    from auvlog.table import check_times, read_group_column, read_metadata
 
     pf, _ = read_metadata(path)
     cols = [c for c in FIT_CHANNELS if c in pf.schema_arrow.names]
@@ -342,18 +340,13 @@ def read_log(path: str | Path, max_rate_hz: float = FIT_RATE_HZ) -> tuple[pd.Dat
     row0 = 0
 
     def column(k: int, c: str) -> np.ndarray:
-        try:
-            arr = pf.read_row_group(k, columns=[c]).column(0)
-        except (pa.ArrowException, OSError, ValueError) as err:
-            raise TableError(f"not a readable Parquet file ({_first_line(err)})",
-                             path=path) from None
-        return np.asarray(arr.to_numpy(), dtype=float)
+        return read_group_column(pf, path, k, c)
 
     for k in range(pf.num_row_groups):
         rows_k = pf.metadata.row_group(k).num_rows
         t_k = column(k, "t") if "t" in cols else None
         if t_k is not None:
-            _check_times(t_k, path, row0)
+            check_times(t_k, path, row0)
         if row0 == 0 and rows_k > 1 and t_k is not None:
             i = next((i for i in range(1, 5) if f"T_pd_{i}" in cols and f"n_{i}" in cols), 0)
             head = pd.DataFrame({"t": t_k, **({c: column(k, c) for c in (f"T_pd_{i}", f"n_{i}")}

@@ -23,6 +23,7 @@ from typing import Any
 import duckdb
 import pandas as pd
 
+from auvlog.errors import first_line
 from auvlog.fleet import DEFAULT_CATALOG
 from auvlog.fleet.errors import CatalogError
 from auvlog.provenance import sha256
@@ -128,7 +129,7 @@ class Catalog:
             self.con.execute("SET enable_external_access = false")
             self.con.execute(SCHEMA)
         except duckdb.Error as err:
-            raise CatalogError(f"not a usable DuckDB catalogue ({_first_line(err)})",
+            raise CatalogError(f"not a usable DuckDB catalogue ({first_line(err)})",
                                path=self.path) from None
         self.results_dir = self.path.with_name(self.path.stem + ".results")
 
@@ -207,7 +208,7 @@ class Catalog:
         try:
             return self.con.execute(sql + order).df()
         except duckdb.Error as err:
-            raise CatalogError(_first_line(err), field="--where") from None
+            raise CatalogError(first_line(err), field="--where") from None
 
     def mission(self, key: str) -> dict[str, Any]:
         """One mission by its id (any unique prefix of the SHA-256) or its name (the latest
@@ -352,10 +353,6 @@ def check_where(con: duckdb.DuckDBPyConnection, where: str) -> str:
             raise CatalogError(f"function {part['function_name']} is not allowed",
                                field="--where")
     return sql
-
-
-def _first_line(err: Exception) -> str:
-    return str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
 
 
 def _jsonable(row: dict[str, Any]) -> dict[str, Any]:
