@@ -1,4 +1,5 @@
-"""mcap_reader's bulk JSON decode (pyarrow) gives the columns json.loads gives, message by message."""
+"""mcap_reader's bulk JSON decodes (its own kernel, pyarrow) give the columns json.loads gives,
+message by message; the kernel, where it takes a batch, gives pyarrow's bit for bit."""
 
 from __future__ import annotations
 
@@ -21,11 +22,16 @@ def _blob(payloads: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
     return np.frombuffer(b"\n".join(payloads) + b"\n", np.uint8).copy(), starts
 
 
-def _same(payloads: list[bytes], leaves: list[Leaf], bulk: bool = False) -> None:
+def _same(payloads: list[bytes], leaves: list[Leaf], bulk: bool = False,
+          kernel_takes: bool = False) -> bool:
     """Assert the bulk decode equals json.loads per message (NaN where json.loads has none),
-    whether pyarrow took the batch or (``bulk`` False) it fell back to json.loads."""
+    whether pyarrow took the batch or (``bulk`` False) it fell back to json.loads, and that the
+    kernel's columns, if it takes the batch (it must if ``kernel_takes``), are those bit for
+    bit. Returns whether the kernel took it."""
     topic = _Topic("/t", "json", None, leaves, [], False, path="x.mcap")
     blob, starts = _blob(payloads)
+    kernel = topic._fast(blob, starts, starts + [len(p) for p in payloads])
+    assert kernel is not None or not kernel_takes
     slow = topic._python(payloads, leaves)
     if bulk:  # the batch must not fall back to json.loads
         topic._python = lambda *_: pytest.fail("fell back")  # type: ignore[method-assign]
@@ -35,6 +41,9 @@ def _same(payloads: list[bytes], leaves: list[Leaf], bulk: bool = False) -> None
         bad = ~((a == b) | np.isnan(a) & np.isnan(b))  # pyarrow reads -0 as -0.0
         assert not bad.any(), (leaf, [payloads[j] for j in np.flatnonzero(bad)[:3]],
                                a[bad][:3], b[bad][:3])
+        if kernel is not None:  # the same bits, -0.0 and NaN included
+            assert kernel[leaf].tobytes() == a.tobytes(), (leaf, payloads, kernel[leaf], a)
+    return kernel is not None
 
 
 def test_bundled_mcap():
@@ -47,7 +56,7 @@ def test_bundled_mcap():
         for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
             payloads.setdefault(channel.topic, []).append(message.data)
     for topic, leaves in wanted.items():  # the first 2,000 of each: a test in a second
-        _same(payloads[topic][:2000], leaves, bulk=True)
+        _same(payloads[topic][:2000], leaves, bulk=True, kernel_takes=True)
 
 
 LEAVES: list[Leaf] = [("a",), ("b", "c"), ("b", "d"), ("v", 0), ("v", 2), ("m", 1, "x")]
@@ -72,8 +81,11 @@ def test_nulls_missing_short_arrays_pretty_and_odd_messages():
     _same(plain, LEAVES)
     scalars: list[Leaf] = [("a",), ("b", "c"), ("b", "d")]
     _same([plain[k] for k in (0, 1, 2, 5, 7)], scalars, bulk=True)  # pyarrow takes these
+    _same([plain[k] for k in (0, 1, 2, 7)], scalars, bulk=True, kernel_takes=True)
     for message in odd:  # each beside plain ones: the batch falls back to json.loads
-        _same([*plain[:2], message, *plain[2:4]], LEAVES)
+        assert not _same([*plain[:2], message, *plain[:2]], LEAVES), message
+    # the kernel leaves -0, 17 digits, 1e400, 5e-324, "a" twice and a top-level null to the others
+    assert [_same([m], LEAVES) for m in plain] == [True] * 3 + [False] * 4 + [True, False]
 
 
 def test_conflicting_leaves_fall_back():
@@ -113,3 +125,5 @@ def test_random_messages_agree_with_json_loads():
         payloads.append(text)
     for k in range(0, len(payloads), 100):  # batches of 100: some clean, some not
         _same(payloads[k:k + 100], LEAVES)
+    taken = sum(_same([p], LEAVES) for p in payloads[:1000])  # one at a time
+    assert 100 < taken < 900

@@ -264,6 +264,282 @@ def _get(obj: Any, leaf: Leaf) -> float:
         return math.nan
 
 
+_OBJ, _ARR, _NUM = 0, 1, 2  # kinds of a node of the mapped leaves' tree
+_POW10 = np.array([10.0**k for k in range(23)])  # exact in float64
+
+
+@dataclass(frozen=True)
+class _Tree:
+    """The mapped leaves as a tree for :func:`_json_columns`: per node its kind, its leaf
+    (column) index and its children ``first[k]:first[k + 1]``, each named by a key
+    (``keys[at:at + size]``) or an array index (``index``)."""
+
+    kind: np.ndarray
+    leaf: np.ndarray
+    first: np.ndarray
+    at: np.ndarray
+    size: np.ndarray
+    index: np.ndarray
+    child: np.ndarray
+    keys: np.ndarray
+
+
+def _tree(leaves: list[Leaf]) -> _Tree | None:
+    """The tree of ``leaves``, or None if no fast decoding can take them (a field used both as
+    a number and a container, as an array and an object, a non-ASCII key, a top-level array)."""
+    nodes: list[dict] = [{}]  # per node: op -> child node
+    kinds = [_OBJ]
+    leaf_of = [-1]
+    for i, leaf in enumerate(leaves):
+        node = 0
+        for j, op in enumerate(leaf):
+            kind = _ARR if isinstance(op, int) else _OBJ
+            if kinds[node] != kind or (isinstance(op, str) and not op.isascii()):
+                return None
+            if op not in nodes[node]:
+                nodes[node][op] = len(nodes)
+                nodes.append({})
+                last = j == len(leaf) - 1
+                kinds.append(_NUM if last else (_ARR if isinstance(leaf[j + 1], int) else _OBJ))
+                leaf_of.append(i if last else -1)
+            node = nodes[node][op]
+        if kinds[node] != _NUM or leaf_of[node] != i:
+            return None
+    first, at, size, index, child, keys = [0], [], [], [], [], b""
+    for children in nodes:
+        for op, c in children.items():
+            key = op.encode() if isinstance(op, str) else b""
+            at.append(len(keys))
+            size.append(len(key))
+            keys += key
+            index.append(op if isinstance(op, int) else -1)
+            child.append(c)
+        first.append(len(child))
+    ints = [np.array(a, np.int64) for a in (kinds, leaf_of, first, at, size, index, child)]
+    return _Tree(*ints, np.frombuffer(keys or b" ", np.uint8).copy())
+
+
+@njit(cache=True, nogil=True)
+def _json_columns(raw: np.ndarray, start: np.ndarray, end: np.ndarray, n_leaves: int,
+                  kind: np.ndarray, leaf: np.ndarray, first: np.ndarray, at: np.ndarray,
+                  size: np.ndarray, index: np.ndarray, child: np.ndarray, keys: np.ndarray
+                  ) -> tuple[np.ndarray, bool]:
+    """The mapped numbers of the JSON objects ``raw[start[m]:end[m]]`` as ``(n_leaves, n)``
+    float64 columns (NaN where missing or null, or under a null container) in one pass over the
+    bytes, the tree of :class:`_Tree` naming the mapped leaves; ``ok`` is False for anything
+    this fast path does not take, and the caller decodes the batch another way. It takes
+    strict ASCII JSON (no escapes in keys) whose mapped numbers are exact on Clinger's fast
+    path (an integer up to 2^53 times or over a power of ten up to 10^22: one correctly
+    rounded operation, what any correct parser gives), and whose mapped containers come once,
+    as the container the mapping expects."""
+    n = len(start)
+    out = np.full((n_leaves, n), np.nan)
+    seen = np.full(len(kind), -1, np.int64)
+    stack_node = np.empty(64, np.int64)
+    stack_arr = np.empty(64, np.bool_)
+    stack_count = np.empty(64, np.int64)
+    for m in range(n):
+        p, e = start[m], end[m]
+        depth = 0
+        cur = 0  # node of the value to read next (-1: not mapped)
+        state = 0  # 0 a value, 1 after a value, 2 a key
+        while True:
+            while p < e and (raw[p] == 32 or raw[p] == 10 or raw[p] == 13 or raw[p] == 9):
+                p += 1
+            if state == 1 and depth == 0:
+                if p != e:
+                    return out, False
+                break
+            if p >= e:
+                return out, False
+            c = raw[p]
+            if state == 2:  # a key and its colon, then its value
+                if c != 34:
+                    return out, False
+                p += 1
+                k0 = p
+                while p < e and raw[p] != 34:
+                    if raw[p] < 32 or raw[p] >= 128 or raw[p] == 92:
+                        return out, False
+                    p += 1
+                if p >= e:
+                    return out, False
+                node = stack_node[depth - 1]
+                cur = -1
+                if node >= 0:
+                    for q in range(first[node], first[node + 1]):
+                        if size[q] == p - k0:
+                            same = True
+                            for t in range(size[q]):
+                                if keys[at[q] + t] != raw[k0 + t]:
+                                    same = False
+                                    break
+                            if same:
+                                cur = child[q]
+                                break
+                p += 1
+                while p < e and (raw[p] == 32 or raw[p] == 10 or raw[p] == 13 or raw[p] == 9):
+                    p += 1
+                if p >= e or raw[p] != 58:
+                    return out, False
+                p += 1
+                state = 0
+            elif state == 1:  # a comma or the end of the container
+                arr = stack_arr[depth - 1]
+                if c == 44:
+                    p += 1
+                    if arr:
+                        stack_count[depth - 1] += 1
+                        node = stack_node[depth - 1]
+                        cur = -1
+                        if node >= 0:
+                            for q in range(first[node], first[node + 1]):
+                                if index[q] == stack_count[depth - 1]:
+                                    cur = child[q]
+                                    break
+                        state = 0
+                    else:
+                        state = 2
+                elif (c == 93 and arr) or (c == 125 and not arr):
+                    p += 1
+                    depth -= 1
+                else:
+                    return out, False
+            elif c == 123 or c == 91:  # { or [
+                is_arr = c == 91
+                if cur >= 0:
+                    if kind[cur] != (_ARR if is_arr else _OBJ) or seen[cur] == m:
+                        return out, False
+                    seen[cur] = m
+                if depth == 64 or (depth == 0 and is_arr):
+                    return out, False
+                stack_node[depth], stack_arr[depth], stack_count[depth] = cur, is_arr, 0
+                depth += 1
+                p += 1
+                while p < e and (raw[p] == 32 or raw[p] == 10 or raw[p] == 13 or raw[p] == 9):
+                    p += 1
+                if p < e and raw[p] == (93 if is_arr else 125):
+                    p += 1
+                    depth -= 1
+                    state = 1
+                elif is_arr:
+                    node = cur
+                    cur = -1
+                    if node >= 0:
+                        for q in range(first[node], first[node + 1]):
+                            if index[q] == 0:
+                                cur = child[q]
+                                break
+                else:
+                    state = 2
+            elif depth == 0:
+                return out, False
+            elif c == 34:  # a string, not mapped
+                if cur >= 0:
+                    return out, False
+                p += 1
+                while p < e and raw[p] != 34:
+                    if raw[p] < 32 or raw[p] >= 128:
+                        return out, False
+                    if raw[p] == 92:
+                        p += 1
+                        if p >= e:
+                            return out, False
+                        b = raw[p]
+                        if b == 117:  # \uXXXX
+                            if p + 4 >= e:
+                                return out, False
+                            for h in range(1, 5):
+                                d = raw[p + h]
+                                if not (48 <= d <= 57 or 65 <= d <= 70 or 97 <= d <= 102):
+                                    return out, False
+                            p += 4
+                        elif not (b == 34 or b == 92 or b == 47 or b == 98 or b == 102
+                                  or b == 110 or b == 114 or b == 116):
+                            return out, False
+                    p += 1
+                if p >= e:
+                    return out, False
+                p += 1
+                state = 1
+            elif c == 45 or 48 <= c <= 57:  # a number: -?(0|[1-9][0-9]*)(.[0-9]+)?([eE][+-]?[0-9]+)?
+                neg = c == 45
+                if neg:
+                    p += 1
+                if p >= e or not 48 <= raw[p] <= 57:
+                    return out, False
+                mant = 0
+                digits = 0  # significant digits
+                exp10 = 0
+                if raw[p] == 48:
+                    p += 1
+                    if p < e and 48 <= raw[p] <= 57:
+                        return out, False
+                else:
+                    while p < e and 48 <= raw[p] <= 57:
+                        if digits < 18:
+                            mant = mant * 10 + (raw[p] - 48)
+                        else:
+                            exp10 += 1
+                        digits += 1
+                        p += 1
+                if p < e and raw[p] == 46:
+                    p += 1
+                    if p >= e or not 48 <= raw[p] <= 57:
+                        return out, False
+                    while p < e and 48 <= raw[p] <= 57:
+                        if digits < 18:
+                            mant = mant * 10 + (raw[p] - 48)
+                            exp10 -= 1
+                        if mant:
+                            digits += 1
+                        p += 1
+                if p < e and (raw[p] == 101 or raw[p] == 69):
+                    p += 1
+                    sign = 1
+                    if p < e and (raw[p] == 43 or raw[p] == 45):
+                        sign = -1 if raw[p] == 45 else 1
+                        p += 1
+                    if p >= e or not 48 <= raw[p] <= 57:
+                        return out, False
+                    x = 0
+                    while p < e and 48 <= raw[p] <= 57:
+                        if x < 100000:
+                            x = x * 10 + (raw[p] - 48)
+                        p += 1
+                    exp10 += sign * x
+                if cur >= 0:
+                    if (kind[cur] != _NUM or seen[cur] == m or digits >= 18
+                            or mant > 9007199254740992 or not -22 <= exp10 <= 22
+                            or (neg and mant == 0)):
+                        return out, False
+                    seen[cur] = m
+                    v = (np.float64(mant) * _POW10[exp10] if exp10 >= 0
+                         else np.float64(mant) / _POW10[-exp10])
+                    out[leaf[cur], m] = -v if neg else v
+                state = 1
+            elif c == 110 or c == 116 or c == 102:  # null, true, false
+                word = 4 if c != 102 else 5
+                if p + word > e:
+                    return out, False
+                b1, b2, b3 = raw[p + 1], raw[p + 2], raw[p + 3]
+                if c == 110:
+                    good = b1 == 117 and b2 == 108 and b3 == 108
+                elif c == 116:
+                    good = b1 == 114 and b2 == 117 and b3 == 101
+                else:
+                    good = b1 == 97 and b2 == 108 and b3 == 115 and raw[p + 4] == 101
+                if not good or (cur >= 0 and (c != 110 or seen[cur] == m)):  # null: NaN
+                    return out, False
+                if cur >= 0:
+                    seen[cur] = m
+                p += word
+                state = 1
+            else:
+                return out, False
+    return out, True
+
+
 def _arrow_schema(leaves: list[Leaf]) -> pa.Schema:
     tree: dict = {}
     for leaf in leaves:
@@ -319,10 +595,25 @@ class _Topic:
     sample: Any = None
     count: int = 0
     path: str = ""
+    tree: _Tree | None = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.tree = _tree(self.leaves + self.time_leaves) if self.encoding == "json" else None
 
     def add(self, batch: Messages, sel: np.ndarray) -> None:
-        """Buffer the messages ``sel`` of ``batch``; decode when a batch is full."""
-        self.times.append((batch.publish_time if self.use_publish else batch.log_time)[sel])
+        """Decode the messages ``sel`` of ``batch`` straight from the chunk when the fast JSON
+        path takes them, else buffer them and decode when a batch is full."""
+        times = (batch.publish_time if self.use_publish else batch.log_time)[sel]
+        if self.sample is None and self.tree is not None:
+            self.sample = _loads(batch.payload(int(sel[0])))
+        cols = self._fast(np.frombuffer(batch.buf, np.uint8), batch.start[sel], batch.end[sel])
+        if cols is not None:
+            self.flush()  # messages buffered before these first
+            cols["log_time"] = self._ns(times)
+            self.parts.append(cols)
+            self.count += len(sel)
+            return
+        self.times.append(times)
         blob, at = batch.payloads(sel)
         self.starts.append(at + self.size)
         self.blobs.append(blob)
@@ -330,6 +621,17 @@ class _Topic:
         self.buffered += len(sel)
         if self.buffered >= BATCH:
             self.flush()
+
+    def _fast(self, raw: np.ndarray, start: np.ndarray, end: np.ndarray
+              ) -> dict[Leaf | str, np.ndarray] | None:
+        """The mapped leaves of the JSON payloads ``raw[start:end]`` by :func:`_json_columns`,
+        or None where it does not take them."""
+        if self.tree is None:
+            return None
+        wanted, tr = self.leaves + self.time_leaves, self.tree
+        out, ok = _json_columns(raw, start, end, len(wanted), tr.kind, tr.leaf, tr.first, tr.at,
+                                tr.size, tr.index, tr.child, tr.keys)
+        return dict(zip(wanted, out, strict=True)) if ok else None
 
     def flush(self) -> None:
         if not self.buffered:
@@ -339,16 +641,19 @@ class _Topic:
         starts = np.concatenate(self.starts)
         cols = (self._json(blob, starts, wanted) if self.encoding == "json"
                 else self._python(self._split(blob, starts), wanted))
-        times = np.concatenate(self.times)
+        cols["log_time"] = self._ns(np.concatenate(self.times))
+        self.parts.append(cols)
+        self.count += self.buffered
+        self.times, self.blobs, self.starts, self.buffered, self.size = [], [], [], 0, 0
+
+    def _ns(self, times: np.ndarray) -> np.ndarray:
+        """Message times (uint64 ns) as int64."""
         if times.dtype != np.int64:
             if times.size and int(times.max()) >= 2**63:
                 raise LogFormatError("a message time is at or beyond 2^63 ns (year 2262)",
                                      path=self.path, field=self.topic)
             times = times.astype(np.int64)
-        cols["log_time"] = times
-        self.parts.append(cols)
-        self.count += self.buffered
-        self.times, self.blobs, self.starts, self.buffered, self.size = [], [], [], 0, 0
+        return times
 
     @staticmethod
     def _split(blob: np.ndarray, starts: np.ndarray) -> list[bytes]:
@@ -364,9 +669,12 @@ class _Topic:
             self.sample = _loads(first.tobytes())
         datas = None
         text = pa.py_buffer(blob)
-        if np.count_nonzero(blob == 10) != n:  # pretty-printed JSON: one line per message
+        if np.count_nonzero(blob == 10) != n or not (blob[starts] == 123).all():
+            # pretty-printed JSON: one line per message; a top-level null as {} (the same
+            # row of nulls: pyarrow 26 crashes on a block that starts with a null)
             datas = self._split(blob, starts)
-            text = pa.py_buffer(b"\n".join(d.replace(b"\n", b" ") for d in datas))
+            text = pa.py_buffer(b"\n".join(b"{}" if d.strip(b" \t\n\r") == b"null" else
+                                           d.replace(b"\n", b" ") for d in datas))
         try:
             table = pj.read_json(
                 pa.BufferReader(text),
