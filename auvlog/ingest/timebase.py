@@ -44,31 +44,48 @@ class Stream:
     time_from: str = ""  # MCAP: log_time, publish_time or the field path used
 
 
-def _resample(ts: np.ndarray, ys: np.ndarray, grid: np.ndarray, j_all: np.ndarray, *,
-              hold: bool, angle: bool, max_gap: float) -> tuple[np.ndarray, int]:
-    """Values of one channel on ``grid`` and the number of grid samples lost to gaps.
-    ``j_all`` is ``searchsorted(ts, grid, "right")``, shared by the channels of a stream."""
-    ok = ~np.isnan(ys)
-    j = j_all
-    if not ok.all():
-        ts, ys = ts[ok], ys[ok]
-        j = np.searchsorted(ts, grid, side="right")  # ts[j-1] <= grid < ts[j]
-    out = np.full(len(grid), np.nan)
-    if len(ts) == 0:
-        return out, 0
+def _where(ts: np.ndarray, grid: np.ndarray, j: np.ndarray, *, hold: bool, max_gap: float
+           ) -> tuple[np.ndarray, np.ndarray, int]:
+    """For samples at ``ts`` (``j = searchsorted(ts, grid, "right")``): the grid points that
+    get a value, the sample each is held from, and the grid samples lost to gaps."""
     has_left, has_right = j > 0, j < len(ts)
     li, ri = np.maximum(j - 1, 0), np.minimum(j, len(ts) - 1)
     exact = has_left & (grid == ts[li])
     if hold:
         span = np.where(has_right, ts[ri] - ts[li], grid - ts[li])
         valid = (has_left & (span <= max_gap)) | exact
-        out[valid] = ys[li[valid]]
     else:
         span = ts[ri] - ts[li]
         valid = (has_left & has_right & (span <= max_gap)) | exact
-        yv = np.unwrap(ys) if angle else ys
-        out[valid] = np.interp(grid[valid], ts, yv)
     lost = int(np.count_nonzero(has_left & has_right & ~valid))
+    return valid, li[valid], lost
+
+
+def _resample(ts: np.ndarray, ys: np.ndarray, grid: np.ndarray, j_all: np.ndarray,
+              shared: dict, *, hold: bool, angle: bool, max_gap: float
+              ) -> tuple[np.ndarray, int]:
+    """Values of one channel on ``grid`` and the number of grid samples lost to gaps.
+    ``j_all`` is ``searchsorted(ts, grid, "right")``, and ``shared`` the :func:`_where` of the
+    channels of a stream without NaN, by ``(hold, max_gap)``."""
+    ok = ~np.isnan(ys)
+    out = np.full(len(grid), np.nan)
+    if ok.all():
+        if len(ts) == 0:
+            return out, 0
+        key = (hold, max_gap)
+        if key not in shared:
+            shared[key] = _where(ts, grid, j_all, hold=hold, max_gap=max_gap)
+        valid, left, lost = shared[key]
+    else:
+        ts, ys = ts[ok], ys[ok]
+        if len(ts) == 0:
+            return out, 0
+        j = np.searchsorted(ts, grid, side="right")  # ts[j-1] <= grid < ts[j]
+        valid, left, lost = _where(ts, grid, j, hold=hold, max_gap=max_gap)
+    if hold:
+        out[valid] = ys[left]
+    else:
+        out[valid] = np.interp(grid[valid], ts, np.unwrap(ys) if angle else ys)
     return out, lost
 
 
@@ -179,9 +196,10 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
     for s, t in cleaned:
         ts = (t - t0) / 1e9
         j_all = np.searchsorted(ts, grid, side="right")
+        shared: dict = {}
         for c, col in s.columns.items():
             ch = mapping.channels[c]
-            data[c], lost = _resample(ts, col, grid, j_all, hold=ch.kind == "command",
+            data[c], lost = _resample(ts, col, grid, j_all, shared, hold=ch.kind == "command",
                                       angle=ch.angle, max_gap=mapping.gap_of(ch))
             report.gap_samples[c] = lost
     data = _wrap({k: data[k] for k in ["t", *order] if k in data}, mapping)
