@@ -84,7 +84,7 @@ def test_nulls_missing_short_arrays_pretty_and_odd_messages():
     _same([plain[k] for k in (0, 1, 2, 7)], scalars, bulk=True, kernel_takes=True)
     for message in odd:  # each beside plain ones: the batch falls back to json.loads
         assert not _same([*plain[:2], message, *plain[:2]], LEAVES), message
-    # the kernel leaves -0, 17 digits, 1e400, 5e-324, "a" twice and a top-level null to the others
+    # the kernel leaves -0, 20 digits, 1e400, 5e-324, "a" twice and a top-level null to the others
     assert [_same([m], LEAVES) for m in plain] == [True] * 3 + [False] * 4 + [True, False]
 
 
@@ -127,3 +127,18 @@ def test_random_messages_agree_with_json_loads():
         _same(payloads[k:k + 100], LEAVES)
     taken = sum(_same([p], LEAVES) for p in payloads[:1000])  # one at a time
     assert 100 < taken < 900
+
+
+def test_full_precision_numbers_bit_for_bit():
+    """Shortest round-trip reprs (up to 17 digits, json.dumps' own) of doubles over the whole
+    normal range, and 18-digit mantissas: the kernel takes them all (Eisel-Lemire beyond
+    Clinger's fast path) and gives pyarrow's and json.loads' bits."""
+    rng = np.random.default_rng(20261218)
+    x = rng.integers(1, 2**63, 20_000, dtype=np.uint64).view(np.float64)
+    x = x[np.isfinite(x) & (np.abs(x) >= np.finfo(float).tiny)]
+    mant = rng.integers(10**17, 10**18, len(x))
+    texts = [repr(v) if k % 2 else f"{m}e{k % 80 - 60}"
+             for k, (v, m) in enumerate(zip(x.tolist(), mant.tolist(), strict=True))]
+    payloads = [f'{{"a": {a}, "b": {{"c": {b}, "d": {c}}}}}'.encode()
+                for a, b, c in zip(texts[0::3], texts[1::3], texts[2::3], strict=False)]
+    _same(payloads, [("a",), ("b", "c"), ("b", "d")], bulk=True, kernel_takes=True)

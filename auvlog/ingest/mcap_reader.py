@@ -268,6 +268,78 @@ _OBJ, _ARR, _NUM = 0, 1, 2  # kinds of a node of the mapped leaves' tree
 _POW10 = np.array([10.0**k for k in range(23)])  # exact in float64
 
 
+def _powers_of_five() -> np.ndarray:
+    """5^q for q = -342..308 as 128-bit fractions (high, low uint64 words), the top bit set: the
+    table of Eisel-Lemire (Lemire 2021, "Number parsing at a gigabyte per second"; fast_float's
+    table_generation.py), truncated for q >= 0, one above the truncation for q < 0."""
+    out = []
+    for q in range(-342, 309):
+        if q < 0:
+            p5 = 5 ** -q
+            z = p5.bit_length()  # 2^z > 5^-q
+            c = 2 ** (z + 127) // p5 + 1 if q >= -27 else 2 ** (2 * z + 128) // p5 + 1
+            c >>= max(c.bit_length() - 128, 0)
+        else:
+            c = 5 ** q
+            c = c << (128 - c.bit_length()) if c.bit_length() <= 128 else c >> (c.bit_length() - 128)
+        out.append((c >> 64, c & (2**64 - 1)))
+    return np.array(out, np.uint64)
+
+
+_POW5 = _powers_of_five()
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _mul128(a: np.uint64, b: np.uint64) -> tuple[np.uint64, np.uint64]:
+    """The 128-bit product of two uint64 as (high, low) words."""
+    m32, s32 = np.uint64(0xFFFFFFFF), np.uint64(32)
+    a0, a1, b0, b1 = a & m32, a >> s32, b & m32, b >> s32
+    p00, p01, p10 = a0 * b0, a0 * b1, a1 * b0
+    mid = (p00 >> s32) + (p01 & m32) + (p10 & m32)
+    return a1 * b1 + (p01 >> s32) + (p10 >> s32) + (mid >> s32), (mid << s32) | (p00 & m32)
+
+
+@njit(cache=True, nogil=True)
+def _eisel_lemire(w: int, q: int, pow5: np.ndarray, bits: np.ndarray) -> float:
+    """w 10^q correctly rounded to float64 for 0 < w < 2^63 (Lemire 2021, fast_float's
+    ``compute_float``; exact for any such w: Mushtak & Lemire 2023), or -1.0 for what it
+    leaves out (subnormal, overflow, |q| beyond the table). ``bits``: a uint64 scratch."""
+    if q < -342 or q > 308:
+        return -1.0
+    x = np.uint64(w)
+    one = np.uint64(1)
+    lz = 0
+    while x < np.uint64(1) << np.uint64(63):
+        x <<= one
+        lz += 1
+    k = q + 342
+    hi, lo = _mul128(x, pow5[k, 0])
+    if hi & np.uint64(0x1FF) == np.uint64(0x1FF):  # the low words can carry into the 55 bits
+        hi2, _ = _mul128(x, pow5[k, 1])
+        lo += hi2
+        if hi2 > lo:
+            hi += one
+    if lo == np.uint64(0xFFFFFFFFFFFFFFFF) and not -27 <= q <= 55:
+        return -1.0  # proved not to happen; left to the other decoders all the same
+    upper = int(hi >> np.uint64(63))
+    shift = np.uint64(upper + 9)
+    mant = hi >> shift
+    power2 = (((152170 + 65536) * q) >> 16) + 63 + upper - lz + 1023
+    if power2 <= 0:
+        return -1.0
+    if lo <= one and -4 <= q <= 23 and mant & np.uint64(3) == one and (mant << shift) == hi:
+        mant &= ~one  # exactly halfway: round to even
+    mant += mant & one
+    mant >>= one
+    if mant >= one << np.uint64(53):
+        mant = one << np.uint64(52)
+        power2 += 1
+    if power2 >= 2047:
+        return -1.0
+    bits[0] = (mant & ~(one << np.uint64(52))) | (np.uint64(power2) << np.uint64(52))
+    return bits.view(np.float64)[0]
+
+
 @dataclass(frozen=True)
 class _Tree:
     """The mapped leaves as a tree for :func:`_json_columns`: per node its kind, its leaf
@@ -322,19 +394,21 @@ def _tree(leaves: list[Leaf]) -> _Tree | None:
 @njit(cache=True, nogil=True)
 def _json_columns(raw: np.ndarray, start: np.ndarray, end: np.ndarray, n_leaves: int,
                   kind: np.ndarray, leaf: np.ndarray, first: np.ndarray, at: np.ndarray,
-                  size: np.ndarray, index: np.ndarray, child: np.ndarray, keys: np.ndarray
-                  ) -> tuple[np.ndarray, bool]:
+                  size: np.ndarray, index: np.ndarray, child: np.ndarray, keys: np.ndarray,
+                  pow5: np.ndarray) -> tuple[np.ndarray, bool]:
     """The mapped numbers of the JSON objects ``raw[start[m]:end[m]]`` as ``(n_leaves, n)``
     float64 columns (NaN where missing or null, or under a null container) in one pass over the
     bytes, the tree of :class:`_Tree` naming the mapped leaves; ``ok`` is False for anything
     this fast path does not take, and the caller decodes the batch another way. It takes
-    strict ASCII JSON (no escapes in keys) whose mapped numbers are exact on Clinger's fast
-    path (an integer up to 2^53 times or over a power of ten up to 10^22: one correctly
-    rounded operation, what any correct parser gives), and whose mapped containers come once,
-    as the container the mapping expects."""
+    strict ASCII JSON (no escapes in keys) whose mapped numbers have at most 18 significant
+    digits and are normal doubles, and whose mapped containers come once, as the container the
+    mapping expects. Numbers are correctly rounded, what any correct parser gives: exact on
+    Clinger's fast path (an integer up to 2^53 times or over a power of ten up to 10^22, one
+    rounding), else by :func:`_eisel_lemire` (``pow5``: :data:`_POW5`)."""
     n = len(start)
     out = np.full((n_leaves, n), np.nan)
     seen = np.full(len(kind), -1, np.int64)
+    bits = np.empty(1, np.uint64)
     stack_node = np.empty(64, np.int64)
     stack_arr = np.empty(64, np.bool_)
     stack_count = np.empty(64, np.int64)
@@ -509,13 +583,18 @@ def _json_columns(raw: np.ndarray, start: np.ndarray, end: np.ndarray, n_leaves:
                         p += 1
                     exp10 += sign * x
                 if cur >= 0:
-                    if (kind[cur] != _NUM or seen[cur] == m or digits >= 18
-                            or mant > 9007199254740992 or not -22 <= exp10 <= 22
-                            or (neg and mant == 0)):
+                    if kind[cur] != _NUM or seen[cur] == m or digits > 18 or (neg and mant == 0):
                         return out, False
                     seen[cur] = m
-                    v = (np.float64(mant) * _POW10[exp10] if exp10 >= 0
-                         else np.float64(mant) / _POW10[-exp10])
+                    if mant == 0:
+                        v = 0.0
+                    elif mant <= 9007199254740992 and -22 <= exp10 <= 22:
+                        v = (np.float64(mant) * _POW10[exp10] if exp10 >= 0
+                             else np.float64(mant) / _POW10[-exp10])
+                    else:
+                        v = _eisel_lemire(mant, exp10, pow5, bits)
+                        if v < 0:
+                            return out, False
                     out[leaf[cur], m] = -v if neg else v
                 state = 1
             elif c == 110 or c == 116 or c == 102:  # null, true, false
@@ -630,7 +709,7 @@ class _Topic:
             return None
         wanted, tr = self.leaves + self.time_leaves, self.tree
         out, ok = _json_columns(raw, start, end, len(wanted), tr.kind, tr.leaf, tr.first, tr.at,
-                                tr.size, tr.index, tr.child, tr.keys)
+                                tr.size, tr.index, tr.child, tr.keys, _POW5)
         return dict(zip(wanted, out, strict=True)) if ok else None
 
     def flush(self) -> None:
