@@ -48,7 +48,7 @@ q_Delta (per group, then per thruster) and the walk of c_i by maximum likelihood
 full filter's innovations (the mains from the u and r channels, the verticals from w and
 q). The readings (instantaneous, dual, the file's allocation exact) are averaged by their
 marginal likelihoods; the allocation entries a reading holds at the file's values (the
-heave and pitch rows) carry their prior into the band; each thruster gets a verdict
+verticals' columns of the heave and pitch rows) carry their prior into the band; each thruster gets a verdict
 (inputs, prior-data conflict, grid edges, NIS, signal to band) before it is trusted; a
 conflict is re-judged on a second pass (the mains' own-axis allocation entries held,
 their prior in the band). One not trusted gets a band covering zero and

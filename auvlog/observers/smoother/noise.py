@@ -113,7 +113,8 @@ def _group_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherNo
 
     One forward pass per value (the same value for all four thrusters); the mains take
     the value that maximizes the innovation likelihood of the u and r channels, the
-    verticals that of w and q (:data:`GROUP_CHANNELS`).
+    verticals that of w and q (:data:`GROUP_CHANNELS`); q_Delta's floor (no variation) only
+    by :data:`MEMBER_EVIDENCE` over the grid's next value.
     """
     def trial(q: float) -> np.ndarray:
         return _trial_loglik(grid, win, noise, md, name, (float(q),) * 4)
@@ -129,6 +130,13 @@ def _group_search(grid: _Grid, win: tuple[int, int, int, int], noise: SmootherNo
         lls[f"{name}_" + ("mains" if g == 0 else "verticals")] = ll
         q, edge = _pick(ll) if any(used[c] for c in chans) else (getattr(noise, name)[2 * g],
                                                                   False)
+        keys = sorted(ll)
+        if name == "q_loss" and q == keys[0] and len(keys) > 1 and (
+                ll[q] - ll[keys[1]] < MEMBER_EVIDENCE):
+            # "no variation" (the floor) only with evidence over the next value: field test
+            # 2's mains (the file is the plant) took 1e-7 by 1.4 nats over 1e-5 and main 1's
+            # trusted band covered 67 % (0.005 N off)
+            q = keys[1]
         best += [q, q]
         edges += [edge, edge]
     return tuple(best), edges, lls

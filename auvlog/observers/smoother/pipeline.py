@@ -65,6 +65,13 @@ MIN_SPAN_S = 2.0
 """s; shorter logs have too few grid steps for the noise estimates."""
 MIN_WEIGHT = 1e-9
 """Readings whose likelihood weight is below this are left out of the average."""
+HELD_ZM = [6, 7, 10, 11]
+"""Entries of dH (rows Z, M x the verticals 3, 4) held at the file's values in every pass
+(:func:`_main`). The mains' columns of those rows (dH_Z1, dH_Z2, dH_M1, dH_M2) are
+estimated: the mains' thrust (5-8 N at 1 m/s, nearly constant) through a misalignment
++-4 deg / 5 cm off the file's puts a near-constant heave force and pitch moment on the
+vehicle; held, the verticals' loss took it (dev draw 2119: 0.45 N on vertical 4 against
+a 0.17 N deficit) and the pitch channel pulled the mains' split (docs/replay.md)."""
 OWN_AXIS = [0, 1]
 """Entries of dH (row X, thrusters 1, 2) along the mains' own axis, held in the second pass
 (:func:`smooth`): misalignment moves them by 1 - cos(gamma) (< 0.3 % at 4 deg; their prior
@@ -297,14 +304,13 @@ def _allocation_cov(vehicle: Vehicle, prior: SmootherPrior) -> np.ndarray:
     return cov
 
 
-def _main(md: _Model) -> _Model:
-    """The main pass's model: the surge and yaw rows of dH estimated; the heave and pitch
-    rows, whose estimate absorbed the verticals' loss dynamics on development logs, held at
-    the file's values (their prior enters the band, :func:`_held_std`)."""
+def _main(md: _Model, held: list[int] = HELD_ZM) -> _Model:
+    """The main pass's model: dH estimated but for the entries ``held`` (index 4 row + i,
+    rows X, Z, M, N), which stay at the file's values (their prior in the band,
+    :func:`_held_std`)."""
     cov = md.cov_dH.copy()
-    rows_zm = np.r_[4:12]
-    cov[rows_zm, :] = 0.0
-    cov[:, rows_zm] = 0.0
+    cov[held, :] = 0.0
+    cov[:, held] = 0.0
     return dataclasses.replace(md, cov_dH=cov)
 
 
@@ -315,7 +321,7 @@ def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: Smoothe
     The forward innovations integrate the priors of c, k, dH, b_Q (the Occam factor). The
     deficit's thrust-proportional part is instantaneous only (c g: a C_n or column-scale
     error; k held at 0) or also through (39)'s lag (c g + k l, the dual reading: a loss that
-    follows thrust), with the surge and yaw rows of dH estimated; and the dual one with the
+    follows thrust), with dH estimated but for :data:`HELD_ZM`; and the dual one with the
     file's allocation exact; the entries of dH a reading holds that ``cov_prior`` (the
     allocation's prior) does not carry their prior into the band (:func:`_held_std`).
     Returns D, F, sD, sF [N] (m, 4), the best reading's smoothed
@@ -342,9 +348,9 @@ def _readings(grid: _Grid, wins: list[tuple[int, int, int, int]], noise: Smoothe
     parts = {k: r[0] for k, r in runs.items()}
     D = sum(w * parts[k][0] for k, w in wts.items())
     F = sum(w * parts[k][1] for k, w in wts.items())
-    # the entries of dH held at the file's values (the heave and pitch rows; on a second
-    # pass the mains' own axis too) carried as uncertainty by the readings that take the
-    # allocation as uncertain (under "file allocation" it is exact)
+    # the entries of dH held at the file's values (the verticals' columns of the heave and
+    # pitch rows; on a second pass the mains' own axis too) carried as uncertainty by the
+    # readings that take the allocation as uncertain (under "file allocation" it is exact)
     w_dH = sum(w for k, w in wts.items() if np.any(readings[k].cov_dH))
     held = (np.diag(cov_prior) > 0.0) & (np.diag(main.cov_dH) == 0.0)
     s_zm = math.sqrt(w_dH) * _held_std(F, md.HA, cov_prior, held)
