@@ -106,7 +106,7 @@ def _fly(seed: int, duration: float) -> tuple[str, list[dict[str, float]], list[
     o = res.smoother.observability
     for i in range(1, 5):
         r = _row(frame, res, loss_truth(frame, d.known, i)[0], i, ok)
-        r.update(seed=seed, thruster=i, speed=speed)
+        r.update(seed=seed, thruster=i, speed=speed, rate=lg.rate_hz)
         rows.append(r)
         verdict = ("trusted" if r["trusted"] else "not identified" if r["prior"]
                    else "not trusted")
@@ -129,22 +129,51 @@ def _fly(seed: int, duration: float) -> tuple[str, list[dict[str, float]], list[
     return "\n".join(lines), rows, short
 
 
+def _matches(seed: int, speed: float | None, rate: float | None, duration: float) -> bool:
+    """Whether draw ``seed``'s mission speed (m/s) and log rate (Hz) are the filters' (None:
+    any), as drawn before flying (a lost mission's redraw is checked again after)."""
+    from auvlog.harness import Ranges, draw
+
+    d = draw(seed, Ranges(duration_s=duration))
+    return ((speed is None or float(d.mission.setpoints["u_d"].value) == speed)
+            and (rate is None or d.logger.rate_hz == rate))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1200)
     ap.add_argument("--duration", type=float, default=600.0, help="s per mission")
     ap.add_argument("--jobs", type=int, default=1, help="draws flown in parallel processes")
+    ap.add_argument("--speed", type=float, default=None,
+                    help="only draws whose mission is at this speed (m/s), from consecutive seeds")
+    ap.add_argument("--rate", type=float, default=None,
+                    help="only draws whose log is at this rate (Hz), from consecutive seeds")
     args = ap.parse_args()
 
     rows: list[dict[str, float]] = []
     short: list[str] = []
-    seeds = range(args.seed, args.seed + args.draws)
+    flown: list[int] = []
+    seed = args.seed
     with ProcessPoolExecutor(max(1, args.jobs)) as pool:
-        for text, r, s in pool.map(_fly, seeds, [args.duration] * args.draws):
-            print(text, flush=True)
-            rows += r
-            short += s
+        while len(flown) < args.draws:
+            seeds = []
+            while len(seeds) < args.draws - len(flown):
+                if _matches(seed, args.speed, args.rate, args.duration):
+                    seeds.append(seed)
+                seed += 1
+            for s, (text, r, sh) in zip(seeds, pool.map(_fly, seeds,
+                                                        [args.duration] * len(seeds)),
+                                        strict=True):
+                if ((args.speed is not None and r[0]["speed"] != args.speed)
+                        or (args.rate is not None and r[0]["rate"] != args.rate)):
+                    print(f"draw {s}: redrawn to {r[0]['speed']:g} m/s, {r[0]['rate']:g} Hz;"
+                          " left out by the filters", flush=True)
+                    continue
+                print(text, flush=True)
+                flown.append(s)
+                rows += r
+                short += sh
     nrmse = np.array([r["rmse_s"] / r["rms"] for r in rows])
     vs_gain = np.array([r["rmse_s"] / r["rmse_g"] for r in rows])
     tr = [r for r in rows if r["trusted"]]
@@ -153,7 +182,14 @@ def main() -> None:
     print("shortfalls:" if short else "shortfalls: none")
     for s in short:
         print("  " + s)
-    print(f"RESULT draws={args.draws} smoother_nrmse_p90={np.percentile(nrmse, 90):.3f} "
+    mains = [r for r in rows if r["speed"] >= 1.0 and r["thruster"] <= 2]
+    print(f"mains at 1 m/s (nrmse, target <= 0.5): "
+          f"{sum(r['rmse_s'] <= 0.5 * r['rms'] for r in mains)}/{len(mains)} met")
+    for r in mains:
+        print(f"  draw {r['seed']:.0f} T{r['thruster']:.0f} ({r['rate']:g} Hz): nrmse "
+              f"{r['rmse_s'] / r['rms']:.2f} cover {r['cover_n'] / r['n']:.2f} rms {r['rms']:.3f} N")
+    print(f"seeds: {' '.join(map(str, flown))}")
+    print(f"RESULT draws={len(flown)} smoother_nrmse_p90={np.percentile(nrmse, 90):.3f} "
           f"smoother_vs_gain_p90={np.percentile(vs_gain, 90):.4f} "
           f"band_coverage_trusted={cover:.3f} false_trust={false_trust} "
           f"trusted={len(tr)}/{len(rows)}")
