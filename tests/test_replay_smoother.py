@@ -142,6 +142,39 @@ def test_misaligned_plant(vehicle):
     assert all(s["rmse"] < s["rms"] + 0.3 for s in sc), sc  # bounded, no drift to newtons
 
 
+def test_mains_heave_pitch_leak_is_estimated(vehicle, monkeypatch):
+    """The mains tilted 3 deg up and down off the file's (gamma_3, gamma_4 of eq. 7): their
+    near-constant thrust at 1 m/s puts a heave force and a pitch moment on the vehicle that
+    the file does not have. The mains' columns of the heave and pitch rows of dH come out
+    near the plant's, and the verticals' errors are below those with the whole rows held
+    (the model before, where their loss took the offset)."""
+    from auvlog.model.allocation import misaligned_allocation_matrix
+    from auvlog.observers.smoother import pipeline
+
+    mis = vehicle.misalignment
+    g = list(mis.gamma_rad)
+    g[2] += math.radians(3.0)
+    g[3] -= math.radians(3.0)
+    plant = vehicle.with_values(misalignment={"gamma_rad": tuple(g)})
+    log = simulate("scenarios/field-test-1.toml", duration_s=150.0, noise=True, seed=5433,
+                   plant=plant).frame
+    sm = smooth(log, vehicle)
+    dH = (misaligned_allocation_matrix(plant.geometry, plant.misalignment)
+          - misaligned_allocation_matrix(vehicle.geometry, mis))
+    for name, (row, col) in {"dH_Z1": (2, 0), "dH_Z2": (2, 1), "dH_M1": (3, 0),
+                             "dH_M2": (3, 1)}.items():
+        est, sd = sm.parameters[name]
+        assert abs(est - dH[row, col]) <= max(3 * sd, 0.2 * abs(dH[row, col])), (name, est,
+                                                                                 dH[row, col])
+    sc = _scores(log, sm, vehicle)
+    _honest(sc)
+    main = pipeline._main
+    monkeypatch.setattr(pipeline, "_main", lambda md, held=None: main(md, list(range(4, 12))))
+    sc_held = _scores(log, smooth(log, vehicle), vehicle)
+    for i in (2, 3):
+        assert sc[i]["rmse"] < sc_held[i]["rmse"], (i, sc[i], sc_held[i])
+
+
 @pytest.mark.parametrize("seed", [3001, 3002])
 def test_harness_draws(tmp_path, seed):
     """Fresh harness draws (vehicle constants +-30 %, misalignment, ESC torque limit, 5-20 Hz
