@@ -1,7 +1,9 @@
 """Robustness of the loss estimates on fresh harness draws (docs/replay.md, 'Measured').
 
 Script, not a test: ``python benchmarks/bench_robustness.py [--draws 20] [--seed 1200]
-[--duration 600] [--jobs 1]``. Each draw (:mod:`auvlog.harness`: a vehicle whose C_n, K_1,
+[--duration 600] [--jobs 1] [--speed 1.0] [--rate 20]`` (the filters keep the draws of that
+mission speed and log rate, taking consecutive seeds from ``--seed`` until ``--draws`` are
+flown). Each draw (:mod:`auvlog.harness`: a vehicle whose C_n, K_1,
 K_2 differ +-30 % from the file, misalignment +-4 deg / 5 cm, an ESC with a torque limit, a
 5-20 Hz CSV or MCAP logger, a 1 m/s or 0.5 m/s mission) is flown, written, ingested, and
 replayed with the vehicle file the team has (``draw.known``): the designed gain observers
@@ -16,7 +18,10 @@ and the data's estimate reported from 2 x its band were developed on 1600-1619 (
 verdict, the held allocation entries carried as uncertainty and q_Delta per thruster were
 developed on 1801-1828 (a few of them), 1411 and 1700, and judged on 1900-1919
 (``--seed 1900``); the grids extended past a top-edge optimum were developed on 1907 and
-checked on 2001-2016, and judged on 2100-2119 (``--seed 2100``). Nothing is tuned here.
+checked on 2001-2016, and judged on 2100-2119 (``--seed 2100``); the mains' columns of the
+heave and pitch rows of dH estimated were developed on 2002-2026 and 2100-2119 (a dozen of
+them), and judged on 2500-2519 (``--seed 2500``) and on the 1 m/s, 20 Hz draws from 2600
+(``--speed 1 --rate 20 --seed 2600``). Nothing is tuned here.
 
 Truth of the loss estimand (:func:`auvlog.observers.inputs.loss_truth`): the deficit
 D_i = C_n,file n_true|n_true| - F_i of delivered thrust against the vehicle file's C_n (what
@@ -33,10 +38,11 @@ The last line is ``RESULT draws=<n> smoother_nrmse_p90=<p90 of nrmse over draws 
 thrusters> smoother_vs_gain_p90=<p90 of vs_gain> band_coverage_trusted=<cover pooled over
 the rows of every trusted thruster (nan if none)> false_trust=<number of trusted thrusters
 with rmse_s > rms> trusted=<trusted thrusters>/<all>``. Above it: one line per draw and
-thruster, then the shortfalls against the targets (rmse_s <= 0.5 rmse_g and rmse_s <= rms
+thruster, the shortfalls against the targets (rmse_s <= 0.5 rmse_g and rmse_s <= rms
 on every draw; mains at 1 m/s rmse_s <= 0.5 rms), each with its numbers and verdict (a
 thruster not identified reports the prior, 0, so it scores rmse_s = rms; one "not trusted"
-reports the data's estimate, resolved at least 2 x from zero, with a wide band). For reference each
+reports the data's estimate, resolved at least 2 x from zero, with a wide band), then the
+mains at 1 m/s with their nrmse (and how many meet 0.5) and the seeds flown. For reference each
 line also gives the RMSE against the simulator's physical loss ``loss_true_i`` (which a
 C_n error of the file makes a different quantity) and of F_smooth_i against F_i.
 """
