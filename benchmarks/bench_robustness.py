@@ -1,7 +1,9 @@
 """Robustness of the loss estimates on fresh harness draws (docs/replay.md, 'Measured').
 
 Script, not a test: ``python benchmarks/bench_robustness.py [--draws 20] [--seed 1200]
-[--duration 600] [--jobs 1]``. Each draw (:mod:`auvlog.harness`: a vehicle whose C_n, K_1,
+[--duration 600] [--jobs 1] [--speed 1.0] [--rate 20]`` (the filters keep the draws of that
+mission speed and log rate, taking consecutive seeds from ``--seed`` until ``--draws`` are
+flown). Each draw (:mod:`auvlog.harness`: a vehicle whose C_n, K_1,
 K_2 differ +-30 % from the file, misalignment +-4 deg / 5 cm, an ESC with a torque limit, a
 5-20 Hz CSV or MCAP logger, a 1 m/s or 0.5 m/s mission) is flown, written, ingested, and
 replayed with the vehicle file the team has (``draw.known``): the designed gain observers
@@ -16,7 +18,10 @@ and the data's estimate reported from 2 x its band were developed on 1600-1619 (
 verdict, the held allocation entries carried as uncertainty and q_Delta per thruster were
 developed on 1801-1828 (a few of them), 1411 and 1700, and judged on 1900-1919
 (``--seed 1900``); the grids extended past a top-edge optimum were developed on 1907 and
-checked on 2001-2016, and judged on 2100-2119 (``--seed 2100``). Nothing is tuned here.
+checked on 2001-2016, and judged on 2100-2119 (``--seed 2100``); the mains' columns of the
+heave and pitch rows of dH estimated were developed on 2002-2026 and 2100-2119 (a dozen of
+them), and judged on 2500-2519 (``--seed 2500``) and on the 1 m/s, 20 Hz draws from 2600
+(``--speed 1 --rate 20 --seed 2600``). Nothing is tuned here.
 
 Truth of the loss estimand (:func:`auvlog.observers.inputs.loss_truth`): the deficit
 D_i = C_n,file n_true|n_true| - F_i of delivered thrust against the vehicle file's C_n (what
@@ -33,10 +38,11 @@ The last line is ``RESULT draws=<n> smoother_nrmse_p90=<p90 of nrmse over draws 
 thrusters> smoother_vs_gain_p90=<p90 of vs_gain> band_coverage_trusted=<cover pooled over
 the rows of every trusted thruster (nan if none)> false_trust=<number of trusted thrusters
 with rmse_s > rms> trusted=<trusted thrusters>/<all>``. Above it: one line per draw and
-thruster, then the shortfalls against the targets (rmse_s <= 0.5 rmse_g and rmse_s <= rms
+thruster, the shortfalls against the targets (rmse_s <= 0.5 rmse_g and rmse_s <= rms
 on every draw; mains at 1 m/s rmse_s <= 0.5 rms), each with its numbers and verdict (a
 thruster not identified reports the prior, 0, so it scores rmse_s = rms; one "not trusted"
-reports the data's estimate, resolved at least 2 x from zero, with a wide band). For reference each
+reports the data's estimate, resolved at least 2 x from zero, with a wide band), then the
+mains at 1 m/s with their nrmse (and how many meet 0.5) and the seeds flown. For reference each
 line also gives the RMSE against the simulator's physical loss ``loss_true_i`` (which a
 C_n error of the file makes a different quantity) and of F_smooth_i against F_i.
 """
@@ -106,7 +112,7 @@ def _fly(seed: int, duration: float) -> tuple[str, list[dict[str, float]], list[
     o = res.smoother.observability
     for i in range(1, 5):
         r = _row(frame, res, loss_truth(frame, d.known, i)[0], i, ok)
-        r.update(seed=seed, thruster=i, speed=speed)
+        r.update(seed=seed, thruster=i, speed=speed, rate=lg.rate_hz)
         rows.append(r)
         verdict = ("trusted" if r["trusted"] else "not identified" if r["prior"]
                    else "not trusted")
@@ -129,22 +135,51 @@ def _fly(seed: int, duration: float) -> tuple[str, list[dict[str, float]], list[
     return "\n".join(lines), rows, short
 
 
+def _matches(seed: int, speed: float | None, rate: float | None, duration: float) -> bool:
+    """Whether draw ``seed``'s mission speed (m/s) and log rate (Hz) are the filters' (None:
+    any), as drawn before flying (a lost mission's redraw is checked again after)."""
+    from auvlog.harness import Ranges, draw
+
+    d = draw(seed, Ranges(duration_s=duration))
+    return ((speed is None or float(d.mission.setpoints["u_d"].value) == speed)
+            and (rate is None or d.logger.rate_hz == rate))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1200)
     ap.add_argument("--duration", type=float, default=600.0, help="s per mission")
     ap.add_argument("--jobs", type=int, default=1, help="draws flown in parallel processes")
+    ap.add_argument("--speed", type=float, default=None,
+                    help="only draws whose mission is at this speed (m/s), from consecutive seeds")
+    ap.add_argument("--rate", type=float, default=None,
+                    help="only draws whose log is at this rate (Hz), from consecutive seeds")
     args = ap.parse_args()
 
     rows: list[dict[str, float]] = []
     short: list[str] = []
-    seeds = range(args.seed, args.seed + args.draws)
+    flown: list[int] = []
+    seed = args.seed
     with ProcessPoolExecutor(max(1, args.jobs)) as pool:
-        for text, r, s in pool.map(_fly, seeds, [args.duration] * args.draws):
-            print(text, flush=True)
-            rows += r
-            short += s
+        while len(flown) < args.draws:
+            seeds = []
+            while len(seeds) < args.draws - len(flown):
+                if _matches(seed, args.speed, args.rate, args.duration):
+                    seeds.append(seed)
+                seed += 1
+            for s, (text, r, sh) in zip(seeds, pool.map(_fly, seeds,
+                                                        [args.duration] * len(seeds)),
+                                        strict=True):
+                if ((args.speed is not None and r[0]["speed"] != args.speed)
+                        or (args.rate is not None and r[0]["rate"] != args.rate)):
+                    print(f"draw {s}: redrawn to {r[0]['speed']:g} m/s, {r[0]['rate']:g} Hz;"
+                          " left out by the filters", flush=True)
+                    continue
+                print(text, flush=True)
+                flown.append(s)
+                rows += r
+                short += sh
     nrmse = np.array([r["rmse_s"] / r["rms"] for r in rows])
     vs_gain = np.array([r["rmse_s"] / r["rmse_g"] for r in rows])
     tr = [r for r in rows if r["trusted"]]
@@ -153,7 +188,14 @@ def main() -> None:
     print("shortfalls:" if short else "shortfalls: none")
     for s in short:
         print("  " + s)
-    print(f"RESULT draws={args.draws} smoother_nrmse_p90={np.percentile(nrmse, 90):.3f} "
+    mains = [r for r in rows if r["speed"] >= 1.0 and r["thruster"] <= 2]
+    print(f"mains at 1 m/s (nrmse, target <= 0.5): "
+          f"{sum(r['rmse_s'] <= 0.5 * r['rms'] for r in mains)}/{len(mains)} met")
+    for r in mains:
+        print(f"  draw {r['seed']:.0f} T{r['thruster']:.0f} ({r['rate']:g} Hz): nrmse "
+              f"{r['rmse_s'] / r['rms']:.2f} cover {r['cover_n'] / r['n']:.2f} rms {r['rms']:.3f} N")
+    print(f"seeds: {' '.join(map(str, flown))}")
+    print(f"RESULT draws={len(flown)} smoother_nrmse_p90={np.percentile(nrmse, 90):.3f} "
           f"smoother_vs_gain_p90={np.percentile(vs_gain, 90):.4f} "
           f"band_coverage_trusted={cover:.3f} false_trust={false_trust} "
           f"trusted={len(tr)}/{len(rows)}")
