@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from auvlog.angles import wrap_angle
+from auvlog.angles import wrap_angle, wrap_angles, wrap_angles_in_place
 from auvlog.model.allocation import allocation_matrix, misaligned_allocation_matrix
 from auvlog.model.dynamics import free_accel
 from auvlog.model.params import pack
@@ -91,6 +91,29 @@ def test_wrap_angle_range():
     for a, w in [(math.pi, math.pi), (-math.pi, math.pi), (3 * math.pi / 2, -math.pi / 2),
                  (0.1, 0.1), (-7.0, -7.0 + 2 * math.pi)]:
         assert wrap_angle(a) == pytest.approx(w)
+
+
+def test_wrap_angles_in_place_equals_wrap_angles_bit_for_bit():
+    """The in-place form skips the modulo where it is exact; the bits must not move, on
+    blocks that take the sum (headings in 0..360 deg, angles within 3 pi) and on those that
+    fall back (huge values, NaN)."""
+    rng = np.random.default_rng(7)
+    two_pi = 2 * math.pi
+    edge = [0.0, -0.0, math.pi, two_pi, np.nextafter(3 * math.pi, 0), np.nan]
+    fast = np.concatenate([edge, rng.uniform(0, two_pi, 70000),
+                           np.radians(rng.uniform(0, 360, 70000)),
+                           rng.uniform(-math.pi, 3 * math.pi, 70000)])
+    d = np.pi - fast
+    assert np.nanmin(d) > -two_pi and np.nanmax(d) < two_pi  # every block takes the sum
+    slow = np.concatenate([edge, [-math.pi, 3 * math.pi, -3 * math.pi, 1e300, -1e300],
+                           rng.uniform(-50, 50, 5000), rng.normal(0, 1e6, 1000)])
+    for a in (fast, slow, np.concatenate([fast, slow])):
+        want = wrap_angles(a)
+        got = a.copy()
+        wrap_angles_in_place(got)
+        ok = ~np.isnan(want)
+        assert np.array_equal(np.isnan(got), ~ok)
+        assert np.array_equal(got[ok].view(np.int64), want[ok].view(np.int64))
 
 
 def test_pitch_restoring_term(vehicle):

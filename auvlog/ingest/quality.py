@@ -173,21 +173,23 @@ def clean_time(time_ns: np.ndarray, valid: np.ndarray | None, *, max_gap_s: floa
     return TimeFix(idx, without, len(dup), len(back), gaps, jumps)
 
 
-def drop_survey(time_ns: np.ndarray, *, clock_jump_s: float) -> dict[str, Any]:
+def drop_survey(time_ns: np.ndarray, *, clock_jump_s: float,
+                period_ns: float | None = None) -> dict[str, Any]:
     """Nominal period, expected and dropped samples of one stream (sorted, unique int64 ns).
 
-    The nominal period P is the median interval. An interval dt >= 1.5 P (and not a clock
-    jump, longer than ``clock_jump_s``) lost round(dt / P) - 1 samples; ``expected`` is the
-    samples received plus those dropped. A stream is ``regular`` if at least half its
-    intervals lie within 0.5 P .. 1.5 P and it dropped no more samples than it has; an
-    irregular one (bursts, events, a link that lost most of it) gets no counts (None).
+    The nominal period P is the median interval (``period_ns``, if the caller has it). An
+    interval dt >= 1.5 P (and not a clock jump, longer than ``clock_jump_s``) lost
+    round(dt / P) - 1 samples; ``expected`` is the samples received plus those dropped. A
+    stream is ``regular`` if at least half its intervals lie within 0.5 P .. 1.5 P and it
+    dropped no more samples than it has; an irregular one (bursts, events, a link that lost
+    most of it) gets no counts (None).
     """
     n = len(time_ns)
     if n < 2:
         return {"period_s": None, "regular": True, "expected": n, "dropped": 0,
                 "drop_intervals": 0}
     step = np.diff(time_ns)
-    period = float(np.median(step))
+    period = float(np.median(step)) if period_ns is None else period_ns
     late = step >= DROP_FACTOR * period
     long = step[late & (step <= clock_jump_s * 1e9)]
     dropped = int(np.sum(np.floor(long / period + 0.5) - 1))

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from auvlog.angles import wrap_angles
+from auvlog.angles import wrap_angles_in_place
 from auvlog.errors import LogFormatError
 from auvlog.ingest.mapping import Mapping
 from auvlog.ingest.quality import (
@@ -27,7 +27,6 @@ from auvlog.ingest.quality import (
 )
 from auvlog.schema import CHANNELS
 
-_BLOCK = 1 << 16  # elements per block of in-place work
 _MAX_RUNS_IN_PLACE = 1000  # more runs between removed rows: a plain gather is faster
 
 
@@ -108,14 +107,6 @@ def _taker(keep: np.ndarray, *, ordered: bool):
     return take
 
 
-def _rate_of(t_ns: np.ndarray) -> float:
-    step = np.diff(t_ns)
-    step = step[step > 0]
-    if len(step) == 0:
-        return 0.0
-    return float(f"{1e9 / float(np.median(step)):.6g}")
-
-
 def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, path: str,
              report: QualityReport) -> tuple[pd.DataFrame, int, float | None]:
     """Clean each stream's time, survey it into ``report`` and build the canonical frame.
@@ -153,9 +144,10 @@ def assemble(streams: list[Stream], mapping: Mapping, rate_hz: float | None, pat
                 s.columns[c] = take(s.columns[c])
         t = s.time_ns
         cleaned.append((s, t))
-        survey = drop_survey(t, clock_jump_s=mapping.clock_jump_s) if np.isfinite(gap) else {
-            "period_s": None, "regular": None, **UNSURVEYED}  # published on change: no period
-        rates.append(_rate_of(t))
+        period_ns = float(np.median(np.diff(t))) if len(t) > 1 else None  # t is increasing
+        rates.append(float(f"{1e9 / period_ns:.6g}") if period_ns else 0.0)
+        survey = drop_survey(t, clock_jump_s=mapping.clock_jump_s, period_ns=period_ns) \
+            if np.isfinite(gap) else {"period_s": None, "regular": None, **UNSURVEYED}
         report.streams[s.name] = {"messages": s.count, "rate_hz": rates[-1], **survey,
                                   **({"time": s.time_from} if s.time_from else {})}
     if not cleaned:
@@ -218,11 +210,10 @@ def _union(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
 
 def _wrap(columns: dict[str, np.ndarray], mapping: Mapping) -> dict[str, np.ndarray]:
-    """Angles wrapped to (-pi, pi] in place, a block at a time (no column-sized temporaries)."""
+    """Angles wrapped to (-pi, pi] in place (no column-sized temporaries)."""
     for c, a in columns.items():
         if c in mapping.channels and mapping.channels[c].angle:
             if not a.flags.writeable:
                 a = columns[c] = a.copy()
-            for i in range(0, len(a), _BLOCK):
-                a[i:i + _BLOCK] = wrap_angles(a[i:i + _BLOCK])
+            wrap_angles_in_place(a)
     return columns
