@@ -95,7 +95,7 @@ def _print_info(d: dict[str, Any]) -> None:
     echo(f"{d['path']} ({d['format']})")
     if d["format"] == "mcap":
         echo(f"  library {d['library']!r}, profile {d['profile']!r}, {d['messages']} "
-                   f"messages, {d['duration_s']:.3f} s from {d['start_time_utc']}")
+                   f"messages, {d['duration_s']:.3f} s, start {d['start_time_utc'] or 'unknown'}")
         for t in d["topics"]:
             echo(f"  {t['topic']:<28} {t['type']:<34} {t['message_encoding']:<5} "
                        f"{t['messages']:>8} msgs {t['rate_hz']:>9.3f} Hz{_dropped(t)}")
@@ -104,8 +104,8 @@ def _print_info(d: dict[str, Any]) -> None:
     elif d["format"] == "parquet":
         from auvlog.units import display_unit
 
-        echo(f"  {d['rows']} rows, {d['duration_s']:.3f} s at {d['rate_hz']} Hz from "
-                   f"{d['start_time_utc']}, source {d['source']}")
+        echo(f"  {d['rows']} rows, {d['duration_s']:.3f} s at {d['rate_hz']} Hz, start "
+                   f"{d['start_time_utc'] or 'unknown'}, source {d['source']}")
         for c in d["channels"]:
             echo(f"  {c['name']:<12} {display_unit(c['unit']):<8} {c['valid']:>8} valid "
                        f"{c['missing']:>6} missing")

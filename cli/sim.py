@@ -103,8 +103,9 @@ def itae_cmd(
 ) -> None:
     """Print ITAE (eq. 54: integral of t |e| dt) of speed, yaw, pitch and depth.
 
-    A channel with non-finite samples (gaps) has no ITAE; its ITAE over the finite samples
-    is printed with the fraction of the time span they cover.
+    A channel with gaps (rows missing, or non-finite samples) has no complete ITAE: its ITAE
+    over the samples it has is printed with the fraction of the time span they cover
+    (``--json``: ``itae`` null, ``itae_over_finite`` and ``coverage``).
     """
     from auvlog.metrics import itae_coverage_table
     from auvlog.table import read_table
@@ -135,9 +136,9 @@ def itae_cmd(
     for k, v in table.items():
         if v.complete:
             echo(f"  {k:>5}  {v.value:12.4g}  {UNIT_TEXT[units][k]}")
-        else:
-            echo(f"  {k:>5}  {'NaN':>12}  samples finite over {100 * v.coverage:.1f} % "
-                       f"of the span; ITAE over them {v.value:.4g} {UNIT_TEXT[units][k]}")
+        else:  # as the report's table: the number over what was logged, and its coverage
+            echo(f"  {k:>5}  {v.value:12.4g}  {UNIT_TEXT[units][k]}  over {100 * v.coverage:.1f} % "
+                 "of the span only (missing or non-finite samples elsewhere)")
 
 
 @handle_errors

@@ -120,7 +120,9 @@ def test_simulate_then_itae(tmp_path):
     assert obj["coverage"]["psi"] == pytest.approx(0.75, abs=0.01)
     assert obj["itae_over_finite"]["psi"] > 0
     text = runner.invoke(app, ["itae", str(gappy)]).stdout
-    assert "samples finite over 75.0 % of the span" in text
+    psi_line = next(line for line in text.splitlines() if line.split()[:1] == ["psi"])
+    assert float(psi_line.split()[1]) == pytest.approx(obj["itae_over_finite"]["psi"], rel=1e-3)
+    assert "over 75.0 % of the span only" in psi_line
 
 
 def test_bad_inputs_give_one_line_and_exit_2(tmp_path):
