@@ -33,10 +33,14 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> None:
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
 
+    import numpy as np
+
     from auvlog.fit.thruster import fit_thruster
     from auvlog.harness import draw, tank_series
     from auvlog.ingest import ingest
     from auvlog.replay import replay
+    from auvlog.sim.rerun import detect_steps
+    from auvlog.synth import bollard_sweep
     from auvlog.synth_writers import write_multirate_mcap
     from auvlog.vehicle import REPO_ROOT, load_vehicle
 
@@ -58,4 +62,7 @@ def compile_kernels(progress: Callable[[str], None] | None = None) -> None:
         say("fit (thruster, tank)")
         fit_thruster(log, vehicle)
         tank_series(draw(0), hold_s=2.0)
+        say("report (set-point steps), synth (bollard sweep)")
+        detect_steps(log["t"].to_numpy(), log["psi_d"].to_numpy(), tol=0.01, angle=True)
+        bollard_sweep(vehicle, thrusts_N=np.array([-1.0, 1.0]))
         closed_loop.result()

@@ -139,7 +139,7 @@ def _batch(kind: str):
             state: dict[str, Any] = {"bar": None}
 
             def progress(done: int, total: int, name: str, status: str) -> None:
-                if as_json:
+                if as_json or not sys.stderr.isatty():  # a bar on a terminal only
                     return
                 if state["bar"] is None:
                     state["bar"] = typer.progressbar(length=total, label=f"{kind}",
@@ -157,14 +157,17 @@ def _batch(kind: str):
                     state["bar"].__exit__(None, None, None)
         if as_json:
             echo_json(res.to_dict())
-            return
-        for name, err in res.failures:
-            typer.echo(f"failed {name}: {err}")
-        typer.echo(f"{kind}: {res.ok} ok, {res.failed} failed, {res.skipped} already done "
-                   f"({res.elapsed_s:.1f} s, {res.workers} workers)")
+        else:
+            for name, err in res.failures:
+                typer.echo(f"failed {name}: {err}")
+            typer.echo(f"{kind}: {res.ok} ok, {res.failed} failed, {res.skipped} already done "
+                       f"({res.elapsed_s:.1f} s, {res.workers} workers)")
+        if res.failed:
+            raise typer.Exit(1)
 
     command.__doc__ = (f"{kind.capitalize()} every selected mission that lacks it (one Dask "
-                       "task per mission; results recorded as they finish).")
+                       "task per mission; results recorded as they finish). Exit code 1 when "
+                       "a mission failed (the others are done and recorded).")
     return command
 
 
@@ -205,7 +208,7 @@ def campaign(
     state: dict[str, Any] = {"bar": None}
 
     def progress(done: int, total: int) -> None:
-        if as_json:
+        if as_json or not sys.stderr.isatty():  # a bar on a terminal only
             return
         if state["bar"] is None:
             state["bar"] = typer.progressbar(length=total, label="tasks", file=sys.stderr)
@@ -229,8 +232,9 @@ def campaign(
     typer.echo(f"campaign {res.campaign_id}: {res.tasks_run} task(s) run in "
                f"{res.elapsed_s:.1f} s on {res.workers} worker(s), {res.cpu_s:.1f} s of CPU")
     for r in summary.itertuples():
-        typer.echo(f"  {r.controller:<8} {r.axis:<6} held {r.held:>4} lost {r.lost:>4}  "
-                   f"median {r.median:.4g}  5-95 % [{r.p05:.4g}, {r.p95:.4g}] {r.unit}")
+        spread = (f"median {r.median:.4g}  5-95 % [{r.p05:.4g}, {r.p95:.4g}] {r.unit}"
+                  if r.held else "no ITAE: no draw held control")
+        typer.echo(f"  {r.controller:<8} {r.axis:<6} held {r.held:>4} lost {r.lost:>4}  {spread}")
     typer.echo(f"wrote {res.parquet}\nwrote {res.html}")
 
 

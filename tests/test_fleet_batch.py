@@ -143,6 +143,15 @@ def test_cli_batch(tmp_path, cluster):
     assert res.exit_code == 0 and '"skipped": 1' in res.output
     res = runner.invoke(app, ["batch", "ingest", "--catalog", cat, "--where", "x;"])
     assert res.exit_code == 2 and res.output.startswith("error: --where")
+    # a mission that fails: the others are done, the exit code says so (1), no stray lines
+    (tmp_path / "logs" / "bad.csv").write_text("t[s],u[m/s]\n")
+    assert runner.invoke(app, ["catalog", "add", str(tmp_path / "logs"), "--catalog", cat]) \
+        .exit_code == 0
+    res = runner.invoke(app, ["batch", "ingest", "--catalog", cat,
+                              "--scheduler", cluster.scheduler_address])
+    assert res.exit_code == 1, res.output
+    assert res.output.splitlines()[0].startswith("failed bad: ")
+    assert "ingest: 0 ok, 1 failed, 1 already done" in res.output
 
 
 # ---------------------------------------------------------------------------- campaigns
