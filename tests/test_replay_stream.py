@@ -71,6 +71,13 @@ def test_streamed_truth_joined_per_row_group(tmp_path, monkeypatch):
     for k, v in want.rmse.items():
         assert got.rmse[k] == pytest.approx(v, rel=1e-12)
     assert got.settings["loss_truth"] == want.settings["loss_truth"] is not None
+    assert not any("truth table spans" in w for w in got.warnings)
+    # another mission's truth (a longer run): scored where they overlap, and said
+    longer = truth.assign(t=truth["t"] * 1.5)
+    other = replay_file(tmp_path / "log.parquet", VEHICLE, tmp_path / "est2.parquet",
+                        truth=longer)
+    assert any(w.startswith("the truth table spans 0 .. 37.5 s and the log 0 .. 25 s")
+               for w in other.warnings), other.warnings
 
 
 def test_motion_blocks_bound_the_rows_fitted():
