@@ -328,3 +328,12 @@ def test_report_on_a_log_shorter_than_the_smoothing_window(log_frame: pd.DataFra
     figures must not outgrow it (np.convolve 'same' returns the longer of the two)."""
     rep = build_report(log_frame.iloc[:30], VEHICLE, smoother=False, controllers=("smc",))
     assert write_report(rep, tmp_path / "short.html").exists()
+
+
+def test_wrench_map_worse_than_its_mean_is_a_warning() -> None:
+    from auvlog.report.sections import wrench_map_notice
+
+    assert wrench_map_notice([0.4, 0.9, 0.59, 0.1]) is None
+    note = wrench_map_notice([-0.77, -1.72, 0.59, float("nan")])
+    assert note is not None and note.level == "warning" and note.section == "misalignment"
+    assert "worse than its mean on X, Z (R² < 0)" in note.message

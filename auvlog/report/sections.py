@@ -381,6 +381,18 @@ def _loss(ctx: ReportContext) -> Section:
     return sec
 
 
+def wrench_map_notice(r2: list[float]) -> Notice | None:
+    """A warning naming the axes where the wrench map explains the force error worse than
+    its mean (R² < 0), None if there are none."""
+    worse = [d for d, r in zip(FORCE_CHANNELS, r2, strict=False) if r < 0.0]
+    if not worse:
+        return None
+    return Notice("warning", f"the wrench map explains the force error worse than its mean on "
+                  f"{', '.join(worse)} (R² < 0): the error there is not the misalignment's "
+                  "(observer lag, drift, loss or noise); the angles the reruns use come from "
+                  "the vehicle's motion, not from this map", "misalignment")
+
+
 def _misalignment(ctx: ReportContext) -> Section:
     f, est = ctx.shown, ctx.estimates
     sec = Section("misalignment", dict(SECTIONS)["misalignment"])
@@ -414,7 +426,10 @@ def _misalignment(ctx: ReportContext) -> Section:
         sec.tables.append(Table(["angle", "estimate [deg]", "95 %", "identifiable",
                                  "vehicle file [deg]"], rows, "Mounting angles."))
         r2 = " · ".join(f"{d} {r:.2f}" for d, r in zip(FORCE_CHANNELS, fit.r2, strict=False))
-        sec.text.append(f"R² of the wrench map per axis: {r2}.")
+        sec.text.append(f"R² of the wrench map per axis: {r2} (the share of the TD observers' "
+                        "force error that the map explains; the angles come from the motion).")
+        if (worse := wrench_map_notice(fit.r2)) is not None:
+            sec.notes.append(worse)
     slopes = {cmd: ctx.numbers.slope(dh, cmd, 2) for cmd, dh, _, _ in figs.FORCE_ROWS}
     sec.figures.append(ReportFigure(figs.misalignment_figure(f, est, slopes),
                                     "Force/moment error estimate against the command."))
