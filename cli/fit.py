@@ -70,11 +70,15 @@ def _report(fits: dict[int | str, ThrustCurveFit]) -> str:
         )
         lines.append(f"  C_n     = {f.C_n:.6g} N/(rev/s)^2  95% CI {_ci(f.C_n_ci95)}")
         if f.C_n_fwd is not None:
+            # r2_fwd/rev: the headline model's R^2 over each direction's rows (not a fit of
+            # that direction alone)
             lines.append(
-                f"  C_n_fwd = {f.C_n_fwd:.6g}  95% CI {_ci(f.C_n_fwd_ci95)}  R^2 {f.r2_fwd:.5f}"
+                f"  C_n_fwd = {f.C_n_fwd:.6g}  95% CI {_ci(f.C_n_fwd_ci95)}  "
+                f"({f.model} model's R^2 on forward rows {f.r2_fwd:.5f})"
             )
             lines.append(
-                f"  C_n_rev = {f.C_n_rev:.6g}  95% CI {_ci(f.C_n_rev_ci95)}  R^2 {f.r2_rev:.5f}"
+                f"  C_n_rev = {f.C_n_rev:.6g}  95% CI {_ci(f.C_n_rev_ci95)}  "
+                f"({f.model} model's R^2 on reverse rows {f.r2_rev:.5f})"
             )
         if f.dead_zone is not None:
             lines.append(
