@@ -63,7 +63,9 @@ def _ci(ci: tuple[float, float] | None) -> str:
 def _report(fits: dict[int | str, ThrustCurveFit]) -> str:
     lines = []
     for tid, f in fits.items():
-        held = f", {f.n_holds} holds ({f.n_unsettled} unsettled)" if f.n_holds else ""
+        settled = ("settling unknown: tau not identified" if f.n_unsettled is None
+                   else f"{f.n_unsettled} unsettled")
+        held = f", {f.n_holds} holds ({settled})" if f.n_holds else ""
         lines.append(
             f"thruster {tid}: model {f.model} (eq. 38), {f.n_points} points{held}, "
             f"{f.n_excluded} excluded, R^2 {f.r2:.5f}, RMSE {f.rmse:.4g} N"

@@ -378,7 +378,7 @@ def test_harness_tank_series_within_1_percent_of_the_bollard_constant():
         for k, f in fits.items():
             assert f.C_n == pytest.approx(truth[int(k) - 1], rel=0.01), (seed, k)
             assert f.n_holds == 22 and f.model == "symmetric"
-            unsettled += f.n_unsettled
+            unsettled += f.n_unsettled or 0
     assert unsettled > 0
 
 
@@ -592,3 +592,13 @@ def test_plot_returns_figure():
     fits = fit_thrust_curve(pd.concat([bollard(0, thruster=1), bollard(1, 0.9, 0.7, thruster=2)]))
     fig = plot_thrust_curve(fits, title="t")
     assert isinstance(fig, Figure) and len(fig.axes) == 4
+
+
+def test_no_settling_verdict_when_the_tank_does_not_bound_tau():
+    """The bundled tank test's loss transients are too small to bound tau (its interval
+    spans the whole grid): no hold is called unsettled against a tau that was not
+    identified, in the fit and in the CLI's line."""
+    fits = fit_thrust_curve(load_tank(REPO / "sample_logs" / "tank-test.csv"))
+    assert all(f.n_holds > 0 and f.n_unsettled is None for f in fits.values())
+    res = CliRunner().invoke(app, ["fit", "thrust-curve", str(REPO / "sample_logs" / "tank-test.csv")])
+    assert res.exit_code == 0 and "settling unknown: tau not identified" in res.output

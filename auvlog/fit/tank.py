@@ -468,7 +468,8 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
     step either side) over 2 x 1.96; both variances are scaled by chi^2 / dof and the
     residuals' autocorrelation time. tau is profiled on :data:`TAU_GRID`, then on a fine grid
     over that interval (the coarse grid's steps would cut the interval inside).
-    ``attrs["holds"]``: per thruster (holds, unsettled holds: shorter than 3 tau);
+    ``attrs["holds"]``: per thruster (holds, unsettled holds: shorter than 3 tau; None when
+    tau's interval reaches an end of the grid, so that the count would mean nothing);
     ``attrs["loss"]``: per thruster (beta [N/(rev/s)^2], tau [s], tau's 95 % interval [s];
     an end at the grid's 0.2 or 40 s: the transient does not bound tau there).
     """
@@ -476,7 +477,7 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
     if "excluded" in data.columns:
         keep &= ~data["excluded"].fillna(False).to_numpy(dtype=bool)
     rows = []
-    holds: dict[Any, tuple[int, int]] = {}
+    holds: dict[Any, tuple[int, int | None]] = {}
     loss: dict[Any, tuple[float, float]] = {}
     for tid in pd.unique(data["thruster"]):
         d = data[(data["thruster"] == tid).to_numpy() & keep].sort_values("t")
@@ -521,6 +522,9 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
         sd_beta = math.sqrt(var_beta * scale)
         z = zs[best]
         unsettled = 0
+        # with tau's interval at an end of the grid the transient does not bound tau, and
+        # "shorter than 3 tau" says nothing
+        tau_bounded = taus[lo] > TAU_GRID[0] and taus[hi] < TAU_GRID[-1]
         for h, r in enumerate(runs):
             Fh = F[r] - beta * z[r]
             rows.append({"thruster": tid, "n": float(np.mean(n[r])), "F": float(np.mean(Fh)),
@@ -530,7 +534,7 @@ def steady_holds(data: pd.DataFrame, *, source: str | None = None) -> pd.DataFra
                          "F_sys_tau": float(F_tau[h]),
                          "settled": bool(t[r][-1] - t[r][0] > 3.0 * tau)})
             unsettled += not rows[-1]["settled"]
-        holds[tid] = (len(runs), unsettled)
+        holds[tid] = (len(runs), unsettled if tau_bounded else None)
         loss[tid] = (beta, tau, float(taus[lo]), float(taus[hi]))
     out = pd.DataFrame(rows)
     out.attrs["holds"] = holds

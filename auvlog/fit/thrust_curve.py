@@ -100,7 +100,7 @@ class ThrustCurveFit:
     """Coefficient of (|n| - n_0)^2 in the extra dead-zone model (not eq. 38's C_n)."""
     n_holds: int = 0
     """Steady holds the rows came from (0: rows are independent points)."""
-    n_unsettled: int = 0
+    n_unsettled: int | None = 0  # None: tau not identified, so no settling verdict
     """Holds shorter than three loss time constants (extrapolated to steady state)."""
     n: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False, compare=False)
     F: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False, compare=False)
