@@ -602,3 +602,12 @@ def test_no_settling_verdict_when_the_tank_does_not_bound_tau():
     assert all(f.n_holds > 0 and f.n_unsettled is None for f in fits.values())
     res = CliRunner().invoke(app, ["fit", "thrust-curve", str(REPO / "sample_logs" / "tank-test.csv")])
     assert res.exit_code == 0 and "settling unknown: tau not identified" in res.output
+
+
+def test_a_spreadsheet_is_refused_with_what_to_do(tmp_path):
+    book = tmp_path / "T200.xlsx"
+    book.write_bytes(b"PK\x03\x04" + bytes(200))  # a zip container, as every .xlsx is
+    res = CliRunner().invoke(app, ["fit", "thrust-curve", str(book)])
+    assert res.exit_code == 2
+    assert stderr_lines(res.output) == [f"error: {book}: a spreadsheet workbook is not read: export "
+                                 "the sheet as CSV (or Parquet)"]

@@ -165,6 +165,10 @@ def _read_raw(path: Path) -> tuple[pd.DataFrame, dict[str, str]]:
         frame, meta = read_table(path)
         units = {str(k).strip(): v for k, v in (meta.get("units") or {}).items()}
     else:
+        with path.open("rb") as f:
+            if f.read(4) == b"PK\x03\x04" and path.suffix.lower() in (".xlsx", ".xlsm", ".ods"):
+                raise LogFormatError("a spreadsheet workbook is not read: export the sheet as "
+                                     "CSV (or Parquet)", path=path)
         frame = None
         for enc in ("utf-8-sig", "latin-1"):
             try:
