@@ -337,3 +337,10 @@ def test_wrench_map_worse_than_its_mean_is_a_warning() -> None:
     note = wrench_map_notice([-0.77, -1.72, 0.59, float("nan")])
     assert note is not None and note.level == "warning" and note.section == "misalignment"
     assert "worse than its mean on X, Z (R² < 0)" in note.message
+
+
+def test_summary_rate_is_the_median_interval_as_info_says(report) -> None:
+    """The short mission is logged at 10 Hz: the summary says 10 Hz, as `auvlog info` (the
+    median interval), not the sample count over the span."""
+    rows = dict((r[0], r[1]) for r in report.section("summary").tables[0].rows)
+    assert rows["samples"] == "1,501 at 10.0 Hz (median interval)"

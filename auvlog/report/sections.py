@@ -157,14 +157,16 @@ def _summary(ctx: ReportContext) -> Section:
     sec = Section("summary", dict(SECTIONS)["summary"])
     t = f["t"].to_numpy(dtype=float)
     dur = float(t[-1] - t[0])
-    rate = (len(t) - 1) / dur if dur > 0 else math.nan
+    step = np.diff(t)
+    step = step[step > 0]
+    rate = 1.0 / float(np.median(step)) if step.size else math.nan  # as `auvlog info` says
     dist, how = ctx.numbers.distance()
     start = ctx.log.start_time_utc or "not recorded (log times are relative)"
     rows = [
         ["log", ctx.log.source],
         ["start time (UTC)", str(start)],
         ["duration", f"{fmt_duration(dur)} ({fmt(dur)} s)"],
-        ["samples", f"{len(t):,} at {fmt(rate, 3)} Hz"],
+        ["samples", f"{len(t):,} at {fmt(rate, 3)} Hz (median interval)"],
         ["distance travelled", "–" if dist is None else f"{fmt(dist)} m ({how})"],
     ]
     if has_data(f, "z"):
