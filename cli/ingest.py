@@ -80,6 +80,8 @@ def ingest_cmd(
                f"{duration:.3f} s, start {result.metadata['start_time_utc'] or 'unknown'}, "
                f"rate {result.metadata['rate_hz'] or 'as logged'}")
     echo(f"quality: {q.rows_read} rows read; " + ("; ".join(q.problems) or "no problems"))
+    for reason, n in q.bad_data_detail.items():
+        echo(f"  {reason}: {n}")
     for a, b in q.gaps[:10]:
         echo(f"  gap {a:.3f} .. {b:.3f} s")
 
@@ -96,6 +98,8 @@ def _print_info(d: dict[str, Any]) -> None:
     if d["format"] == "mcap":
         echo(f"  library {d['library']!r}, profile {d['profile']!r}, {d['messages']} "
                    f"messages, {d['duration_s']:.3f} s from {d['start_time_utc']}")
+        if d["truncated"]:
+            echo(f"  {d['truncated']}")
         for t in d["topics"]:
             echo(f"  {t['topic']:<28} {t['type']:<34} {t['message_encoding']:<5} "
                        f"{t['messages']:>8} msgs {t['rate_hz']:>9.3f} Hz{_dropped(t)}")

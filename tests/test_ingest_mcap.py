@@ -243,12 +243,88 @@ def test_unknown_topic_and_field_are_mapping_errors(multirate):
         ingest(path, mapping_from_dict({"channels": {"u": {"source": "/nav/state:twist.uu"}}}))
 
 
+def _complete_messages(data: bytes, topics: set[str]) -> int:
+    """Messages on ``topics`` in the complete chunks of ``data`` (mcap's own stream reader)."""
+    import io
+
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    channels, n = {}, 0
+    try:
+        for rec in StreamReader(io.BytesIO(data), skip_magic=False).records:
+            if isinstance(rec, Channel):
+                channels[rec.id] = rec.topic
+            elif isinstance(rec, Message):
+                n += channels[rec.channel_id] in topics
+    except (McapError, EOFError):
+        pass
+    return n
+
+
+def test_mcap_cut_short_keeps_its_complete_chunks(tmp_path):
+    from auvlog.errors import QualityError
+    from auvlog.ingest.mapping import load_mapping
+
+    src = REPO / "sample_logs" / "field-test-2.mcap"
+    mapping = load_mapping(REPO / "sample_logs" / "field-test-2.map.toml")
+    data = src.read_bytes()
+    cut = tmp_path / "half.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    res = ingest(cut, mapping)
+    q = res.quality
+    full = ingest(src, mapping).frame
+    topics = {ch.topic for ch in mapping.channels.values()}
+    assert 0 < q.rows_read == _complete_messages(data[: len(data) // 2], topics)
+    assert q.bad_data == 1 and len(full) / 2 > len(res.frame) > len(full) / 3
+    (reason,) = q.bad_data_detail
+    assert reason.startswith(f"truncated MCAP: the file ends inside a chunk at byte "
+                             f"{len(data) // 2} (the chunk from byte ")
+    np.testing.assert_array_equal(res.frame["t"][:1000], full["t"][:1000])
+    with pytest.raises(QualityError, match="1 corrupt records"):
+        ingest(cut, mapping, strict=True)
+    d = info(cut)
+    assert d["truncated"] == reason and d["read_from"] == "scan"
+    assert d["messages"] == _complete_messages(data[: len(data) // 2], {
+        t["topic"] for t in info(src)["topics"]}) and info(src)["truncated"] is None
+    # cut between records (after a chunk's message indexes): nothing half-read
+    with src.open("rb") as f:
+        second = make_reader(f).get_summary().chunk_indexes[1].chunk_start_offset
+    cut.write_bytes(data[:second])
+    assert list(ingest(cut, mapping).quality.bad_data_detail) == [
+        f"truncated MCAP: the file ends at byte {second}, between records, without its data "
+        f"end record (anything after it lost)"]
+    for n, where in ((100, "cut at byte 100 inside its first record"),
+                     (5, "cut inside its magic bytes at byte 5")):
+        cut.write_bytes(data[:n])
+        for call in (lambda: ingest(cut, mapping), lambda: info(cut)):
+            with pytest.raises(LogFormatError, match=f"truncated MCAP file \\({where}: nothing"):
+                call()
+
+
+def test_cli_says_where_an_mcap_was_cut(tmp_path):
+    from typer.testing import CliRunner
+
+    from auvlog_cli.app import app
+
+    data = (REPO / "sample_logs" / "field-test-2.mcap").read_bytes()
+    cut = tmp_path / "half.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    said = f"truncated MCAP: the file ends inside a chunk at byte {len(data) // 2}"
+    res = CliRunner().invoke(app, ["ingest", str(cut), "--map", str(
+        REPO / "sample_logs" / "field-test-2.map.toml"), "--out", str(tmp_path / "h.parquet")])
+    assert res.exit_code == 0 and f"\n  {said}" in res.stdout, res.output
+    res = CliRunner().invoke(app, ["info", str(cut)])
+    assert res.exit_code == 0 and f"\n  {said}" in res.stdout, res.output
+
+
 def test_truncated_and_corrupt_mcap(multirate, tmp_path):
     _, path, map_path = multirate
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: len(data) // 2])
-    with pytest.raises(LogFormatError, match="truncated MCAP"):
+    cut.write_bytes(data[: len(data) // 2] + data[-8:])  # closing magic: not cut, corrupt
+    with pytest.raises(LogFormatError, match="truncated MCAP file \\(a record of"):
         ingest(cut, map_path)
     bad = bytearray(data)
     bad[len(data) // 3: len(data) // 3 + 64] = b"\xff" * 64
@@ -304,9 +380,9 @@ def test_random_corruption_gives_only_auvlog_errors(multirate, tmp_path):
         else:
             b[int(rng.integers(0, 4000))] ^= 0xFF
         bad.write_bytes(bytes(b))
-        for call in (lambda: ingest(bad, map_path), lambda: info(bad)):
+        for call in (lambda: ingest(bad, map_path).quality.bad_data, lambda: info(bad)["truncated"]):
             try:
-                call()
+                failures += bool(call())  # a file cut short is read up to the cut and says so
             except AuvlogError:
                 failures += 1
     assert failures > 45  # most corruptions are detected (chunk CRCs), none crash

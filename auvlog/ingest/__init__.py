@@ -27,6 +27,7 @@ from auvlog.ingest.mavlink_reader import (
     DATAFLASH_MAGIC,
     ardupilot_info,
     read_ardupilot_log,
+    report_truncation,
     sniff_ardupilot,
 )
 from auvlog.ingest.mcap_reader import Progress, mcap_info, read_mcap_log
@@ -168,7 +169,8 @@ def _read(path: Path, fmt: str, mapping: Mapping | None, rate_hz: float | None,
                 raise MappingError("an extra column needs a `unit`", path=mapping.path,
                                    field=f"extra.{name}.unit")
     if fmt == "mcap":
-        streams, mapping = read_mcap_log(path, mapping, progress)
+        streams, mapping, cut = read_mcap_log(path, mapping, progress)
+        report_truncation(cut, report)
         report.rows_read = sum(s.count for s in streams)
         absolute = True
     elif fmt in ("dataflash", "tlog"):

@@ -537,7 +537,7 @@ def _uniq(values: np.ndarray) -> list[Any]:
 
 
 def _report_corruption_df(log: _DataFlash, report: Any) -> None:
-    _report_truncation(log.truncated, report)
+    report_truncation(log.truncated, report)
     if log.bad_regions:
         report.bad_data += log.bad_regions
         report.bad_data_detail["unframed bytes skipped (runs)"] = log.bad_regions
@@ -826,7 +826,7 @@ def _read_tlog(path: Path, mapping: Mapping, report: Any, progress: Progress | N
     return streams, resolved, True, info
 
 
-def _report_truncation(truncated: str | None, report: Any) -> None:
+def report_truncation(truncated: str | None, report: Any) -> None:
     """A cut last record counts as one corrupt record, its reason in the detail."""
     if truncated:
         report.bad_data += 1
@@ -834,7 +834,7 @@ def _report_truncation(truncated: str | None, report: Any) -> None:
 
 
 def _report_corruption_tlog(log: _Tlog, report: Any) -> None:
-    _report_truncation(log.truncated, report)
+    report_truncation(log.truncated, report)
     for k, v in log.bad_data.items():
         report.bad_data += v
         report.bad_data_detail[k] = report.bad_data_detail.get(k, 0) + v

@@ -6,6 +6,11 @@ data section CRC is checked, and the message headers of a chunk are parsed in bu
 numpy. Raw payloads are buffered per topic in batches and decoded in bulk: JSON with
 pyarrow's JSON reader into columns, CDR through :class:`mcap_ros2.decoder.DecoderFactory`.
 Only numeric columns are kept, so memory grows with the mapped samples, not with the file.
+
+A file cut short (no closing magic: the logger lost power) is read up to its last complete
+record, and :func:`iter_records` ends with a :class:`Cut` saying where; a record that runs past
+the end of a complete file (closing magic there), or a cut inside the first two records (the
+header and the first after it: nothing to read), is an error.
 """
 
 from __future__ import annotations
@@ -62,6 +67,14 @@ def _corrupt(path: Path, err: Exception) -> LogFormatError:
         err, EOFError | struct.error) else "corrupt"
     detail = str(err).splitlines()[0] if str(err) else type(err).__name__
     return LogFormatError(f"{kind} MCAP file ({detail})", path=path)
+
+
+@dataclass(frozen=True)
+class Cut:
+    """The file ends before its data end record: ``reason`` says at which byte and what was
+    lost. The last record :func:`iter_records` yields for a file cut short."""
+
+    reason: str
 
 
 @dataclass
@@ -137,14 +150,18 @@ def _grow(a: np.ndarray, cap: int) -> np.ndarray:
 
 
 def iter_records(path: Path, progress: Progress | None = None
-                 ) -> Iterator[Schema | Channel | Messages]:
+                 ) -> Iterator[Schema | Channel | Messages | Cut]:
     """Stream an MCAP file's Schema and Channel records and its messages, one
-    :class:`Messages` batch per chunk. Chunks are decompressed and CRC-checked, as is the data
-    section; message indexes and the summary are not parsed."""
+    :class:`Messages` batch per chunk, and a :class:`Cut` last if the file was cut short.
+    Chunks are decompressed and CRC-checked, as is the data section; message indexes and the
+    summary are not parsed."""
     total = path.stat().st_size
     with path.open("rb") as f:
+        f.seek(max(total - len(MAGIC), 0))
+        complete = f.read() == MAGIC
+        f.seek(0)
         try:
-            yield from _records(f, total, progress)
+            yield from _records(f, total, progress, complete)
         except (McapError, struct.error, EOFError, ValueError, UnicodeDecodeError,
                 MemoryError) as err:
             raise _corrupt(path, err) from None
@@ -156,19 +173,29 @@ def iter_records(path: Path, progress: Progress | None = None
         progress(total, total)
 
 
-def _records(f: Any, total: int, progress: Progress | None
-             ) -> Iterator[Schema | Channel | Messages]:
+def _records(f: Any, total: int, progress: Progress | None, complete: bool
+             ) -> Iterator[Schema | Channel | Messages | Cut]:
     magic = f.read(8)
     if magic != MAGIC:
+        if total < len(MAGIC) and MAGIC.startswith(magic):
+            raise EOFError(f"cut inside its magic bytes at byte {total}: nothing to read")
         raise McapError("bad magic bytes")
     crc = zlib.crc32(magic)
+    header_end = None  # where the first record after the header starts
     while True:
+        at = f.tell()
         head = f.read(9)
-        if len(head) < 9:
-            raise EOFError("ends before its data end record")
+        cut = len(head) < 9 or _LEN(head, 1)[0] > total - at - 9
+        if cut and complete:
+            raise EOFError("ends before its data end record" if len(head) < 9 else
+                           f"a record of {_LEN(head, 1)[0]} bytes runs past the end")
+        if cut and at in (len(MAGIC), header_end):
+            raise EOFError(f"cut at byte {total} inside its first record: nothing to read")
+        if cut:
+            yield Cut(_cut_reason(head, at, total))
+            return
         op, (length,) = head[0], _LEN(head, 1)
-        if length > total - f.tell():
-            raise EOFError(f"a record of {length} bytes runs past the end")
+        header_end = at + 9 + length if at == len(MAGIC) else header_end
         body = f.read(length)
         if op == Opcode.DATA_END:
             (want,) = _CRC(body, 0) if len(body) >= 4 else (0,)
@@ -186,6 +213,23 @@ def _records(f: Any, total: int, progress: Progress | None
             yield _messages(body, np.array([-9]), np.array([len(body)]))
         elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
             yield _schema_or_channel(op, body)
+
+
+def _cut_reason(head: bytes, at: int, total: int) -> str:
+    """Where a file cut short ends (``head``: what is left of the record at byte ``at``)."""
+    if not head:
+        return (f"truncated MCAP: the file ends at byte {total}, between records, without its "
+                f"data end record (anything after it lost)")
+    if len(head) < 9:
+        return (f"truncated MCAP: the file ends at byte {total} inside the header of a record "
+                f"(it and anything after it lost)")
+    try:
+        name = Opcode(head[0]).name.lower().replace("_", " ")
+    except ValueError:
+        name = f"record (opcode {head[0]:#04x})"
+    what = "its messages" if head[0] in (Opcode.CHUNK, Opcode.MESSAGE) else "it"
+    return (f"truncated MCAP: the file ends inside a {name} at byte {total} (the {name} from "
+            f"byte {at}, {_LEN(head, 1)[0] + 9} bytes: {what} and anything after it lost)")
 
 
 def _schema_or_channel(op: int, body: bytes) -> Schema | Channel:
@@ -861,8 +905,9 @@ def auto_mapping(path: Path) -> Mapping:
 
 
 def read_mcap_log(path: Path, mapping: Mapping | None, progress: Progress | None = None
-                  ) -> tuple[list[Stream], Mapping]:
-    """Read the mapped topics of an MCAP into one :class:`Stream` per topic (SI units)."""
+                  ) -> tuple[list[Stream], Mapping, str | None]:
+    """Read the mapped topics of an MCAP into one :class:`Stream` per topic (SI units); the
+    last item says where a file cut short ends (None if complete)."""
     if not path.exists():
         raise LogFormatError("file not found", path=path)
     if path.stat().st_size == 0:
@@ -886,8 +931,11 @@ def read_mcap_log(path: Path, mapping: Mapping | None, progress: Progress | None
     seen: dict[str, Channel] = {}
     topics: dict[int, _Topic] = {}
     factory = DecoderFactory()
+    cut = None
     for rec in iter_records(path, progress):
-        if isinstance(rec, Messages):
+        if isinstance(rec, Cut):
+            cut = rec.reason
+        elif isinstance(rec, Messages):
             for cid, t in topics.items():
                 sel = np.flatnonzero(rec.channel == cid)
                 if len(sel):
@@ -913,7 +961,8 @@ def read_mcap_log(path: Path, mapping: Mapping | None, progress: Progress | None
     for t in topics.values():
         t.flush()
         merged.setdefault(t.topic, []).append(t)
-    return [_stream(ts, by_topic[topic], mapping, path) for topic, ts in merged.items()], mapping
+    return [_stream(ts, by_topic[topic], mapping, path) for topic, ts in merged.items()
+            ], mapping, cut
 
 
 def _stream(parts: list[_Topic], chans: list[ChannelMap], mapping: Mapping, path: Path) -> Stream:
@@ -999,12 +1048,16 @@ def _indexed_times(f: Any, summary: Any) -> dict[int, np.ndarray] | None:
     return times
 
 
-def _scanned(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], dict[int, np.ndarray]]:
+def _scanned(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], dict[int, np.ndarray],
+                                  str | None]:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     stamps: dict[int, list[np.ndarray]] = {}
+    cut = None
     for rec in iter_records(path):
-        if isinstance(rec, Messages):
+        if isinstance(rec, Cut):
+            cut = rec.reason
+        elif isinstance(rec, Messages):
             order = np.argsort(rec.channel, kind="stable")
             ids, at = np.unique(rec.channel[order], return_index=True)
             for cid, part in zip(ids.tolist(), np.split(rec.log_time[order], at[1:]),
@@ -1014,34 +1067,37 @@ def _scanned(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], dict[in
             schemas[rec.id] = rec
         else:
             channels[rec.id] = rec
-    return schemas, channels, {c: np.sort(np.concatenate(a)) for c, a in stamps.items()}
+    return schemas, channels, {c: np.sort(np.concatenate(a)) for c, a in stamps.items()}, cut
 
 
 def mcap_info(path: Path) -> dict[str, Any]:
     """Topics, message types, counts, rates and dropped messages of any MCAP file.
 
     With a summary section the counts and times come from the statistics and message indexes
-    (nothing decompressed); a file without one (or with an incomplete index) is scanned.
+    (nothing decompressed); a file without one (or with an incomplete index) is scanned, and
+    ``truncated`` says where a file cut short ends (what is before the cut is described).
     """
     if not path.exists():
         raise LogFormatError("file not found", path=path)
     if path.stat().st_size == 0:
         raise LogFormatError("empty file", path=path)
     with path.open("rb") as f:
-        reader = make_reader(f)
         try:
+            reader = make_reader(f)
             header = reader.get_header()
         except (McapError, struct.error, ValueError, EOFError) as err:
+            next(iter_records(path), None)  # a cut file: the reader says where
             raise _corrupt(path, err) from None
         try:
             summary = reader.get_summary()
             times = _indexed_times(f, summary)
         except (McapError, struct.error, ValueError, EOFError, OSError):
             summary, times = None, None  # a broken summary: the scan below says what is wrong
+    cut = None
     if times is not None:
         schemas, channels, source = summary.schemas, summary.channels, "summary"
     else:
-        schemas, channels, times = _scanned(path)
+        schemas, channels, times, cut = _scanned(path)
         source = "scan"
     starts = [int(t[0]) for t in times.values() if len(t)]
     t0 = min(starts) if starts else None
@@ -1074,6 +1130,7 @@ def mcap_info(path: Path) -> dict[str, Any]:
         "profile": header.profile,
         "library": header.library,
         "read_from": source,
+        "truncated": cut,
         "start_time_utc": None if t0 is None else utc_iso(t0),
         "duration_s": 0.0 if t0 is None else (t1 - t0) / 1e9,
         "messages": sum(len(t) for t in times.values()),
