@@ -5,7 +5,8 @@ multipliers applied; ``.tlog``: the MAVLink fields, arrays as ``name[k]``, and t
 JSON topic of an MCAP (fields flattened: ``twist.linear.x``, ``data[2]``), or the table of a
 Parquet file. Every table starts with ``timestamp`` in s: since boot for a ``.BIN``
 (``TimeUS``), since the epoch for a ``.tlog`` (receive time) and an MCAP (log time), ``t`` for
-a Parquet table. :func:`dump_tables` writes them as CSV or Parquet.
+a Parquet table. A log cut short gives the messages before the cut (:func:`message_tables`
+says where it was cut). :func:`dump_tables` writes them as CSV or Parquet.
 """
 
 from __future__ import annotations
@@ -75,7 +76,10 @@ def _pick(names: list[str], wanted: list[str] | None, path: Path) -> list[str]:
     return wanted
 
 
-def _dataflash(path: Path, wanted: list[str] | None) -> list[MessageTable]:
+Read = tuple[list[MessageTable], str | None]  # the tables, and where a cut log ends
+
+
+def _dataflash(path: Path, wanted: list[str] | None) -> Read:
     from auvlog.ingest.mavlink_reader import scan_dataflash, show_unit
 
     log = scan_dataflash(path)
@@ -101,10 +105,10 @@ def _dataflash(path: Path, wanted: list[str] | None) -> list[MessageTable]:
         frame = pd.concat(parts, ignore_index=True).sort_values("timestamp", kind="stable")
         out.append(MessageTable(name, frame.reset_index(drop=True), {"timestamp": "s", **units},
                                 log.by_name(name)[0].instance_field))
-    return out
+    return out, log.truncated
 
 
-def _tlog(path: Path, wanted: list[str] | None) -> list[MessageTable]:
+def _tlog(path: Path, wanted: list[str] | None) -> Read:
     from auvlog.ingest.mavlink_reader import scan_tlog
 
     log = scan_tlog(path, set(wanted) if wanted else None)
@@ -120,39 +124,61 @@ def _tlog(path: Path, wanted: list[str] | None) -> list[MessageTable]:
         units = {c: u for c in frame.columns if (u := declared.get(c.split("[")[0]))}
         out.append(MessageTable(name, frame, {"timestamp": "s", **units},
                                 getattr(log.classes[name], "instance_field", None)))
-    return out
+    return out, log.truncated
 
 
-def _mcap(path: Path, wanted: list[str] | None) -> list[MessageTable]:
+def _mcap(path: Path, wanted: list[str] | None) -> Read:
     import json
 
-    from mcap.reader import make_reader
+    from mcap.records import Channel
 
-    rows: dict[str, list[dict[str, Any]]] = {}
-    other: set[str] = set()
-    with path.open("rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
-            if channel.message_encoding != "json":
-                other.add(channel.topic)
-                continue
-            if wanted and channel.topic not in wanted:
-                continue
-            try:
-                data = json.loads(message.data)
-            except ValueError:
-                raise LogFormatError(f"topic {channel.topic}: a message is not valid JSON",
-                                     path=path) from None
-            rows.setdefault(channel.topic, []).append(
-                {"timestamp": message.log_time / 1e9, **flatten(data)})
+    from auvlog.ingest.mcap_reader import Cut, Messages, iter_records
+
+    channels: dict[int, Channel] = {}
+    rows: dict[str, list[tuple[int, dict[str, Any]]]] = {}
+    other: dict[str, int] = {}  # messages per topic not JSON-encoded
+    cut = None
+    for rec in iter_records(path):
+        if isinstance(rec, Channel):
+            channels[rec.id] = rec
+        elif isinstance(rec, Cut):
+            cut = rec.reason
+        elif isinstance(rec, Messages):
+            for k, cid in enumerate(rec.channel.tolist()):
+                channel = channels.get(cid)
+                if channel is None:
+                    raise LogFormatError(f"a message on channel {cid}, which no channel record "
+                                         f"defines", path=path)
+                if channel.message_encoding != "json":
+                    other[channel.topic] = other.get(channel.topic, 0) + 1
+                    continue
+                if wanted and channel.topic not in wanted:
+                    continue
+                try:
+                    data = json.loads(rec.payload(k))
+                except ValueError:
+                    raise LogFormatError(f"topic {channel.topic}: a message is not valid JSON",
+                                         path=path) from None
+                log_time = int(rec.log_time[k])
+                rows.setdefault(channel.topic, []).append(
+                    (log_time, {"timestamp": log_time / 1e9, **flatten(data)}))
     for w in wanted or []:
         if w in other:
-            raise AuvlogError(f"topic {w!r} is not JSON-encoded: dump reads JSON topics; map "
-                              f"it with `auvlog ingest --map`", path=path, field="--msg")
+            raise AuvlogError(f"topic {w!r} is not JSON-encoded: dump and plot read JSON "
+                              f"topics; map it with `auvlog ingest --map`", path=path,
+                              field="--msg")
+    if not rows and not wanted and other:
+        encodings = "/".join(sorted({c.message_encoding.upper() for c in channels.values()
+                                     if c.topic in other}))
+        raise AuvlogError(f"{sum(other.values())} messages, all {encodings}-encoded "
+                          f"({', '.join(other)}): dump and plot read JSON topics; use "
+                          f"`auvlog ingest --map`", path=path)
     names = _pick(sorted(rows), wanted, path)
-    return [MessageTable(n, pd.DataFrame(rows[n]), {"timestamp": "s"}) for n in names]
+    return [MessageTable(n, pd.DataFrame([r for _, r in sorted(rows[n], key=lambda r: r[0])]),
+                         {"timestamp": "s"}) for n in names], cut
 
 
-def _parquet(path: Path, wanted: list[str] | None) -> list[MessageTable]:
+def _parquet(path: Path, wanted: list[str] | None) -> Read:
     from auvlog.table import read_table
 
     frame, meta = read_table(path)
@@ -161,12 +187,14 @@ def _parquet(path: Path, wanted: list[str] | None) -> list[MessageTable]:
     if "t" in frame:
         frame = frame.rename(columns={"t": "timestamp"})
         units = {"timestamp": units.get("t", "s"), **units}
-    return [MessageTable("table", frame, units)]
+    return [MessageTable("table", frame, units)], None
 
 
-def message_tables(path: str | Path, msg: list[str] | None = None) -> list[MessageTable]:
+def message_tables(path: str | Path, msg: list[str] | None = None) -> Read:
     """The tables of the log at ``path``: every message type / JSON topic, or those in
-    ``msg``. An unknown type, a log without any, or a CSV (already a table) is an error."""
+    ``msg``, and where the log was cut if it was cut short (None if complete: the tables hold
+    the messages before the cut). An unknown type, a log without any, or a CSV (already a
+    table) is an error."""
     from auvlog.ingest import sniff_format
 
     path = Path(path)
@@ -175,11 +203,12 @@ def message_tables(path: str | Path, msg: list[str] | None = None) -> list[Messa
     if fmt not in readers:
         raise LogFormatError("a CSV is already a table: nothing to dump (dump reads MCAP, "
                              "ArduPilot .BIN / .tlog and Parquet)", path=path)
-    tables = [t for t in readers[fmt](path, msg) if len(t.frame)]
+    tables, cut = readers[fmt](path, msg)
+    tables = [t for t in tables if len(t.frame)]
     if not tables:
-        raise AuvlogError("no messages to dump" + (f" of {', '.join(msg)}" if msg else ""),
-                          path=path)
-    return tables
+        raise AuvlogError("no messages" + (f" of {', '.join(msg)}" if msg else "") + (
+            f" before the cut: {cut}" if cut else " in the log"), path=path)
+    return tables, cut
 
 
 def file_name(name: str) -> str:

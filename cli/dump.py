@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.common import echo, echo_json, handle_errors
 from auvlog_cli.helpfmt import Command
 
 
@@ -35,13 +35,16 @@ def dump_cmd(
     or ulog2csv); fields flattened, arrays as name[k]."""
     from auvlog.dump import dump_tables, message_tables
 
-    tables = message_tables(log, msg)
+    tables, cut = message_tables(log, msg)
     paths = dump_tables(tables, out, to.value)
     if as_json:
-        echo_json({"log": str(log), "out": str(out), "format": to.value, "tables": [
-            {"name": t.name, "rows": len(t.frame), "columns": list(t.frame.columns),
-             "path": str(p)} for t, p in zip(tables, paths, strict=True)]})
+        echo_json({"log": str(log), "out": str(out), "format": to.value, "truncated": cut,
+                   "tables": [{"name": t.name, "rows": len(t.frame),
+                               "columns": list(t.frame.columns), "path": str(p)}
+                              for t, p in zip(tables, paths, strict=True)]})
         return
+    if cut:
+        echo(f"warning: {log}: {cut}; the messages before the cut were dumped", err=True)
     for t, p in zip(tables, paths, strict=True):
         typer.echo(f"{t.name}: {len(t.frame)} rows x {t.frame.shape[1]} columns -> {p}")
 

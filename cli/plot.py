@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from auvlog_cli.common import echo_json, handle_errors
+from auvlog_cli.common import echo, echo_json, handle_errors
 from auvlog_cli.helpfmt import Command
 
 
@@ -36,7 +36,8 @@ def plot_cmd(
     # ArduPilot: read only the message types named (TYPE.field)
     wanted = sorted({re.split(r"[.:\[]", c)[0] for c in channels}) \
         if fmt in ("dataflash", "tlog") else None
-    series = pick_series(message_tables(log, wanted), channels, log)
+    tables, cut = message_tables(log, wanted)
+    series = pick_series(tables, channels, log)
     t0, label = 0.0, "t [s]"
     if fmt == "dataflash":
         label = "time since boot [s]"
@@ -47,9 +48,12 @@ def plot_cmd(
     path = write_plot(quick_look(series, log.name, label, t0), out, f"{log.name}: "
                       + ", ".join(channels))
     if as_json:
-        echo_json({"log": str(log), "out": str(path), "channels": [s.summary() for s in series]})
-    else:
-        typer.echo(str(path))
+        echo_json({"log": str(log), "out": str(path), "truncated": cut,
+                   "channels": [s.summary() for s in series]})
+        return
+    if cut:
+        echo(f"warning: {log}: {cut}; the messages before the cut were plotted", err=True)
+    typer.echo(str(path))
 
 
 def register(app: typer.Typer) -> None:

@@ -3,12 +3,13 @@
 
 from __future__ import annotations
 
+import io
 import json
 
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import stderr_lines
+from conftest import REPO, SHARED, needs, stderr_lines
 from mcap.writer import Writer
 from test_ingest_mavlink import REAL, _dataflash
 from test_json_schemas import check
@@ -19,6 +20,7 @@ from auvlog.table import write_table
 from auvlog_cli.app import app
 
 runner = CliRunner()
+CDR = SHARED / "data" / "real" / "rosbag2-mcap-fixtures" / "cdr_test" / "cdr_test_0.mcap"
 
 
 def _one_line_error(args, expected):
@@ -91,7 +93,7 @@ def test_dump_errors_write_nothing(tmp_path):
 
 def test_dump_parquet_is_the_table(tmp_path):
     src = write_table(pd.DataFrame({"t": [0.0, 0.5], "u": [1.0, 1.1]}), tmp_path / "a.parquet")
-    (table,) = message_tables(src)
+    (table,), _ = message_tables(src)
     assert list(table.frame.columns) == ["timestamp", "u"] and table.units["u"] == "m/s"
 
 
@@ -131,7 +133,46 @@ def test_plot_instances_must_be_picked(tmp_path):
 def test_real_ardusub_logs(tmp_path):
     if not (REAL / "small.BIN").exists():
         pytest.skip("shared ArduSub logs not present")
-    (att,) = message_tables(REAL / "small.BIN", ["ATT"])
+    (att,), _ = message_tables(REAL / "small.BIN", ["ATT"])
     assert len(att.frame) == 237 and att.units["Roll"] == "deg"
-    (bat,) = message_tables(REAL / "small.tlog", ["BATTERY_STATUS"])
+    (bat,), _ = message_tables(REAL / "small.tlog", ["BATTERY_STATUS"])
     assert bat.units["voltages[0]"] == "mV" and bat.instance == "id"
+
+
+def test_dump_and_plot_of_an_mcap_cut_short(tmp_path):
+    src = REPO / "sample_logs" / "field-test-2.mcap"
+    data = src.read_bytes()
+    half = tmp_path / "half.mcap"
+    half.write_bytes(data[: len(data) // 2])
+    res = runner.invoke(app, ["dump", str(half), "--msg", "/nav/state", "-o",
+                              str(tmp_path / "h.csv")])
+    assert res.exit_code == 0, res.output
+    (line,) = stderr_lines(res.stderr)
+    assert line.startswith(f"warning: {half}: truncated MCAP: the file ends inside a chunk at "
+                           f"byte {len(data) // 2}") and line.endswith("before the cut were dumped")
+    cut = pd.read_csv(tmp_path / "h.csv")
+    (full,), _ = message_tables(src, ["/nav/state"])
+    assert 0 < len(cut) < len(full.frame) / 2
+    pd.testing.assert_frame_equal(cut, pd.read_csv(io.StringIO(full.frame.rename(
+        columns={"timestamp": "timestamp[s]"}).head(len(cut)).to_csv(index=False))))
+    res = runner.invoke(app, ["plot", str(half), "/nav/state.twist.u", "-o",
+                              str(tmp_path / "h.html"), "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    check("auvlog plot", out)
+    assert out["truncated"].startswith("truncated MCAP") and out["channels"][0]["samples"] == len(cut)
+    (tmp_path / "tiny.mcap").write_bytes(data[:100])
+    _one_line_error(["dump", str(tmp_path / "tiny.mcap"), "-o", str(tmp_path / "td")],
+                    "tiny.mcap: truncated MCAP file (cut at byte 100 inside its first record")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["h.csv", "h.html", "half.mcap",
+                                                          "tiny.mcap"]
+
+
+@needs(CDR.exists(), "shared MCAP fixtures")
+def test_dump_and_plot_of_cdr_topics_say_ingest_map(tmp_path):
+    said = ("cdr_test_0.mcap: 7 messages, all CDR-encoded (/test_topic, /array_topic): dump and "
+            "plot read JSON topics; use `auvlog ingest --map`")
+    _one_line_error(["dump", str(CDR), "-o", str(tmp_path / "cd")], said)
+    _one_line_error(["plot", str(CDR), "/test_topic.int32_value", "-o", str(tmp_path / "c.html")],
+                    said)
+    assert not list(tmp_path.iterdir())
