@@ -367,6 +367,12 @@ def _cases() -> list[Case]:
                                None))
     add("ingest: a CSV without channels", "silent", "tonly.csv", "header",
         lambda ws: _ingest_csv(ws, _write(ws, "tonly.csv", "t,foo,bar\n0,1,2\n1,2,3\n"), None))
+    add("ingest: a CSV line short of fields mid-file", "message", "mid.csv",
+        "line 3: expected 2 fields, got 1",
+        lambda ws: _ingest_csv(ws, _write(ws, "mid.csv", "t,u\n0,1\n1\n2,3\n"), None))
+    add("ingest --strict: a CSV whose last line is cut", "silent", "cut.csv", "quality",
+        lambda ws: _ingest_csv(ws, _write(ws, "cut.csv", "t,u\n0,1\n1,2\n2"), None,
+                               "--strict"))
     add("info: a CSV header without rows", "silent", "hdr.csv", "no data rows",
         lambda ws: ["info", _write(ws, "hdr.csv", "t,u\n")])
     add("itae: a table without set-points", "silent", "nosp.parquet", "u_d",

@@ -257,3 +257,66 @@ def test_mapping_errors_name_the_key(tmp_path):
         mapping_from_dict({"channels": {"u": {"column": "a", "unit": "knotz"}}})
     with pytest.raises(MappingError, match=r"time\.format: unknown time format 'epoch_sec'"):
         mapping_from_dict({"time": {"format": "epoch_sec"}})
+
+
+def _rows(n: int) -> list[str]:
+    return [f"{k * 0.1:.1f},{k * 0.01:.2f},{k % 360}" for k in range(n)]
+
+
+@pytest.mark.parametrize("ending", ["", "\n", "\r\n"])
+@pytest.mark.parametrize("piece_bytes", [None, 256, 16])  # 16: the cut line is a piece
+def test_cut_last_line_dropped_and_counted(tmp_path, monkeypatch, ending, piece_bytes):
+    from auvlog.ingest import csv_reader
+
+    rows = _rows(100)
+    whole = ingest(_write(tmp_path / "whole.csv", "t,u,psi[deg]\n" + "\n".join(rows) + "\n"))
+    if piece_bytes:
+        monkeypatch.setattr(csv_reader, "PIECE_BYTES", piece_bytes)
+    cut = _write(tmp_path / "cut.csv", "t,u,psi[deg]\n" + "\n".join(rows) + "\n10.0,1.0"
+                 + ending)
+    res = ingest(cut)
+    pd.testing.assert_frame_equal(res.frame, whole.frame)
+    q = res.quality
+    assert q.rows_read == 100 and q.bad_data == 1
+    assert q.bad_data_detail == {
+        "truncated CSV: the last line (line 102, 2 of 3 fields) is cut short": 1}
+    assert any("1 corrupt records (the last record cut short)" in p for p in q.problems)
+    with pytest.raises(QualityError, match="corrupt records"):
+        ingest(cut, strict=True)
+
+
+def test_last_line_without_newline_is_whole(tmp_path):
+    rows = _rows(20)
+    with_nl = ingest(_write(tmp_path / "a.csv", "t,u\n" + "\n".join(r[:r.rindex(",")]
+                                                                  for r in rows) + "\n"))
+    without = ingest(_write(tmp_path / "b.csv", "t,u\n" + "\n".join(r[:r.rindex(",")]
+                                                                   for r in rows)))
+    pd.testing.assert_frame_equal(with_nl.frame, without.frame)
+    assert without.quality.bad_data == 0 and not without.quality.problems
+
+
+@pytest.mark.parametrize("piece_bytes", [None, 256, 16])
+def test_malformed_middle_line_names_it(tmp_path, monkeypatch, piece_bytes):
+    from auvlog.ingest import csv_reader
+
+    if piece_bytes:
+        monkeypatch.setattr(csv_reader, "PIECE_BYTES", piece_bytes)
+    rows = _rows(100)
+    rows[60] = "6.0,0.6"  # line 62
+    log = _write(tmp_path / "m.csv", "t,u,psi[deg]\n" + "\n".join(rows) + "\n9.9,1")
+    with pytest.raises(LogFormatError, match=r"m\.csv: line 62: expected 3 fields, got 2$"):
+        ingest(log)
+    rows[60] = "6.0,0.6,1,2"
+    _write(log, "t,u,psi[deg]\n" + "\n".join(rows) + "\n")
+    with pytest.raises(LogFormatError, match=r"line 62: expected 3 fields, got 4$"):
+        ingest(log)
+
+
+def test_cut_utf16_file_names_the_line(tmp_path):
+    log = tmp_path / "w.csv"
+    log.write_bytes("t,u\n0,1\n1,2\n2".encode("utf-16"))
+    m = mapping_from_dict({"csv": {"encoding": "utf-16"}, "time": {"column": "t"},
+                           "channels": {"u": {"column": "u"}}})
+    with pytest.raises(LogFormatError, match=r"line 4: expected 2 fields, got 1"):
+        ingest(log, m)
+

@@ -5,6 +5,7 @@ the mapped columns), each converted to SI straight into the output arrays: memor
 from __future__ import annotations
 
 import csv
+import io
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,6 +25,7 @@ from auvlog.units import conversion
 _HEAD_BYTES = 1 << 16
 _OTHER_DELIMITERS = (",", ";", "\t", "|", " ")
 PIECE_BYTES = 1 << 24  # about 16 MB of the file per pyarrow read
+_WIDTH = re.compile(r"Expected (\d+) columns, got (\d+)")
 _MAX_NS = 2.0**62  # |time| in ns beyond this (year 2116) is not a time
 
 
@@ -87,11 +89,12 @@ def _ascii_compatible(encoding: str) -> bool:
         return False
 
 
-def _pieces(path: Path, encoding: str) -> Iterator[pa.Buffer | Path]:
+def _pieces(path: Path, encoding: str) -> Iterator[tuple[int, pa.Buffer | Path]]:
     """The file in pieces of whole lines of about :data:`PIECE_BYTES` (the first one with
-    the header), or the path itself for an encoding that cannot be cut at newline bytes."""
+    the header), each with its byte offset, or the path itself for an encoding that cannot be
+    cut at newline bytes."""
     if not _ascii_compatible(encoding):
-        yield path
+        yield 0, path
         return
     size = PIECE_BYTES
     with path.open("rb") as f:
@@ -108,7 +111,7 @@ def _pieces(path: Path, encoding: str) -> Iterator[pa.Buffer | Path]:
                     f.seek(start)
                     continue
                 f.seek(start + cut)
-            yield pa.py_buffer(memoryview(buf)[:cut])
+            yield start, pa.py_buffer(memoryview(buf)[:cut])
 
 
 def _read_table(source: pa.Buffer | Path, mapping: Mapping, columns: list[str], types: dict,
@@ -127,7 +130,85 @@ def _read_table(source: pa.Buffer | Path, mapping: Mapping, columns: list[str], 
         msg = str(err).splitlines()[0]
         if "conversion error" in msg and "invalid UTF8" not in msg:
             raise
+        width = _WIDTH.search(msg)
+        if width:
+            raise _RowWidthError(int(width[1]), msg) from None
         raise LogFormatError(f"cannot parse: {msg}", path=path) from None
+
+
+class _RowWidthError(Exception):
+    """pyarrow found a row with another number of fields than the header (``expected``)."""
+
+    def __init__(self, expected: int, message: str) -> None:
+        super().__init__(message)
+        self.expected = expected
+
+
+def _parse(piece: pa.Buffer | Path, mapping: Mapping, columns: list[str], types: dict,
+           text: dict, names: list[str] | None, header: list[str], path: Path) -> pa.Table:
+    """One piece; a time column of fractional epoch stamps is read as float (``types`` is
+    updated), a piece with a cell that is not a number as text (counted, NaN)."""
+    try:
+        return _read_table(piece, mapping, columns, types, names, path)
+    except pa.ArrowInvalid as err:
+        failed = re.search(r"column #(\d+)", str(err))
+        k = int(failed[1]) if failed else -1
+        if 0 <= k < len(header) and header[k] == mapping.time_column and (
+                types[mapping.time_column] == pa.int64()):
+            types[mapping.time_column] = pa.float64()  # fractional epoch stamps
+        try:
+            return _read_table(piece, mapping, columns, types, names, path)
+        except pa.ArrowInvalid:  # a cell that is not a number: read as text, count, NaN
+            return _read_table(piece, mapping, columns, text, names, path)
+
+
+def _lines_before(path: Path, offset: int) -> int:
+    """Newlines in the file's first ``offset`` bytes."""
+    n = 0
+    with path.open("rb") as f:
+        while offset > 0:
+            buf = f.read(min(offset, 1 << 20))
+            if not buf:
+                break
+            n += buf.count(b"\n")
+            offset -= len(buf)
+    return n
+
+
+def _cut_last_line(piece: pa.Buffer, offset: int, width: int, mapping: Mapping
+                   ) -> tuple[pa.Buffer, int, int] | None:
+    """``(piece without it, its line in the piece (0-based), its fields)`` if the piece's last
+    line (the file's) has fewer than ``width`` fields: written up to a power loss."""
+    data = memoryview(piece)
+    body = bytes(data).rstrip(b"\r\n")
+    start = body.rfind(b"\n") + 1
+    if start == 0 and offset == 0:  # the header
+        return None
+    line = body[start:].decode(mapping.encoding, errors="replace")
+    try:
+        fields = len(next(csv.reader([line], delimiter=mapping.delimiter), []))
+    except csv.Error:  # a field beyond the csv module's limit: not a short line
+        return None
+    if fields >= width:
+        return None
+    return pa.py_buffer(data[:start]), body.count(b"\n", 0, start), fields
+
+
+def _row_error(piece: pa.Buffer | Path, offset: int, err: _RowWidthError, mapping: Mapping,
+               path: Path) -> LogFormatError:
+    """The error naming the first line of the piece with another number of fields."""
+    data = piece.read_bytes() if isinstance(piece, Path) else bytes(memoryview(piece))
+    rows = csv.reader(io.StringIO(data.decode(mapping.encoding, errors="replace"), newline=""),
+                      delimiter=mapping.delimiter)
+    try:
+        for row in rows:
+            if row and len(row) != err.expected:
+                line = _lines_before(path, offset) + rows.line_num
+                return LogFormatError(f"expected {err.expected} fields, got {len(row)}",
+                                      path=path, field=f"line {line}")
+    except csv.Error:
+        pass
+    return LogFormatError(f"cannot parse: {err}", path=path)
 
 
 def _numbers(arr: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
@@ -248,7 +329,10 @@ def _fill(out: np.ndarray, arr: pa.ChunkedArray, a: float, b: float,
 
 def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> tuple[
         Stream, Mapping, bool]:
-    """Read a CSV log into one :class:`Stream`; returns ``(stream, mapping, absolute_time)``."""
+    """Read a CSV log into one :class:`Stream`; returns ``(stream, mapping, absolute_time)``.
+
+    A last line with fewer fields than the header (the logger lost power) is dropped and
+    counted as one corrupt record."""
     enc, delim = (mapping.encoding, mapping.delimiter) if mapping else ("utf-8", ",")
     header = read_header(path, enc, delim)
     if mapping is None:
@@ -282,19 +366,25 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
     names: list[str] | None = None  # after the first piece: the header's names
     size = path.stat().st_size
     si = {name: ch.si_scale_offset for name, ch in mapping.channels.items()}
-    for piece in _pieces(path, mapping.encoding):
+    for offset, piece in _pieces(path, mapping.encoding):
         try:
-            table = _read_table(piece, mapping, columns, types, names, path)
-        except pa.ArrowInvalid as err:
-            failed = re.search(r"column #(\d+)", str(err))
-            k = int(failed[1]) if failed else -1
-            if 0 <= k < len(header) and header[k] == mapping.time_column and (
-                    types[mapping.time_column] == pa.int64()):
-                types[mapping.time_column] = pa.float64()  # fractional epoch stamps
+            table = _parse(piece, mapping, columns, types, text, names, header, path)
+        except _RowWidthError as err:
+            cut = None
+            if isinstance(piece, pa.Buffer) and offset + piece.size == size:
+                cut = _cut_last_line(piece, offset, err.expected, mapping)
+            if cut is None:
+                raise _row_error(piece, offset, err, mapping, path) from None
+            line = _lines_before(path, offset) + cut[1] + 1
+            report.bad_data += 1
+            report.bad_data_detail[f"truncated CSV: the last line (line {line}, {cut[2]} of "
+                                   f"{err.expected} fields) is cut short"] = 1
+            if not cut[0].size:  # the cut line was the whole piece
+                continue
             try:
-                table = _read_table(piece, mapping, columns, types, names, path)
-            except pa.ArrowInvalid:  # a cell that is not a number: read as text, count, NaN
-                table = _read_table(piece, mapping, columns, text, names, path)
+                table = _parse(cut[0], mapping, columns, types, text, names, header, path)
+            except _RowWidthError:
+                raise _row_error(piece, offset, err, mapping, path) from None
         names = header
         report.rows_read += table.num_rows
         if not table.num_rows:

@@ -43,7 +43,7 @@ class QualityReport:
     range_limits: dict[str, float] = field(default_factory=dict)
     gap_samples: dict[str, int] = field(default_factory=dict)  # left NaN on the time base
     streams: dict[str, dict[str, Any]] = field(default_factory=dict)  # per topic: count, rate
-    bad_data: int = 0  # corrupt records: MAVLink BAD_DATA (CRC failures), unframed BIN bytes
+    bad_data: int = 0  # corrupt records: MAVLink BAD_DATA, unframed BIN bytes, a cut last one
     bad_data_detail: dict[str, int] = field(default_factory=dict)  # reason -> count
     unknown_messages: dict[str, int] = field(default_factory=dict)  # types not in the dialect
 
@@ -83,8 +83,10 @@ class QualityReport:
         if self.clock_jumps:
             out.append(f"{len(self.clock_jumps)} clock jumps > {self.clock_jump_threshold_s:g} s")
         if self.bad_data:
-            out.append(f"{self.bad_data} corrupt records (BAD_DATA: CRC failures or unframed "
-                       f"bytes), not decoded")
+            cut = sum(1 for k in self.bad_data_detail if k.startswith("truncated"))
+            what = ("BAD_DATA: CRC failures or unframed bytes" if self.bad_data > cut else
+                    "the last record cut short")
+            out.append(f"{self.bad_data} corrupt records ({what}), not decoded")
         unknown = sum(self.unknown_messages.values())
         if unknown:
             out.append(f"{unknown} messages of unknown types, not decoded")
