@@ -373,6 +373,9 @@ def _cases() -> list[Case]:
     add("ingest --strict: a CSV whose last line is cut", "silent", "cut.csv", "quality",
         lambda ws: _ingest_csv(ws, _write(ws, "cut.csv", "t,u\n0,1\n1,2\n2"), None,
                                "--strict"))
+    add("ingest --strict: a CSV column Psi[deg] (near psi)", "silent", "near.csv", "quality",
+        lambda ws: _ingest_csv(ws, _write(ws, "near.csv", "t,u,Psi[deg]\n0,1,5\n1,1,6\n"),
+                               None, "--strict"))
     add("info: a CSV header without rows", "silent", "hdr.csv", "no data rows",
         lambda ws: ["info", _write(ws, "hdr.csv", "t,u\n")])
     add("itae: a table without set-points", "silent", "nosp.parquet", "u_d",

@@ -320,3 +320,34 @@ def test_cut_utf16_file_names_the_line(tmp_path):
     with pytest.raises(LogFormatError, match=r"line 4: expected 2 fields, got 1"):
         ingest(log, m)
 
+
+def test_near_canonical_columns_are_problems_others_are_listed(tmp_path):
+    rows = ["t[s],u [m/s],Psi[deg],psi_d[deg],z[m],z_d[m],temp_C"] + [
+        f"{k * 0.1:.1f},1.0,{(355 + k * 0.2) % 360:.2f},0,2.0,2.0,12" for k in range(100)]
+    log = _write(tmp_path / "near.csv", "\n".join(rows) + "\n")
+    res = ingest(log)
+    assert list(res.frame.columns) == ["t", "u", "z", "psi_d", "z_d"]
+    q = res.quality
+    assert q.unused_columns == {"Psi[deg]": "psi", "temp_C": None}
+    assert q.problems == ["1 columns not read that look like channels: 'Psi[deg]' "
+                          "(did you mean 'psi'?)"]
+    assert q.to_dict()["unused_columns"] == {"Psi[deg]": "psi", "temp_C": None}
+    with pytest.raises(QualityError, match="did you mean 'psi'"):
+        ingest(log, strict=True)
+    m = mapping_from_dict({"time": {"column": "t[s]"}, "channels": {"u": {"column": "u [m/s]"}}})
+    q = ingest(log, m).quality  # a mapping leaves columns out on purpose: listed, no problem
+    assert q.unused_columns == dict.fromkeys(
+        ["Psi[deg]", "psi_d[deg]", "z[m]", "z_d[m]", "temp_C"])
+    assert q.problems == []
+
+
+def test_near_channel_suggestions():
+    from auvlog.ingest.mapping import near_channel
+
+    assert near_channel("PSI", set()) == "psi"
+    assert near_channel("n1(rpm)", set()) == "n_1"
+    assert near_channel("psi_cmd[deg]", set()) == "psi_d"
+    assert near_channel("Psi[deg]", {"psi"}) is None  # psi is read from another column
+    assert [near_channel(c, set()) for c in ("depth", "rpm_1", "time_utc", "V_batt",
+                                             "z_ekf", "temp")] == [None] * 6
+

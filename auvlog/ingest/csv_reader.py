@@ -17,7 +17,7 @@ import pyarrow.compute as pc
 import pyarrow.csv as pcsv
 
 from auvlog.errors import LogFormatError, MappingError
-from auvlog.ingest.mapping import EPOCH_NS_PER_UNIT, Mapping, header_mapping
+from auvlog.ingest.mapping import EPOCH_NS_PER_UNIT, Mapping, header_mapping, near_channel
 from auvlog.ingest.quality import QualityReport
 from auvlog.ingest.timebase import Stream
 from auvlog.units import conversion
@@ -335,6 +335,7 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
     counted as one corrupt record."""
     enc, delim = (mapping.encoding, mapping.delimiter) if mapping else ("utf-8", ",")
     header = read_header(path, enc, delim)
+    canonical = mapping is None
     if mapping is None:
         mapping = header_mapping(header, str(path))
     if mapping.time_column is None:
@@ -362,6 +363,9 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
     types = {**chan_cols, mapping.time_column: time_type}
     text = dict.fromkeys(types, pa.string())
     columns = list(dict.fromkeys(wanted))
+    taken = set(mapping.channels)
+    report.unused_columns = {c: near_channel(c, taken) if canonical else None
+                             for c in header if c not in columns}
     store: _Columns | None = None
     names: list[str] | None = None  # after the first piece: the header's names
     size = path.stat().st_size

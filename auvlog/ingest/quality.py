@@ -46,6 +46,9 @@ class QualityReport:
     bad_data: int = 0  # corrupt records: MAVLink BAD_DATA, unframed BIN bytes, a cut last one
     bad_data_detail: dict[str, int] = field(default_factory=dict)  # reason -> count
     unknown_messages: dict[str, int] = field(default_factory=dict)  # types not in the dialect
+    # CSV header columns not read -> the canonical channel the name looks like (a problem:
+    # "did you mean"), or None (a column the mapping leaves out)
+    unused_columns: dict[str, str | None] = field(default_factory=dict)
 
     @property
     def problems(self) -> list[str]:
@@ -90,6 +93,11 @@ class QualityReport:
         unknown = sum(self.unknown_messages.values())
         if unknown:
             out.append(f"{unknown} messages of unknown types, not decoded")
+        near = {c: s for c, s in self.unused_columns.items() if s}
+        if near:
+            shown = ", ".join(f"{c!r} (did you mean {s!r}?)" for c, s in list(near.items())[:3])
+            out.append(f"{len(near)} columns not read that look like channels: {shown}"
+                       f"{', ...' if len(near) > 3 else ''}")
         for name, n in self.out_of_range.items():
             if n:
                 out.append(f"{n} values of {name} out of range (|{name}| > "
