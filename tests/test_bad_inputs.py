@@ -376,6 +376,10 @@ def _cases() -> list[Case]:
     add("ingest --strict: a CSV column Psi[deg] (near psi)", "silent", "near.csv", "quality",
         lambda ws: _ingest_csv(ws, _write(ws, "near.csv", "t,u,Psi[deg]\n0,1,5\n1,1,6\n"),
                                None, "--strict"))
+    add("ingest: a canonical CSV's time_utc off its t", "silent", "utc.csv", "time_utc",
+        lambda ws: _ingest_csv(ws, _write(ws, "utc.csv", "t[s],time_utc,u[m/s]\n"
+                                          "0,2024-06-01T10:00:00Z,1\n1,2024-06-01T10:00:05Z,1\n"),
+                               None))
     add("info: a CSV header without rows", "silent", "hdr.csv", "no data rows",
         lambda ws: ["info", _write(ws, "hdr.csv", "t,u\n")])
     add("itae: a table without set-points", "silent", "nosp.parquet", "u_d",

@@ -351,3 +351,37 @@ def test_near_channel_suggestions():
     assert [near_channel(c, set()) for c in ("depth", "rpm_1", "time_utc", "V_batt",
                                              "z_ekf", "temp")] == [None] * 6
 
+
+def test_csv_export_round_trip_keeps_the_start(logger_csv, tmp_path):
+    from auvlog.ingest.export import export_table
+
+    _, csv_path, map_path = logger_csv
+    first = ingest_to_parquet(csv_path, tmp_path / "a.parquet", mapping=map_path)
+    export_table(tmp_path / "a.parquet", "csv", tmp_path / "a.csv", layouts=False)
+    again = ingest(tmp_path / "a.csv")
+    assert again.metadata["start_time_utc"] == first.metadata["start_time_utc"]
+    np.testing.assert_array_equal(again.frame["t"], first.frame["t"])
+    assert again.quality.unused_columns == {}
+    cut = tmp_path / "late.csv"  # rows from t = 1 s on: the start moves with them
+    lines = (tmp_path / "a.csv").read_text().splitlines()
+    cut.write_text("\n".join(lines[:1] + lines[1 + 50:]) + "\n")
+    late = ingest(cut)
+    assert pd.Timestamp(late.metadata["start_time_utc"]) == pd.Timestamp(
+        first.metadata["start_time_utc"]) + pd.Timedelta(first.frame["t"].iloc[50], "s")
+
+
+def test_time_utc_checked_against_t(tmp_path):
+    head = "t[s],time_utc,u[m/s]\n"
+    ok = _write(tmp_path / "ok.csv", head + "5,,1\n6,2024-06-01T10:00:01Z,1\n"
+                "7,2024-06-01T10:00:02.0005Z,1\n")  # 0.5 ms: within the rounding allowed
+    res = ingest(ok)
+    assert res.metadata["start_time_utc"] == "2024-06-01T10:00:00+00:00"
+    np.testing.assert_array_equal(res.frame["t"], [0.0, 1.0, 2.0])
+    off = _write(tmp_path / "off.csv", head + "0,2024-06-01T10:00:00Z,1\n"
+                 "1,2024-06-01T10:00:01.002Z,1\n")
+    with pytest.raises(LogFormatError, match=r"time_utc: rows 1 and 2 disagree with t by "
+                                             r"0\.002 s"):
+        ingest(off)
+    bad = _write(tmp_path / "bad.csv", head + "0,2024-06-01T10:00:00Z,1\n1,soon,1\n")
+    with pytest.raises(LogFormatError, match=r"time_utc: row 2: not an ISO 8601 time: 'soon'"):
+        ingest(bad)

@@ -17,7 +17,7 @@ import pyarrow.compute as pc
 import pyarrow.csv as pcsv
 
 from auvlog.errors import LogFormatError, MappingError
-from auvlog.ingest.mapping import EPOCH_NS_PER_UNIT, Mapping, header_mapping, near_channel
+from auvlog.ingest.mapping import EPOCH_NS_PER_UNIT, UTC_COLUMN, Mapping, header_mapping, near_channel
 from auvlog.ingest.quality import QualityReport
 from auvlog.ingest.timebase import Stream
 from auvlog.units import conversion
@@ -327,12 +327,53 @@ def _fill(out: np.ndarray, arr: pa.ChunkedArray, a: float, b: float,
     return bad
 
 
+class _UtcOffset:
+    """``time_utc - t`` (int64 ns) over a canonical CSV's rows: its start, if they agree."""
+
+    TOLERANCE_NS = 1_000_000  # t is written with 10 digits, time_utc to the microsecond
+
+    def __init__(self) -> None:
+        self.lo = (2**63, 0)  # (least time_utc - t, its row)
+        self.hi = (-(2**63), 0)  # (greatest, its row)
+        self.first: tuple[int, int] | None = None  # (t, time_utc - t) of the earliest t
+
+    def add(self, arr: pa.ChunkedArray, time_ns: np.ndarray, valid: np.ndarray, first_row: int,
+            path: Path) -> None:
+        """One piece's ``time_utc`` cells (empty ones are skipped) beside its times."""
+        cells = pd.Series(arr.to_numpy(zero_copy_only=False))
+        ts = pd.to_datetime(cells, utc=True, format="ISO8601", errors="coerce")
+        bad = ts.isna().to_numpy() & cells.notna().to_numpy()
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise LogFormatError(f"row {first_row + k + 1}: not an ISO 8601 time: "
+                                 f"{cells.iloc[k]!r}", path=path, field=UTC_COLUMN)
+        both = np.flatnonzero(valid & ts.notna().to_numpy())
+        if not len(both):
+            return
+        d = ts.to_numpy(dtype="datetime64[ns]").astype(np.int64)[both] - time_ns[both]
+        lo, hi, early = int(np.argmin(d)), int(np.argmax(d)), int(np.argmin(time_ns[both]))
+        self.lo = min(self.lo, (int(d[lo]), first_row + int(both[lo]) + 1))
+        self.hi = max(self.hi, (int(d[hi]), first_row + int(both[hi]) + 1))
+        if self.first is None or time_ns[both[early]] < self.first[0]:
+            self.first = (int(time_ns[both[early]]), int(d[early]))
+
+    def offset(self, path: Path) -> int | None:
+        """``time_utc - t`` at the earliest ``t`` (None without cells); an error if the rows
+        disagree by more than :attr:`TOLERANCE_NS`."""
+        if self.hi[0] - self.lo[0] > self.TOLERANCE_NS:
+            raise LogFormatError(
+                f"rows {self.lo[1]} and {self.hi[1]} disagree with t by "
+                f"{(self.hi[0] - self.lo[0]) / 1e9:.6g} s: expected time_utc = start + t "
+                f"(remove the column to ingest without a start)", path=path, field=UTC_COLUMN)
+        return None if self.first is None else self.first[1]
+
+
 def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> tuple[
         Stream, Mapping, bool]:
     """Read a CSV log into one :class:`Stream`; returns ``(stream, mapping, absolute_time)``.
 
     A last line with fewer fields than the header (the logger lost power) is dropped and
-    counted as one corrupt record."""
+    counted as one corrupt record; a canonical CSV's ``time_utc`` gives its start."""
     enc, delim = (mapping.encoding, mapping.delimiter) if mapping else ("utf-8", ",")
     header = read_header(path, enc, delim)
     canonical = mapping is None
@@ -361,6 +402,10 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
     time_type = {"iso8601": pa.string(), "seconds": pa.float64(), "epoch_s": pa.float64()}.get(
         mapping.time_format, pa.int64())
     types = {**chan_cols, mapping.time_column: time_type}
+    utc = _UtcOffset() if canonical and UTC_COLUMN in header else None
+    if utc is not None:
+        wanted.append(UTC_COLUMN)
+        types[UTC_COLUMN] = pa.string()
     text = dict.fromkeys(types, pa.string())
     columns = list(dict.fromkeys(wanted))
     taken = set(mapping.channels)
@@ -390,10 +435,13 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
             except _RowWidthError:
                 raise _row_error(piece, offset, err, mapping, path) from None
         names = header
+        first_row = report.rows_read
         report.rows_read += table.num_rows
         if not table.num_rows:
             continue
         time_ns, valid = _time_ns(table, mapping, path)
+        if utc is not None:
+            utc.add(table[UTC_COLUMN], time_ns, valid, first_row, path)
         m = int(np.count_nonzero(valid))
         report.rows_without_time += table.num_rows - m
         if store is None:  # rows of the whole file, from the bytes per row of this piece
@@ -411,6 +459,9 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
     if store is None:
         raise LogFormatError("no data rows after the header", path=path)
     n = store.n
+    start = None if utc is None else utc.offset(path)
+    if start is not None:
+        store.time[:n] += start
     stream = Stream(path.name, store.time[:n], {k: v[:n] for k, v in store.cols.items()},
                     f"time.column {mapping.time_column!r}", n)
-    return stream, mapping, mapping.time_format != "seconds"
+    return stream, mapping, mapping.time_format != "seconds" or start is not None

@@ -346,6 +346,7 @@ def mapping_from_text(text: str, path: str = "<mapping>") -> Mapping:
 
 _HEADER_UNIT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(.*)\])?\s*$")
 _HEADER_NAME = re.compile(r"^\s*([^\[(]*)")
+UTC_COLUMN = "time_utc"  # ISO 8601 UTC beside ``t`` in a canonical CSV (``auvlog export``)
 
 
 def near_channel(column: str, taken: set[str]) -> str | None:
