@@ -367,6 +367,19 @@ def _cases() -> list[Case]:
                                None))
     add("ingest: a CSV without channels", "silent", "tonly.csv", "header",
         lambda ws: _ingest_csv(ws, _write(ws, "tonly.csv", "t,foo,bar\n0,1,2\n1,2,3\n"), None))
+    add("ingest: a CSV line short of fields mid-file", "message", "mid.csv",
+        "line 3: expected 2 fields, got 1",
+        lambda ws: _ingest_csv(ws, _write(ws, "mid.csv", "t,u\n0,1\n1\n2,3\n"), None))
+    add("ingest --strict: a CSV whose last line is cut", "silent", "cut.csv", "quality",
+        lambda ws: _ingest_csv(ws, _write(ws, "cut.csv", "t,u\n0,1\n1,2\n2"), None,
+                               "--strict"))
+    add("ingest --strict: a CSV column Psi[deg] (near psi)", "silent", "near.csv", "quality",
+        lambda ws: _ingest_csv(ws, _write(ws, "near.csv", "t,u,Psi[deg]\n0,1,5\n1,1,6\n"),
+                               None, "--strict"))
+    add("ingest: a canonical CSV's time_utc off its t", "silent", "utc.csv", "time_utc",
+        lambda ws: _ingest_csv(ws, _write(ws, "utc.csv", "t[s],time_utc,u[m/s]\n"
+                                          "0,2024-06-01T10:00:00Z,1\n1,2024-06-01T10:00:05Z,1\n"),
+                               None))
     add("info: a CSV header without rows", "silent", "hdr.csv", "no data rows",
         lambda ws: ["info", _write(ws, "hdr.csv", "t,u\n")])
     add("itae: a table without set-points", "silent", "nosp.parquet", "u_d",

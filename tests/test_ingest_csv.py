@@ -257,3 +257,131 @@ def test_mapping_errors_name_the_key(tmp_path):
         mapping_from_dict({"channels": {"u": {"column": "a", "unit": "knotz"}}})
     with pytest.raises(MappingError, match=r"time\.format: unknown time format 'epoch_sec'"):
         mapping_from_dict({"time": {"format": "epoch_sec"}})
+
+
+def _rows(n: int) -> list[str]:
+    return [f"{k * 0.1:.1f},{k * 0.01:.2f},{k % 360}" for k in range(n)]
+
+
+@pytest.mark.parametrize("ending", ["", "\n", "\r\n"])
+@pytest.mark.parametrize("piece_bytes", [None, 256, 16])  # 16: the cut line is a piece
+def test_cut_last_line_dropped_and_counted(tmp_path, monkeypatch, ending, piece_bytes):
+    from auvlog.ingest import csv_reader
+
+    rows = _rows(100)
+    whole = ingest(_write(tmp_path / "whole.csv", "t,u,psi[deg]\n" + "\n".join(rows) + "\n"))
+    if piece_bytes:
+        monkeypatch.setattr(csv_reader, "PIECE_BYTES", piece_bytes)
+    cut = _write(tmp_path / "cut.csv", "t,u,psi[deg]\n" + "\n".join(rows) + "\n10.0,1.0"
+                 + ending)
+    res = ingest(cut)
+    pd.testing.assert_frame_equal(res.frame, whole.frame)
+    q = res.quality
+    assert q.rows_read == 100 and q.bad_data == 1
+    assert q.bad_data_detail == {
+        "truncated CSV: the last line (line 102, 2 of 3 fields) is cut short": 1}
+    assert any("1 corrupt records (the last record cut short)" in p for p in q.problems)
+    with pytest.raises(QualityError, match="corrupt records"):
+        ingest(cut, strict=True)
+
+
+def test_last_line_without_newline_is_whole(tmp_path):
+    rows = _rows(20)
+    with_nl = ingest(_write(tmp_path / "a.csv", "t,u\n" + "\n".join(r[:r.rindex(",")]
+                                                                  for r in rows) + "\n"))
+    without = ingest(_write(tmp_path / "b.csv", "t,u\n" + "\n".join(r[:r.rindex(",")]
+                                                                   for r in rows)))
+    pd.testing.assert_frame_equal(with_nl.frame, without.frame)
+    assert without.quality.bad_data == 0 and not without.quality.problems
+
+
+@pytest.mark.parametrize("piece_bytes", [None, 256, 16])
+def test_malformed_middle_line_names_it(tmp_path, monkeypatch, piece_bytes):
+    from auvlog.ingest import csv_reader
+
+    if piece_bytes:
+        monkeypatch.setattr(csv_reader, "PIECE_BYTES", piece_bytes)
+    rows = _rows(100)
+    rows[60] = "6.0,0.6"  # line 62
+    log = _write(tmp_path / "m.csv", "t,u,psi[deg]\n" + "\n".join(rows) + "\n9.9,1")
+    with pytest.raises(LogFormatError, match=r"m\.csv: line 62: expected 3 fields, got 2$"):
+        ingest(log)
+    rows[60] = "6.0,0.6,1,2"
+    _write(log, "t,u,psi[deg]\n" + "\n".join(rows) + "\n")
+    with pytest.raises(LogFormatError, match=r"line 62: expected 3 fields, got 4$"):
+        ingest(log)
+
+
+def test_cut_utf16_file_names_the_line(tmp_path):
+    log = tmp_path / "w.csv"
+    log.write_bytes("t,u\n0,1\n1,2\n2".encode("utf-16"))
+    m = mapping_from_dict({"csv": {"encoding": "utf-16"}, "time": {"column": "t"},
+                           "channels": {"u": {"column": "u"}}})
+    with pytest.raises(LogFormatError, match=r"line 4: expected 2 fields, got 1"):
+        ingest(log, m)
+
+
+def test_near_canonical_columns_are_problems_others_are_listed(tmp_path):
+    rows = ["t[s],u [m/s],Psi[deg],psi_d[deg],z[m],z_d[m],temp_C"] + [
+        f"{k * 0.1:.1f},1.0,{(355 + k * 0.2) % 360:.2f},0,2.0,2.0,12" for k in range(100)]
+    log = _write(tmp_path / "near.csv", "\n".join(rows) + "\n")
+    res = ingest(log)
+    assert list(res.frame.columns) == ["t", "u", "z", "psi_d", "z_d"]
+    q = res.quality
+    assert q.unused_columns == {"Psi[deg]": "psi", "temp_C": None}
+    assert q.problems == ["1 columns not read that look like channels: 'Psi[deg]' "
+                          "(did you mean 'psi'?)"]
+    assert q.to_dict()["unused_columns"] == {"Psi[deg]": "psi", "temp_C": None}
+    with pytest.raises(QualityError, match="did you mean 'psi'"):
+        ingest(log, strict=True)
+    m = mapping_from_dict({"time": {"column": "t[s]"}, "channels": {"u": {"column": "u [m/s]"}}})
+    q = ingest(log, m).quality  # a mapping leaves columns out on purpose: listed, no problem
+    assert q.unused_columns == dict.fromkeys(
+        ["Psi[deg]", "psi_d[deg]", "z[m]", "z_d[m]", "temp_C"])
+    assert q.problems == []
+
+
+def test_near_channel_suggestions():
+    from auvlog.ingest.mapping import near_channel
+
+    assert near_channel("PSI", set()) == "psi"
+    assert near_channel("n1(rpm)", set()) == "n_1"
+    assert near_channel("psi_cmd[deg]", set()) == "psi_d"
+    assert near_channel("Psi[deg]", {"psi"}) is None  # psi is read from another column
+    assert [near_channel(c, set()) for c in ("depth", "rpm_1", "time_utc", "V_batt",
+                                             "z_ekf", "temp")] == [None] * 6
+
+
+def test_csv_export_round_trip_keeps_the_start(logger_csv, tmp_path):
+    from auvlog.ingest.export import export_table
+
+    _, csv_path, map_path = logger_csv
+    first = ingest_to_parquet(csv_path, tmp_path / "a.parquet", mapping=map_path)
+    export_table(tmp_path / "a.parquet", "csv", tmp_path / "a.csv", layouts=False)
+    again = ingest(tmp_path / "a.csv")
+    assert again.metadata["start_time_utc"] == first.metadata["start_time_utc"]
+    np.testing.assert_array_equal(again.frame["t"], first.frame["t"])
+    assert again.quality.unused_columns == {}
+    cut = tmp_path / "late.csv"  # rows from t = 1 s on: the start moves with them
+    lines = (tmp_path / "a.csv").read_text().splitlines()
+    cut.write_text("\n".join(lines[:1] + lines[1 + 50:]) + "\n")
+    late = ingest(cut)
+    assert pd.Timestamp(late.metadata["start_time_utc"]) == pd.Timestamp(
+        first.metadata["start_time_utc"]) + pd.Timedelta(first.frame["t"].iloc[50], "s")
+
+
+def test_time_utc_checked_against_t(tmp_path):
+    head = "t[s],time_utc,u[m/s]\n"
+    ok = _write(tmp_path / "ok.csv", head + "5,,1\n6,2024-06-01T10:00:01Z,1\n"
+                "7,2024-06-01T10:00:02.0005Z,1\n")  # 0.5 ms: within the rounding allowed
+    res = ingest(ok)
+    assert res.metadata["start_time_utc"] == "2024-06-01T10:00:00+00:00"
+    np.testing.assert_array_equal(res.frame["t"], [0.0, 1.0, 2.0])
+    off = _write(tmp_path / "off.csv", head + "0,2024-06-01T10:00:00Z,1\n"
+                 "1,2024-06-01T10:00:01.002Z,1\n")
+    with pytest.raises(LogFormatError, match=r"time_utc: rows 1 and 2 disagree with t by "
+                                             r"0\.002 s"):
+        ingest(off)
+    bad = _write(tmp_path / "bad.csv", head + "0,2024-06-01T10:00:00Z,1\n1,soon,1\n")
+    with pytest.raises(LogFormatError, match=r"time_utc: row 2: not an ISO 8601 time: 'soon'"):
+        ingest(bad)

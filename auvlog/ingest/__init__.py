@@ -27,7 +27,6 @@ from auvlog.ingest.mavlink_reader import (
     DATAFLASH_MAGIC,
     ardupilot_info,
     read_ardupilot_log,
-    report_truncation,
     sniff_ardupilot,
 )
 from auvlog.ingest.mcap_reader import Progress, mcap_info, read_mcap_log
@@ -170,7 +169,7 @@ def _read(path: Path, fmt: str, mapping: Mapping | None, rate_hz: float | None,
                                    field=f"extra.{name}.unit")
     if fmt == "mcap":
         streams, mapping, cut = read_mcap_log(path, mapping, progress)
-        report_truncation(cut, report)
+        report.count_cut(cut)
         report.rows_read = sum(s.count for s in streams)
         absolute = True
     elif fmt in ("dataflash", "tlog"):

@@ -5,6 +5,7 @@ the mapped columns), each converted to SI straight into the output arrays: memor
 from __future__ import annotations
 
 import csv
+import io
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -16,7 +17,7 @@ import pyarrow.compute as pc
 import pyarrow.csv as pcsv
 
 from auvlog.errors import LogFormatError, MappingError
-from auvlog.ingest.mapping import EPOCH_NS_PER_UNIT, Mapping, header_mapping
+from auvlog.ingest.mapping import EPOCH_NS_PER_UNIT, UTC_COLUMN, Mapping, header_mapping, near_channel
 from auvlog.ingest.quality import QualityReport
 from auvlog.ingest.timebase import Stream
 from auvlog.units import conversion
@@ -24,6 +25,7 @@ from auvlog.units import conversion
 _HEAD_BYTES = 1 << 16
 _OTHER_DELIMITERS = (",", ";", "\t", "|", " ")
 PIECE_BYTES = 1 << 24  # about 16 MB of the file per pyarrow read
+_WIDTH = re.compile(r"Expected (\d+) columns, got (\d+)")
 _MAX_NS = 2.0**62  # |time| in ns beyond this (year 2116) is not a time
 
 
@@ -87,11 +89,12 @@ def _ascii_compatible(encoding: str) -> bool:
         return False
 
 
-def _pieces(path: Path, encoding: str) -> Iterator[pa.Buffer | Path]:
+def _pieces(path: Path, encoding: str) -> Iterator[tuple[int, pa.Buffer | Path]]:
     """The file in pieces of whole lines of about :data:`PIECE_BYTES` (the first one with
-    the header), or the path itself for an encoding that cannot be cut at newline bytes."""
+    the header), each with its byte offset, or the path itself for an encoding that cannot be
+    cut at newline bytes."""
     if not _ascii_compatible(encoding):
-        yield path
+        yield 0, path
         return
     size = PIECE_BYTES
     with path.open("rb") as f:
@@ -108,7 +111,7 @@ def _pieces(path: Path, encoding: str) -> Iterator[pa.Buffer | Path]:
                     f.seek(start)
                     continue
                 f.seek(start + cut)
-            yield pa.py_buffer(memoryview(buf)[:cut])
+            yield start, pa.py_buffer(memoryview(buf)[:cut])
 
 
 def _read_table(source: pa.Buffer | Path, mapping: Mapping, columns: list[str], types: dict,
@@ -127,7 +130,85 @@ def _read_table(source: pa.Buffer | Path, mapping: Mapping, columns: list[str], 
         msg = str(err).splitlines()[0]
         if "conversion error" in msg and "invalid UTF8" not in msg:
             raise
+        width = _WIDTH.search(msg)
+        if width:
+            raise _RowWidthError(int(width[1]), msg) from None
         raise LogFormatError(f"cannot parse: {msg}", path=path) from None
+
+
+class _RowWidthError(Exception):
+    """pyarrow found a row with another number of fields than the header (``expected``)."""
+
+    def __init__(self, expected: int, message: str) -> None:
+        super().__init__(message)
+        self.expected = expected
+
+
+def _parse(piece: pa.Buffer | Path, mapping: Mapping, columns: list[str], types: dict,
+           text: dict, names: list[str] | None, header: list[str], path: Path) -> pa.Table:
+    """One piece; a time column of fractional epoch stamps is read as float (``types`` is
+    updated), a piece with a cell that is not a number as text (counted, NaN)."""
+    try:
+        return _read_table(piece, mapping, columns, types, names, path)
+    except pa.ArrowInvalid as err:
+        failed = re.search(r"column #(\d+)", str(err))
+        k = int(failed[1]) if failed else -1
+        if 0 <= k < len(header) and header[k] == mapping.time_column and (
+                types[mapping.time_column] == pa.int64()):
+            types[mapping.time_column] = pa.float64()  # fractional epoch stamps
+        try:
+            return _read_table(piece, mapping, columns, types, names, path)
+        except pa.ArrowInvalid:  # a cell that is not a number: read as text, count, NaN
+            return _read_table(piece, mapping, columns, text, names, path)
+
+
+def _lines_before(path: Path, offset: int) -> int:
+    """Newlines in the file's first ``offset`` bytes."""
+    n = 0
+    with path.open("rb") as f:
+        while offset > 0:
+            buf = f.read(min(offset, 1 << 20))
+            if not buf:
+                break
+            n += buf.count(b"\n")
+            offset -= len(buf)
+    return n
+
+
+def _cut_last_line(piece: pa.Buffer, offset: int, width: int, mapping: Mapping
+                   ) -> tuple[pa.Buffer, int, int] | None:
+    """``(piece without it, its line in the piece (0-based), its fields)`` if the piece's last
+    line (the file's) has fewer than ``width`` fields: written up to a power loss."""
+    data = memoryview(piece)
+    body = bytes(data).rstrip(b"\r\n")
+    start = body.rfind(b"\n") + 1
+    if start == 0 and offset == 0:  # the header
+        return None
+    line = body[start:].decode(mapping.encoding, errors="replace")
+    try:
+        fields = len(next(csv.reader([line], delimiter=mapping.delimiter), []))
+    except csv.Error:  # a field beyond the csv module's limit: not a short line
+        return None
+    if fields >= width:
+        return None
+    return pa.py_buffer(data[:start]), body.count(b"\n", 0, start), fields
+
+
+def _row_error(piece: pa.Buffer | Path, offset: int, err: _RowWidthError, mapping: Mapping,
+               path: Path) -> LogFormatError:
+    """The error naming the first line of the piece with another number of fields."""
+    data = piece.read_bytes() if isinstance(piece, Path) else bytes(memoryview(piece))
+    rows = csv.reader(io.StringIO(data.decode(mapping.encoding, errors="replace"), newline=""),
+                      delimiter=mapping.delimiter)
+    try:
+        for row in rows:
+            if row and len(row) != err.expected:
+                line = _lines_before(path, offset) + rows.line_num
+                return LogFormatError(f"expected {err.expected} fields, got {len(row)}",
+                                      path=path, field=f"line {line}")
+    except csv.Error:
+        pass
+    return LogFormatError(f"cannot parse: {err}", path=path)
 
 
 def _numbers(arr: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
@@ -246,11 +327,56 @@ def _fill(out: np.ndarray, arr: pa.ChunkedArray, a: float, b: float,
     return bad
 
 
+class _UtcOffset:
+    """``time_utc - t`` (int64 ns) over a canonical CSV's rows: its start, if they agree."""
+
+    TOLERANCE_NS = 1_000_000  # t is written with 10 digits, time_utc to the microsecond
+
+    def __init__(self) -> None:
+        self.lo = (2**63, 0)  # (least time_utc - t, its row)
+        self.hi = (-(2**63), 0)  # (greatest, its row)
+        self.first: tuple[int, int] | None = None  # (t, time_utc - t) of the earliest t
+
+    def add(self, arr: pa.ChunkedArray, time_ns: np.ndarray, valid: np.ndarray, first_row: int,
+            path: Path) -> None:
+        """One piece's ``time_utc`` cells (empty ones are skipped) beside its times."""
+        cells = pd.Series(arr.to_numpy(zero_copy_only=False))
+        ts = pd.to_datetime(cells, utc=True, format="ISO8601", errors="coerce")
+        bad = ts.isna().to_numpy() & cells.notna().to_numpy()
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise LogFormatError(f"row {first_row + k + 1}: not an ISO 8601 time: "
+                                 f"{cells.iloc[k]!r}", path=path, field=UTC_COLUMN)
+        both = np.flatnonzero(valid & ts.notna().to_numpy())
+        if not len(both):
+            return
+        d = ts.to_numpy(dtype="datetime64[ns]").astype(np.int64)[both] - time_ns[both]
+        lo, hi, early = int(np.argmin(d)), int(np.argmax(d)), int(np.argmin(time_ns[both]))
+        self.lo = min(self.lo, (int(d[lo]), first_row + int(both[lo]) + 1))
+        self.hi = max(self.hi, (int(d[hi]), first_row + int(both[hi]) + 1))
+        if self.first is None or time_ns[both[early]] < self.first[0]:
+            self.first = (int(time_ns[both[early]]), int(d[early]))
+
+    def offset(self, path: Path) -> int | None:
+        """``time_utc - t`` at the earliest ``t`` (None without cells); an error if the rows
+        disagree by more than :attr:`TOLERANCE_NS`."""
+        if self.hi[0] - self.lo[0] > self.TOLERANCE_NS:
+            raise LogFormatError(
+                f"rows {self.lo[1]} and {self.hi[1]} disagree with t by "
+                f"{(self.hi[0] - self.lo[0]) / 1e9:.6g} s: expected time_utc = start + t "
+                f"(remove the column to ingest without a start)", path=path, field=UTC_COLUMN)
+        return None if self.first is None else self.first[1]
+
+
 def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> tuple[
         Stream, Mapping, bool]:
-    """Read a CSV log into one :class:`Stream`; returns ``(stream, mapping, absolute_time)``."""
+    """Read a CSV log into one :class:`Stream`; returns ``(stream, mapping, absolute_time)``.
+
+    A last line with fewer fields than the header (the logger lost power) is dropped and
+    counted as one corrupt record; a canonical CSV's ``time_utc`` gives its start."""
     enc, delim = (mapping.encoding, mapping.delimiter) if mapping else ("utf-8", ",")
     header = read_header(path, enc, delim)
+    canonical = mapping is None
     if mapping is None:
         mapping = header_mapping(header, str(path))
     if mapping.time_column is None:
@@ -276,30 +402,45 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
     time_type = {"iso8601": pa.string(), "seconds": pa.float64(), "epoch_s": pa.float64()}.get(
         mapping.time_format, pa.int64())
     types = {**chan_cols, mapping.time_column: time_type}
+    utc = _UtcOffset() if canonical and UTC_COLUMN in header else None
+    if utc is not None:
+        wanted.append(UTC_COLUMN)
+        types[UTC_COLUMN] = pa.string()
     text = dict.fromkeys(types, pa.string())
     columns = list(dict.fromkeys(wanted))
+    taken = set(mapping.channels)
+    report.unused_columns = {c: near_channel(c, taken) if canonical else None
+                             for c in header if c not in columns}
     store: _Columns | None = None
     names: list[str] | None = None  # after the first piece: the header's names
     size = path.stat().st_size
     si = {name: ch.si_scale_offset for name, ch in mapping.channels.items()}
-    for piece in _pieces(path, mapping.encoding):
+    for offset, piece in _pieces(path, mapping.encoding):
         try:
-            table = _read_table(piece, mapping, columns, types, names, path)
-        except pa.ArrowInvalid as err:
-            failed = re.search(r"column #(\d+)", str(err))
-            k = int(failed[1]) if failed else -1
-            if 0 <= k < len(header) and header[k] == mapping.time_column and (
-                    types[mapping.time_column] == pa.int64()):
-                types[mapping.time_column] = pa.float64()  # fractional epoch stamps
+            table = _parse(piece, mapping, columns, types, text, names, header, path)
+        except _RowWidthError as err:
+            cut = None
+            if isinstance(piece, pa.Buffer) and offset + piece.size == size:
+                cut = _cut_last_line(piece, offset, err.expected, mapping)
+            if cut is None:
+                raise _row_error(piece, offset, err, mapping, path) from None
+            line = _lines_before(path, offset) + cut[1] + 1
+            report.count_cut(f"truncated CSV: the last line (line {line}, {cut[2]} of "
+                             f"{err.expected} fields) is cut short")
+            if not cut[0].size:  # the cut line was the whole piece
+                continue
             try:
-                table = _read_table(piece, mapping, columns, types, names, path)
-            except pa.ArrowInvalid:  # a cell that is not a number: read as text, count, NaN
-                table = _read_table(piece, mapping, columns, text, names, path)
+                table = _parse(cut[0], mapping, columns, types, text, names, header, path)
+            except _RowWidthError:
+                raise _row_error(piece, offset, err, mapping, path) from None
         names = header
+        first_row = report.rows_read
         report.rows_read += table.num_rows
         if not table.num_rows:
             continue
         time_ns, valid = _time_ns(table, mapping, path)
+        if utc is not None:
+            utc.add(table[UTC_COLUMN], time_ns, valid, first_row, path)
         m = int(np.count_nonzero(valid))
         report.rows_without_time += table.num_rows - m
         if store is None:  # rows of the whole file, from the bytes per row of this piece
@@ -317,6 +458,9 @@ def read_csv_log(path: Path, mapping: Mapping | None, report: QualityReport) -> 
     if store is None:
         raise LogFormatError("no data rows after the header", path=path)
     n = store.n
+    start = None if utc is None else utc.offset(path)
+    if start is not None:
+        store.time[:n] += start
     stream = Stream(path.name, store.time[:n], {k: v[:n] for k, v in store.cols.items()},
                     f"time.column {mapping.time_column!r}", n)
-    return stream, mapping, mapping.time_format != "seconds"
+    return stream, mapping, mapping.time_format != "seconds" or start is not None

@@ -43,9 +43,19 @@ class QualityReport:
     range_limits: dict[str, float] = field(default_factory=dict)
     gap_samples: dict[str, int] = field(default_factory=dict)  # left NaN on the time base
     streams: dict[str, dict[str, Any]] = field(default_factory=dict)  # per topic: count, rate
-    bad_data: int = 0  # corrupt records: MAVLink BAD_DATA (CRC failures), unframed BIN bytes
+    bad_data: int = 0  # corrupt records: MAVLink BAD_DATA, unframed BIN bytes, a cut last one
     bad_data_detail: dict[str, int] = field(default_factory=dict)  # reason -> count
     unknown_messages: dict[str, int] = field(default_factory=dict)  # types not in the dialect
+    # CSV header columns not read -> the canonical channel the name looks like (a problem:
+    # "did you mean"), or None (a column the mapping leaves out)
+    unused_columns: dict[str, str | None] = field(default_factory=dict)
+
+    def count_cut(self, reason: str | None) -> None:
+        """A log cut short (``reason`` says where; None: not cut): its cut record counts as
+        one corrupt record, what was read before it is kept."""
+        if reason:
+            self.bad_data += 1
+            self.bad_data_detail[reason] = 1
 
     @property
     def problems(self) -> list[str]:
@@ -83,11 +93,18 @@ class QualityReport:
         if self.clock_jumps:
             out.append(f"{len(self.clock_jumps)} clock jumps > {self.clock_jump_threshold_s:g} s")
         if self.bad_data:
-            out.append(f"{self.bad_data} corrupt records (BAD_DATA: CRC failures or unframed "
-                       f"bytes), not decoded")
+            cut = sum(1 for k in self.bad_data_detail if k.startswith("truncated"))
+            what = ("BAD_DATA: CRC failures or unframed bytes" if self.bad_data > cut else
+                    "the last record cut short")
+            out.append(f"{self.bad_data} corrupt records ({what}), not decoded")
         unknown = sum(self.unknown_messages.values())
         if unknown:
             out.append(f"{unknown} messages of unknown types, not decoded")
+        near = {c: s for c, s in self.unused_columns.items() if s}
+        if near:
+            shown = ", ".join(f"{c!r} (did you mean {s!r}?)" for c, s in list(near.items())[:3])
+            out.append(f"{len(near)} columns not read that look like channels: {shown}"
+                       f"{', ...' if len(near) > 3 else ''}")
         for name, n in self.out_of_range.items():
             if n:
                 out.append(f"{n} values of {name} out of range (|{name}| > "
