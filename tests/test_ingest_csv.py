@@ -280,8 +280,9 @@ def test_cut_last_line_dropped_and_counted(tmp_path, monkeypatch, ending, piece_
     assert q.rows_read == 100 and q.bad_data == 1
     assert q.bad_data_detail == {
         "truncated CSV: the last line (line 102, 2 of 3 fields) is cut short": 1}
-    assert any("1 corrupt records (the last record cut short)" in p for p in q.problems)
-    with pytest.raises(QualityError, match="corrupt records"):
+    assert "the log is cut short: its last record is lost, what came before it is read" in \
+        q.problems
+    with pytest.raises(QualityError, match="cut short"):
         ingest(cut, strict=True)
 
 

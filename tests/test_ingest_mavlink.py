@@ -238,7 +238,8 @@ def test_truncated_copies_are_read_up_to_the_cut(real, tmp_path):
         q = half.quality
         assert [k for k in q.bad_data_detail if expected in k] and q.bad_data == \
             whole.quality.bad_data + 1
-        assert any("corrupt records" in p for p in q.problems)
+        said = "the log is cut short" if not whole.quality.bad_data else "the last record cut short"
+        assert any(said in p for p in q.problems), q.problems
         assert 0 < q.rows_read < whole.quality.rows_read
         assert 0.1 * full_s < half.frame["t"].iloc[-1] < 0.9 * full_s
         assert info(cut)["truncated"].startswith(expected)
@@ -249,7 +250,7 @@ def test_truncated_copies_are_read_up_to_the_cut(real, tmp_path):
         assert res.exit_code == 2, res.output
         lines = stderr_lines(res.stderr)
         assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-        assert "corrupt records" in lines[0] and cut.name in lines[0]
+        assert said in lines[0] and cut.name in lines[0]
         assert "Traceback" not in res.output and not out.exists()
         res = runner.invoke(app, ["ingest", str(cut), "--map", str(mapping), "--out", str(out)])
         assert res.exit_code == 0, res.output

@@ -282,7 +282,7 @@ def test_mcap_cut_short_keeps_its_complete_chunks(tmp_path):
     assert reason.startswith(f"truncated MCAP: the file ends inside a chunk at byte "
                              f"{len(data) // 2} (the chunk from byte ")
     np.testing.assert_array_equal(res.frame["t"][:1000], full["t"][:1000])
-    with pytest.raises(QualityError, match="1 corrupt records"):
+    with pytest.raises(QualityError, match="the log is cut short"):
         ingest(cut, mapping, strict=True)
     d = info(cut)
     assert d["truncated"] == reason and d["read_from"] == "scan"

@@ -92,11 +92,15 @@ class QualityReport:
             out.append(f"{len(self.gaps)} gaps > {self.gap_threshold_s:g} s")
         if self.clock_jumps:
             out.append(f"{len(self.clock_jumps)} clock jumps > {self.clock_jump_threshold_s:g} s")
-        if self.bad_data:
-            cut = sum(1 for k in self.bad_data_detail if k.startswith("truncated"))
-            what = ("BAD_DATA: CRC failures or unframed bytes" if self.bad_data > cut else
-                    "the last record cut short")
-            out.append(f"{self.bad_data} corrupt records ({what}), not decoded")
+        cut = sum(1 for k in self.bad_data_detail if k.startswith("truncated"))
+        if self.bad_data and self.bad_data == cut:
+            out.append("the log is cut short: its last record is lost, what came before it "
+                       "is read")
+        elif self.bad_data:
+            n = self.bad_data
+            what = "BAD_DATA: CRC failures or unframed bytes" + (
+                "; the last record cut short" if cut else "")
+            out.append(f"{n} corrupt record{'' if n == 1 else 's'} ({what}), not decoded")
         unknown = sum(self.unknown_messages.values())
         if unknown:
             out.append(f"{unknown} messages of unknown types, not decoded")
