@@ -372,14 +372,14 @@ def attach_truth(frame: pd.DataFrame, truth: pd.DataFrame, dt: float | None = No
     return pd.merge_asof(left, right, on="t", direction="nearest", tolerance=0.5 * dt)
 
 
-def truth_span_warning(t: np.ndarray, truth: pd.DataFrame) -> str | None:
-    """A warning when the truth table's time span does not match the log's ``t`` (s) within
-    1 % of the log's span (or two samples): probably another mission's truth."""
+def truth_span_warning(t: np.ndarray, dt: float, truth: pd.DataFrame) -> str | None:
+    """A warning when the truth table's time span does not match the log's ``t`` (s, sampled
+    every ``dt``) within 1 % of the log's span (or two samples): probably another mission's
+    truth."""
     tt = truth["t"].to_numpy(dtype=float)
     if not (t.size > 1 and tt.size):
         return None
-    span = float(t[-1] - t[0])
-    tol = max(0.01 * span, 2.0 * float(np.median(np.diff(t))))
+    tol = max(0.01 * float(t[-1] - t[0]), 2.0 * dt)
     if abs(float(tt.min()) - t[0]) <= tol and abs(float(tt.max()) - t[-1]) <= tol:
         return None
     return (f"the truth table spans {tt.min():g} .. {tt.max():g} s and the log "
@@ -764,7 +764,7 @@ def replay_file(
     def meta() -> dict[str, Any]:
         # once every row group is written: the whole log's warnings, RMSE and settings
         result.warnings = _warnings(run, skipped, issues, max_gap_s, t)
-        if truth is not None and (mismatch := truth_span_warning(t, truth)):
+        if truth is not None and (mismatch := truth_span_warning(t, dt, truth)):
             result.warnings.append(mismatch)
         result.rmse = run.score.rmse()
         result.settings = run.settings(only, gain_set, max_gap_s, h_max, smoother, rmse_skip_s)

@@ -145,6 +145,14 @@ def check_times(t: np.ndarray, path: str | Path, row0: int = 0) -> None:
                          path=path, field="t")
 
 
+def median_rate(t: np.ndarray) -> float:
+    """Sample rate [Hz] of times ``t`` (s) from their median positive interval, to 6
+    significant digits (0.0 with fewer than two distinct times): what ``info`` reports."""
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    return float(f"{1.0 / float(np.median(dt)):.6g}") if len(dt) else 0.0
+
+
 def read_columns(pf: pq.ParquetFile, path: str | Path, columns: list[str]) -> pd.DataFrame:
     """The ``columns`` of the open table ``pf`` (:func:`read_metadata`) as a frame."""
     try:

@@ -34,7 +34,7 @@ from auvlog.ingest.quality import QualityReport, range_check
 from auvlog.ingest.timebase import assemble
 from auvlog.io import check_input
 from auvlog.provenance import sha256
-from auvlog.table import read_metadata, write_table
+from auvlog.table import median_rate, read_metadata, write_table
 from auvlog.utc import parse_utc, utc_iso
 from auvlog.vehicle import Vehicle, load_vehicle
 
@@ -195,12 +195,6 @@ def ingest_to_parquet(log: str | Path, out: str | Path, **kwargs: Any) -> Ingest
     return result
 
 
-def _median_rate(t: np.ndarray) -> float:
-    dt = np.diff(t)
-    dt = dt[dt > 0]
-    return float(f"{1.0 / float(np.median(dt)):.6g}") if len(dt) else 0.0
-
-
 def _parquet_info(path: Path) -> dict[str, Any]:
     """From the Parquet footer (schema, row counts, column statistics), not the data; only a
     table without a recorded rate or statistics has the columns it needs read."""
@@ -235,7 +229,7 @@ def _parquet_info(path: Path) -> dict[str, Any]:
         if "t" in need:
             t = cols["t"].to_numpy(zero_copy_only=False).astype(float)
             t_lo, t_hi = (float(t.min()), float(t.max())) if len(t) else (np.inf, -np.inf)
-            rate = rate if rate is not None else _median_rate(t)
+            rate = rate if rate is not None else median_rate(t)
     return {
         "format": "parquet",
         "path": str(path),

@@ -346,6 +346,8 @@ def mapping_from_text(text: str, path: str = "<mapping>") -> Mapping:
 
 _HEADER_UNIT = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:\[(.*)\])?\s*$")
 _HEADER_NAME = re.compile(r"^\s*([^\[(]*)")
+_BY_LOWER = {k: [c for c in CHANNELS if c.lower() == k]  # lower case -> channels (x and X)
+             for k in dict.fromkeys(c.lower() for c in CHANNELS)}
 UTC_COLUMN = "time_utc"  # ISO 8601 UTC beside ``t`` in a canonical CSV (``auvlog export``)
 
 
@@ -354,11 +356,8 @@ def near_channel(column: str, taken: set[str]) -> str | None:
     ``psi``, ``n1`` -> ``n_1``, ``psi_cmd`` -> ``psi_d``), or None: no channel is close, or
     the closest is already read from another column (``taken``)."""
     name = _HEADER_NAME.match(column)[1].strip().lower()  # type: ignore[index]
-    lower: dict[str, list[str]] = {}
-    for c in CHANNELS:
-        lower.setdefault(c.lower(), []).append(c)  # x and X, z and Z
-    close = difflib.get_close_matches(name, list(lower), n=1, cutoff=0.75)
-    free = [c for c in lower[close[0]] if c not in taken] if close else []
+    close = difflib.get_close_matches(name, list(_BY_LOWER), n=1, cutoff=0.75)
+    free = [c for c in _BY_LOWER[close[0]] if c not in taken] if close else []
     return free[0] if free else None
 
 

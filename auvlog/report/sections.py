@@ -39,6 +39,7 @@ from auvlog.sim.rerun import (
     itae_comparison,
     segment_itae,
 )
+from auvlog.table import median_rate
 from auvlog.vehicle import Vehicle
 
 NAV_CHANNELS = ("u", "v", "w", "p", "q", "r", "x", "y", "z", "phi", "theta", "psi")
@@ -157,9 +158,7 @@ def _summary(ctx: ReportContext) -> Section:
     sec = Section("summary", dict(SECTIONS)["summary"])
     t = f["t"].to_numpy(dtype=float)
     dur = float(t[-1] - t[0])
-    step = np.diff(t)
-    step = step[step > 0]
-    rate = 1.0 / float(np.median(step)) if step.size else math.nan  # as `auvlog info` says
+    rate = median_rate(t) or math.nan  # as `auvlog info` says
     dist, how = ctx.numbers.distance()
     start = ctx.log.start_time_utc or "not recorded (log times are relative)"
     rows = [
