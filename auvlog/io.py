@@ -337,15 +337,16 @@ def transaction() -> Iterator[None]:
         return
     pending: list[tuple[Path, Path]] = []
     token = _PENDING.set(pending)
-    try:
-        yield
+    try:  # a signal up to the commit's deferred renames removes the temporary files too
+        try:
+            yield
+        finally:
+            _PENDING.reset(token)
+        _commit(pending)
     except BaseException:
         for tmp, _ in pending:
             tmp.unlink(missing_ok=True)
         raise
-    finally:
-        _PENDING.reset(token)
-    _commit(pending)
 
 
 @contextlib.contextmanager
@@ -374,20 +375,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             raise OutputError(f"cannot write: {err.strerror}", path=target,
                               field=_option_of(target)) from None
         raise
-    try:
+    try:  # a signal before the file is handed on (or committed) removes it too
         try:
             yield tmp_path
         except OSError as err:
             detail = err.strerror or str(err).replace(str(tmp_path), str(target))
             raise OutputError(f"cannot write: {detail}", path=target,
                               field=_option_of(target)) from None
+        if pending is not None:
+            pending.append((tmp_path, target))
+        else:
+            _commit([(tmp_path, target)])
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
-    if pending is not None:
-        pending.append((tmp_path, target))
-    else:
-        _commit([(tmp_path, target)])
 
 
 def atomic_write(path: str | Path, writer: Callable[[Path], None]) -> Path:
