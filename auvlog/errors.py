@@ -24,7 +24,9 @@ class AuvlogError(Exception):
         self.path = None if path is None else str(path)
         self.field = field
         parts = [p for p in (self.path, field) if p]
-        super().__init__(": ".join([*parts, message]))
+        # one line, whatever a file name or a key holds (a TOML key may be "\n")
+        text = ": ".join([*parts, message])
+        super().__init__(text.replace("\r", "\\r").replace("\n", "\\n"))
 
     def naming(self, path: str | Path) -> AuvlogError:
         """This error naming ``path`` if it names no file yet (a library function given a

@@ -173,6 +173,17 @@ def test_any_scenario_mutation_loads_or_is_one_error(data: st.DataObject) -> Non
     assert table.shape == (11, 11)
 
 
+def test_a_key_with_a_newline_is_named_on_one_line() -> None:
+    """The case hypothesis found: a TOML key "\n" (quoted keys may hold one) under
+    [uncertainty] is an unknown key, named with the newline escaped."""
+    mutated = copy.deepcopy(SCENARIO)
+    mutated.setdefault("uncertainty", {})["\n"] = False
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(mutated, str(REPO / "scenarios" / "x.toml"))
+    _one_line(err.value)
+    assert "x.toml: uncertainty.\\n: unknown key" in str(err.value)
+
+
 # ----------------------------------------------------------------------------- MCAP
 payloads = st.one_of(
     st.binary(max_size=40),
