@@ -190,7 +190,8 @@ def _log_row(row, t, y, s, n_meas, T_pd, Q_m, T_cmd, xg, d_hat, sp_k, TH_plant, 
 
 
 @njit(cache=True, error_model="numpy")
-def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, saturate,
+def run_closed_loop(s, xo, xg, sp, z, z_esc, noise_std, dt, sub, controller, feedforward,
+                    saturate,
                     P_plant, TH_plant, P, TH, HD, pinvH, G_smc, G_ssc, G_td, K_gain,
                     max_loss_fraction, h_max, observers, log_every, out, itae):
     """Run up to ``sp.shape[0]`` control ticks; state arrays are advanced in place.
@@ -202,10 +203,12 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     [0, max_loss_fraction |F|] in the direction of F (a guard the paper does not have: an
     estimate that grows with the command it corrects can otherwise run away).
     ``observers``: run the TD and gain observers (always with smc-dob; under smc and ssc
-    they only ride along for the log). ``noise`` (ticks, 18) is added to the measured
-    [u, v, w, q, r, x, y, z, theta, psi, n_1..n_4] (columns 0..13, what is logged) and to
-    the speed the ESC reads from its own sensor (columns 14..17; a copy of 10..13 when the
-    ESC reads the logged speed).
+    they only ride along for the log). Measurement noise: ``z`` (ticks, 14) standard normals
+    times ``noise_std[:14]`` is added to the measured [u, v, w, q, r, x, y, z, theta, psi,
+    n_1..n_4] (what is logged); the ESC reads the logged speed, or, when ``z_esc`` (ticks, 4)
+    has rows, its own sensor with noise ``z_esc`` times ``noise_std[14]`` (rev/s). The
+    normals are read as the generator wrote them, so no pass over the noise is made before
+    the run.
 
     Tick k is logged into ``out[k // log_every]`` when ``log_every`` divides k (``out`` may
     have no rows). ``itae`` (4,) or (0,): accumulates eq. (54) of the logged-frame errors of
@@ -234,6 +237,7 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
     k1, k2, k3, k4, tmp = (np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE),
                            np.empty(N_STATE), np.empty(N_STATE))
     dob = controller == 2
+    own_esc = z_esc.shape[0] > 0
     n_sub, h = substeps(dtc, h_max)
     do_itae = itae.shape[0] == 4
     e_prev = np.zeros(4)
@@ -242,10 +246,11 @@ def run_closed_loop(s, xo, xg, sp, noise, dt, sub, controller, feedforward, satu
             return k
         # measure
         for j in range(10):
-            y[j] = s[j] + noise[k, j]
+            y[j] = s[j] + z[k, j] * noise_std[j]
         for i in range(4):
-            n_meas[i] = s[10 + i] + noise[k, 10 + i]
-            n_esc[i] = s[10 + i] + noise[k, 14 + i]
+            e = z[k, 10 + i] * noise_std[10 + i]
+            n_meas[i] = s[10 + i] + e
+            n_esc[i] = s[10 + i] + (z_esc[k, i] * noise_std[14] if own_esc else e)
         # nominal terms f_i (eq. 12) at the measurement: shared by the TD observer and SMC
         free_accel(y[0], y[1], y[2], y[3], y[4], y[8], P, f)
         # observers over the last interval: inputs held, measurement at its end
@@ -318,29 +323,31 @@ def _itae_add(itae, j, t, e, prev, dtc, k):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def run_itae_batch(s0, xo0, sp, noise, dt, sub, controller, feedforward, saturate, P_plants,
+def run_itae_batch(s0, xo0, sp, z, noise_std, dt, sub, controller, feedforward, saturate, P_plants,
                    TH_plants, HDs, P, TH, pinvH, G_smc, G_ssc, G_td, K_gain, max_loss_fraction,
                    h_max, itae, ticks):
     """One closed loop per true vehicle d (``P_plants[d]``, ``TH_plants[d]``, ``HDs[d]``),
     from plant state ``s0`` and TD observer state ``xo0``, in parallel over draws (prange);
     no frame is logged.
 
-    ``noise`` (draws, ticks, 18), or (1, ticks, 18) shared by every draw. ``itae[d]`` (4,)
+    ``z`` (draws, ticks, 14) standard normals, or (1, ticks, 14) shared by every draw, times
+    ``noise_std`` (15,) is the measurement noise; the ESC reads the logged speed. ``itae[d]`` (4,)
     receives eq. (54) of u, psi, theta, z as :func:`run_closed_loop` accumulates it and
     ``ticks[d]`` the ticks run (fewer than ``sp.shape[0]``: control lost). The observers run
     only under smc-dob, the one controller that reads them.
     """
     no_rows = np.empty((0, N_COLUMNS))
+    no_esc = np.empty((0, 4))
     log_every = np.int64(1)  # not the literal 1: that would compile run_closed_loop twice
     for d in prange(P_plants.shape[0]):
         s = s0.copy()
         xo = xo0.copy()
         xg = np.zeros(8)
         acc = np.zeros(4)
-        nz = noise[d] if noise.shape[0] > 1 else noise[0]
-        ticks[d] = run_closed_loop(s, xo, xg, sp, nz, dt, sub, controller, feedforward, saturate,
-                                   P_plants[d], TH_plants[d], P, TH, HDs[d], pinvH, G_smc, G_ssc,
-                                   G_td, K_gain, max_loss_fraction, h_max, controller == 2, log_every,
-                                   no_rows, acc)
+        nz = z[d] if z.shape[0] > 1 else z[0]
+        ticks[d] = run_closed_loop(s, xo, xg, sp, nz, no_esc, noise_std, dt, sub, controller,
+                                   feedforward, saturate, P_plants[d], TH_plants[d], P, TH,
+                                   HDs[d], pinvH, G_smc, G_ssc, G_td, K_gain, max_loss_fraction,
+                                   h_max, controller == 2, log_every, no_rows, acc)
         for j in range(4):
             itae[d, j] = acc[j]

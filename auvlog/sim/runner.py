@@ -127,21 +127,23 @@ class _Setup:
         return pack(plant_vehicle(plant, self.sc), misalignment=self.uncertainty,
                     loss=self.uncertainty)
 
-    def noise(self, seed: int, esc_speed_noise_std: float | None = None,
-              out: np.ndarray | None = None) -> np.ndarray:
-        """(ticks, 18) seeded measurement noise, columns as ``run_closed_loop`` reads them,
-        written into ``out`` when given (a campaign reuses one buffer per chunk of draws)."""
+    def noise_std(self, esc_speed_noise_std: float | None = None) -> np.ndarray:
+        """(15,) noise standard deviations, as ``run_closed_loop`` reads them: the scenario's
+        of the measured [u, v, w, q, r, x, y, z, theta, psi, n_1..n_4] (SI, n in rev/s), then
+        the ESC's own speed sensor's (rev/s; 0 when it reads the logged speed)."""
+        return np.array([self.sc.noise_std.get(c, 0.0) for c in MEASURED]
+                        + [self.sc.noise_std.get("n", 0.0)] * 4 + [esc_speed_noise_std or 0.0])
+
+    def normals(self, seed: int, esc: bool = False,
+                out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The seeded standard normals of the measurement noise: (ticks, 14), then (ticks, 4)
+        for the ESC's own speed sensor with ``esc`` ((0, 4) without), drawn in that order;
+        the first written into ``out`` when given (a campaign reuses one buffer per chunk of
+        draws)."""
         n_ticks = len(self.t)
-        arr = np.empty((n_ticks, 18)) if out is None else out
         rng = np.random.default_rng(seed)
-        std = np.array([self.sc.noise_std.get(c, 0.0) for c in MEASURED]
-                       + [self.sc.noise_std.get("n", 0.0)] * 4)
-        np.multiply(rng.standard_normal((n_ticks, 14)), std, out=arr[:, :14])
-        if esc_speed_noise_std is None:
-            arr[:, 14:] = arr[:, 10:14]
-        else:
-            np.multiply(rng.standard_normal((n_ticks, 4)), esc_speed_noise_std, out=arr[:, 14:])
-        return arr
+        z = rng.standard_normal(out=np.empty((n_ticks, 14)) if out is None else out)
+        return z, rng.standard_normal((n_ticks, 4)) if esc else np.empty((0, 4))
 
     def metadata(self) -> dict[str, Any]:
         """The settings every run of this setup shares."""
@@ -236,17 +238,19 @@ def simulate(
     n_ticks = len(st.t)
     used_seed = sc.seed if seed is None else Check(OptionError).integer(seed, "seed", lo=0,
                                                                          hi=2**63 - 1)
-    noise_arr = st.noise(used_seed, esc_speed_noise_std) if noise else np.zeros((n_ticks, 18))
+    esc = noise and esc_speed_noise_std is not None
+    z, z_esc = (st.normals(used_seed, esc) if noise
+                else (np.zeros((n_ticks, 14)), np.empty((0, 4))))
     log_every = log_decimation(sc.control_rate_hz, log_rate_hz)
     s = st.s0.copy()
     xo = td_initial_state(s[:10])
     xg = np.zeros(8)
     out = np.empty(((n_ticks - 1) // log_every + 1, N_COLUMNS))
     n_run = run_closed_loop(
-        s, xo, xg, st.sp, noise_arr, sc.dt_s, st.sub, CONTROLLERS[controller], st.feedforward,
-        sc.saturation, arrays.P, arrays.TH, st.nominal.P, st.nominal.TH, arrays.HD,
-        st.nominal.pinvH, *st.gains, veh.observers.gain.max_loss_fraction, H_MAX_OBSERVER,
-        True, log_every, out, np.empty(0),
+        s, xo, xg, st.sp, z, z_esc, st.noise_std(esc_speed_noise_std if esc else None),
+        sc.dt_s, st.sub, CONTROLLERS[controller], st.feedforward, sc.saturation, arrays.P,
+        arrays.TH, st.nominal.P, st.nominal.TH, arrays.HD, st.nominal.pinvH, *st.gains,
+        veh.observers.gain.max_loss_fraction, H_MAX_OBSERVER, True, log_every, out, np.empty(0),
     )
     frame = pd.DataFrame(out[:(n_run - 1) // log_every + 1] if n_run else out[:0],
                          columns=list(COLUMNS), copy=False)
@@ -321,17 +325,16 @@ def simulate_itae(
     ticks = np.zeros(n, dtype=np.int64)
     n_ticks = len(st.t)
     step = NOISE_CHUNK if noise else max(n, 1)
-    buf = np.empty((min(step, n) if noise else 1, n_ticks, 18))  # one buffer for every chunk
-    if not noise:
-        buf[:] = 0.0
+    buf = (np.empty((min(step, n), n_ticks, 14)) if noise  # one buffer for every chunk
+           else np.zeros((1, n_ticks, 14)))
     for a in range(0, n, step):
         b = min(n, a + step)
         if noise:
             for d, x in enumerate(used_seeds[a:b]):
-                st.noise(x, out=buf[d])
+                st.normals(x, out=buf[d])
         nz = buf[:b - a] if noise else buf
         run_itae_batch(
-            st.s0, td_initial_state(st.s0[:10]), st.sp, nz, st.sc.dt_s, st.sub,
+            st.s0, td_initial_state(st.s0[:10]), st.sp, nz, st.noise_std(), st.sc.dt_s, st.sub,
             CONTROLLERS[controller], st.feedforward, st.sc.saturation, P_pl[a:b], TH_pl[a:b],
             HD_pl[a:b], st.nominal.P, st.nominal.TH,
             st.nominal.pinvH, *st.gains, st.veh.observers.gain.max_loss_fraction,
