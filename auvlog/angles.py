@@ -10,8 +10,13 @@ from numba import njit
 
 @njit(cache=True)
 def wrap_angle(a):
-    """Wrap a scalar angle (rad) to (-pi, pi]; for compiled kernels."""
-    return math.pi - (math.pi - a) % (2.0 * math.pi)
+    """Wrap a scalar angle (rad) to (-pi, pi]; for compiled kernels. Equal bit for bit to
+    pi - (pi - a) mod 2 pi: where |pi - a| < 2 pi the modulo is exact, so it is skipped (a
+    sum instead of fmod, as :func:`wrap_angles_in_place`)."""
+    d = math.pi - a
+    if -2.0 * math.pi < d < 2.0 * math.pi:
+        return math.pi - (d + 2.0 * math.pi if d < 0.0 else d)
+    return math.pi - d % (2.0 * math.pi)
 
 
 def wrap_angles(a):

@@ -94,9 +94,9 @@ def test_wrap_angle_range():
 
 
 def test_wrap_angles_in_place_equals_wrap_angles_bit_for_bit():
-    """The in-place form skips the modulo where it is exact; the bits must not move, on
-    blocks that take the sum (headings in 0..360 deg, angles within 3 pi) and on those that
-    fall back (huge values, NaN)."""
+    """The in-place form and the compiled scalar form skip the modulo where it is exact; the
+    bits must not move, on blocks that take the sum (headings in 0..360 deg, angles within
+    3 pi) and on those that fall back (huge values, NaN)."""
     rng = np.random.default_rng(7)
     two_pi = 2 * math.pi
     edge = [0.0, -0.0, math.pi, two_pi, np.nextafter(3 * math.pi, 0), np.nan]
@@ -114,6 +114,9 @@ def test_wrap_angles_in_place_equals_wrap_angles_bit_for_bit():
         ok = ~np.isnan(want)
         assert np.array_equal(np.isnan(got), ~ok)
         assert np.array_equal(got[ok].view(np.int64), want[ok].view(np.int64))
+        scalar = np.array([wrap_angle(x) for x in a])
+        assert np.array_equal(np.isnan(scalar), ~ok)
+        assert np.array_equal(scalar[ok].view(np.int64), want[ok].view(np.int64))
 
 
 def test_pitch_restoring_term(vehicle):
