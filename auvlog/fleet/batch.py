@@ -136,6 +136,7 @@ def plan(catalog: Catalog, kind: str, *, where: str | None = None,
 def dask_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
     """A ``distributed.Client``: to ``scheduler`` (an address) if given, else to a new
     LocalCluster of ``workers`` single-threaded processes (default 2), closed on exit."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -150,8 +151,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     n = 2 if workers is None else int(workers)
     if n < 1:
         raise CatalogError("must be >= 1", field="--workers")
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
+    # no statistical profiler in the workers (the dashboard's profile page): it cost a
+    # campaign's workers 2 % of their CPU (bench_fleet)
+    with dask.config.set({"distributed.worker.profile.enabled": False}), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                         dashboard_address=":0", silence_logs=logging.ERROR) as cluster, \
             Client(cluster) as client:
         yield client
 
