@@ -344,3 +344,20 @@ def test_summary_rate_is_the_median_interval_as_info_says(report) -> None:
     median interval), not the sample count over the span."""
     rows = dict((r[0], r[1]) for r in report.section("summary").tables[0].rows)
     assert rows["samples"] == "1,501 at 10.0 Hz (median interval)"
+
+
+def test_a_complete_section_with_warnings_shows_their_count() -> None:
+    """The dot says whether a section had its inputs; a warning in a complete section is
+    counted beside its title, in the section and in the navigation, so that a reader who
+    scans the page does not take a green dot for 'nothing to read'."""
+    from auvlog.report.document import Notice, Report, Section
+
+    warned = Section("misalignment", "Misalignment", notes=[
+        Notice("warning", "wrench map worse than its mean on X", "misalignment"),
+        Notice("warning", "second", "misalignment"), Notice("info", "a note", "misalignment")])
+    clean = Section("summary", "Summary", notes=[Notice("info", "a note", "summary")])
+    html = render_html(Report("t", "log.csv", "2026-12-18T00:00:00+00:00", [], [clean, warned]))
+    badge = '<span class="warns" title="2 warning(s)">2</span>'
+    assert html.count(badge) == 2  # the nav and the section's heading
+    assert '<span class="dot ok"></span>Misalignment' + badge in html
+    assert '<span class="dot ok"></span>Summary<' in html  # no badge without a warning

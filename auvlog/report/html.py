@@ -41,6 +41,8 @@ nav a { text-decoration:none; color:var(--ink); background:var(--card); border:1
 .dot { display:inline-block; width:9px; height:9px; border-radius:50%; margin-right:5px; }
 .dot.ok { background: var(--ok); } .dot.partial { background:#d9a400; }
 .dot.missing { background: var(--warn); }
+.warns { display:inline-block; color:#fff; background:var(--warn); border-radius:8px;
+  font-size:11px; font-weight:600; padding:0 6px; margin-left:6px; vertical-align:middle; }
 section { background:var(--card); border:1px solid var(--line); border-radius:8px;
   padding: 14px 18px 16px; margin: 16px 0; }
 section h2 { font-size: 19px; margin: 2px 0 8px; }
@@ -132,10 +134,18 @@ def render_notice(n: Notice) -> str:
     return f'<div class="notice {n.level}"><b>{label}</b>{_e(n.message)}</div>'
 
 
+def _warning_badge(s: Section) -> str:
+    """The count of the section's warnings beside its title (a complete section can have
+    some: its dot says what it had, the badge what to read), or nothing."""
+    n = sum(note.level == "warning" for note in s.notes)
+    return f'<span class="warns" title="{n} warning(s)">{n}</span>' if n else ""
+
+
 def render_section(s: Section, plots: dict[int, str] | None = None) -> str:
     """One section; ``plots`` maps ``id(figure.interactive)`` to its embedded ``<div>``,
     shown instead of the PNG."""
-    out = [f'<section id="{_e(s.key)}"><h2><span class="dot {s.status}"></span>{_e(s.title)}</h2>']
+    out = [f'<section id="{_e(s.key)}"><h2><span class="dot {s.status}"></span>{_e(s.title)}'
+           f"{_warning_badge(s)}</h2>"]
     if s.notes:
         out.append('<div class="notices">' + "".join(render_notice(n) for n in s.notes)
                    + "</div>")
@@ -173,8 +183,8 @@ def render_html(report: Report) -> str:
     else:
         top = ('<div id="top-warnings" class="clean"><h2>No warnings</h2>'
                "<p>Every section had what it needed.</p></div>")
-    nav = "".join(f'<a href="#{_e(s.key)}"><span class="dot {s.status}"></span>{_e(s.title)}</a>'
-                  for s in report.sections)
+    nav = "".join(f'<a href="#{_e(s.key)}"><span class="dot {s.status}"></span>{_e(s.title)}'
+                  f"{_warning_badge(s)}</a>" for s in report.sections)
     meta = report.metadata
     sub = (f"generated {_e(report.generated_utc)} by auvlog {_e(meta.get('auvlog_version', ''))}"
            f" · vehicle {_e(meta.get('vehicle', ''))}"
@@ -198,7 +208,8 @@ def render_html(report: Report) -> str:
     ])
     return head + "\n" + body + (
         "\n<footer>Green dot: section complete; amber: some inputs missing; red: not "
-        "available. Times in s since the log start; SI units, angles in degrees.</footer>"
+        "available; a red number: the section's warnings. Times in s since the log start; "
+        "SI units, angles in degrees.</footer>"
         "\n</main>\n" + script + "\n</body></html>\n")
 
 
