@@ -9,9 +9,10 @@ vehicle file's values (:data:`HELD_RANGES`: misalignment, loss truth, tau, ESC l
 sensor noise drawn), under which smc-dob flies the whole 600 s: with the full harness ranges
 most draws lose control within seconds (docs/fleet.md) and cost next to nothing. ``--vary``
 takes a TOML of ranges instead. ``scaling_2w`` is the wall-time ratio of ``--scaling-draws``
-draws (default 200) on 1, then 2 workers, run back to back; ``scaling_2w_cpu`` the same
-ratio computed from the worker processes' CPU time (1 worker's / the busier of the 2), what
-the wall ratio would be with a core per worker and nothing else running. The batch ingests
+draws (default 200) on 1 and on 2 workers, each run as two halves in the order 1, 2, 2, 1
+workers (so that a drift of the host's speed cancels); ``scaling_2w_cpu`` the same ratio
+computed from the worker processes' CPU time (1 worker's / the busier of the 2), what the
+wall ratio would be with a core per worker and nothing else running. The batch ingests
 ``--missions`` logs (the first 60-600 s of field test 1, all different; cluster start
 included). ``catalog_query_ms`` is the median time of a filtered ``missions`` query over
 1,000 catalogued missions. Ends with
@@ -47,9 +48,10 @@ def loadavg() -> float:
 
 
 def campaign_run(root: Path, draws: int, workers: int, ranges: Ranges, per_task: int | None,
-                 duration_s: float | None) -> dict[str, Any]:
-    """One smc-dob campaign on ``workers`` fresh processes: wall time, CPU time of the
-    tasks and of each worker process [s], draws that held control."""
+                 duration_s: float | None, tag: str = "") -> dict[str, Any]:
+    """One smc-dob campaign on ``workers`` fresh processes (its own catalogue, named by
+    ``tag``): wall time, CPU time of the tasks and of each worker process [s], draws that
+    held control."""
     from auvlog.fleet.batch import dask_client
     from auvlog.fleet.campaign import DEFAULT_SCENARIO, campaign_chunk, run_campaign
     from auvlog.fleet.catalog import Catalog
@@ -64,7 +66,7 @@ def campaign_run(root: Path, draws: int, workers: int, ranges: Ranges, per_task:
                                      1.0, workers=[a], pure=False) for a in addrs])
         cpu0 = client.run(time.process_time)
         load0 = loadavg()
-        with Catalog(root / f"campaign-{workers}w-{draws}.duckdb") as cat:
+        with Catalog(root / f"campaign-{workers}w-{draws}{tag}.duckdb") as cat:
             res = run_campaign(cat, draws=draws, controllers=("smc-dob",), vary=ranges,
                                draws_per_task=per_task, duration_s=duration_s,
                                scheduler=client.scheduler.address)
@@ -157,14 +159,20 @@ def main() -> None:
         b = batch_seconds(root, args.missions)
         print(f"batch ingest of {args.missions} missions on 2 workers: {b:.1f} s, "
               f"load {loadavg():.1f}", flush=True)
-        one = campaign_run(root, args.scaling_draws, 1, ranges, args.per_task, args.duration)
-        _describe("1 worker ", args.scaling_draws, one)
-        two = campaign_run(root, args.scaling_draws, 2, ranges, args.per_task, args.duration)
-        _describe("2 workers", args.scaling_draws, two)
+        # 1, 2, 2, 1 workers on half the draws each: a drift of the host's speed over the
+        # four runs (seen up to 1.3x within minutes) cancels to first order
+        half = max(1, args.scaling_draws // 2)
+        runs = {}
+        for k, w in enumerate((1, 2, 2, 1)):
+            runs[k] = campaign_run(root, half, w, ranges, args.per_task, args.duration, f"-{k}")
+            _describe(f"{w} worker{'s' if w > 1 else ' '}", half, runs[k])
+        one = [runs[0], runs[3]]
+        two = [runs[1], runs[2]]
         full = campaign_run(root, args.draws, 2, ranges, args.per_task, args.duration)
         _describe("2 workers", args.draws, full)
-    scaling = one["wall_s"] / two["wall_s"]
-    scaling_cpu = one["worker_cpu_s"][0] / max(two["worker_cpu_s"])
+    scaling = sum(r["wall_s"] for r in one) / sum(r["wall_s"] for r in two)
+    scaling_cpu = (sum(r["worker_cpu_s"][0] for r in one)
+                   / sum(max(r["worker_cpu_s"]) for r in two))
     print(f"RESULT campaign_draws={args.draws} campaign_s={full['wall_s']:.1f} workers=2 "
           f"scaling_2w={scaling:.2f} batch_missions={args.missions} batch_s={b:.1f} "
           f"catalog_query_ms={q:.1f} campaign_held={full['held']} "
