@@ -361,3 +361,28 @@ def test_a_complete_section_with_warnings_shows_their_count() -> None:
     assert html.count(badge) == 2  # the nav and the section's heading
     assert '<span class="dot ok"></span>Misalignment' + badge in html
     assert '<span class="dot ok"></span>Summary<' in html  # no badge without a warning
+
+
+def test_the_top_lists_every_warning_and_missing_input() -> None:
+    """A warning or missing input a section noted itself (the wrench map's R² < 0, no tank
+    test) is listed at the top with the run's: the top said '1 warning(s), 0 input(s)
+    missing' over a page with two warnings and a red section. Infos stay under their
+    section; the run's notices go to the section they name, ahead of its own."""
+    from auvlog.report.build import gather_notices
+    from auvlog.report.document import Notice, Section
+
+    run = [Notice("info", "mapping found", "quality"), Notice("warning", "n_1 out of range",
+                                                              "quality"),
+           Notice("missing", "no truth", "")]
+    quality = Section("quality", "Data quality", notes=[Notice("info", "own info", "quality")])
+    mis = Section("misalignment", "Misalignment",
+                  notes=[Notice("warning", "wrench map R² < 0", "misalignment")])
+    constants = Section("constants", "Constants").mark_missing("no tank test")
+    top = gather_notices(run, [quality, mis, constants])
+    assert [(n.level, n.message) for n in top] == [
+        ("warning", "n_1 out of range"), ("warning", "wrench map R² < 0"),
+        ("missing", "no truth"), ("missing", "no tank test"), ("info", "mapping found")]
+    assert [n.message for n in quality.notes] == ["n_1 out of range", "mapping found",
+                                                  "own info"]
+    assert [n.message for n in mis.notes] == ["wrench map R² < 0"]
+    assert (quality.status, mis.status, constants.status) == ("ok", "ok", "missing")

@@ -31,7 +31,7 @@ from auvlog.plausibility import gate_fitted
 from auvlog.replay import ReplayResult, replay
 from auvlog.report import figures as figs
 from auvlog.report.ardupilot import ardupilot_sections, find_ardupilot
-from auvlog.report.document import Report
+from auvlog.report.document import Notice, Report, Section
 from auvlog.report.loading import LoadedLog, find_mapping, infer_gaps, load_log, nan_runs
 from auvlog.report.sections import FORCE_CHANNELS, ReportContext, has_data, mission_sections, refusal_text
 from auvlog.report.stream import (
@@ -275,6 +275,21 @@ def _tank(ctx: ReportContext, tank: str | Path, mapping: str | Path | None) -> N
                      f"C_n ± {100 * rel:.0f} %", "constants")
 
 
+def gather_notices(run: list[Notice], sections: list[Section]) -> list[Notice]:
+    """The page's top list: every warning, then every missing input, then the notes, of the
+    run (``run``) and those a section noted itself (a section's info stays under it only).
+    Each section gets the run's notices that name it ahead of its own, and a complete section
+    missing an input becomes partial."""
+    order = {"warning": 0, "missing": 1, "info": 2}
+    own = [n for s in sections for n in s.notes if n.level != "info"]
+    by_level = sorted(run, key=lambda n: order[n.level])
+    for s in sections:
+        s.notes = [n for n in by_level if n.section == s.key] + s.notes
+        if s.status == "ok" and any(n.level == "missing" for n in s.notes):
+            s.status = "partial"
+    return sorted(run + own, key=lambda n: order[n.level])
+
+
 def build_report(
     log: Any,
     vehicle: Vehicle | str | Path | None = None,
@@ -398,12 +413,7 @@ def build_report(
             ctx.warn("warning", f"parameters not compared with {baseline_name}: "
                      "the log is not an ArduPilot log", "quality")
     tick("report ready")
-    order = {"warning": 0, "missing": 1, "info": 2}
-    warnings = sorted(ctx.warnings, key=lambda n: order[n.level])
-    for s in sections:
-        s.notes = [n for n in warnings if n.section == s.key] + s.notes
-        if s.status == "ok" and any(n.level == "missing" for n in s.notes):
-            s.status = "partial"
+    warnings = gather_notices(ctx.warnings, sections)
     return Report(
         title=title or f"Post-mission report: {loaded.source}",
         source=loaded.source,
