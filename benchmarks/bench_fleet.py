@@ -9,8 +9,9 @@ vehicle file's values (:data:`HELD_RANGES`: misalignment, loss truth, tau, ESC l
 sensor noise drawn), under which smc-dob flies the whole 600 s: with the full harness ranges
 most draws lose control within seconds (docs/fleet.md) and cost next to nothing. ``--vary``
 takes a TOML of ranges instead. ``scaling_2w`` is the wall-time ratio of ``--scaling-draws``
-draws (default 200) on 1 and on 2 workers, each run as two halves in the order 1, 2, 2, 1
-workers (so that a drift of the host's speed cancels); ``scaling_2w_cpu`` the same ratio
+draws (default 200) on 1 and on 2 workers, each run twice in the order 1, 2, 2, 1 workers
+(so that a drift of the host's speed cancels; halves would make the last task's share of a
+run, which the other worker waits for, twice as large); ``scaling_2w_cpu`` the same ratio
 computed from the worker processes' CPU time (1 worker's / the busier of the 2), what the
 wall ratio would be with a core per worker and nothing else running. The batch ingests
 ``--missions`` logs (the first 60-600 s of field test 1, all different; cluster start
@@ -159,13 +160,13 @@ def main() -> None:
         b = batch_seconds(root, args.missions)
         print(f"batch ingest of {args.missions} missions on 2 workers: {b:.1f} s, "
               f"load {loadavg():.1f}", flush=True)
-        # 1, 2, 2, 1 workers on half the draws each: a drift of the host's speed over the
-        # four runs (seen up to 1.3x within minutes) cancels to first order
-        half = max(1, args.scaling_draws // 2)
+        # 1, 2, 2, 1 workers: a drift of the host's speed over the four runs (seen up to
+        # 1.3x within minutes) cancels to first order
         runs = {}
         for k, w in enumerate((1, 2, 2, 1)):
-            runs[k] = campaign_run(root, half, w, ranges, args.per_task, args.duration, f"-{k}")
-            _describe(f"{w} worker{'s' if w > 1 else ' '}", half, runs[k])
+            runs[k] = campaign_run(root, args.scaling_draws, w, ranges, args.per_task,
+                                   args.duration, f"-{k}")
+            _describe(f"{w} worker{'s' if w > 1 else ' '}", args.scaling_draws, runs[k])
         one = [runs[0], runs[3]]
         two = [runs[1], runs[2]]
         full = campaign_run(root, args.draws, 2, ranges, args.per_task, args.duration)
