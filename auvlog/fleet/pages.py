@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 from auvlog.io import atomic_write_text
 from auvlog.report.html import figure_png
@@ -63,12 +64,31 @@ def _page(title: str, subtitle: str, parts: list[str]) -> str:
             + "".join(parts) + "</body></html>\n")
 
 
+def _log_ticks(lo: float, hi: float) -> tuple[list[float], list[str]]:
+    """Round ticks for a log axis over [lo, hi] (> 0): 1, 2, 5 x 10^k (only 10^k over many
+    decades), else three 2-digit values across a narrow span; with their labels."""
+    k0, k1 = math.floor(math.log10(lo)), math.ceil(math.log10(hi))
+    ticks = [m * 10.0 ** k for k in range(k0, k1 + 1) for m in (1, 2, 5)
+             if lo <= m * 10.0 ** k <= hi]
+    if len(ticks) > 6:
+        ticks = [v for v in ticks if f"{v:e}".startswith("1")]
+        ticks = ticks[::math.ceil(len(ticks) / 6)]
+    if len(ticks) < 2:
+        ticks = sorted({float(f"{v:.2g}") for v in np.geomspace(lo, hi, 5)[1:-1]})
+    return ticks, [f"{v:,.0f}" if v >= 100 else f"{v:.3g}" for v in ticks]
+
+
 def campaign_figure(frame: pd.DataFrame, axis_units: dict[str, str]) -> Figure:
     """Per axis (``axis_units``: axis -> unit of its ITAE), the ITAE distribution of each
-    controller over the draws that held control (histograms on logarithmic bins)."""
+    controller over the draws that held control (histograms on logarithmic bins, round
+    ticks whatever the span); the legend says how many draws held and how many lost
+    control."""
     fig = Figure(figsize=(11, 6.5))
     axes = fig.subplots(2, 2)
-    held = frame[frame["lost_control_at_s"].isna() & frame["error"].isna()]
+    ok = frame["lost_control_at_s"].isna() & frame["error"].isna()
+    held = frame[ok]
+    label = {ctl: f"{ctl}: {int(g.sum())} held, {int(len(g) - g.sum())} lost"
+             for ctl, g in ok.groupby(frame["controller"], sort=False)}
     for ax, a in zip(axes.ravel(), axis_units, strict=True):
         col = held[f"itae_{a}"].to_numpy(dtype=float)
         col = col[np.isfinite(col) & (col > 0)]
@@ -77,9 +97,12 @@ def campaign_figure(frame: pd.DataFrame, axis_units: dict[str, str]) -> Figure:
             bins = np.logspace(lo - 0.05, hi + 0.05, 25)
             for ctl, g in held.groupby("controller", sort=False):
                 x = g[f"itae_{a}"].to_numpy(dtype=float)
-                ax.hist(x[np.isfinite(x) & (x > 0)], bins=bins, alpha=0.55, label=ctl,
+                ax.hist(x[np.isfinite(x) & (x > 0)], bins=bins, alpha=0.55, label=label[ctl],
                         color=COLORS.get(str(ctl)))
             ax.set_xscale("log")
+            # matplotlib labels the minor ticks of a narrow log axis, and they overlap
+            ax.set_xticks(*_log_ticks(bins[0], bins[-1]))
+            ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_title(f"ITAE {a}")
         ax.set_xlabel(f"ITAE [{axis_units[a]}]")
         ax.set_ylabel("draws")
