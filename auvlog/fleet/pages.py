@@ -68,10 +68,11 @@ def _log_ticks(lo: float, hi: float) -> tuple[list[float], list[str]]:
     """Round ticks for a log axis over [lo, hi] (> 0): 1, 2, 5 x 10^k (only 10^k over many
     decades), else three 2-digit values across a narrow span; with their labels."""
     k0, k1 = math.floor(math.log10(lo)), math.ceil(math.log10(hi))
-    ticks = [m * 10.0 ** k for k in range(k0, k1 + 1) for m in (1, 2, 5)
-             if lo <= m * 10.0 ** k <= hi]
+    inside = [(m, m * 10.0 ** k) for k in range(k0, k1 + 1) for m in (1, 2, 5)
+              if lo <= m * 10.0 ** k <= hi]
+    ticks = [v for _, v in inside]
     if len(ticks) > 6:
-        ticks = [v for v in ticks if f"{v:e}".startswith("1")]
+        ticks = [v for m, v in inside if m == 1]
         ticks = ticks[::math.ceil(len(ticks) / 6)]
     if len(ticks) < 2:
         ticks = sorted({float(f"{v:.2g}") for v in np.geomspace(lo, hi, 5)[1:-1]})
