@@ -3,7 +3,9 @@ mission catalogue and the work over it (library: :mod:`auvlog.fleet`)."""
 
 from __future__ import annotations
 
+import contextlib
 import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -33,6 +35,29 @@ WorkersOpt = Annotated[int | None, typer.Option(
 
 LIST_COLUMNS = ("mission_id", "name", "version", "vehicle", "start_utc", "duration_s",
                 "distance_m", "quality_problems", "ingest", "replay", "fit", "report")
+
+
+@contextlib.contextmanager
+def _count_bar(label: str, show: bool) -> Iterator[Callable[[int], bool]]:
+    """``step(total)``: one more of ``total`` done on a stderr progress bar, made at the
+    first step, only with ``show`` and a terminal (returns whether the bar is shown);
+    closed on exit."""
+    state: dict[str, Any] = {"bar": None}
+
+    def step(total: int) -> bool:
+        if not show or not sys.stderr.isatty():
+            return False
+        if state["bar"] is None:
+            state["bar"] = typer.progressbar(length=total, label=label, file=sys.stderr)
+            state["bar"].__enter__()
+        state["bar"].update(1)
+        return True
+
+    try:
+        yield step
+    finally:
+        if state["bar"] is not None:
+            state["bar"].__exit__(None, None, None)
 
 
 def _catalog(path: Path, create: bool = True) -> Any:
@@ -135,26 +160,14 @@ def _batch(kind: str):
         as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
     ) -> None:
         from auvlog.fleet.batch import run_batch
-        with _catalog(catalog, create=False) as cat:
-            state: dict[str, Any] = {"bar": None}
+        with _catalog(catalog, create=False) as cat, _count_bar(kind, not as_json) as step:
 
             def progress(done: int, total: int, name: str, status: str) -> None:
-                if as_json or not sys.stderr.isatty():  # a bar on a terminal only
-                    return
-                if state["bar"] is None:
-                    state["bar"] = typer.progressbar(length=total, label=f"{kind}",
-                                                     file=sys.stderr)
-                    state["bar"].__enter__()
-                state["bar"].update(1)
-                if status == "failed":
+                if step(total) and status == "failed":
                     typer.echo(f"\n{name}: failed", err=True)
 
-            try:
-                res = run_batch(cat, kind, where=where, scheduler=scheduler, workers=workers,
-                                retry_failed=retry_failed, progress=progress)
-            finally:
-                if state["bar"] is not None:
-                    state["bar"].__exit__(None, None, None)
+            res = run_batch(cat, kind, where=where, scheduler=scheduler, workers=workers,
+                            retry_failed=retry_failed, progress=progress)
         if as_json:
             echo_json(res.to_dict())
         else:
@@ -205,24 +218,11 @@ def campaign(
     load_scenario(scenario or DEFAULT_SCENARIO)
     ranges = load_ranges(vary)
     names = tuple(c.strip() for c in controllers.split(",") if c.strip())
-    state: dict[str, Any] = {"bar": None}
-
-    def progress(done: int, total: int) -> None:
-        if as_json or not sys.stderr.isatty():  # a bar on a terminal only
-            return
-        if state["bar"] is None:
-            state["bar"] = typer.progressbar(length=total, label="tasks", file=sys.stderr)
-            state["bar"].__enter__()
-        state["bar"].update(1)
-    with _catalog(catalog) as cat:
-        try:
-            res = run_campaign(cat, scenario or DEFAULT_SCENARIO, draws=draws,
-                               controllers=names, vary=ranges, seed=seed, draws_per_task=per_task,
-                               duration_s=duration, scheduler=scheduler, workers=workers,
-                               out=out, progress=progress)
-        finally:
-            if state["bar"] is not None:
-                state["bar"].__exit__(None, None, None)
+    with _catalog(catalog) as cat, _count_bar("tasks", not as_json) as step:
+        res = run_campaign(cat, scenario or DEFAULT_SCENARIO, draws=draws,
+                           controllers=names, vary=ranges, seed=seed, draws_per_task=per_task,
+                           duration_s=duration, scheduler=scheduler, workers=workers,
+                           out=out, progress=lambda done, total: step(total))
     summary = res.summary()
     if as_json:
         echo_json({"campaign": res.campaign_id, "parquet": str(res.parquet),
