@@ -238,8 +238,7 @@ def simulate(
     n_ticks = len(st.t)
     used_seed = sc.seed if seed is None else Check(OptionError).integer(seed, "seed", lo=0,
                                                                          hi=2**63 - 1)
-    esc = noise and esc_speed_noise_std is not None
-    z, z_esc = (st.normals(used_seed, esc) if noise
+    z, z_esc = (st.normals(used_seed, esc=esc_speed_noise_std is not None) if noise
                 else (np.zeros((n_ticks, 14)), np.empty((0, 4))))
     log_every = log_decimation(sc.control_rate_hz, log_rate_hz)
     s = st.s0.copy()
@@ -247,7 +246,7 @@ def simulate(
     xg = np.zeros(8)
     out = np.empty(((n_ticks - 1) // log_every + 1, N_COLUMNS))
     n_run = run_closed_loop(
-        s, xo, xg, st.sp, z, z_esc, st.noise_std(esc_speed_noise_std if esc else None),
+        s, xo, xg, st.sp, z, z_esc, st.noise_std(esc_speed_noise_std),
         sc.dt_s, st.sub, CONTROLLERS[controller], st.feedforward, sc.saturation, arrays.P,
         arrays.TH, st.nominal.P, st.nominal.TH, arrays.HD, st.nominal.pinvH, *st.gains,
         veh.observers.gain.max_loss_fraction, H_MAX_OBSERVER, True, log_every, out, np.empty(0),
